@@ -1,0 +1,53 @@
+"""The contract every reconstruction method fulfils, so that the pipeline can treat the learned
+network and the classical baselines alike.
+
+A method receives a cleaned cloud already normalised into the unit sphere (``points`` within
+radius 1, centre at the origin; normals present when the method ``needs_normals``) and returns
+a mesh in the same normalised frame. Loading, cleaning, normalising, de-normalising, export
+and metrics are the pipeline's job, identical for every method, so comparisons are fair.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from models.structures import Mesh, PointCloud
+
+
+class ProgressFn(Protocol):
+    def __call__(self, stage: str, fraction: float) -> None:
+        """stage: a pipeline stage name; fraction: 0..1 within that stage."""
+
+
+def no_progress(stage: str, fraction: float) -> None:
+    """The default progress callback: ignore."""
+
+
+@dataclass(frozen=True)
+class MethodParams:
+    """What a method may be told by the caller (everything else is the method's own default)."""
+
+    resolution: int = 128
+    """grid cells per axis for marching cubes (occupancy methods) or the octree depth equivalent"""
+    seed: int = 0
+    """seed for every random choice the method makes"""
+    completion: str = "auto"
+    """auto | on | off: whether the learned completion stage runs (learned methods only)"""
+    device: str = "cpu"
+    """torch device for learned methods"""
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A registered reconstruction method."""
+
+    name: str
+    run: Callable[[PointCloud, MethodParams, ProgressFn], Mesh]
+    """(cloud in unit sphere, params, progress) -> mesh in the unit sphere's frame"""
+    description: str
+    needs_normals: bool = False
+    """the pipeline estimates normals first when the scan has none"""
+    learned: bool = False
+    """uses network weights (readiness checks them)"""
