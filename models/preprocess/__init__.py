@@ -1,0 +1,27 @@
+"""Preprocessing of scans: validation, cleaning, normalisation, resampling, normals."""
+
+from models.preprocess.clean import CleanConfig, CleanReport, clean, statistical_outliers
+from models.preprocess.normalize import normalize_unit_sphere
+from models.preprocess.normals import (
+    estimate_normals,
+    orient_consistently,
+    orient_towards_viewpoints,
+    pca_normals,
+)
+from models.preprocess.sampling import farthest_point_sample, voxel_downsample
+from models.preprocess.validate import validate_geometry
+
+__all__ = [
+    "CleanConfig",
+    "CleanReport",
+    "clean",
+    "estimate_normals",
+    "farthest_point_sample",
+    "normalize_unit_sphere",
+    "orient_consistently",
+    "orient_towards_viewpoints",
+    "pca_normals",
+    "statistical_outliers",
+    "validate_geometry",
+    "voxel_downsample",
+]

@@ -1,0 +1,141 @@
+"""Normal estimation (PCA over k neighbours) and consistent orientation.
+
+Orientation strategy, in order of preference:
+
+1. towards the scanner: when ``cloud.scanner_positions`` is set, each normal is flipped to face
+   its own scanner (``scan_index``) or, without a valid index, the nearest scanner position. A
+   surface point is always seen from the outside, so this is exact for real scans.
+2. otherwise a global propagation in the spirit of Hoppe et al. 1992 (and open3d's
+   ``orient_normals_consistent_tangent_plane``): a minimum spanning tree of the kNN graph with
+   edge weight ``1 - |n_i . n_j|`` (propagate across near-parallel normals first), signs carried
+   from the root along the tree by pointer jumping (vectorised, O(N log depth)); then each
+   connected component is flipped as a whole so that most of its normals point away from its
+   centroid. scipy's csgraph makes this ~1-2 s per 100k points on one core, where open3d takes
+   ~10 s (../shared/NOTES.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from jaxtyping import Float, Int
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+
+from models.errors import InvalidInput
+from models.ops.knn import knn
+from models.structures import PointCloud
+
+#: neighbours per point in the orientation graph (fewer than for PCA: the MST needs only a
+#: connected, local graph, and every extra edge costs sort time)
+ORIENT_K = 8
+
+
+def pca_normals(points: Float[np.ndarray, "N 3"], k: int = 16) -> Float[np.ndarray, "N 3"]:
+    """Unoriented unit normals: the eigenvector of the smallest covariance eigenvalue of each
+    point's ``k`` nearest neighbours (itself included). Returns (N, 3) float32."""
+    p = np.asarray(points, dtype=np.float32)
+    k = min(k, len(p))
+    idx = knn(p, p, k).idx
+    nbrs = p[idx].astype(np.float64)  # (N, k, 3)
+    nbrs -= nbrs.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbrs, nbrs)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    return np.ascontiguousarray(vecs[:, :, 0], dtype=np.float32)
+
+
+def orient_towards_viewpoints(
+    points: Float[np.ndarray, "N 3"],
+    normals: Float[np.ndarray, "N 3"],
+    scanner_positions: Float[np.ndarray, "S 3"],
+    scan_index: Int[np.ndarray, " N"] | None = None,
+) -> Float[np.ndarray, "N 3"]:
+    """Flip each normal to face its scanner: ``scanner_positions[scan_index]`` where the index is
+    valid, the nearest scanner position otherwise. Returns (N, 3) float32."""
+    p = np.asarray(points, dtype=np.float64)
+    sp = np.asarray(scanner_positions, dtype=np.float64).reshape(-1, 3)
+    view = np.empty_like(p)
+    valid = np.zeros(len(p), dtype=bool)
+    if scan_index is not None:
+        si = np.asarray(scan_index)
+        valid = (si >= 0) & (si < len(sp))
+        view[valid] = sp[si[valid]]
+    if not valid.all():
+        nearest = knn(p[~valid], sp, 1).idx[:, 0]
+        view[~valid] = sp[nearest]
+    n = np.asarray(normals, dtype=np.float32).copy()
+    flip = np.einsum("ij,ij->i", n.astype(np.float64), view - p) < 0
+    n[flip] *= -1
+    return n
+
+
+def orient_consistently(
+    points: Float[np.ndarray, "N 3"], normals: Float[np.ndarray, "N 3"], k: int = ORIENT_K
+) -> Float[np.ndarray, "N 3"]:
+    """Globally consistent orientation without viewpoints (MST propagation, then each connected
+    component flipped so most normals point away from its centroid). Returns (N, 3) float32."""
+    p = np.asarray(points, dtype=np.float32)
+    n = np.asarray(normals, dtype=np.float32)
+    total = len(p)
+    if total < 2:
+        return n.copy()
+    k_eff = min(k + 1, total)
+    idx = knn(p, p, k_eff).idx[:, 1:]  # drop self
+    rows = np.repeat(np.arange(total), k_eff - 1)
+    cols = idx.reshape(-1)
+    dots = np.einsum("ij,ij->i", n[rows], n[cols])
+    # csgraph drops zero weights as absent edges: keep every weight strictly positive
+    weight = 1.0 - np.abs(dots) + 1e-6
+    graph = coo_matrix((weight, (rows, cols)), shape=(total, total)).tocsr()
+    graph = graph.maximum(graph.T)
+    tree = minimum_spanning_tree(graph).tocoo()
+    n_comp, labels = connected_components(tree, directed=False)
+
+    # spanning forest -> parent pointers: one BFS from a virtual node wired to one root per
+    # component (one BFS per component would cost O(N) each)
+    roots = np.unique(labels, return_index=True)[1]
+    virtual = total
+    forest = coo_matrix(
+        (
+            np.ones(len(tree.data) + len(roots)),
+            (np.r_[tree.row, np.full(len(roots), virtual)], np.r_[tree.col, roots]),
+        ),
+        shape=(total + 1, total + 1),
+    ).tocsr()
+    _, pred = breadth_first_order(forest, virtual, directed=False, return_predecessors=True)
+    parent = pred[:total].astype(np.int64)
+    parent[roots] = roots
+    # flip[i]: i disagrees with its parent; pointer jumping accumulates the parity up to the root
+    flip = (np.einsum("ij,ij->i", n, n[parent]) < 0).astype(np.int8)
+    anc = parent
+    while True:
+        up = anc[anc]
+        if np.array_equal(up, anc):
+            break
+        flip = flip ^ flip[anc]
+        anc = up
+    out = np.where(flip[:, None] == 1, -n, n)
+
+    # per component: most normals point away from the component's centroid
+    centroid = np.stack([np.bincount(labels, weights=p[:, i]) for i in range(3)], axis=1)
+    centroid /= np.bincount(labels)[:, None]
+    outward = np.sign(np.einsum("ij,ij->i", out.astype(np.float64), p - centroid[labels]))
+    vote = np.bincount(labels, weights=outward, minlength=n_comp)
+    out[vote[labels] < 0] *= -1
+    return np.ascontiguousarray(out, dtype=np.float32)
+
+
+def estimate_normals(cloud: PointCloud, k: int = 16) -> PointCloud:
+    """``cloud`` with PCA normals over ``k`` neighbours, consistently oriented (see module doc):
+    towards ``cloud.scanner_positions`` when present, otherwise outward by MST propagation.
+
+    Any existing normals are replaced. Raises ``InvalidInput(code="too_few_points")`` below 3
+    points.
+    """
+    if len(cloud) < 3:
+        raise InvalidInput(f"{len(cloud)} points, at least 3 are needed for normals", code="too_few_points")
+    normals = pca_normals(cloud.points, k)
+    if cloud.scanner_positions is not None and len(cloud.scanner_positions) > 0:
+        normals = orient_towards_viewpoints(cloud.points, normals, cloud.scanner_positions, cloud.scan_index)
+    else:
+        normals = orient_consistently(cloud.points, normals)
+    return cloud.with_points(cloud.points, normals=normals)

@@ -1,0 +1,68 @@
+import time
+
+import numpy as np
+import pytest
+
+from models.errors import InvalidInput
+from models.preprocess import estimate_normals
+from models.structures import PointCloud
+
+
+def _sphere(n, seed=0):
+    v = np.random.default_rng(seed).normal(size=(n, 3))
+    return (v / np.linalg.norm(v, axis=1, keepdims=True)).astype(np.float32)
+
+
+def _torus(n, seed=0, big=0.7, small=0.25):
+    u, v = np.random.default_rng(seed).uniform(0, 2 * np.pi, size=(2, n))
+    ring = big + small * np.cos(v)
+    p = np.stack([ring * np.cos(u), ring * np.sin(u), small * np.sin(v)], axis=1)
+    normal = np.stack([np.cos(v) * np.cos(u), np.cos(v) * np.sin(u), np.sin(v)], axis=1)
+    return p.astype(np.float32), normal
+
+
+def test_estimate_normals_sphere_points_outward_without_scanner():
+    p = _sphere(5000)
+    out = estimate_normals(PointCloud(p + [3.0, -1.0, 2.0]), k=16)
+    dots = np.einsum("ij,ij->i", out.normals, p)
+    assert out.normals.dtype == np.float32
+    assert (dots > 0.95).mean() > 0.99
+
+
+def test_estimate_normals_torus_consistent_outward():
+    p, true_n = _torus(20_000)
+    out = estimate_normals(PointCloud(p))
+    assert (np.einsum("ij,ij->i", out.normals, true_n) > 0.9).mean() > 0.99
+
+
+def test_estimate_normals_face_their_scanner():
+    rng = np.random.default_rng(0)
+    # a floor patch seen from above and a ceiling patch seen from below: "outward" from the
+    # centroid would flip one of them; the scanner must win
+    floor = np.c_[rng.uniform(-1, 1, (500, 2)), np.zeros(500)]
+    ceiling = np.c_[rng.uniform(-1, 1, (500, 2)), np.full(500, 3.0)]
+    p = np.concatenate([floor, ceiling]).astype(np.float32)
+    scanners = np.array([[0, 0, 1.5]], dtype=np.float32)
+    out = estimate_normals(PointCloud(p, scanner_positions=scanners))
+    assert (out.normals[:500, 2] > 0.99).all()
+    assert (out.normals[500:, 2] < -0.99).all()
+    # per-point scan index: a scanner under the floor sees the floor from below
+    two = np.array([[0, 0, 1.5], [0, 0, -5.0]], dtype=np.float32)
+    idx = np.r_[np.ones(500), np.zeros(500)].astype(np.int32)
+    out = estimate_normals(PointCloud(p, scanner_positions=two, scan_index=idx))
+    assert (out.normals[:500, 2] < -0.99).all()
+
+
+def test_estimate_normals_100k_points_in_a_few_seconds():
+    p, true_n = _torus(100_000, seed=1)
+    t = time.perf_counter()
+    out = estimate_normals(PointCloud(p))
+    elapsed = time.perf_counter() - t
+    assert (np.einsum("ij,ij->i", out.normals, true_n) > 0).mean() > 0.99
+    assert elapsed < 8.0  # ~1.7 s measured on the 2-core machine; headroom for a shared CPU
+
+
+def test_estimate_normals_needs_three_points():
+    with pytest.raises(InvalidInput) as info:
+        estimate_normals(PointCloud(np.zeros((2, 3), np.float32)))
+    assert info.value.code == "too_few_points"
