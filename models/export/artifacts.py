@@ -1,0 +1,231 @@
+"""``export_artifacts``: post-process a reconstructed mesh and write every requested format.
+
+Artifact names: ``mesh.<ext>`` is LOD 0 (the face budget, or full resolution); with
+``lod=True`` each coarser level is also written as ``mesh_lod<k>.<ext>`` in every requested
+format, and ``mesh.glb`` additionally embeds the coarser levels as ``MSFT_lod`` nodes.
+
+Units: GLB and USD/USDZ in metres (scaled exactly from the scan's unit, recorded as
+``original_units``); PLY, OBJ and STL in the scan's own units. Frame: the scan's, unless
+``center=True``, which subtracts the bounding-box centre (recorded as ``center_offset`` in
+the scan's units: ``scan = exported_in_scan_units + center_offset``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import InvalidInput, UnknownComponent
+from models.export.gltf import write_glb
+from models.export.metadata import GENERATOR, check_user_metadata, json_safe
+from models.export.obj_stl import write_obj, write_stl
+from models.export.ply import write_ply
+from models.export.units import scale_to_metres
+from models.export.usd import write_usd, write_usdz
+from models.postprocess import DEFAULT_LOD_FRACTIONS, PostprocessConfig, SmoothConfig, postprocess
+from models.structures import METRES_PER_UNIT, Mesh
+
+WriteFn = Callable[..., None]
+
+
+@dataclass(frozen=True)
+class Exporter:
+    """One output format."""
+
+    write: WriteFn
+    """``write(mesh, path, metadata, *, lower_levels=())``"""
+    extension: str
+    """file extension without the dot"""
+    metres: bool
+    """the format is in metres (the mesh is scaled); otherwise it keeps the scan's units"""
+
+
+#: output format name -> exporter
+EXPORTERS: dict[str, Exporter] = {
+    "glb": Exporter(write_glb, "glb", metres=True),
+    "ply": Exporter(write_ply, "ply", metres=False),
+    "obj": Exporter(write_obj, "obj", metres=False),
+    "stl": Exporter(write_stl, "stl", metres=False),
+    "usdz": Exporter(write_usdz, "usdz", metres=True),
+    "usd": Exporter(write_usd, "usd", metres=True),
+}
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """What the caller (pipeline, CLI, service) asks of the exported artifacts."""
+
+    formats: tuple[str, ...] = ("glb", "ply")
+    """keys of ``EXPORTERS``; the service's ``outputs=[glb,ply,usdz,stl,obj]``"""
+    faces: int | None = None
+    """face budget of the main mesh (LOD 0); None keeps the full resolution"""
+    lod: bool = False
+    """also write the coarser levels ``lod_fractions[1:]`` of LOD 0"""
+    smooth: int = 0
+    """Taubin smoothing iterations before decimation (volume kept); 0 = off"""
+    center: bool = False
+    """move the bounding-box centre to the origin instead of keeping the scan frame"""
+    lod_fractions: tuple[float, ...] = DEFAULT_LOD_FRACTIONS
+    """face share of each level relative to LOD 0 (100 %, 25 %, 5 %)"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "formats", tuple(self.formats))
+        object.__setattr__(self, "lod_fractions", tuple(self.lod_fractions))
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """artifacts: name -> path; report: JSON-serialisable (post-processing, units, sizes, seconds)."""
+
+    artifacts: dict[str, Path]
+    report: dict = field(default_factory=dict)
+
+
+def validate_options(options: ExportOptions) -> None:
+    """Raise UnknownComponent for an unknown format, InvalidInput(code="invalid_option") otherwise."""
+    if not options.formats:
+        raise InvalidInput("at least one output format is needed", code="invalid_option")
+    for name in options.formats:
+        if name not in EXPORTERS:
+            raise UnknownComponent("output format", name, list(EXPORTERS))
+    if len(set(options.formats)) != len(options.formats):
+        raise InvalidInput(f"output formats repeat: {list(options.formats)}", code="invalid_option")
+    if options.faces is not None and (not isinstance(options.faces, int) or options.faces < 4):
+        raise InvalidInput(f"faces must be an integer >= 4, got {options.faces!r}", code="invalid_option")
+    if not isinstance(options.smooth, int) or options.smooth < 0:
+        raise InvalidInput(f"smooth must be an integer >= 0, got {options.smooth!r}", code="invalid_option")
+
+
+def _atomic_write(exporter: Exporter, mesh: Mesh, path: Path, metadata: dict, lower: Sequence[Mesh]) -> None:
+    # write beside the target and rename, so a reader never sees half a file
+    # the extension stays last: usd-core picks the layer format from it
+    tmp = path.with_name(f".tmp{os.getpid()}-{path.name}")
+    try:
+        exporter.write(mesh, tmp, metadata, lower_levels=lower)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def export(
+    mesh: Mesh, out_dir: Path, options: ExportOptions = ExportOptions(), metadata: dict | None = None
+) -> ExportResult:
+    """Post-process ``mesh`` (vertices (V, 3) in ``mesh.units``, the scan's frame) and write its artifacts.
+
+    ``metadata`` (source, metrics, method, model_version, ...) is embedded in every file that
+    can hold it; the report says what post-processing did, including whether every level is
+    watertight, and is embedded too (key ``postprocess``).
+    """
+    validate_options(options)
+    user = check_user_metadata(metadata)
+    if mesh.units not in METRES_PER_UNIT:
+        raise InvalidInput(
+            f"unknown mesh units {mesh.units!r}",
+            code="invalid_option",
+            details={"valid": sorted(METRES_PER_UNIT)},
+        )
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    offset = np.zeros(3)
+    if options.center and len(mesh.vertices):
+        offset = (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)) / 2.0
+        mesh = replace(mesh, vertices=np.asarray(mesh.vertices, dtype=np.float64) - offset)
+    config = PostprocessConfig(
+        faces=options.faces,
+        lod=options.lod,
+        lod_fractions=options.lod_fractions,
+        smooth=SmoothConfig(iterations=options.smooth),
+    )
+    result = postprocess(mesh, config)
+    t_post = time.perf_counter() - t0
+    levels = result.levels
+    metres_levels = [scale_to_metres(level)[0] for level in levels]
+    factor = METRES_PER_UNIT[mesh.units]
+    post_summary = json_safe(
+        {
+            "watertight": result.report["watertight"],
+            "smooth_iterations": options.smooth,
+            "levels": [
+                {
+                    k: r.get(k)
+                    for k in (
+                        "level",
+                        "fraction",
+                        "faces_out",
+                        "faces_target",
+                        "backend",
+                        "reached_target",
+                        "watertight_out",
+                        "volume_change",
+                    )
+                }
+                for r in result.report["levels"]
+            ],
+        }
+    )
+    artifacts: dict[str, Path] = {}
+    sizes: dict[str, int] = {}
+    write_seconds: dict[str, float] = {}
+    for fmt in options.formats:
+        exporter = EXPORTERS[fmt]
+        chosen = metres_levels if exporter.metres else list(levels)
+        for k, level in enumerate(chosen):
+            name = f"mesh.{exporter.extension}" if k == 0 else f"mesh_lod{k}.{exporter.extension}"
+            file_meta = {
+                **user,
+                "generator": GENERATOR,
+                "units": "m" if exporter.metres else mesh.units,
+                "original_units": mesh.units,
+                "scale_to_metres": 1.0 if exporter.metres else factor,
+                "frame": "centered" if options.center else "scan",
+                "center_offset": json_safe(offset),
+                "lod": {
+                    "level": k,
+                    "levels": len(levels),
+                    "fraction": options.lod_fractions[k] if options.lod else 1.0,
+                    "faces": int(len(level.faces)),
+                    "vertices": int(len(level.vertices)),
+                },
+                "postprocess": post_summary,
+            }
+            lower = chosen[1:] if (k == 0 and fmt == "glb") else ()
+            path = out_dir / name
+            t = time.perf_counter()
+            _atomic_write(exporter, level, path, file_meta, lower)
+            write_seconds[name] = time.perf_counter() - t
+            artifacts[name] = path
+            sizes[name] = path.stat().st_size
+    report = json_safe(
+        {
+            **result.report,
+            "units": {"original": mesh.units, "scale_to_metres": factor},
+            "frame": "centered" if options.center else "scan",
+            "center_offset": offset,
+            "bytes": sizes,
+            "seconds": {"postprocess": t_post, "write": write_seconds, "total": time.perf_counter() - t0},
+        }
+    )
+    return ExportResult(artifacts, report)
+
+
+def export_artifacts(
+    mesh: Mesh,
+    out_dir: Path,
+    *,
+    formats: Sequence[str] = ("glb", "ply"),
+    faces: int | None = None,
+    lod: bool = False,
+    smooth: int = 0,
+    metadata: dict | None = None,
+    center: bool = False,
+) -> dict[str, Path]:
+    """Keyword form of ``export``; returns artifact name -> path (``mesh.glb``, ``mesh_lod1.glb``, ...)."""
+    options = ExportOptions(formats=tuple(formats), faces=faces, lod=lod, smooth=smooth, center=center)
+    return export(mesh, out_dir, options, metadata).artifacts

@@ -1,0 +1,140 @@
+"""GLB (binary glTF 2.0) writer with LOD nodes and ``extras`` metadata.
+
+Written directly (json + numpy) rather than through trimesh because trimesh's exporter keeps
+no LOD structure and no custom vertex attributes. The layout:
+
+- node 0 carries LOD 0 and is the scene's only root, so every viewer shows the full mesh;
+- with LODs, the coarser meshes are nodes listed only in node 0's ``MSFT_lod`` extension
+  (``extensionsUsed``, not ``Required``): viewers that know it (Babylon.js, Unity/Unreal
+  importers) switch levels by ``MSFT_screencoverage``; the others ignore them;
+- ``asset.extras`` and ``scenes[0].extras`` carry the metadata (trimesh reads the latter into
+  ``Scene.metadata``); each mesh's ``extras`` says its level and face count;
+- vertex attributes become application-specific attributes ``_NAME`` (float32 SCALAR, as the
+  spec asks for 4-byte aligned elements), e.g. ``_DISTANCE_TO_SCAN``.
+
+Positions are float32 in metres; a far-away mesh gets a float64 node translation (see
+``models.export.units.float32_origin``).
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import InvalidInput
+from models.export.units import float32_origin
+from models.structures import Mesh
+
+_FLOAT, _UINT32 = 5126, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+#: screen coverage at which each level is dropped for the next (MSFT_lod), by level count
+_SCREEN_COVERAGE = (0.5, 0.2, 0.05, 0.01, 0.002)
+
+
+class _Builder:
+    def __init__(self) -> None:
+        self.blob = bytearray()
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def add(self, array: np.ndarray, type_: str, component: int, target: int, minmax: bool = False) -> int:
+        data = np.ascontiguousarray(array).tobytes()
+        while len(self.blob) % 4:
+            self.blob.append(0)
+        self.views.append(
+            {"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data), "target": target}
+        )
+        self.blob.extend(data)
+        accessor = {
+            "bufferView": len(self.views) - 1,
+            "componentType": component,
+            "count": int(len(array)),
+            "type": type_,
+        }
+        if minmax:
+            accessor["min"] = [float(x) for x in array.min(axis=0)]
+            accessor["max"] = [float(x) for x in array.max(axis=0)]
+        self.accessors.append(accessor)
+        return len(self.accessors) - 1
+
+
+def _primitive(builder: _Builder, mesh: Mesh, origin: np.ndarray) -> dict:
+    positions = (np.asarray(mesh.vertices, dtype=np.float64) - origin).astype(np.float32)
+    attributes = {"POSITION": builder.add(positions, "VEC3", _FLOAT, _ARRAY_BUFFER, minmax=True)}
+    if mesh.vertex_normals is not None:
+        attributes["NORMAL"] = builder.add(
+            np.asarray(mesh.vertex_normals, dtype=np.float32), "VEC3", _FLOAT, _ARRAY_BUFFER
+        )
+    for name, values in sorted(mesh.vertex_attributes.items()):
+        values = np.asarray(values)
+        if values.shape == (len(mesh.vertices),):
+            attributes["_" + name.upper()] = builder.add(
+                values.astype(np.float32), "SCALAR", _FLOAT, _ARRAY_BUFFER
+            )
+    indices = builder.add(
+        np.asarray(mesh.faces, dtype=np.uint32).reshape(-1), "SCALAR", _UINT32, _ELEMENT_ARRAY_BUFFER
+    )
+    return {"attributes": attributes, "indices": indices, "mode": 4}
+
+
+def write_glb(mesh: Mesh, path: Path, metadata: dict, *, lower_levels: Sequence[Mesh] = ()) -> None:
+    """Write ``mesh`` (in metres) and optional coarser ``lower_levels`` to one GLB at ``path``."""
+    builder = _Builder()
+    levels = [mesh, *lower_levels]
+    origin = float32_origin(np.asarray(mesh.vertices, dtype=np.float64))
+    meshes, nodes = [], []
+    for k, level in enumerate(levels):
+        meshes.append(
+            {
+                "name": f"lod{k}",
+                "primitives": [_primitive(builder, level, origin)],
+                "extras": {"lod": k, "faces": int(len(level.faces)), "vertices": int(len(level.vertices))},
+            }
+        )
+        node: dict = {"name": "mesh" if k == 0 else f"mesh_lod{k}", "mesh": k}
+        if np.any(origin != 0.0):
+            node["translation"] = [float(x) for x in origin]
+        nodes.append(node)
+    gltf: dict = {
+        "asset": {"version": "2.0", "generator": "c2r3d", "extras": metadata},
+        "scene": 0,
+        "scenes": [{"name": "c2r3d", "nodes": [0], "extras": metadata}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "accessors": builder.accessors,
+        "bufferViews": builder.views,
+        "buffers": [{"byteLength": 0}],
+    }
+    if lower_levels:
+        nodes[0]["extensions"] = {"MSFT_lod": {"ids": list(range(1, len(levels)))}}
+        coverage = list(_SCREEN_COVERAGE[: len(levels) - 1]) + [0.0]
+        nodes[0]["extras"] = {"MSFT_screencoverage": coverage}
+        gltf["extensionsUsed"] = ["MSFT_lod"]
+    while len(builder.blob) % 4:
+        builder.blob.append(0)
+    gltf["buffers"][0]["byteLength"] = len(builder.blob)
+    text = json.dumps(gltf, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    total = 12 + 8 + len(text) + 8 + len(builder.blob)
+    with open(path, "wb") as fh:
+        fh.write(struct.pack("<4sII", b"glTF", 2, total))
+        fh.write(struct.pack("<I4s", len(text), b"JSON"))
+        fh.write(text)
+        fh.write(struct.pack("<I4s", len(builder.blob), b"BIN\x00"))
+        fh.write(bytes(builder.blob))
+
+
+def read_glb_json(path: Path) -> dict:
+    """The JSON chunk of a GLB (for inspection and tests of the layout)."""
+    data = Path(path).read_bytes()
+    magic, version, _ = struct.unpack("<4sII", data[:12])
+    if magic != b"glTF" or version != 2:
+        raise InvalidInput(f"{path} is not a glTF 2.0 binary", code="unrecognised_format")
+    length, kind = struct.unpack("<I4s", data[12:20])
+    if kind != b"JSON":
+        raise InvalidInput(f"{path}: first chunk is not JSON", code="corrupt_file")
+    return json.loads(data[20 : 20 + length])

@@ -1,0 +1,36 @@
+"""Mesh post-processing before export: Taubin smoothing, quadric decimation, LODs, hole checks."""
+
+from models.postprocess.decimate import (
+    DECIMATORS,
+    DecimateConfig,
+    DecimationReport,
+    decimate,
+    transfer_vertex_attributes,
+)
+from models.postprocess.holes import HoleReport, check_holes, fill_simple_holes
+from models.postprocess.lod import (
+    DEFAULT_LOD_FRACTIONS,
+    PostprocessConfig,
+    PostprocessResult,
+    postprocess,
+    with_normals,
+)
+from models.postprocess.smooth import SmoothConfig, taubin_smooth
+
+__all__ = [
+    "DECIMATORS",
+    "DEFAULT_LOD_FRACTIONS",
+    "DecimateConfig",
+    "DecimationReport",
+    "HoleReport",
+    "PostprocessConfig",
+    "PostprocessResult",
+    "SmoothConfig",
+    "check_holes",
+    "decimate",
+    "fill_simple_holes",
+    "postprocess",
+    "taubin_smooth",
+    "transfer_vertex_attributes",
+    "with_normals",
+]
