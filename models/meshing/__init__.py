@@ -1,0 +1,22 @@
+"""Occupancy -> mesh: dense and coarse-to-fine grids, marching cubes, clean-up."""
+
+from models.meshing.clean import clean_mesh, is_watertight
+from models.meshing.extract import (
+    MeshingConfig,
+    MeshingResult,
+    Occupancy,
+    extract_coarse_to_fine,
+    extract_dense,
+    marching_cubes,
+)
+
+__all__ = [
+    "MeshingConfig",
+    "MeshingResult",
+    "Occupancy",
+    "clean_mesh",
+    "extract_coarse_to_fine",
+    "extract_dense",
+    "is_watertight",
+    "marching_cubes",
+]

@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 from jaxtyping import Float, Int
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from models.errors import InvalidInput
 from models.ops.knn import knn
+from models.ops.parity import propagate_parity
 from models.structures import PointCloud
 
 #: neighbours per point in the orientation graph (fewer than for PCA: the MST needs only a
@@ -83,37 +82,9 @@ def orient_consistently(
     rows = np.repeat(np.arange(total), k_eff - 1)
     cols = idx.reshape(-1)
     dots = np.einsum("ij,ij->i", n[rows], n[cols])
-    # csgraph drops zero weights as absent edges: keep every weight strictly positive
-    weight = 1.0 - np.abs(dots) + 1e-6
-    graph = coo_matrix((weight, (rows, cols)), shape=(total, total)).tocsr()
-    graph = graph.maximum(graph.T)
-    tree = minimum_spanning_tree(graph).tocoo()
-    n_comp, labels = connected_components(tree, directed=False)
-
-    # spanning forest -> parent pointers: one BFS from a virtual node wired to one root per
-    # component (one BFS per component would cost O(N) each)
-    roots = np.unique(labels, return_index=True)[1]
-    virtual = total
-    forest = coo_matrix(
-        (
-            np.ones(len(tree.data) + len(roots)),
-            (np.r_[tree.row, np.full(len(roots), virtual)], np.r_[tree.col, roots]),
-        ),
-        shape=(total + 1, total + 1),
-    ).tocsr()
-    _, pred = breadth_first_order(forest, virtual, directed=False, return_predecessors=True)
-    parent = pred[:total].astype(np.int64)
-    parent[roots] = roots
-    # flip[i]: i disagrees with its parent; pointer jumping accumulates the parity up to the root
-    flip = (np.einsum("ij,ij->i", n, n[parent]) < 0).astype(np.int8)
-    anc = parent
-    while True:
-        up = anc[anc]
-        if np.array_equal(up, anc):
-            break
-        flip = flip ^ flip[anc]
-        anc = up
-    out = np.where(flip[:, None] == 1, -n, n)
+    flip, labels = propagate_parity(total, rows, cols, dots < 0, weights=1.0 - np.abs(dots))
+    n_comp = int(labels.max()) + 1
+    out = np.where(flip[:, None], -n, n)
 
     # per component: most normals point away from the component's centroid
     centroid = np.stack([np.bincount(labels, weights=p[:, i]) for i in range(3)], axis=1)
