@@ -1,0 +1,151 @@
+"""ASTM E57 via pye57: every scan, its pose applied, merged into one cloud.
+
+Safety first: pye57 bundles a libE57Format that resolves XML external entities (libE57Format#358),
+so the XML section is located from the 48-byte file header, its per-page CRCs are stripped, and
+it is parsed with defusedxml (DTDs, entities and external references forbidden) BEFORE the file
+is handed to pye57. A file whose XML declares a DTD or entity is ``unsafe_file``.
+
+E57 is metres by definition (ASTM E2807). Each scan's pose (rotation quaternion + translation)
+maps its points into the common frame; the pose translation is that scan's scanner position and
+``scan_index`` records which scan saw each point. Invalid points (``cartesianInvalidState``)
+are skipped by pye57; spherical scans are converted to cartesian by pye57.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import InvalidInput
+from models.io.builder import CloudBuilder, resolve_units
+from models.io.source import Source
+from models.structures import PointCloud
+
+_HEADER = struct.Struct("<8sIIQQQQ")  # signature, major, minor, length, xml offset, xml length, page size
+
+
+def _bad(message: str, code: str = "corrupt_file") -> InvalidInput:
+    return InvalidInput(f"E57: {message}", code=code)
+
+
+def extract_xml(buffer) -> bytes:
+    """The XML section of an E57 file, page CRCs removed."""
+    if len(buffer) < _HEADER.size:
+        raise _bad("the file ends inside the 48-byte header", "truncated_file")
+    signature, _major, _minor, length, xml_offset, xml_length, page = _HEADER.unpack_from(bytes(buffer[:48]))
+    if signature != b"ASTM-E57":
+        raise _bad("bad signature", "unrecognised_format")
+    if page != 1024:
+        raise _bad(f"unsupported page size {page}")
+    if length != len(buffer):
+        code = "truncated_file" if length > len(buffer) else "corrupt_file"
+        raise _bad(f"header says {length} bytes, the file has {len(buffer)}", code)
+    payload = page - 4
+    if xml_length > len(buffer) or xml_offset >= len(buffer):
+        raise _bad("the XML section lies outside the file", "corrupt_file")
+    out = bytearray()
+    pos = xml_offset
+    while len(out) < xml_length:
+        page_start = (pos // page) * page
+        within = pos - page_start
+        if within >= payload:  # pointing at a CRC: skip to the next page
+            pos = page_start + page
+            continue
+        take = min(payload - within, xml_length - len(out))
+        if pos + take > len(buffer):
+            raise _bad("the XML section runs past the end of the file", "truncated_file")
+        out += bytes(buffer[pos : pos + take])
+        pos += take
+    return bytes(out)
+
+
+def check_xml(xml: bytes) -> None:
+    """Parse with defusedxml; DTDs/entities/external references -> ``unsafe_file``."""
+    import defusedxml
+    from defusedxml.ElementTree import ParseError, fromstring
+
+    try:
+        fromstring(xml, forbid_dtd=True, forbid_entities=True, forbid_external=True)
+    except (
+        defusedxml.DTDForbidden,
+        defusedxml.EntitiesForbidden,
+        defusedxml.ExternalReferenceForbidden,
+    ) as exc:
+        raise _bad(
+            f"the XML section declares a DTD or entities ({type(exc).__name__})", "unsafe_file"
+        ) from exc
+    except ParseError as exc:
+        raise _bad(f"the XML section is not well-formed ({exc})") from exc
+
+
+def read_e57(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
+    """All scans of an E57 file, poses applied."""
+    check_xml(extract_xml(source.buffer))
+    import pye57
+
+    temporary = None
+    path = source.path
+    if path is None:
+        handle, name = tempfile.mkstemp(suffix=".e57")
+        with os.fdopen(handle, "wb") as f:
+            f.write(bytes(source.buffer))
+        path = temporary = Path(name)
+    try:
+        return _read(pye57, path, max_points=max_points, units=units, seed=seed)
+    finally:
+        if temporary is not None:
+            temporary.unlink(missing_ok=True)
+
+
+def _read(pye57, path: Path, *, max_points, units, seed) -> PointCloud:
+    builder = CloudBuilder(max_points=max_points, seed=seed)
+    positions = []
+    try:
+        with pye57.E57(str(path)) as e57:
+            scans = e57.scan_count
+            if scans == 0:
+                raise InvalidInput("E57: the file holds no scans", code="no_points")
+            for index in range(scans):
+                data = e57.read_scan(
+                    index, intensity=True, colors=True, ignore_missing_fields=True, transform=True
+                )
+                xyz = np.stack([data["cartesianX"], data["cartesianY"], data["cartesianZ"]], axis=1)
+                colours = None
+                if all(k in data for k in ("colorRed", "colorGreen", "colorBlue")):
+                    colours = np.stack([data["colorRed"], data["colorGreen"], data["colorBlue"]], axis=1)
+                    colours = _colour_to_u8(colours, e57, index)
+                builder.add(
+                    xyz,
+                    colors=colours,
+                    intensity=data.get("intensity"),
+                    scan_index=np.full(len(xyz), index, dtype=np.int32),
+                )
+                positions.append(np.asarray(e57.scan_position(index), dtype=np.float64).reshape(3))
+    except InvalidInput:
+        raise
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt | SystemExit | GeneratorExit | MemoryError):
+            raise
+        raise _bad(f"pye57 could not read the file ({type(exc).__name__}: {exc})") from exc
+    return builder.build(
+        source_format="e57",
+        units=resolve_units("m", units),
+        scanner_positions=np.array(positions),
+        meta={"scans": len(positions)},
+    )
+
+
+def _colour_to_u8(colours: np.ndarray, e57, index: int) -> np.ndarray:
+    """E57 colours are integers within the scan's colorLimits; scale them to 0..255."""
+    try:
+        limits = e57.get_header(index).node["colorLimits"]
+        top = float(limits["colorRedMaximum"].value())
+    except Exception:  # no limits stored: assume 8-bit
+        top = 255.0
+    if top <= 0:
+        top = 255.0
+    return np.clip(np.rint(np.asarray(colours, dtype=np.float64) * (255.0 / top)), 0, 255).astype(np.uint8)

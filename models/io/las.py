@@ -1,0 +1,179 @@
+"""LAS and LAZ via laspy (+ lazrs for LAZ).
+
+LAS (uncompressed): laspy parses the header and VLRs; the point records are then viewed in place
+on the memory map with laspy's own record dtype, and scaled in chunks (``X * scale + offset`` in
+float64, minus the recentring offset, then float32), so a 10-million-point file needs no full
+float64 copy. LAZ: laspy's chunk iterator decompresses ``LAZ_CHUNK`` points at a time.
+
+Georeferenced coordinates: when the header bounding box lies beyond ``RECENTRE_ABOVE`` units
+from the origin, the rounded box centre becomes ``PointCloud.offset`` (float64).
+
+Units come from the CRS: GeoTIFF ``ProjLinearUnitsGeoKey`` (3076: 9001 metre, 9002 foot,
+9003 US survey foot) or the unit of a WKT VLR; metres otherwise.
+
+lazrs raises ``pyo3_runtime.PanicException``, which derives from BaseException, on corrupt
+data (laspy#328): it is caught here and turned into ``corrupt_file``.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+
+from models.errors import InvalidInput
+from models.io.builder import RECENTRE_ABOVE, CloudBuilder, add_structured, resolve_units
+from models.io.source import Source
+from models.structures import PointCloud
+
+LAZ_CHUNK = 1_000_000
+_EPSG_UNITS = {9001: "m", 9002: "ft", 9003: "us-ft", 9036: "km"}
+
+
+def _crash(exc: BaseException) -> InvalidInput:
+    return InvalidInput(f"LAS/LAZ: cannot decode ({type(exc).__name__}: {exc})", code="corrupt_file")
+
+
+def _is_fatal(exc: BaseException) -> bool:
+    return isinstance(exc, KeyboardInterrupt | SystemExit | GeneratorExit | MemoryError)
+
+
+def las_units(header) -> str | None:
+    """Linear unit from GeoKeys or WKT, as a ``METRES_PER_UNIT`` key; None when unstated."""
+    for vlr in list(header.vlrs) + list(getattr(header, "evlrs", None) or []):
+        for key in getattr(vlr, "geo_keys", None) or []:
+            if key.id == 3076 and key.value_offset in _EPSG_UNITS:
+                return _EPSG_UNITS[key.value_offset]
+    for vlr in list(header.vlrs) + list(getattr(header, "evlrs", None) or []):
+        wkt = getattr(vlr, "string", None)
+        if isinstance(wkt, bytes):
+            wkt = wkt.decode("latin-1", "replace")
+        if not isinstance(wkt, str) or "UNIT" not in wkt:
+            continue
+        # the projected CRS's own unit is the last top-level UNIT before any VERT_CS
+        horizontal = wkt.split("VERT_CS")[0]
+        units = re.findall(r'UNIT\["([^"]+)"', horizontal)
+        if not units:
+            continue
+        name = units[-1].lower()
+        if "survey" in name or "us" in name.split("_"):
+            return "us-ft"
+        if "foot" in name or "feet" in name:
+            return "ft"
+        if "metre" in name or "meter" in name:
+            return "m"
+    return None
+
+
+def _offset_for(header) -> np.ndarray:
+    mins, maxs = np.asarray(header.mins, dtype=np.float64), np.asarray(header.maxs, dtype=np.float64)
+    if not (np.isfinite(mins).all() and np.isfinite(maxs).all()):
+        return np.zeros(3)
+    if max(np.abs(mins).max(), np.abs(maxs).max()) > RECENTRE_ABOVE:
+        return np.round((mins + maxs) / 2.0)
+    return np.zeros(3)
+
+
+def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
+    """LAS or LAZ (decided by the header's compression bit)."""
+    import laspy
+
+    try:
+        stream = source.stream()
+        reader = laspy.open(stream, closefd=True)
+    except BaseException as exc:
+        if _is_fatal(exc):
+            raise
+        raise _las_open_error(exc, source) from exc
+    with reader:
+        header = reader.header
+        count = int(header.point_count)
+        record = header.point_format.size
+        if count == 0:
+            raise InvalidInput("LAS: the header says 0 points", code="no_points")
+        scales = np.asarray(header.scales, dtype=np.float64)
+        offsets = np.asarray(header.offsets, dtype=np.float64)
+        recentre = _offset_for(header)
+
+        def scale(raw_xyz: np.ndarray) -> np.ndarray:
+            # true coordinates in float64; the builder subtracts ``recentre`` before float32
+            return raw_xyz * scales + offsets
+
+        builder = CloudBuilder(max_points=max_points, seed=seed, offset=recentre)
+        names = set(header.point_format.dimension_names)
+        colours = ("red", "green", "blue") if {"red", "green", "blue"} <= names else None
+        fields = {"xyz": ("X", "Y", "Z"), "colors": colours, "intensity": "intensity", "transform": scale}
+        compressed = bool(header.are_points_compressed)
+        if not compressed:
+            start = int(header.offset_to_point_data)
+            available = source.size - start
+            if count * record > available:
+                raise InvalidInput(
+                    f"LAS: header promises {count} points ({count * record} bytes), {available} bytes follow",
+                    code="header_mismatch" if available % record == 0 else "truncated_file",
+                )
+            dtype = header.point_format.dtype()
+            rows = np.frombuffer(source.buffer, dtype, count, start)
+            add_structured(builder, rows, xyz_dtype=np.float64, **fields)
+            del rows
+        else:
+            if count * 2 > source.size * 200:  # LAZ rarely beats 10:1; 400:1 is a lie
+                raise InvalidInput(
+                    f"LAZ: {count} points cannot be in {source.size} bytes", code="header_mismatch"
+                )
+            try:
+                for chunk in reader.chunk_iterator(LAZ_CHUNK):
+                    add_structured(builder, chunk.array, xyz_dtype=np.float64, **fields)
+            except InvalidInput:
+                raise
+            except BaseException as exc:
+                if _is_fatal(exc):
+                    raise
+                raise _crash(exc) from exc
+            if builder.rows_read < count:
+                raise InvalidInput(
+                    f"LAZ: header promises {count} points, {builder.rows_read} decoded", code="truncated_file"
+                )
+        file_units = las_units(header)
+        meta = {
+            "las_version": str(header.version),
+            "point_format": int(header.point_format.id),
+            "compressed": compressed,
+            "scales": scales.tolist(),
+            "las_offsets": offsets.tolist(),
+        }
+    return builder.build(
+        source_format="laz" if compressed else "las",
+        units=resolve_units(file_units, units),
+        meta=meta,
+    )
+
+
+def _las_open_error(exc: BaseException, source: Source) -> InvalidInput:
+    text = str(exc).lower()
+    if source.size < 227 or "unexpected end" in text or "not enough" in text or "buffer" in text:
+        return InvalidInput(f"LAS: the file ends inside the header ({exc})", code="truncated_file")
+    return _crash(exc)
+
+
+def write_las(cloud: PointCloud, path_or_stream, *, scale: float = 0.001, compress: bool = False) -> None:
+    """A LAS 1.2 point-format-2/3 file (xyz, intensity, rgb); used by tests and the benchmark."""
+    import laspy
+
+    fmt = 2 if cloud.colors is not None else 0
+    header = laspy.LasHeader(point_format=fmt, version="1.2")
+    true = cloud.points.astype(np.float64) + cloud.offset
+    header.offsets = np.floor(true.min(axis=0)) if len(true) else np.zeros(3)
+    header.scales = np.array([scale, scale, scale])
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = true[:, 0], true[:, 1], true[:, 2]
+    if cloud.intensity is not None:
+        las.intensity = np.clip(cloud.intensity, 0, 65535).astype(np.uint16)
+    if cloud.colors is not None:
+        c = cloud.colors.astype(np.uint16) * 257
+        las.red, las.green, las.blue = c[:, 0], c[:, 1], c[:, 2]
+    if isinstance(path_or_stream, io.IOBase):
+        las.write(path_or_stream, do_compress=compress)
+    else:
+        las.write(str(path_or_stream), do_compress=compress)

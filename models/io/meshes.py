@@ -1,0 +1,158 @@
+"""Mesh formats through trimesh: OBJ, STL, OFF, GLB readers; GLB and OBJ writers.
+
+Reading: ``trimesh.load(..., force="mesh")`` (a GLB loads as a Scene; ``force`` concatenates its
+geometry with node transforms applied). STL stores three unshared vertices per triangle, so STL
+is loaded with ``process=True`` (vertices merged); other formats keep the file's vertex order
+(``process=False``). Every trimesh/parser error becomes ``corrupt_file``.
+
+Units: OBJ/STL/OFF carry none (metres unless ``units=``); GLB is metres by the glTF spec unless
+the file's top-level ``extras.units`` (which ``write_mesh_glb`` writes) says otherwise.
+
+GLB writing: ``metadata`` goes into the glTF top-level ``extras`` (and ``asset.extras``), with
+``units`` added; ``read_glb_metadata`` reads it back from the JSON chunk.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+
+import numpy as np
+
+from models.errors import InvalidInput
+from models.io.builder import CloudBuilder, normalise_unit, resolve_units
+from models.io.source import Source
+from models.structures import Mesh, PointCloud
+
+_TRIMESH_TYPES = {"obj": "obj", "stl": "stl", "off": "off", "glb": "glb"}
+
+
+def _load(source: Source, fmt: str):
+    import trimesh
+
+    try:
+        loaded = trimesh.load(
+            io.BytesIO(bytes(source.buffer)),
+            file_type=_TRIMESH_TYPES[fmt],
+            force="mesh",
+            process=fmt == "stl",
+        )
+    except InvalidInput:
+        raise
+    except Exception as exc:  # trimesh raises anything from ValueError to struct.error
+        raise InvalidInput(
+            f"{fmt.upper()}: cannot parse ({type(exc).__name__}: {exc})", code="corrupt_file"
+        ) from exc
+    return loaded
+
+
+def read_glb_metadata(buffer) -> dict:
+    """The top-level ``extras`` of a GLB (empty when absent); ``corrupt_file`` if not a GLB."""
+    data = bytes(buffer[:20])
+    if len(data) < 20 or data[:4] != b"glTF":
+        raise InvalidInput("not a GLB file", code="corrupt_file")
+    (length,) = struct.unpack_from("<I", data, 12)
+    if length > len(buffer) - 20:
+        raise InvalidInput("GLB: JSON chunk runs past the end", code="truncated_file")
+    try:
+        tree = json.loads(bytes(buffer[20 : 20 + length]))
+    except ValueError as exc:
+        raise InvalidInput(f"GLB: bad JSON chunk ({exc})", code="corrupt_file") from exc
+    extras = tree.get("extras")
+    return extras if isinstance(extras, dict) else {}
+
+
+def read_mesh_trimesh(source: Source, fmt: str, *, units=None) -> Mesh:
+    mesh = _load(source, fmt)
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if len(vertices) == 0:
+        raise InvalidInput(f"{fmt.upper()}: no vertices", code="no_points")
+    if faces.ndim != 2 or len(faces) == 0:
+        raise InvalidInput(f"{fmt.upper()}: no faces (use read_cloud for point clouds)", code="no_faces")
+    if not np.isfinite(vertices).all():
+        raise InvalidInput(f"{fmt.upper()}: non-finite vertex coordinates", code="corrupt_file")
+    file_units = None
+    if fmt == "glb":
+        file_units = normalise_unit(str(read_glb_metadata(source.buffer).get("units", "m"))) or "m"
+    return Mesh(vertices=vertices, faces=faces, units=resolve_units(file_units, units))
+
+
+def read_mesh_vertices(source: Source, fmt: str, *, max_points=None, units=None, seed=0) -> PointCloud:
+    """The vertices of a mesh file as a cloud (vertex colours kept when the file has them)."""
+    if fmt == "obj":
+        return _obj_vertices(source, max_points=max_points, units=units, seed=seed)
+    mesh = _load(source, fmt)
+    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if len(vertices) == 0:
+        raise InvalidInput(f"{fmt.upper()}: no vertices", code="no_points")
+    builder = CloudBuilder(max_points=max_points, seed=seed)
+    builder.add(vertices)
+    file_units = None
+    if fmt == "glb":
+        file_units = normalise_unit(str(read_glb_metadata(source.buffer).get("units", "m"))) or "m"
+    return builder.build(source_format=fmt, units=resolve_units(file_units, units),
+                         meta={"faces": int(len(getattr(mesh, "faces", [])))})  # fmt: skip
+
+
+def _obj_vertices(source: Source, *, max_points, units, seed) -> PointCloud:
+    """``v x y z [r g b]`` lines only (works for vertex-only OBJ clouds, which trimesh drops)."""
+    text = bytes(source.buffer).decode("latin-1")
+    rows = [line[2:] for line in text.splitlines() if line.startswith(("v ", "v\t"))]
+    if not rows:
+        raise InvalidInput("OBJ: no vertices", code="no_points")
+    width = len(rows[0].split())
+    try:
+        values = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None, usecols=range(min(width, 6)))
+    except ValueError as exc:
+        raise InvalidInput(f"OBJ: bad vertex line ({exc})", code="corrupt_file") from exc
+    if values.shape[1] < 3:
+        raise InvalidInput("OBJ: vertex lines need x y z", code="corrupt_file")
+    builder = CloudBuilder(max_points=max_points, seed=seed)
+    builder.add(values[:, :3], colors=values[:, 3:6] if values.shape[1] == 6 else None)
+    return builder.build(source_format="obj", units=resolve_units(None, units), meta={})
+
+
+def write_mesh_glb(mesh: Mesh, stream, metadata: dict | None = None) -> None:
+    """GLB 2.0; ``metadata`` (JSON-serialisable) lands in the top-level glTF ``extras``."""
+    import trimesh
+
+    extras = {"units": mesh.units, **(metadata or {})}
+    try:
+        json.dumps(extras)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"GLB metadata must be JSON-serialisable ({exc})", code="invalid_option") from exc
+    tm = trimesh.Trimesh(
+        vertices=mesh.vertices,
+        faces=mesh.faces,
+        vertex_normals=mesh.vertex_normals,
+        process=False,
+    )
+    for name, values in mesh.vertex_attributes.items():
+        values = np.asarray(values)
+        if values.shape == (len(mesh.vertices),):
+            tm.vertex_attributes[name] = values.astype(np.float32)
+
+    def add_extras(tree: dict) -> None:
+        tree["extras"] = extras
+        tree.setdefault("asset", {})["extras"] = extras
+
+    data = trimesh.exchange.gltf.export_glb(
+        trimesh.Scene(tm), include_normals=mesh.vertex_normals is not None, tree_postprocessor=add_extras
+    )
+    stream.write(data)
+
+
+def write_mesh_obj(mesh: Mesh, stream) -> None:
+    """Wavefront OBJ: ``v`` with 12 significant digits (georeferenced precision), 1-based ``f``."""
+    stream.write(f"# generated by c2r3d\n# units {mesh.units}\n".encode())
+    buffer = io.StringIO()
+    np.savetxt(buffer, mesh.vertices, fmt="v %.12g %.12g %.12g")
+    if mesh.vertex_normals is not None:
+        np.savetxt(buffer, mesh.vertex_normals, fmt="vn %.7g %.7g %.7g")
+        faces = mesh.faces + 1
+        np.savetxt(buffer, np.repeat(faces, 2, axis=1), fmt="f %d//%d %d//%d %d//%d")
+    else:
+        np.savetxt(buffer, mesh.faces + 1, fmt="f %d %d %d")
+    stream.write(buffer.getvalue().encode())
