@@ -1,0 +1,306 @@
+"""The one entry point that turns a scan into a mesh and says how much to trust it.
+
+``reconstruct(cloud, options, progress)`` runs, in order (each a stage name reported through
+``progress(stage, fraction)`` and timed in ``ReconstructionResult.timings``):
+
+1. ``subsample``: keep at most ``options.max_points`` points (seeded uniform choice);
+2. ``validate``: reject unusable input (``models.validate_geometry``), before and after
+3. ``clean``: non-finite rows, duplicates, statistical outliers, optional crop box;
+4. ``normalise``: centre and scale into the unit sphere, keeping the ``Transform``;
+5. ``normals``: PCA normals when the method needs them and the scan has none;
+6. ``reconstruct``: the chosen method (a baseline or a network), in the unit sphere;
+7. ``denormalise``: back into the scan's own units and frame, float64 vertices, plus the cloud's
+   georeferencing ``offset`` (so a LAS file's mesh lands at its true coordinates);
+8. ``metrics``: mesh quality and input fidelity always; reference metrics when
+   ``options.reference`` is given.
+
+Conventions, decided here once:
+
+- the reference mesh is taken to be in the scan's units and in its true (georeferenced) frame,
+  i.e. the same frame as ``ReconstructionResult.mesh``; no unit conversion is attempted;
+- every metric is computed in the scan's local frame (true coordinates minus ``offset``) so that
+  float64 georeferenced coordinates never lose precision in distance computations;
+- input-fidelity taus are 0.5 %, 1 % and 2 % of the cleaned scan's bounding-box diagonal and,
+  when the scan's units are known, 1 cm, 1.5 cm and 2 cm; all distances are in the scan's units;
+- reference metrics follow Occupancy Networks (unit cube of the reference, taus 0.5/1/2 %) under
+  ``reference``; for scans with known units the same comparison in real units (taus 1/1.5/2 cm)
+  is under ``reference_metric``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from models.baselines import BASELINES
+from models.errors import InvalidInput, UnknownComponent
+from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.metrics import compare_meshes, input_fidelity, mesh_quality
+from models.metrics.compare import tau_key
+from models.preprocess import CleanConfig, clean, estimate_normals, normalize_unit_sphere, validate_geometry
+from models.structures import METRES_PER_UNIT, Mesh, PointCloud
+
+#: the method used when none is named; the lead switches it to the network once it beats Poisson
+DEFAULT_METHOD = "poisson"
+
+#: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
+STAGES = ("subsample", "validate", "clean", "normalise", "normals", "reconstruct", "denormalise", "metrics")
+
+#: input-fidelity tolerances relative to the scan's bounding-box diagonal: label -> share
+RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
+
+#: tolerances in metres for scans whose units are known: label -> metres
+METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
+
+#: the module that registers the learned methods; absent until the network ships
+NETWORK_MODULE = "models.nets.methods"
+
+COMPLETION_MODES = ("auto", "on", "off")
+
+
+def available_methods() -> list[MethodSpec]:
+    """Every registered method: the baselines, then the networks when their module imports."""
+    return list(_registry().values())
+
+
+def get_method(name: str) -> MethodSpec:
+    """The method registered as ``name``; ``UnknownComponent`` (listing the valid names) otherwise."""
+    registry = _registry()
+    if name not in registry:
+        raise UnknownComponent("method", name, list(registry))
+    return registry[name]
+
+
+def _registry() -> dict[str, MethodSpec]:
+    # imported on demand: the network module pulls in torch, which `c2r3d info` should not pay for
+    try:
+        networks = importlib.import_module(NETWORK_MODULE).NETWORK_METHODS
+    except ImportError:
+        networks = {}
+    # a network can never shadow a baseline of the same name
+    return {**BASELINES, **{k: v for k, v in networks.items() if k not in BASELINES}}
+
+
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """Everything a caller may choose for one reconstruction (CLI flags and service form fields
+    map onto these fields one to one)."""
+
+    method: str = DEFAULT_METHOD
+    """registered method name (see ``available_methods``)"""
+    resolution: int = 128
+    """grid cells per axis for marching cubes, or the Poisson octree depth log2(resolution)"""
+    completion: str = "auto"
+    """auto | on | off: whether a learned method runs its completion stage"""
+    max_points: int | None = 200_000
+    """at most this many points are used (seeded uniform subsample); None uses all"""
+    clean: CleanConfig = field(default_factory=CleanConfig)
+    """what cleaning removes"""
+    seed: int = 0
+    """seed for every random choice (subsampling, metric sampling, methods)"""
+    device: str = "cpu"
+    """torch device for learned methods"""
+    reference: Mesh | None = None
+    """ground-truth mesh in the scan's units and true frame; enables reference metrics"""
+    min_points: int = 16
+    """fewer usable points than this is ``InvalidInput(too_few_points)``"""
+    normal_k: int = 16
+    """neighbours for PCA normals when the method needs normals and the scan has none"""
+    metric_points: int = 100_000
+    """surface samples per mesh for reference metrics, and the most input points used for input
+    fidelity (seeded subsample)"""
+
+    def __post_init__(self) -> None:
+        if not 8 <= self.resolution <= 1024:
+            raise InvalidInput(
+                f"resolution must be in [8, 1024], got {self.resolution}", code="invalid_option"
+            )
+        if self.completion not in COMPLETION_MODES:
+            raise InvalidInput(
+                f"completion must be one of {', '.join(COMPLETION_MODES)}, got {self.completion!r}",
+                code="invalid_option",
+            )
+        if self.max_points is not None and self.max_points < self.min_points:
+            raise InvalidInput(
+                f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
+            )
+        if self.metric_points < 1000:
+            raise InvalidInput(
+                f"metric_points must be >= 1000, got {self.metric_points}", code="invalid_option"
+            )
+
+
+@dataclass(frozen=True)
+class ReconstructionResult:
+    """What ``reconstruct`` returns."""
+
+    mesh: Mesh
+    """vertices (V, 3) float64 in the scan's units and true frame (offset added back)"""
+    metrics: dict
+    """JSON-serialisable: method, units, input counts, clean report, mesh quality, input fidelity,
+    reference metrics when a reference was given, timings"""
+    completed: PointCloud | None
+    """the completed cloud of methods with a completion stage, in the scan's frame; None here"""
+    timings: dict
+    """stage -> seconds, plus ``total``"""
+
+
+def _tau_table(points: np.ndarray, units: str) -> dict[str, float]:
+    """label -> tolerance in the scan's units (see ``RELATIVE_TAUS`` and ``METRIC_TAUS``)."""
+    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    taus = {label: share * diag for label, share in RELATIVE_TAUS.items()}
+    if units != "unknown" and units in METRES_PER_UNIT:
+        taus.update({label: m / METRES_PER_UNIT[units] for label, m in METRIC_TAUS.items()})
+    return taus
+
+
+def _input_fidelity(points: np.ndarray, mesh: Mesh, units: str, limit: int, seed: int) -> dict:
+    if len(points) > limit:
+        pick = np.sort(np.random.default_rng(seed).choice(len(points), limit, replace=False))
+        points = points[pick]
+    taus = _tau_table(points, units)
+    raw = input_fidelity(points, mesh, tuple(taus.values()), normalise="none")
+    out = {k: raw[k] for k in ("mean", "p95", "max", "points")}
+    for label, tau in taus.items():
+        out[f"share_within@{label}"] = raw[tau_key("share_within", tau)]
+    out["taus"] = taus
+    out["units"] = units
+    return out
+
+
+def _reference_metrics(
+    mesh: Mesh, reference: Mesh, offset: np.ndarray, units: str, options: ReconstructOptions
+) -> dict:
+    ref_local = replace(reference, vertices=np.asarray(reference.vertices, dtype=np.float64) - offset)
+    n = options.metric_points
+    out = {
+        "reference": compare_meshes(
+            mesh, ref_local, n_samples=n, seed=options.seed, normalise="unit_cube", iou_points=n
+        )
+    }
+    if units != "unknown" and units in METRES_PER_UNIT:
+        taus = tuple(m / METRES_PER_UNIT[units] for m in METRIC_TAUS.values())
+        metric = compare_meshes(
+            mesh, ref_local, n_samples=n, taus=taus, seed=options.seed, normalise="none", iou_points=0
+        )
+        # relabel the per-tau keys from raw numbers in scan units to readable ones ("fscore@1cm")
+        for label, tau in zip(METRIC_TAUS, taus, strict=True):
+            for name in ("fscore", "precision", "recall"):
+                metric[f"{name}@{label}"] = metric.pop(tau_key(name, tau))
+        metric["units"] = units
+        out["reference_metric"] = metric
+    return out
+
+
+def reconstruct(
+    cloud: PointCloud, options: ReconstructOptions = ReconstructOptions(), progress: ProgressFn = no_progress
+) -> ReconstructionResult:
+    """cloud: points (N, 3) in the scan's frame and units (``offset`` removed) -> mesh in the same
+    units and true frame, with metrics and per-stage timings (see the module docstring).
+
+    Raises ``UnknownComponent`` for an unknown method, ``InvalidInput`` for unusable input,
+    ``ReconstructionFailed`` when the method yields no surface, ``WeightsUnavailable`` for a
+    learned method without weights.
+    """
+    method = get_method(options.method)
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    clock = [start]
+
+    def begin(stage: str) -> None:
+        progress(stage, 0.0)
+
+    def end(stage: str) -> None:
+        now = time.perf_counter()
+        timings[stage] = now - clock[0]
+        clock[0] = now
+        progress(stage, 1.0)
+
+    n_input = len(cloud)
+    begin("subsample")
+    if options.max_points is not None and n_input > options.max_points:
+        pick = np.random.default_rng(options.seed).choice(n_input, options.max_points, replace=False)
+        cloud = cloud.select(np.sort(pick))
+    end("subsample")
+
+    begin("validate")
+    validate_geometry(cloud.points, min_points=options.min_points)
+    end("validate")
+
+    begin("clean")
+    cleaned, report = clean(cloud, options.clean)
+    # cleaning can strip a marginal scan below the minimum or down to a plane: check again
+    validate_geometry(cleaned.points, min_points=options.min_points)
+    end("clean")
+
+    begin("normalise")
+    unit, transform = normalize_unit_sphere(cleaned)
+    end("normalise")
+
+    begin("normals")
+    if not method.needs_normals:
+        normals = "not needed"
+    elif unit.normals is not None:
+        normals = "from scan"
+    else:
+        unit = estimate_normals(unit, k=options.normal_k)
+        normals = "estimated"
+    end("normals")
+
+    begin("reconstruct")
+    params = MethodParams(
+        resolution=options.resolution, seed=options.seed, completion=options.completion, device=options.device
+    )
+    seen = [0.0]
+
+    def method_progress(stage: str, fraction: float) -> None:
+        # methods report their own sub-stages, each from 0 to 1; the pipeline shows one
+        # monotonic fraction for the whole "reconstruct" stage
+        seen[0] = max(seen[0], min(max(float(fraction), 0.0), 1.0))
+        progress("reconstruct", seen[0])
+
+    unit_mesh = method.run(unit, params, method_progress)
+    end("reconstruct")
+
+    begin("denormalise")
+    # normals stay valid: the inverse is a translation and a positive uniform scale
+    local = transform.inverse_mesh(unit_mesh, cloud.units)
+    offset = np.asarray(cloud.offset, dtype=np.float64)
+    mesh = replace(local, vertices=local.vertices + offset) if np.any(offset) else local
+    end("denormalise")
+
+    begin("metrics")
+    points = cleaned.points.astype(np.float64)
+    result_metrics: dict = {
+        "method": method.name,
+        "resolution": options.resolution,
+        "units": cloud.units,
+        "offset": offset.tolist(),
+        "input_points": n_input,
+        "used_points": len(cloud),
+        "normals": normals,
+        "clean": report.to_dict(),
+        "mesh": mesh_quality(local),
+        "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
+    }
+    if options.reference is not None:
+        result_metrics.update(_reference_metrics(local, options.reference, offset, cloud.units, options))
+    end("metrics")
+
+    timings["total"] = time.perf_counter() - start
+    result_metrics["timings"] = dict(timings)
+    return ReconstructionResult(mesh=mesh, metrics=result_metrics, completed=None, timings=timings)
+
+
+__all__ = [
+    "DEFAULT_METHOD",
+    "STAGES",
+    "ReconstructOptions",
+    "ReconstructionResult",
+    "available_methods",
+    "get_method",
+    "reconstruct",
+]
