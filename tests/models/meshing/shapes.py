@@ -30,3 +30,10 @@ class Counting:
         assert p.dtype == np.float32 and p.ndim == 2 and p.shape[1] == 3
         self.calls.append(len(p))
         return self.fn(p)
+
+
+def thin_plate(p, thickness=0.03):
+    """A tilted disc thinner than half a 32^3 base cell (0.066): it slips between coarse grid
+    points in places, so only the dilation around detected crossings finds all of it."""
+    n = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    return ((np.abs(p @ n - 0.01) < thickness / 2) & (np.linalg.norm(p, axis=1) < 0.9)).astype(np.float32)

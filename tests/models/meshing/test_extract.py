@@ -4,7 +4,7 @@ import pytest
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, extract_coarse_to_fine, extract_dense, is_watertight
 from models.metrics import compare_meshes, mesh_quality
-from tests.models.meshing.shapes import SHAPES, Counting, box, sphere
+from tests.models.meshing.shapes import SHAPES, Counting, box, sphere, thin_plate
 
 CFG = MeshingConfig(resolution=128, base_resolution=32)
 
@@ -54,6 +54,16 @@ def test_extract_box_touching_the_grid_is_closed_by_the_padding():
         mesh = extract(lambda p: box(p, half=(1.5, 0.5, 0.5)), big).mesh
         assert is_watertight(mesh)
         assert mesh.vertices[:, 0].max() == pytest.approx(1.0, abs=2 / 32)
+
+
+def test_extract_coarse_to_fine_dilation_keeps_a_thin_tilted_plate():
+    # without the one-cell dilation this gives Chamfer 3.8e-3 (parts of the plate are lost)
+    dense = extract_dense(thin_plate, CFG)
+    c2f = extract_coarse_to_fine(thin_plate, CFG)
+    m = compare_meshes(c2f.mesh, dense.mesh, n_samples=30_000, iou_points=0)
+    assert m["chamfer_l1"] < 1e-3
+    assert is_watertight(c2f.mesh)
+    assert c2f.n_queries * 10 < dense.n_queries
 
 
 def test_extract_coarse_to_fine_deeper_refinement_saves_more():
