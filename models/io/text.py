@@ -32,7 +32,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from models.errors import InvalidInput
-from models.io.builder import CloudBuilder, resolve_units
+from models.io.builder import CloudBuilder, normalise_unit, resolve_units
 from models.io.source import Source
 from models.structures import PointCloud
 
@@ -194,7 +194,7 @@ def read_xyz(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             raise InvalidInput("the file holds no rows", code="no_points")
         sample = [first_data, *itertools.islice((ln for ln in lines if ln.strip()), 20)]
         body = sample[1:] or sample
-        delimiter = next((d for d in (",", ";", "\t") if all(d in ln for ln in body)), None)
+        delimiter = next((d for d in (";", ",", "\t") if all(d in ln for ln in body)), None)
         decimal_comma = delimiter == ";" and any("," in ln for ln in body)
         tokens = _split(first_data, delimiter)
         names = None
@@ -203,10 +203,11 @@ def read_xyz(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             sample = sample[1:]
         else:
             ncols_guess = len(tokens)
-            if comments:
-                words = re.split(r"[\s,;]+", comments[-1].strip())
+            for comment in reversed(comments):
+                words = re.split(r"[\s,;]+", comment.strip())
                 if len(words) == ncols_guess and all(re.fullmatch(r"[A-Za-z_][\w]*", w) for w in words):
                     names = words
+                    break
         rest = (ln for ln in lines if ln.strip() and not ln.lstrip().startswith(_COMMENT))
         all_lines = itertools.chain(sample, rest)
         builder = CloudBuilder(max_points=max_points, seed=seed)
@@ -219,10 +220,15 @@ def read_xyz(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             if layout is None:
                 layout = _layout_by_names(names) if names else _layout_by_count(values)
             _add(builder, values, layout)
+    file_units = None
+    for comment in comments:
+        words = comment.split()
+        if len(words) == 2 and words[0].lower() in ("units", "unit"):
+            file_units = normalise_unit(words[1])
     meta = {"delimiter": delimiter or "whitespace", "columns": names or ncols}
     if layout and layout.get("ignored"):
         meta["ignored_columns"] = layout["ignored"]
-    return builder.build(source_format="xyz", units=resolve_units(None, units), meta=meta)
+    return builder.build(source_format="xyz", units=resolve_units(file_units, units), meta=meta)
 
 
 def write_cloud_xyz(cloud: PointCloud, stream) -> None:
