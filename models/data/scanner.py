@@ -151,10 +151,13 @@ def sweep_directions(
 ) -> np.ndarray:
     """Unit ray directions (R, 3) float64 of an equal-angle sweep covering the box [lo, hi]."""
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    v = corners - origin
+    # the box point nearest the scanner bounds the elevation when the scanner is above the box
+    v = np.vstack([corners, np.clip(origin, lo, hi)]) - origin
     centre_az = math.atan2(*(((lo + hi) / 2 - origin)[[1, 0]]))
     az = np.angle(np.exp(1j * (np.arctan2(v[:, 1], v[:, 0]) - centre_az)))  # relative, wrapped to (-pi, pi]
     el = np.arctan2(v[:, 2], np.linalg.norm(v[:, :2], axis=1))
+    if (lo[:2] <= origin[:2]).all() and (origin[:2] <= hi[:2]).all():
+        az = np.array([-math.pi, math.pi])  # standing over the box: sweep the full circle
     span_az, span_el = az.max() - az.min(), el.max() - el.min()
     step = math.radians(config.angular_step_deg)
     n = (span_az / step) * (span_el / step)
