@@ -1,10 +1,12 @@
 """Dataset shards: one compressed ``.npz`` per synthetic part, and ``load_part`` to read one back.
 
-STATUS (for the network engineer): usable since 2026-12-12 ~18:00 UTC. ``make_part`` (16
+STATUS (for the network engineer): READY since 2026-12-12 17:40 UTC. ``make_part`` (16
 families), ``scan_mesh`` with presets, ``surface_samples`` / ``occupancy_samples``,
-``python -m models.data.generate`` and ``load_part`` work; the field list below is stable
-(``FORMAT_VERSION`` is bumped on any change). Training data is generated into ``data/train``
-(git-ignored), val into ``data/val``, the fixed test split into ``data/test``.
+``python -m models.data.generate`` and ``load_part`` work and are tested; the field list below
+is stable (``FORMAT_VERSION`` is bumped on any change). Shards are being generated (niced) into
+``/work/main/data/train`` (2000 parts, ~28 parts/min on both cores when idle; use whatever
+exists, a shard appears atomically), ``data/val`` (60) and ``data/test`` (the fixed split,
+manifest ``models/data/test_manifest.json``). Load one: ``load_part(path)`` (~0.1 s, ~4 MB).
 
 Everything is stored in the part's own frame in **millimetres**, resting on the floor (z_min = 0)
 and centred in x and y; normalisation (e.g. into the unit sphere) is the consumer's job, using
