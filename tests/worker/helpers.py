@@ -1,0 +1,109 @@
+"""Shared helpers of the worker and service tests: synthetic scans, stand-in reconstructions,
+throw-away PostgreSQL databases, free ports, bounded process handling."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from models.io import write_cloud
+from models.pipeline import ReconstructionResult
+from models.structures import Mesh, PointCloud
+
+POSTGRES_ADMIN_URL = "postgresql+psycopg2://postgres@127.0.0.1:5432/test"
+REDIS_HOST, REDIS_PORT = "127.0.0.1", 6379
+
+
+def sphere_cloud(n: int = 2000, radius: float = 50.0, seed: int = 0) -> PointCloud:
+    """points: (n, 3) float32 on a sphere of ``radius`` mm"""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return PointCloud(points=(p * radius).astype(np.float32), units="mm")
+
+
+def write_scan(path: Path, n: int = 2000, seed: int = 0) -> Path:
+    write_cloud(sphere_cloud(n, seed=seed), path, format=path.suffix.lstrip(".") or "ply")
+    return path
+
+
+def standin_reconstruct(cloud, options, progress):
+    """A fast stand-in for ``models.pipeline.reconstruct``: the cloud's bounding box as the mesh,
+    reporting the pipeline's stage names."""
+    for stage in ("subsample", "validate", "clean", "normalise", "normals", "reconstruct", "metrics"):
+        progress(stage, 0.0)
+        progress(stage, 1.0)
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    box = trimesh.creation.box(bounds=np.stack([lo, hi]))
+    mesh = Mesh.from_trimesh(box, units=cloud.units)
+    return ReconstructionResult(
+        mesh=mesh,
+        metrics={"points": len(cloud), "watertight": True, "nan": float("nan")},
+        completed=None,
+        timings={"reconstruct": 0.01, "total": 0.02},
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port: int, timeout: float, proc: subprocess.Popen | None = None) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"process exited with {proc.returncode} before port {port} opened")
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"port {port} did not open within {timeout} s")
+
+
+def stop_process(proc: subprocess.Popen, timeout: float = 15) -> None:
+    """SIGTERM the process group, then SIGKILL it if it does not exit."""
+    if proc.poll() is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+
+
+@contextlib.contextmanager
+def postgres_database():
+    """A uniquely named PostgreSQL database, dropped afterwards; yields its SQLAlchemy URL."""
+    from sqlalchemy import create_engine, text
+
+    name = f"c2r3d_test_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(POSTGRES_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield POSTGRES_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
+    finally:
+        from worker.db import dispose_all
+
+        dispose_all()
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+def redis_test_db() -> int:
+    """A Redis db number for this run (db 0 belongs to others on the shared machine)."""
+    return 9 + (os.getpid() % 6)

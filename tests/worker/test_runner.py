@@ -1,0 +1,142 @@
+"""run_job called directly: success publishes artifacts, duplicates are harmless, cancel stops at a
+stage boundary, failures are typed on the row, a lost lease discards the attempt."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import trimesh
+from sqlalchemy import update
+
+from models.errors import ReconstructionFailed
+from tests.worker.helpers import standin_reconstruct, write_scan
+from worker import jobs
+from worker.db import session_scope
+from worker.runner import jsonable, run_job
+
+
+@pytest.fixture
+def job_id(settings, store, tmp_path):
+    scan = write_scan(tmp_path / "scan.ply", n=500)
+    store.put_file("inputs/j/scan.ply", scan)
+    with session_scope(settings.resolved_database_url) as s:
+        job = jobs.create_job(
+            s,
+            tenant="acme",
+            method="poisson",
+            input_key="inputs/j/scan.ply",
+            input_format="ply",
+            options={"outputs": ["glb", "ply", "metrics"]},
+            max_attempts=2,
+            callback_url="http://example.invalid/hook",
+        )
+        return job.id
+
+
+def row(settings, job_id):
+    with session_scope(settings.resolved_database_url) as s:
+        return jobs.get_job(s, None, job_id)
+
+
+def test_run_job_success_publishes_loadable_glb_and_metrics(settings, store, job_id):
+    hooks = []
+    status = run_job(
+        job_id, settings=settings, store=store, reconstruct=standin_reconstruct, send_webhook=hooks.append
+    )
+    job = row(settings, job_id)
+    assert status == jobs.SUCCEEDED and job.status == jobs.SUCCEEDED and job.progress == 1.0
+    assert set(job.artifacts) == {"mesh.glb", "mesh.ply", "metrics.json"}
+    mesh = trimesh.load(store.local_path(job.artifacts["mesh.glb"]["key"]), force="mesh")
+    assert len(mesh.faces) == 12
+    metrics = json.loads(store.local_path(job.artifacts["metrics.json"]["key"]).read_text())
+    assert metrics["metrics"]["points"] == 500 and metrics["metrics"]["nan"] is None
+    assert hooks == [job_id] and job.lease_owner is None
+
+
+def test_run_job_twice_is_idempotent(settings, store, job_id):
+    run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct)
+    first = row(settings, job_id).artifacts
+    assert run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct) is None
+    assert row(settings, job_id).artifacts == first and row(settings, job_id).attempts == 1
+
+
+def test_run_job_cancel_stops_at_next_stage_boundary(settings, store, job_id):
+    stages = []
+
+    def reconstruct(cloud, options, progress):
+        progress("normals", 0.0)
+        with session_scope(settings.resolved_database_url) as s:
+            jobs.request_cancel(s, "acme", job_id)
+        stages.append("normals")
+        progress("reconstruct", 0.0)
+        stages.append("reconstruct")  # never reached
+        return standin_reconstruct(cloud, options, progress)
+
+    assert run_job(job_id, settings=settings, store=store, reconstruct=reconstruct) == jobs.CANCELLED
+    job = row(settings, job_id)
+    assert stages == ["normals"] and job.status == jobs.CANCELLED and job.artifacts == {}
+    assert store.list(f"jobs/{job_id}") == []
+
+
+def test_run_job_typed_failure_is_recorded_on_the_row(settings, store, job_id):
+    def reconstruct(cloud, options, progress):
+        raise ReconstructionFailed("poisson returned an empty mesh", code="empty_mesh", details={"n": 0})
+
+    assert run_job(job_id, settings=settings, store=store, reconstruct=reconstruct) == jobs.FAILED
+    job = row(settings, job_id)
+    assert (job.error_code, job.error_message, job.error_details) == (
+        "empty_mesh",
+        "poisson returned an empty mesh",
+        {"n": 0},
+    )
+
+
+def test_run_job_unexpected_exception_is_internal_error_with_stage(settings, store, job_id):
+    def reconstruct(cloud, options, progress):
+        progress("normals", 0.5)
+        raise RuntimeError("kaboom")
+
+    run_job(job_id, settings=settings, store=store, reconstruct=reconstruct)
+    job = row(settings, job_id)
+    assert job.error_code == "internal_error" and "kaboom" in job.error_message
+    assert job.error_details == {"stage": "normals"}
+
+
+def test_run_job_lease_lost_discards_the_attempt(settings, store, job_id):
+    def reconstruct(cloud, options, progress):
+        result = standin_reconstruct(cloud, options, progress)
+        with session_scope(settings.resolved_database_url) as s:  # another worker took over the job
+            s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(lease_owner="someone-else"))
+        return result
+
+    assert run_job(job_id, settings=settings, store=store, reconstruct=reconstruct) is None
+    job = row(settings, job_id)
+    assert job.status == jobs.RUNNING and job.artifacts == {} and store.list(f"jobs/{job_id}") == []
+
+
+def test_run_job_bad_input_file_fails_with_reader_code(settings, store, job_id):
+    store.put_bytes("inputs/j/scan.ply", b"ply\nformat ascii 1.0\nelement vertex 10\nend_header\n1 2\n")
+    run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct)
+    job = row(settings, job_id)
+    assert job.status == jobs.FAILED and job.error_code not in (None, "internal_error")
+
+
+def test_run_job_real_pipeline_ball_pivoting(settings, store, job_id):
+    with session_scope(settings.resolved_database_url) as s:
+        s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(method="ball-pivoting"))
+    assert run_job(job_id, settings=settings, store=store) == jobs.SUCCEEDED
+    job = row(settings, job_id)
+    mesh = trimesh.load(store.local_path(job.artifacts["mesh.glb"]["key"]), force="mesh")
+    assert len(mesh.faces) > 100 and "reconstruct" in job.timings
+
+
+def test_jsonable_converts_numpy_and_non_finite():
+    import numpy as np
+
+    assert jsonable({"a": np.float32(1.5), "b": np.arange(2), "c": float("inf"), 3: (1, 2)}) == {
+        "a": 1.5,
+        "b": [0, 1],
+        "c": None,
+        "3": [1, 2],
+    }

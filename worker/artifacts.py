@@ -1,0 +1,185 @@
+"""The artifact store: inputs, per-attempt outputs and resumable-upload parts, addressed by keys.
+
+Keys are relative POSIX paths (``inputs/<job>/scan.ply``, ``jobs/<job>/attempts/<n>-<owner>/mesh.glb``).
+Every write goes to a temporary name in the same directory, is fsynced and then renamed, so a
+reader never sees half a file. Each attempt of a job writes under its own prefix; publishing is
+the job row's lease-guarded UPDATE that records the attempt's keys (``worker.jobs.finish_job``),
+one atomic step, so two deliveries of the same job never mix their outputs.
+
+``ArtifactStore`` is the interface; ``LocalArtifactStore`` (a directory) is the backend in use.
+An S3-compatible backend would implement the same methods.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import uuid
+from collections.abc import Iterable, Iterator
+from pathlib import Path, PurePosixPath
+from typing import BinaryIO, Protocol
+
+from models.errors import InvalidInput
+
+CHUNK = 1024 * 1024
+
+
+class ArtifactStore(Protocol):
+    def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
+        """Store ``source`` under ``key`` atomically; returns (size, sha256)."""
+
+    def put_bytes(self, key: str, data: bytes) -> tuple[int, str]: ...
+
+    def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]: ...
+
+    def local_path(self, key: str) -> Path:
+        """A local file holding the object (the file itself for the local backend)."""
+
+    def exists(self, key: str) -> bool: ...
+
+    def open(self, key: str) -> BinaryIO: ...
+
+    def delete_prefix(self, prefix: str) -> None: ...
+
+    def list(self, prefix: str) -> list[str]: ...
+
+    def check(self) -> None:
+        """Raise if the store cannot be written (readiness)."""
+
+
+class LocalArtifactStore:
+    """A directory on a local or shared filesystem."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root).resolve()
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def _path(self, key: str) -> Path:
+        rel = PurePosixPath(key)
+        if rel.is_absolute() or ".." in rel.parts or not rel.parts:
+            raise InvalidInput(f"invalid artifact key {key!r}", code="invalid_key")
+        return self.root.joinpath(*rel.parts)
+
+    def _tmp_for(self, path: Path) -> Path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+
+    def _commit(self, tmp: Path, path: Path) -> None:
+        os.replace(tmp, path)
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:  # the rename itself must survive a crash: fsync the directory
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]:
+        path = self._path(key)
+        tmp = self._tmp_for(path)
+        digest, size = hashlib.sha256(), 0
+        try:
+            with open(tmp, "wb") as fh:
+                for chunk in chunks:
+                    fh.write(chunk)
+                    digest.update(chunk)
+                    size += len(chunk)
+                fh.flush()
+                os.fsync(fh.fileno())
+            self._commit(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return size, digest.hexdigest()
+
+    def put_bytes(self, key: str, data: bytes) -> tuple[int, str]:
+        return self.put_stream(key, [data])
+
+    def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
+        source = Path(source)
+        path = self._path(key)
+        if move and source.stat().st_dev == self.root.stat().st_dev:
+            size, sha = file_digest(source)
+            tmp = self._tmp_for(path)
+            os.replace(source, tmp)
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            self._commit(tmp, path)
+            return size, sha
+        with open(source, "rb") as fh:
+            result = self.put_stream(key, iter(lambda: fh.read(CHUNK), b""))
+        if move:
+            source.unlink(missing_ok=True)
+        return result
+
+    def local_path(self, key: str) -> Path:
+        return self._path(key)
+
+    def exists(self, key: str) -> bool:
+        return self._path(key).is_file()
+
+    def open(self, key: str) -> BinaryIO:
+        return open(self._path(key), "rb")
+
+    def delete_prefix(self, prefix: str) -> None:
+        path = self._path(prefix)
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.exists():
+            path.unlink(missing_ok=True)
+
+    def list(self, prefix: str) -> list[str]:
+        path = self._path(prefix)
+        if not path.is_dir():
+            return []
+        return sorted(
+            p.relative_to(self.root).as_posix()
+            for p in path.rglob("*")
+            if p.is_file() and not p.name.startswith(".")
+        )
+
+    def check(self) -> None:
+        key = f"_ready/{uuid.uuid4().hex}"
+        self.put_bytes(key, b"ok")
+        self.delete_prefix(key)
+
+
+def file_digest(path: Path) -> tuple[int, str]:
+    digest, size = hashlib.sha256(), 0
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(CHUNK), b""):
+            digest.update(chunk)
+            size += len(chunk)
+    return size, digest.hexdigest()
+
+
+def iter_file(path: Path, chunk: int = CHUNK) -> Iterator[bytes]:
+    with open(path, "rb") as fh:
+        yield from iter(lambda: fh.read(chunk), b"")
+
+
+def input_key(job_id: str, filename: str) -> str:
+    return f"inputs/{job_id}/{safe_name(filename, 'scan')}"
+
+
+def attempt_prefix(job_id: str, attempt: int, owner: str) -> str:
+    return f"jobs/{job_id}/attempts/{attempt:03d}-{owner[:12]}"
+
+
+def job_prefix(job_id: str) -> str:
+    return f"jobs/{job_id}"
+
+
+def upload_prefix(upload_id: str) -> str:
+    return f"uploads/{upload_id}"
+
+
+def safe_name(filename: str | None, default: str) -> str:
+    """A file name safe as one path component (keeps the extension, which readers use as a hint)."""
+    name = PurePosixPath((filename or "").replace("\\", "/")).name
+    name = "".join(c if c.isalnum() or c in "._-" else "_" for c in name).lstrip(".")
+    return name[:128] or default
+
+
+def get_store(root: Path) -> LocalArtifactStore:
+    """The store in use, from settings (``settings.resolved_artifact_root``)."""
+    return LocalArtifactStore(root)

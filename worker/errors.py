@@ -1,0 +1,123 @@
+"""Domain errors of the job store, the submission path and the API's gatekeeping.
+
+All derive from ``models.errors.C2R3DError`` (stable ``code``, ``message``, ``details``) so that
+``service/errors.py`` maps every one of them to an HTTP status in one table.
+"""
+
+from __future__ import annotations
+
+from models.errors import C2R3DError
+
+
+class JobNotFound(C2R3DError):
+    """No such job for this tenant (another tenant's job is reported the same way)."""
+
+    code = "job_not_found"
+
+    def __init__(self, job_id: str):
+        super().__init__(f"no job {job_id!r}", details={"job_id": job_id})
+
+
+class BatchNotFound(C2R3DError):
+    code = "batch_not_found"
+
+    def __init__(self, batch_id: str):
+        super().__init__(f"no batch {batch_id!r}", details={"batch_id": batch_id})
+
+
+class UploadNotFound(C2R3DError):
+    code = "upload_not_found"
+
+    def __init__(self, upload_id: str):
+        super().__init__(f"no upload {upload_id!r}", details={"upload_id": upload_id})
+
+
+class ArtifactNotFound(C2R3DError):
+    code = "artifact_not_found"
+
+    def __init__(self, job_id: str, name: str, available: list[str]):
+        super().__init__(
+            f"job {job_id!r} has no artifact {name!r}",
+            details={"job_id": job_id, "name": name, "available": sorted(available)},
+        )
+
+
+class JobNotReady(C2R3DError):
+    """The job has not succeeded, so it has no artifacts yet."""
+
+    code = "job_not_ready"
+
+    def __init__(self, job_id: str, status: str):
+        super().__init__(f"job {job_id!r} is {status}", details={"job_id": job_id, "status": status})
+
+
+class JobStateConflict(C2R3DError):
+    """The requested transition is not allowed from the job's current state."""
+
+    code = "job_state_conflict"
+
+    def __init__(self, job_id: str, status: str, action: str):
+        super().__init__(
+            f"cannot {action} job {job_id!r}: it is {status}",
+            details={"job_id": job_id, "status": status, "action": action},
+        )
+
+
+class UploadStateConflict(C2R3DError):
+    code = "upload_state_conflict"
+
+
+class IdempotencyConflict(C2R3DError):
+    """The Idempotency-Key was used before with a different request body."""
+
+    code = "idempotency_conflict"
+
+    def __init__(self, key: str):
+        super().__init__(
+            f"Idempotency-Key {key!r} was already used with a different request", details={"key": key}
+        )
+
+
+class ExceedsCapacity(C2R3DError):
+    """The pre-flight estimate says the job cannot fit a worker."""
+
+    code = "exceeds_worker_capacity"
+
+
+class RateLimited(C2R3DError):
+    """Too many requests or too many active jobs for the tenant; ``retry_after`` in seconds."""
+
+    code = "rate_limited"
+
+    def __init__(self, message: str, retry_after: int, *, code: str | None = None):
+        super().__init__(message, code=code, details={"retry_after": retry_after})
+        self.retry_after = retry_after
+
+
+class Unauthorized(C2R3DError):
+    code = "unauthorized"
+
+
+class UploadTooLarge(C2R3DError):
+    code = "upload_too_large"
+
+    def __init__(self, limit: int):
+        super().__init__(f"request body exceeds {limit} bytes", details={"limit_bytes": limit})
+
+
+class NotReady(C2R3DError):
+    """A dependency (database, broker, storage) is down."""
+
+    code = "not_ready"
+
+
+class LeaseLost(C2R3DError):
+    """This worker no longer holds the job's lease (expired and re-claimed, cancelled away, deleted)."""
+
+    code = "lease_lost"
+
+
+class JobCancelled(C2R3DError):
+    """Raised inside the runner at a stage boundary when the job's cancel flag is set."""
+
+    code = "cancelled"

@@ -1,0 +1,509 @@
+"""The job store: tables, the job state machine, leases, idempotency records, batches and uploads.
+
+The job row is the truth. The broker may deliver a task twice or lose it; what a worker may do is
+decided here by conditional UPDATEs (``... WHERE status = 'queued' ...``) whose row count says who
+won, so the same code is atomic on SQLite and PostgreSQL without explicit locks.
+
+State machine (``TRANSITIONS``)::
+
+    queued  -> running | cancelled | failed
+    running -> succeeded | failed | cancelled | queued (reaper, lease expired, attempts left)
+    succeeded | failed | cancelled -> queued (restart)
+
+Times are UNIX epoch seconds (float) so comparisons are portable between databases.
+"""
+
+from __future__ import annotations
+
+import base64
+import time
+import uuid
+from dataclasses import dataclass
+
+from sqlalchemy import JSON, Boolean, Float, Integer, String, Text, UniqueConstraint, func, select, update
+from sqlalchemy.orm import Mapped, Session, mapped_column
+
+from worker.db import Base
+from worker.errors import (
+    BatchNotFound,
+    IdempotencyConflict,
+    JobNotFound,
+    JobStateConflict,
+    LeaseLost,
+    UploadNotFound,
+)
+
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
+TERMINAL = frozenset({SUCCEEDED, FAILED, CANCELLED})
+ACTIVE = frozenset({QUEUED, RUNNING})
+STATUSES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
+
+TRANSITIONS: dict[str, frozenset[str]] = {
+    QUEUED: frozenset({RUNNING, CANCELLED, FAILED}),
+    RUNNING: frozenset({SUCCEEDED, FAILED, CANCELLED, QUEUED}),
+    SUCCEEDED: frozenset({QUEUED}),
+    FAILED: frozenset({QUEUED}),
+    CANCELLED: frozenset({QUEUED}),
+}
+
+
+def sources_of(target: str) -> frozenset[str]:
+    """States from which ``target`` may be entered."""
+    return frozenset(s for s, targets in TRANSITIONS.items() if target in targets)
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex
+
+
+class Job(Base):
+    """One reconstruction request and everything known about its execution."""
+
+    __tablename__ = "c2r3d_jobs"
+    __table_args__ = (UniqueConstraint("id"),)
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    id: Mapped[str] = mapped_column(String(32), index=True)
+    tenant: Mapped[str] = mapped_column(String(64), index=True)
+    batch_id: Mapped[str | None] = mapped_column(String(32), index=True, default=None)
+    status: Mapped[str] = mapped_column(String(16), index=True, default=QUEUED)
+    stage: Mapped[str] = mapped_column(String(32), default="queued")
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    method: Mapped[str] = mapped_column(String(64))
+    options: Mapped[dict] = mapped_column(JSON, default=dict)
+    meta: Mapped[dict] = mapped_column("metadata", JSON, default=dict)
+    input_key: Mapped[str] = mapped_column(String(256))
+    input_name: Mapped[str] = mapped_column(String(256), default="")
+    input_format: Mapped[str] = mapped_column(String(16))
+    input_bytes: Mapped[int] = mapped_column(Integer, default=0)
+    input_sha256: Mapped[str] = mapped_column(String(64), default="")
+    reference_key: Mapped[str | None] = mapped_column(String(256), default=None)
+    reference_format: Mapped[str | None] = mapped_column(String(16), default=None)
+    callback_url: Mapped[str | None] = mapped_column(Text, default=None)
+    estimate: Mapped[dict] = mapped_column(JSON, default=dict)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    max_attempts: Mapped[int] = mapped_column(Integer, default=3)
+    lease_owner: Mapped[str | None] = mapped_column(String(64), default=None)
+    lease_expires_at: Mapped[float | None] = mapped_column(Float, default=None)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    error_code: Mapped[str | None] = mapped_column(String(64), default=None)
+    error_message: Mapped[str | None] = mapped_column(Text, default=None)
+    error_details: Mapped[dict] = mapped_column(JSON, default=dict)
+    timings: Mapped[dict] = mapped_column(JSON, default=dict)
+    metrics: Mapped[dict] = mapped_column(JSON, default=dict)
+    artifacts: Mapped[dict] = mapped_column(JSON, default=dict)
+    """name -> {"key", "size", "sha256", "media_type"} of the published attempt"""
+    webhook_status: Mapped[str | None] = mapped_column(String(16), default=None)
+    webhook_attempts: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+    enqueued_at: Mapped[float | None] = mapped_column(Float, default=None)
+    started_at: Mapped[float | None] = mapped_column(Float, default=None)
+    finished_at: Mapped[float | None] = mapped_column(Float, default=None)
+    updated_at: Mapped[float] = mapped_column(Float, default=time.time)
+
+
+class Batch(Base):
+    __tablename__ = "c2r3d_batches"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    tenant: Mapped[str] = mapped_column(String(64), index=True)
+    meta: Mapped[dict] = mapped_column("metadata", JSON, default=dict)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+
+
+class Upload(Base):
+    """A resumable upload: parts arrive one by one, commit assembles them into one stored file."""
+
+    __tablename__ = "c2r3d_uploads"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    tenant: Mapped[str] = mapped_column(String(64), index=True)
+    filename: Mapped[str] = mapped_column(String(256))
+    size: Mapped[int] = mapped_column(Integer)
+    """declared total size in bytes"""
+    status: Mapped[str] = mapped_column(String(16), default="open")
+    """open | committed"""
+    key: Mapped[str | None] = mapped_column(String(256), default=None)
+    """artifact-store key of the assembled file once committed"""
+    sha256: Mapped[str | None] = mapped_column(String(64), default=None)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+
+
+class IdempotencyRecord(Base):
+    __tablename__ = "c2r3d_idempotency"
+    __table_args__ = (UniqueConstraint("tenant", "key"),)
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    tenant: Mapped[str] = mapped_column(String(64))
+    key: Mapped[str] = mapped_column(String(256))
+    request_hash: Mapped[str] = mapped_column(String(64))
+    kind: Mapped[str] = mapped_column(String(16))
+    """job | batch"""
+    resource_id: Mapped[str] = mapped_column(String(32))
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+
+
+# --------------------------------------------------------------------------- reads
+
+
+def get_job(session: Session, tenant: str | None, job_id: str) -> Job:
+    """The job, if it exists and belongs to ``tenant`` (None: any tenant; workers only)."""
+    query = select(Job).where(Job.id == job_id)
+    if tenant is not None:
+        query = query.where(Job.tenant == tenant)
+    job = session.scalars(query).first()
+    if job is None:
+        raise JobNotFound(job_id)
+    return job
+
+
+def find_job(session: Session, job_id: str) -> Job | None:
+    return session.scalars(select(Job).where(Job.id == job_id)).first()
+
+
+def encode_cursor(seq: int) -> str:
+    return base64.urlsafe_b64encode(str(seq).encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> int:
+    from models.errors import InvalidInput
+
+    try:
+        return int(base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InvalidInput("malformed cursor", code="invalid_cursor") from exc
+
+
+def list_jobs(
+    session: Session,
+    tenant: str,
+    *,
+    status: str | None = None,
+    batch_id: str | None = None,
+    meta: dict[str, str] | None = None,
+    limit: int = 50,
+    cursor: str | None = None,
+) -> tuple[list[Job], str | None]:
+    """Newest first; ``meta`` matches string values of the job's metadata; returns (page, next cursor)."""
+    query = select(Job).where(Job.tenant == tenant)
+    if status is not None:
+        query = query.where(Job.status == status)
+    if batch_id is not None:
+        query = query.where(Job.batch_id == batch_id)
+    for key, value in (meta or {}).items():
+        query = query.where(Job.meta[key].as_string() == value)
+    if cursor is not None:
+        query = query.where(Job.seq < decode_cursor(cursor))
+    rows = list(session.scalars(query.order_by(Job.seq.desc()).limit(limit + 1)))
+    next_cursor = encode_cursor(rows[limit - 1].seq) if len(rows) > limit else None
+    return rows[:limit], next_cursor
+
+
+def counts_by_status(session: Session, *, tenant: str | None = None, batch_id: str | None = None) -> dict:
+    query = select(Job.status, func.count()).group_by(Job.status)
+    if tenant is not None:
+        query = query.where(Job.tenant == tenant)
+    if batch_id is not None:
+        query = query.where(Job.batch_id == batch_id)
+    counts = dict.fromkeys(STATUSES, 0)
+    counts.update({status: n for status, n in session.execute(query)})
+    return counts
+
+
+def active_jobs(session: Session, tenant: str) -> int:
+    query = select(func.count()).where(Job.tenant == tenant, Job.status.in_(ACTIVE))
+    return int(session.scalar(query) or 0)
+
+
+# --------------------------------------------------------------------------- writes by the API
+
+
+def create_job(session: Session, **fields) -> Job:
+    """Insert a QUEUED job (the caller has already stored its input durably)."""
+    now = time.time()
+    job = Job(id=fields.pop("id", None) or new_id(), status=QUEUED, created_at=now, updated_at=now, **fields)
+    session.add(job)
+    session.flush()
+    return job
+
+
+def mark_enqueued(session: Session, job_id: str) -> None:
+    """Record that the task was handed to the broker (the reaper re-sends stale ones)."""
+    session.execute(update(Job).where(Job.id == job_id).values(enqueued_at=time.time()))
+
+
+def _transition(session: Session, job: Job, target: str, action: str, **values) -> Job:
+    if job.status not in sources_of(target):
+        raise JobStateConflict(job.id, job.status, action)
+    result = session.execute(
+        update(Job)
+        .where(Job.id == job.id, Job.status == job.status)
+        .values(status=target, updated_at=time.time(), **values)
+    )
+    if result.rowcount != 1:  # somebody moved it first; report the state they left
+        session.refresh(job)
+        raise JobStateConflict(job.id, job.status, action)
+    session.commit()
+    session.refresh(job)
+    return job
+
+
+def request_cancel(session: Session, tenant: str, job_id: str) -> Job:
+    """A queued job is cancelled at once; a running one is flagged and stops at its next stage boundary."""
+    job = get_job(session, tenant, job_id)
+    if job.status == QUEUED:
+        return _transition(
+            session,
+            job,
+            CANCELLED,
+            "cancel",
+            stage="cancelled",
+            finished_at=time.time(),
+            cancel_requested=True,
+            error_code="cancelled",
+            error_message="cancelled before it started",
+        )
+    if job.status == RUNNING:
+        session.execute(
+            update(Job).where(Job.id == job.id).values(cancel_requested=True, updated_at=time.time())
+        )
+        session.refresh(job)
+        return job
+    raise JobStateConflict(job.id, job.status, "cancel")
+
+
+def restart_job(session: Session, tenant: str, job_id: str, options: dict | None = None) -> Job:
+    """Re-run a finished job (optionally with changed options); attempts start again from zero."""
+    job = get_job(session, tenant, job_id)
+    if job.status not in TERMINAL:  # RUNNING -> QUEUED belongs to the reaper alone
+        raise JobStateConflict(job.id, job.status, "restart")
+    merged = {**job.options, **(options or {})}
+    return _transition(
+        session,
+        job,
+        QUEUED,
+        "restart",
+        options=merged,
+        method=merged.get("method", job.method),
+        stage="queued",
+        progress=0.0,
+        attempts=0,
+        lease_owner=None,
+        lease_expires_at=None,
+        cancel_requested=False,
+        error_code=None,
+        error_message=None,
+        error_details={},
+        timings={},
+        metrics={},
+        artifacts={},
+        started_at=None,
+        finished_at=None,
+        enqueued_at=None,
+        webhook_status=None,
+        webhook_attempts=0,
+    )
+
+
+def delete_job(session: Session, tenant: str, job_id: str) -> Job:
+    """Remove the row (a running worker loses its lease and discards its attempt); returns the row."""
+    job = get_job(session, tenant, job_id)
+    session.delete(job)
+    session.commit()
+    return job
+
+
+# --------------------------------------------------------------------------- leases (workers)
+
+
+def claim_job(session: Session, job_id: str, owner: str, lease_seconds: float) -> Job | None:
+    """Take the job's lease: QUEUED -> RUNNING, or re-take an expired RUNNING lease.
+
+    Returns None when the job is gone, finished, cancelled, held by a live lease or out of
+    attempts: the caller then does nothing (a duplicate delivery is harmless).
+    """
+    now = time.time()
+    claimable = (Job.status == QUEUED) | ((Job.status == RUNNING) & (Job.lease_expires_at < now))
+    result = session.execute(
+        update(Job)
+        .where(Job.id == job_id, claimable, Job.attempts < Job.max_attempts, Job.cancel_requested.is_(False))
+        .values(
+            status=RUNNING,
+            lease_owner=owner,
+            lease_expires_at=now + lease_seconds,
+            attempts=Job.attempts + 1,
+            stage="starting",
+            started_at=func.coalesce(Job.started_at, now),
+            updated_at=now,
+        )
+    )
+    session.commit()
+    if result.rowcount != 1:
+        return None
+    return find_job(session, job_id)
+
+
+def renew_lease(
+    session: Session,
+    job_id: str,
+    owner: str,
+    lease_seconds: float,
+    *,
+    stage: str | None = None,
+    progress: float | None = None,
+) -> bool:
+    """Extend the lease (and record progress); returns the job's cancel flag; LeaseLost if not ours."""
+    now = time.time()
+    values: dict = {"lease_expires_at": now + lease_seconds, "updated_at": now}
+    if stage is not None:
+        values["stage"] = stage
+    if progress is not None:
+        values["progress"] = progress
+    result = session.execute(
+        update(Job).where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING).values(**values)
+    )
+    session.commit()
+    if result.rowcount != 1:
+        raise LeaseLost(f"job {job_id} is no longer leased by {owner}")
+    flag = session.scalar(select(Job.cancel_requested).where(Job.id == job_id))
+    return bool(flag)
+
+
+def finish_job(session: Session, job_id: str, owner: str, status: str, **values) -> None:
+    """Move RUNNING -> ``status`` if ``owner`` still holds the lease: the one atomic publish step."""
+    if status not in TRANSITIONS[RUNNING] or status == QUEUED:
+        raise ValueError(f"not a terminal status: {status}")
+    now = time.time()
+    result = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
+        .values(
+            status=status, lease_owner=None, lease_expires_at=None, finished_at=now, updated_at=now, **values
+        )
+    )
+    session.commit()
+    if result.rowcount != 1:
+        raise LeaseLost(f"job {job_id} is no longer leased by {owner}")
+
+
+@dataclass(frozen=True)
+class ReapReport:
+    requeued: list[str]
+    """expired leases with attempts left, back to QUEUED (their task must be sent again)"""
+    failed: list[str]
+    """expired leases now terminal: FAILED (``attempts_exhausted``), or CANCELLED if cancel was asked"""
+    resend: list[str]
+    """jobs QUEUED for too long after their task was sent (a lost message); send again"""
+
+
+def reap(session: Session, *, requeue_queued_after: float) -> ReapReport:
+    """Recover jobs whose worker died: the reaper's one step, safe to run in many processes at once."""
+    now = time.time()
+    expired = list(session.scalars(select(Job).where(Job.status == RUNNING, Job.lease_expires_at < now)))
+    requeued, failed = [], []
+    for job in expired:
+        guard = (Job.id == job.id, Job.status == RUNNING, Job.lease_owner == job.lease_owner)
+        if job.cancel_requested:
+            values = dict(
+                status=CANCELLED,
+                stage="cancelled",
+                error_code="cancelled",
+                lease_owner=None,
+                lease_expires_at=None,
+                finished_at=now,
+                updated_at=now,
+                error_message="cancelled while running; the worker stopped before finishing",
+            )
+            target = failed
+        elif job.attempts >= job.max_attempts:
+            values = dict(
+                status=FAILED,
+                stage="failed",
+                error_code="attempts_exhausted",
+                lease_owner=None,
+                lease_expires_at=None,
+                finished_at=now,
+                updated_at=now,
+                error_message=f"the worker's lease expired on each of {job.attempts} attempts "
+                "(worker killed, out of memory, or the task hangs)",
+            )
+            target = failed
+        else:
+            values = dict(
+                status=QUEUED, stage="queued", lease_owner=None, lease_expires_at=None, updated_at=now
+            )
+            target = requeued
+        if session.execute(update(Job).where(*guard).values(**values)).rowcount == 1:
+            target.append(job.id)
+    cutoff = now - requeue_queued_after
+    never_sent = Job.enqueued_at.is_(None) & (Job.created_at < cutoff)
+    stale = select(Job.id).where(Job.status == QUEUED, (Job.enqueued_at < cutoff) | never_sent)
+    resend = list(session.scalars(stale))
+    session.commit()
+    return ReapReport(requeued=requeued, failed=failed, resend=resend)
+
+
+def set_webhook_state(session: Session, job_id: str, state: str, attempts: int) -> None:
+    session.execute(
+        update(Job).where(Job.id == job_id).values(webhook_status=state, webhook_attempts=attempts)
+    )
+    session.commit()
+
+
+# --------------------------------------------------------------------------- idempotency
+
+
+def check_idempotency(session: Session, tenant: str, key: str, request_hash: str) -> IdempotencyRecord | None:
+    """The earlier record for ``key`` if the same request; IdempotencyConflict if another; None if new."""
+    record = session.scalars(
+        select(IdempotencyRecord).where(IdempotencyRecord.tenant == tenant, IdempotencyRecord.key == key)
+    ).first()
+    if record is not None and record.request_hash != request_hash:
+        raise IdempotencyConflict(key)
+    return record
+
+
+def save_idempotency(
+    session: Session, tenant: str, key: str, request_hash: str, kind: str, resource_id: str
+) -> None:
+    session.add(
+        IdempotencyRecord(
+            tenant=tenant, key=key, request_hash=request_hash, kind=kind, resource_id=resource_id
+        )
+    )
+    session.flush()
+
+
+# --------------------------------------------------------------------------- batches and uploads
+
+
+def create_batch(session: Session, tenant: str, meta: dict) -> Batch:
+    batch = Batch(id=new_id(), tenant=tenant, meta=meta, created_at=time.time())
+    session.add(batch)
+    session.flush()
+    return batch
+
+
+def get_batch(session: Session, tenant: str, batch_id: str) -> Batch:
+    batch = session.scalars(select(Batch).where(Batch.id == batch_id, Batch.tenant == tenant)).first()
+    if batch is None:
+        raise BatchNotFound(batch_id)
+    return batch
+
+
+def batch_jobs(session: Session, batch_id: str) -> list[Job]:
+    return list(session.scalars(select(Job).where(Job.batch_id == batch_id).order_by(Job.seq)))
+
+
+def create_upload(session: Session, tenant: str, filename: str, size: int) -> Upload:
+    upload = Upload(id=new_id(), tenant=tenant, filename=filename, size=size, created_at=time.time())
+    session.add(upload)
+    session.flush()
+    return upload
+
+
+def get_upload(session: Session, tenant: str, upload_id: str) -> Upload:
+    upload = session.scalars(select(Upload).where(Upload.id == upload_id, Upload.tenant == tenant)).first()
+    if upload is None:
+        raise UploadNotFound(upload_id)
+    return upload

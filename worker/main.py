@@ -1,0 +1,105 @@
+"""Worker process entry point (``c2r3d worker``) and the lease reaper that runs inside it.
+
+The reaper runs as a thread of the worker's main process, one per worker machine; several
+reapers at once are safe because every change they make is a guarded UPDATE.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from celery import Celery
+from celery.signals import worker_process_init
+
+from worker import db, jobs
+from worker.celery_app import create_celery_app, task_sender
+from worker.runner import ReconstructFn
+from worker.settings import Settings
+from worker.submit import TaskSender
+from worker.tasks import register_tasks
+
+log = logging.getLogger(__name__)
+
+
+def reap_once(settings: Settings, send: TaskSender) -> jobs.ReapReport:
+    """One reaper pass: expire dead leases, then re-send the tasks of jobs that need one."""
+    with db.session_scope(settings.resolved_database_url) as session:
+        report = jobs.reap(session, requeue_queued_after=settings.requeue_queued_after_seconds)
+        for job_id in report.requeued + report.resend:
+            try:
+                send(job_id)
+            except Exception:
+                log.exception("reaper: could not send job %s", job_id)
+                continue
+            jobs.mark_enqueued(session, job_id)
+    if report.requeued or report.failed or report.resend:
+        log.warning(
+            "reaper: requeued %s, ended %s, re-sent %s", report.requeued, report.failed, report.resend
+        )
+    return report
+
+
+class Reaper(threading.Thread):
+    def __init__(self, settings: Settings, send: TaskSender):
+        super().__init__(name="c2r3d-reaper", daemon=True)
+        self.settings, self.send = settings, send
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopped.wait(self.settings.reaper_interval_seconds):
+            try:
+                reap_once(self.settings, self.send)
+            except Exception:  # a database hiccup must not kill the reaper
+                log.exception("reaper pass failed")
+
+
+def build_worker_app(settings: Settings, reconstruct: ReconstructFn | None = None) -> Celery:
+    app = create_celery_app(settings)
+    register_tasks(app, settings, reconstruct=reconstruct)
+    return app
+
+
+def _after_fork(**_kwargs) -> None:
+    db.reset_after_fork()
+
+
+def run_worker(
+    settings: Settings,
+    *,
+    queues: list[str] | None = None,
+    concurrency: int | None = None,
+    reconstruct: ReconstructFn | None = None,
+    loglevel: str = "INFO",
+    hostname: str | None = None,
+) -> None:
+    """Run a Celery worker (prefork pool, so time limits apply) plus the reaper; blocks until stopped."""
+    db.init_db(settings.resolved_database_url)
+    settings.resolved_artifact_root.mkdir(parents=True, exist_ok=True)
+    app = build_worker_app(settings, reconstruct)
+    worker_process_init.connect(_after_fork, weak=False)
+    reaper = Reaper(settings, task_sender(app, settings))
+    reaper.start()
+    argv = [
+        "worker",
+        f"--queues={','.join(queues or [settings.gpu_queue, settings.cpu_queue])}",
+        f"--concurrency={concurrency or settings.worker_concurrency}",
+        "--pool=prefork",
+        f"--loglevel={loglevel}",
+        "--without-gossip",
+        "--without-mingle",
+    ]
+    if hostname:
+        argv.append(f"--hostname={hostname}")
+    try:
+        app.worker_main(argv)
+    finally:
+        reaper.stopped.set()
+
+
+def main() -> None:
+    """``python -m worker``: a worker configured from the environment (``C2R3D_*``)."""
+    from worker.settings import get_settings
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    run_worker(get_settings())

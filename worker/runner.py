@@ -1,0 +1,324 @@
+"""Run one job: claim its lease, reconstruct with progress into the row, write and publish artifacts.
+
+``run_job`` is what the Celery task calls and what unit tests call directly. The lease decides
+everything: no lease, no work; a lost lease (expired and re-claimed elsewhere, job deleted)
+means this attempt's outputs are discarded, never published. A heartbeat thread renews the
+lease while the pipeline computes; the progress callback raises at the next stage boundary
+when the job was cancelled or the lease lost. Failures are recorded on the row as a typed
+``error_code`` + message; nothing is returned to the broker (``ignore_result``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import shutil
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from models.errors import C2R3DError
+from models.io import read_cloud, read_mesh, write_cloud, write_mesh
+from models.pipeline import ReconstructOptions
+from models.pipeline import reconstruct as pipeline_reconstruct
+from worker import jobs
+from worker.artifacts import ArtifactStore, attempt_prefix
+from worker.db import session_scope
+from worker.errors import JobCancelled, LeaseLost
+from worker.settings import Settings
+
+log = logging.getLogger(__name__)
+
+ReconstructFn = Callable[..., object]
+"""``models.pipeline.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
+
+#: stage name -> (start, end) of the job's overall progress; unknown stages keep the last value
+STAGE_SPAN: dict[str, tuple[float, float]] = {
+    "load": (0.0, 0.05),
+    "subsample": (0.05, 0.07),
+    "validate": (0.07, 0.08),
+    "clean": (0.08, 0.12),
+    "normalise": (0.12, 0.13),
+    "normals": (0.13, 0.25),
+    "complete": (0.25, 0.35),
+    "reconstruct": (0.35, 0.85),
+    "denormalise": (0.85, 0.86),
+    "metrics": (0.86, 0.96),
+    "write": (0.96, 1.0),
+}
+
+#: exception type name -> error code for failures that are not C2R3DErrors
+CODE_BY_EXCEPTION = {
+    "SoftTimeLimitExceeded": "time_limit_exceeded",
+    "TimeLimitExceeded": "time_limit_exceeded",
+    "MemoryError": "out_of_memory",
+}
+
+MEDIA_TYPES = {
+    "mesh.glb": "model/gltf-binary",
+    "mesh.ply": "application/octet-stream",
+    "completed.ply": "application/octet-stream",
+    "metrics.json": "application/json",
+}
+
+DEFAULT_OUTPUTS = ("glb", "ply", "metrics")
+
+
+def jsonable(value):
+    """Metrics as plain JSON: numpy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
+
+
+class _Lease:
+    """Heartbeat + progress writer for one claimed attempt."""
+
+    def __init__(self, job_id: str, owner: str, settings: Settings):
+        self.job_id, self.owner, self.settings = job_id, owner, settings
+        self.url = settings.resolved_database_url
+        self.lost = threading.Event()
+        self.cancelled = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.stage, self.progress = "starting", 0.0
+        self._last_write = 0.0
+        self._thread = threading.Thread(target=self._beat, name=f"lease-{job_id[:8]}", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _renew(self, stage: str | None = None, progress: float | None = None) -> None:
+        with self._lock:
+            try:
+                with session_scope(self.url) as session:
+                    if jobs.renew_lease(
+                        session,
+                        self.job_id,
+                        self.owner,
+                        self.settings.lease_seconds,
+                        stage=stage,
+                        progress=progress,
+                    ):
+                        self.cancelled.set()
+            except LeaseLost:
+                self.lost.set()
+
+    def _beat(self) -> None:
+        interval = max(0.2, self.settings.lease_seconds / 3)
+        while not self._stop.wait(interval):
+            self._renew()
+            if self.lost.is_set():
+                return
+
+    def check(self) -> None:
+        if self.lost.is_set():
+            raise LeaseLost(f"lease on job {self.job_id} lost")
+        if self.cancelled.is_set():
+            raise JobCancelled("cancelled by the client")
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        """The pipeline's ProgressFn: record progress, stop at a boundary if cancelled or lease lost."""
+        start, end = STAGE_SPAN.get(stage, (self.progress, self.progress))
+        overall = max(self.progress, start + (end - start) * min(max(fraction, 0.0), 1.0))
+        changed = stage != self.stage
+        self.stage, self.progress = stage, overall
+        now = time.monotonic()
+        if changed or fraction >= 1.0 or now - self._last_write > 0.5:
+            self._last_write = now
+            self._renew(stage=stage, progress=round(overall, 4))
+        self.check()
+
+
+def _options_for(job: jobs.Job, reference, settings: Settings):
+    """The job's stored options as ``models.pipeline.ReconstructOptions`` (unknown keys ignored)."""
+    names = {f.name for f in dataclasses.fields(ReconstructOptions)}
+    values = {k: v for k, v in job.options.items() if k in names}
+    values["method"] = job.method
+    if "device" in names:
+        values["device"] = settings.device
+    if "reference" in names and reference is not None:
+        values["reference"] = reference
+    if values.get("max_points"):  # the caller may lower the pipeline's default, never exceed the worker's cap
+        values["max_points"] = min(int(values["max_points"]), settings.max_points)
+    return ReconstructOptions(**values)
+
+
+def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scratch: Path) -> dict:
+    outputs = set(job.options.get("outputs") or DEFAULT_OUTPUTS)
+    metrics = jsonable(getattr(result, "metrics", {}) or {})
+    timings = jsonable(getattr(result, "timings", {}) or {})
+    metadata = {"job_id": job.id, "method": job.method, "source": job.input_name, "generator": "c2r3d"}
+    files: dict[str, Path] = {}
+    if "glb" in outputs:
+        files["mesh.glb"] = scratch / "mesh.glb"
+        write_mesh(result.mesh, files["mesh.glb"], format="glb", metadata=metadata)
+    if "ply" in outputs:
+        files["mesh.ply"] = scratch / "mesh.ply"
+        write_mesh(result.mesh, files["mesh.ply"], format="ply")
+    completed = getattr(result, "completed", None)
+    if "completed" in outputs and completed is not None:
+        files["completed.ply"] = scratch / "completed.ply"
+        write_cloud(completed, files["completed.ply"], format="ply")
+    if "metrics" in outputs:
+        files["metrics.json"] = scratch / "metrics.json"
+        document = {
+            "job_id": job.id,
+            "method": job.method,
+            "options": job.options,
+            "input": job.input_name,
+            "metrics": metrics,
+            "timings": timings,
+        }
+        files["metrics.json"].write_text(json.dumps(document, indent=2, sort_keys=True))
+    artifacts = {}
+    for name, path in files.items():
+        key = f"{prefix}/{name}"
+        size, sha = store.put_file(key, path, move=True)
+        artifacts[name] = {"key": key, "size": size, "sha256": sha, "media_type": MEDIA_TYPES[name]}
+    return {"artifacts": artifacts, "metrics": metrics, "timings": timings}
+
+
+def _finish(url: str, job_id: str, owner: str, status: str, **values) -> bool:
+    try:
+        with session_scope(url) as session:
+            jobs.finish_job(session, job_id, owner, status, **values)
+        return True
+    except LeaseLost:
+        log.warning("job %s: lease lost before %s could be recorded; attempt discarded", job_id, status)
+        return False
+
+
+def run_job(
+    job_id: str,
+    *,
+    settings: Settings,
+    store: ArtifactStore,
+    reconstruct: ReconstructFn = pipeline_reconstruct,
+    send_webhook: Callable[[str], None] | None = None,
+    owner: str | None = None,
+) -> str | None:
+    """Execute one delivery of ``job_id``; returns the terminal status it recorded, or None if it did nothing."""
+    owner = owner or uuid.uuid4().hex
+    url = settings.resolved_database_url
+    with session_scope(url) as session:
+        job = jobs.claim_job(session, job_id, owner, settings.lease_seconds)
+    if job is None:
+        log.info("job %s: not claimable (done, cancelled, leased elsewhere or gone); skipping", job_id)
+        return None
+    prefix = attempt_prefix(job_id, job.attempts, owner)
+    lease = _Lease(job_id, owner, settings)
+    lease.start()
+    scratch = Path(tempfile.mkdtemp(prefix=f"c2r3d-{job_id[:8]}-", dir=_scratch_root(settings)))
+    status: str | None = None
+    started = time.perf_counter()
+    try:
+        lease("load", 0.0)
+        cloud = read_cloud(
+            store.local_path(job.input_key),
+            format=job.input_format,
+            max_points=settings.max_points,
+            units=job.options.get("units"),
+        )
+        reference = None
+        if job.reference_key:
+            reference = read_mesh(store.local_path(job.reference_key), format=job.reference_format)
+        lease("load", 1.0)
+        result = reconstruct(cloud, _options_for(job, reference, settings), lease)
+        lease.check()
+        lease("write", 0.0)
+        outputs = _write_outputs(job, result, store, prefix, scratch)
+        lease.check()
+        timings = {**outputs["timings"], "job_total": round(time.perf_counter() - started, 3)}
+        status = jobs.SUCCEEDED
+        ok = _finish(
+            url,
+            job_id,
+            owner,
+            status,
+            stage="done",
+            progress=1.0,
+            artifacts=outputs["artifacts"],
+            metrics=outputs["metrics"],
+            timings=timings,
+        )
+    except JobCancelled:
+        status = jobs.CANCELLED
+        ok = _finish(
+            url,
+            job_id,
+            owner,
+            status,
+            stage="cancelled",
+            error_code="cancelled",
+            error_message=f"cancelled by the client during stage {lease.stage!r}",
+        )
+    except LeaseLost:
+        ok = False
+    except C2R3DError as exc:
+        status = jobs.FAILED
+        ok = _finish(
+            url,
+            job_id,
+            owner,
+            status,
+            stage="failed",
+            error_code=exc.code,
+            error_message=exc.message,
+            error_details=jsonable(exc.details),
+        )
+    except Exception as exc:  # every failure ends on the row, typed; the traceback goes to the log
+        log.exception("job %s failed in stage %s", job_id, lease.stage)
+        status = jobs.FAILED
+        code = CODE_BY_EXCEPTION.get(type(exc).__name__, "internal_error")
+        ok = _finish(
+            url,
+            job_id,
+            owner,
+            status,
+            stage="failed",
+            error_code=code,
+            error_message=f"{type(exc).__name__}: {exc}"[:2000],
+            error_details={"stage": lease.stage},
+        )
+    finally:
+        lease.stop()
+        shutil.rmtree(scratch, ignore_errors=True)
+    if not ok:
+        store.delete_prefix(prefix)
+        return None
+    if status != jobs.SUCCEEDED:
+        store.delete_prefix(prefix)
+    if job.callback_url and send_webhook is not None:
+        try:
+            send_webhook(job_id)
+        except Exception:  # a webhook never decides a job's fate
+            log.exception("job %s: could not queue its webhook", job_id)
+    return status
+
+
+def _scratch_root(settings: Settings) -> Path:
+    root = settings.data_dir.resolve() / "scratch"
+    root.mkdir(parents=True, exist_ok=True)
+    return root

@@ -1,0 +1,107 @@
+"""Runtime settings of the service and its workers: the one place the environment is read.
+
+Every field can be set with an environment variable ``C2R3D_<FIELD>`` (e.g. ``C2R3D_DATABASE_URL``).
+``get_settings()`` is cached so every layer sees the same object; tests build their own
+``Settings(...)`` and pass it down (or override the FastAPI dependency).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Service, worker and broker configuration (env prefix ``C2R3D_``)."""
+
+    model_config = SettingsConfigDict(env_prefix="C2R3D_", extra="forbid")
+
+    data_dir: Path = Path("c2r3d-data")
+    """root of everything the service keeps on disk: SQLite DB, artifacts, uploads, embedded broker"""
+    database_url: str | None = None
+    """SQLAlchemy URL of the job store; default ``sqlite:///<data_dir>/jobs.sqlite3``"""
+    broker_url: str = "redis://127.0.0.1:6379/0"
+    """Celery broker (Redis or RabbitMQ); ``c2r3d serve`` replaces it with its embedded broker"""
+    artifact_root: Path | None = None
+    """local artifact store root; default ``<data_dir>/artifacts``"""
+
+    max_upload_bytes: int = 2 * 1024**3
+    """largest request body accepted by ``POST /reconstruct`` and ``/batches`` (413 beyond it)"""
+    max_part_bytes: int = 256 * 1024**2
+    """largest part of a resumable upload"""
+    max_resumable_bytes: int = 64 * 1024**3
+    """largest file assembled by a resumable upload"""
+    parse_check_max_bytes: int = 256 * 1024**2
+    """inputs up to this size are fully parsed before the 202; larger ones only have their header checked"""
+
+    lease_seconds: float = 60.0
+    """how long a worker's claim on a job lives without renewal"""
+    max_attempts: int = 3
+    """deliveries of one job before the reaper fails it (poison-task guard)"""
+    reaper_interval_seconds: float = 15.0
+    """how often each worker process looks for expired leases"""
+    requeue_queued_after_seconds: float = 600.0
+    """a job still queued this long after its task was sent gets its task sent again"""
+    task_time_limit: int = 3600
+    """hard Celery time limit of one reconstruction (seconds)"""
+    visibility_timeout: int = 4000
+    """Redis visibility timeout; must exceed ``task_time_limit`` or running tasks are delivered twice"""
+    gpu_queue: str = "gpu"
+    """queue of reconstruction tasks"""
+    cpu_queue: str = "cpu"
+    """queue of light tasks (webhooks)"""
+
+    device: str = "cpu"
+    """torch device of learned methods on this worker (``cuda`` on GPU workers)"""
+    worker_concurrency: int = 1
+    """reconstructions run at once per worker (one per GPU)"""
+    worker_memory_bytes: int = 8 * 1024**3
+    """memory a worker may use for one job; the pre-flight estimate refuses jobs above it"""
+    max_points: int = 5_000_000
+    """points read from a scan (the reader subsamples beyond it)"""
+
+    api_keys_required: bool | None = None
+    """None: keys needed unless the client is on loopback and no key exists; True/False forces it"""
+    local_tenant: str = "local"
+    """tenant of unauthenticated loopback requests"""
+    rate_limit_per_minute: int = 120
+    """submissions (POSTs) per tenant per minute, per API process"""
+    max_active_jobs_per_tenant: int = 100
+    """queued + running jobs a tenant may hold; 429 beyond it"""
+
+    webhook_secret: str = "change-me"
+    """HMAC-SHA256 key of webhook signatures"""
+    webhook_allow_private: bool = False
+    """allow callbacks to loopback, private and link-local addresses"""
+    webhook_max_attempts: int = 6
+    """deliveries of one webhook before giving up"""
+    webhook_backoff_seconds: float = 2.0
+    """first retry delay; doubles each retry"""
+    webhook_timeout_seconds: float = 10.0
+    """timeout of one webhook POST"""
+
+    require_weights: bool = False
+    """``/readyz`` fails when a learned method's weights are unavailable"""
+
+    @model_validator(mode="after")
+    def _check(self) -> Settings:
+        if self.visibility_timeout <= self.task_time_limit:
+            raise ValueError("visibility_timeout must exceed task_time_limit (celery/celery#5935)")
+        return self
+
+    @property
+    def resolved_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'jobs.sqlite3').resolve()}"
+
+    @property
+    def resolved_artifact_root(self) -> Path:
+        return (self.artifact_root or self.data_dir / "artifacts").resolve()
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process's settings, read once from the environment."""
+    return Settings()

@@ -1,0 +1,154 @@
+"""Webhooks on terminal job states: HMAC-signed JSON POSTs, retried with backoff by a Celery task,
+never blocking the job (the runner only *sends* the webhook task).
+
+Signature: ``X-C2R3D-Signature: sha256=<hex HMAC-SHA256(secret, "<timestamp>.<body>")>`` with
+``X-C2R3D-Timestamp: <unix seconds>``; the receiver recomputes it and rejects old timestamps.
+Callbacks to loopback, private, link-local, multicast or reserved addresses are refused unless
+``Settings.webhook_allow_private`` (a guard against server-side request forgery); the check runs
+at submission and again before every delivery (DNS may change in between).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import ipaddress
+import json
+import socket
+import time
+from urllib.parse import urlsplit
+
+import httpx
+
+from models.errors import InvalidInput
+
+SIGNATURE_HEADER = "X-C2R3D-Signature"
+TIMESTAMP_HEADER = "X-C2R3D-Timestamp"
+
+
+def sign(secret: str, timestamp: str, body: bytes) -> str:
+    mac = hmac.new(secret.encode(), timestamp.encode() + b"." + body, hashlib.sha256)
+    return "sha256=" + mac.hexdigest()
+
+
+def verify(secret: str, timestamp: str, body: bytes, signature: str) -> bool:
+    return hmac.compare_digest(sign(secret, timestamp, body), signature)
+
+
+def _is_public(address: str) -> bool:
+    ip = ipaddress.ip_address(address)
+    return not (
+        ip.is_private
+        or ip.is_loopback
+        or ip.is_link_local
+        or ip.is_multicast
+        or ip.is_reserved
+        or ip.is_unspecified
+    )
+
+
+def check_callback_url(url: str, *, allow_private: bool) -> None:
+    """Raise InvalidInput(code="unsafe_callback_url") for a URL the service must not call."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise InvalidInput(f"callback_url must be an http(s) URL, got {url!r}", code="invalid_callback_url")
+    if allow_private:
+        return
+    try:
+        infos = socket.getaddrinfo(parts.hostname, parts.port or 443, proto=socket.IPPROTO_TCP)
+    except socket.gaierror as exc:
+        raise InvalidInput(
+            f"callback host {parts.hostname!r} does not resolve", code="invalid_callback_url"
+        ) from exc
+    blocked = sorted({info[4][0] for info in infos if not _is_public(info[4][0])})
+    if blocked:
+        raise InvalidInput(
+            f"callback_url resolves to a non-public address {blocked[0]}",
+            code="unsafe_callback_url",
+            details={"addresses": blocked},
+        )
+
+
+def deliver(url: str, payload: dict, *, secret: str, timeout: float, allow_private: bool) -> int:
+    """POST the payload once; returns the HTTP status; raises on network errors and unsafe targets."""
+    check_callback_url(url, allow_private=allow_private)
+    body = json.dumps(payload, sort_keys=True).encode()
+    timestamp = str(int(time.time()))
+    headers = {
+        "Content-Type": "application/json",
+        TIMESTAMP_HEADER: timestamp,
+        SIGNATURE_HEADER: sign(secret, timestamp, body),
+        "User-Agent": "c2r3d-webhook/1",
+    }
+    # no redirects: a public URL must not bounce the request to an internal one
+    response = httpx.post(url, content=body, headers=headers, timeout=timeout, follow_redirects=False)
+    return response.status_code
+
+
+class WebhookFailed(Exception):
+    """One delivery failed (network error or non-2xx); the task retries it with backoff."""
+
+
+def job_payload(job) -> dict:
+    """The webhook body: the job's terminal state (artifact names, never their storage keys)."""
+    return {
+        "event": f"job.{job.status}",
+        "job": {
+            "id": job.id,
+            "status": job.status,
+            "tenant": job.tenant,
+            "batch_id": job.batch_id,
+            "method": job.method,
+            "metadata": job.meta,
+            "error": {"code": job.error_code, "message": job.error_message} if job.error_code else None,
+            "artifacts": sorted(job.artifacts),
+            "metrics": job.metrics,
+            "finished_at": job.finished_at,
+        },
+    }
+
+
+def deliver_job_webhook(job_id: str, settings, attempt: int) -> str:
+    """Deliver the webhook of a finished job once; records the outcome on the row.
+
+    Returns "delivered", "skipped" (no URL, job gone) or "refused" (unsafe target; not retried);
+    raises WebhookFailed for a retryable failure.
+    """
+    from worker import jobs
+    from worker.db import session_scope
+
+    url = settings.resolved_database_url
+    with session_scope(url) as session:
+        job = jobs.find_job(session, job_id)
+        if job is None or not job.callback_url:
+            return "skipped"
+        payload, target = job_payload(job), job.callback_url
+    try:
+        status = deliver(
+            target,
+            payload,
+            secret=settings.webhook_secret,
+            timeout=settings.webhook_timeout_seconds,
+            allow_private=settings.webhook_allow_private,
+        )
+    except InvalidInput:
+        with session_scope(url) as session:
+            jobs.set_webhook_state(session, job_id, "refused", attempt)
+        return "refused"
+    except httpx.HTTPError as exc:
+        with session_scope(url) as session:
+            jobs.set_webhook_state(session, job_id, "retrying", attempt)
+        raise WebhookFailed(f"{type(exc).__name__}: {exc}") from exc
+    with session_scope(url) as session:
+        jobs.set_webhook_state(session, job_id, "delivered" if 200 <= status < 300 else "retrying", attempt)
+    if not 200 <= status < 300:
+        raise WebhookFailed(f"receiver answered {status}")
+    return "delivered"
+
+
+def mark_webhook_failed(settings, job_id: str, attempts: int) -> None:
+    from worker import jobs
+    from worker.db import session_scope
+
+    with session_scope(settings.resolved_database_url) as session:
+        jobs.set_webhook_state(session, job_id, "failed", attempts)
