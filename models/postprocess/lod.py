@@ -7,6 +7,7 @@ further LOD is decimated from LOD 0 (not from the previous LOD, so errors do not
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,8 +75,11 @@ def postprocess(mesh: Mesh, config: PostprocessConfig = PostprocessConfig()) -> 
     level_reports: list[dict] = []
     lod0 = smoothed
     if config.faces is not None and config.faces < len(smoothed.faces):
+        t = time.perf_counter()
         lod0, rep = decimate(smoothed, config.faces, config.decimate)
-        level_reports.append({"level": 0, "fraction": 1.0, **rep.as_dict()})
+        level_reports.append(
+            {"level": 0, "fraction": 1.0, **rep.as_dict(), "seconds": time.perf_counter() - t}
+        )
     else:
         h = check_holes(smoothed)
         level_reports.append(
@@ -89,14 +93,18 @@ def postprocess(mesh: Mesh, config: PostprocessConfig = PostprocessConfig()) -> 
                 "reached_target": True,
                 "watertight_in": h.watertight,
                 "watertight_out": h.watertight,
+                "seconds": 0.0,
             }
         )
     levels.append(with_normals(lod0))
     for k, fraction in enumerate(fractions[1:], start=1):
         target = max(config.min_lod_faces, int(round(len(lod0.faces) * fraction)))
+        t = time.perf_counter()
         level, rep = decimate(lod0, target, config.decimate)
         levels.append(with_normals(level))
-        level_reports.append({"level": k, "fraction": fraction, **rep.as_dict()})
+        level_reports.append(
+            {"level": k, "fraction": fraction, **rep.as_dict(), "seconds": time.perf_counter() - t}
+        )
     report = {
         "input": {"faces": len(mesh.faces), "vertices": len(mesh.vertices), **input_holes.as_dict()},
         "smooth": smooth_report,
