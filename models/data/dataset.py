@@ -158,9 +158,12 @@ def encode_part(sample: PartSample) -> dict[str, np.ndarray]:
 
 
 def save_part(sample: PartSample, path: str | Path) -> None:
-    """Write the shard atomically (temporary file, then rename), so a killed run leaves no half shard."""
+    """Write the shard atomically (temporary file, then rename), so a killed run leaves no half shard.
+
+    The temporary file is hidden (``.name.npz.tmp``) so that folder listings skip it.
+    """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name("." + path.name + ".tmp")
     with open(tmp, "wb") as f:
         np.savez_compressed(f, **encode_part(sample))
     os.replace(tmp, path)

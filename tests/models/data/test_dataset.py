@@ -39,7 +39,7 @@ def test_save_then_load_part_round_trips_every_field(sample, tmp_path):
             assert np.array_equal(a.is_outlier, b.is_outlier) and np.array_equal(a.is_floor, b.is_floor)
             assert a.seed == b.seed
     assert back.mesh().is_watertight
-    assert not list(tmp_path.glob("*.tmp"))
+    assert [p.name for p in tmp_path.iterdir()] == ["p.npz"]  # no temporary file left behind
 
 
 def test_part_sample_is_in_millimetres_with_its_bbox(sample):
