@@ -62,6 +62,7 @@ def checked_mesh(
     """
     mesh.remove_duplicated_vertices()
     mesh.remove_degenerate_triangles()
+    cancel_back_to_back_faces(mesh)
     mesh.remove_duplicated_triangles()
     mesh.remove_unreferenced_vertices()
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -85,6 +86,36 @@ def checked_mesh(
             details={"method": method, "faces": int(len(faces)), "extent_share": mesh_extent / input_extent},
         )
     return Mesh(vertices=vertices, faces=faces, units=units)
+
+
+def cancel_back_to_back_faces(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
+    """Remove both triangles of every pair that share their three vertices with opposite winding
+    (in place; returns the mesh).
+
+    open3d's Poisson extraction occasionally emits such pairs: a zero-volume fin whose two faces
+    make their edges non-manifold (three or four faces on one edge). The pair bounds nothing, so
+    removing both changes no surface point that anything else covers; open3d's own
+    ``remove_duplicated_triangles`` would keep one of the two and leave the edges non-manifold.
+    """
+    faces = np.asarray(mesh.triangles, dtype=np.int64)
+    if len(faces) < 2:
+        return mesh
+    key = np.sort(faces, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    shared = counts[inverse] == 2
+    if not shared.any():
+        return mesh
+    # the parity of the permutation that sorts a face tells its winding relative to the sorted key
+    order = np.argsort(faces, axis=1)
+    parity = (
+        (order[:, 0] > order[:, 1]).astype(int) + (order[:, 0] > order[:, 2]) + (order[:, 1] > order[:, 2])
+    ) % 2
+    winding_sum = np.bincount(inverse, weights=np.where(parity == 0, 1, -1), minlength=len(counts))
+    opposite = shared & (winding_sum[inverse] == 0)
+    if opposite.any():
+        mesh.remove_triangles_by_mask(opposite)
+    return mesh
 
 
 def keep_largest_component(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:

@@ -30,8 +30,9 @@ log = logging.getLogger(__name__)
 class AlphaConfig:
     """Settings of the alpha-shape baseline."""
 
-    alphas: tuple[float, ...] = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5)
-    """alpha radii in unit-sphere units, tried in this order (ascending)"""
+    alphas: tuple[float, ...] = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 3.0)
+    """alpha radii in unit-sphere units, tried in ascending order; the last ones approach the convex
+    hull, which near-coplanar surface samples (tetrahedra with huge circumspheres) need to close"""
     jitter: float = 1e-6
     """standard deviation (unit-sphere units) of the seeded noise added before the Delaunay step:
     exactly coplanar samples (flat faces of machined parts) make qhull 60x slower (20k box samples:

@@ -17,7 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from models.baselines._open3d import QUIET, checked_mesh, keep_largest_component, to_o3d_cloud, with_normals
+from models.baselines._open3d import (
+    QUIET,
+    cancel_back_to_back_faces,
+    checked_mesh,
+    keep_largest_component,
+    to_o3d_cloud,
+    with_normals,
+)
 from models.errors import ReconstructionFailed
 from models.methods import MethodParams, ProgressFn
 from models.structures import Mesh, PointCloud
@@ -87,6 +94,7 @@ def reconstruct_poisson(
     # carry the density through the clean-up below by storing it as a colour channel, which
     # open3d filters together with the vertices
     mesh.vertex_colors = o3d.utility.Vector3dVector(np.repeat(density[:, None], 3, axis=1))
+    cancel_back_to_back_faces(mesh)
     if config.keep_largest_component:
         keep_largest_component(mesh)
     result = checked_mesh(mesh, "poisson", cloud.units, cloud.points)

@@ -1,0 +1,246 @@
+"""The ``c2r3d`` command line: scan in, mesh and metrics out, no server needed.
+
+    c2r3d reconstruct SCAN -o OUT.glb [--method poisson] [--resolution 128] [--reference MESH]
+                                      [--metrics OUT.json] [--max-points N] [--units mm] [--ply]
+    c2r3d info SCAN
+    c2r3d evaluate PRED REFERENCE [--out OUT.json]
+    c2r3d methods
+
+Flags map one to one onto ``models.pipeline.ReconstructOptions``; this module only parses, loads,
+writes and prints. Every error the project raises on purpose (``C2R3DError``: bad input, unknown
+method, failed reconstruction, missing weights) becomes one line on stderr and exit code 2;
+anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from models.errors import C2R3DError, InvalidInput
+from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods
+
+#: exit status for every error the user can fix (bad file, bad option, failed method)
+EXIT_USER_ERROR = 2
+
+app = typer.Typer(
+    name="c2r3d",
+    help="Scan-to-mesh for industrial digital twins.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn a ``C2R3DError`` into ``c2r3d: error: [code] message`` on stderr and exit code 2."""
+    try:
+        yield
+    except C2R3DError as exc:
+        typer.echo(f"c2r3d: error: {exc}", err=True)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+    except OSError as exc:  # e.g. the output folder does not exist or is not writable
+        typer.echo(f"c2r3d: error: [io_error] {exc}", err=True)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+
+
+#: steps the command line adds around the pipeline's own stages, for the progress bar
+_STEPS = ("load", *STAGES, "write")
+
+
+@contextmanager
+def progress_bar(enabled: bool) -> Iterator[Callable[[str, float], None]]:
+    """A ``(stage, fraction)`` callback drawing one rich bar over every step on stderr, or a
+    no-op when ``enabled`` is false (not a terminal, or ``--quiet``)."""
+    if not enabled:
+        yield lambda stage, fraction: None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("{task.description:<12}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+    ) as bar:
+        task = bar.add_task("load", total=len(_STEPS))
+
+        def update(stage: str, fraction: float) -> None:
+            index = _STEPS.index(stage) if stage in _STEPS else _STEPS.index("reconstruct")
+            bar.update(task, completed=index + min(max(fraction, 0.0), 1.0), description=stage)
+
+        yield update
+        bar.update(task, completed=len(_STEPS), description="done")
+
+
+def _write_json(data: dict, path: Path | None) -> None:
+    text = json.dumps(data, indent=2)
+    if path is None:
+        typer.echo(text)
+    else:
+        path.write_text(text + "\n")
+
+
+@app.command()
+def reconstruct(
+    scan: Annotated[
+        Path, typer.Argument(help="point cloud: PLY, XYZ/TXT/CSV, PTS, PTX, PCD, E57, LAS/LAZ, NPY/NPZ")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="output mesh (.glb; .ply and .obj also work)")],
+    method: Annotated[str, typer.Option(help="reconstruction method (see `c2r3d methods`)")] = DEFAULT_METHOD,
+    resolution: Annotated[int, typer.Option(help="grid cells per axis (Poisson: octree depth log2)")] = 128,
+    reference: Annotated[
+        Path | None, typer.Option(help="ground-truth mesh in the scan's units and frame, for metrics")
+    ] = None,
+    metrics: Annotated[Path | None, typer.Option(help="write the metrics JSON here")] = None,
+    max_points: Annotated[int, typer.Option(help="subsample the scan to at most this many points")] = 200_000,
+    units: Annotated[str | None, typer.Option(help="override the scan's unit label (m, mm, ft, ...)")] = None,
+    ply: Annotated[bool, typer.Option("--ply", help="also write OUT.ply beside the mesh")] = False,
+    completion: Annotated[str, typer.Option(help="auto | on | off (learned methods)")] = "auto",
+    seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
+    device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
+) -> None:
+    """Reconstruct a watertight mesh from a scan and write it (with metrics)."""
+    from models.io import read_cloud, read_mesh, write_mesh
+    from models.pipeline import reconstruct as run_pipeline
+
+    with user_errors():
+        options_reference = read_mesh(reference) if reference is not None else None
+        options = ReconstructOptions(
+            method=method,
+            resolution=resolution,
+            completion=completion,
+            max_points=max_points,
+            seed=seed,
+            device=device,
+            reference=options_reference,
+        )
+        with progress_bar(not quiet and sys.stderr.isatty()) as progress:
+            progress("load", 0.0)
+            started = time.perf_counter()
+            cloud = read_cloud(scan, max_points=max_points, units=units, seed=seed)
+            load_seconds = time.perf_counter() - started
+            result = run_pipeline(cloud, options, progress)
+            progress("write", 0.0)
+            summary = {
+                "method": result.metrics["method"],
+                "units": result.metrics["units"],
+                "watertight": result.metrics["mesh"]["watertight"],
+                "source": scan.name,
+            }
+            write_mesh(result.mesh, out, metadata={"c2r3d": summary})
+            written = [out]
+            if ply:
+                ply_path = out.with_suffix(".ply")
+                if ply_path == out:
+                    raise InvalidInput(f"--ply would overwrite {out}", code="invalid_option")
+                write_mesh(result.mesh, ply_path, format="ply", metadata={"c2r3d": json.dumps(summary)})
+                written.append(ply_path)
+            report = {
+                **result.metrics,
+                "source": {"path": str(scan), "format": cloud.source_format, "load_seconds": load_seconds},
+                "outputs": [str(p) for p in written],
+            }
+            if metrics is not None:
+                _write_json(report, metrics)
+            progress("write", 1.0)
+    if not quiet:
+        quality = result.metrics["mesh"]
+        typer.echo(
+            f"wrote {', '.join(map(str, written))}: {quality['faces']} faces, "
+            f"{'watertight' if quality['watertight'] else 'NOT watertight'}, {quality['components']} component(s), "
+            f"method {result.metrics['method']}, units {result.metrics['units']}, "
+            f"{result.timings['total'] + load_seconds:.1f} s"
+        )
+
+
+@app.command()
+def info(
+    scan: Annotated[Path, typer.Argument(help="point cloud or mesh file")],
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of text")] = False,
+) -> None:
+    """Format, point count, bounding box and units of a scan."""
+    from models.io import probe
+
+    with user_errors():
+        facts = probe(scan)
+    data = {
+        "format": facts.format,
+        "points": facts.point_count,
+        "bbox_min": list(facts.bbox_min),
+        "bbox_max": list(facts.bbox_max),
+        "size": [hi - lo for lo, hi in zip(facts.bbox_min, facts.bbox_max, strict=True)],
+        "units": facts.units,
+        "scans": facts.scans,
+        "extra": facts.extra,
+    }
+    if as_json:
+        _write_json(data, None)
+        return
+    fmt = "  ".join
+    typer.echo(f"file     {scan}")
+    typer.echo(f"format   {data['format']}")
+    typer.echo(f"points   {data['points']}")
+    typer.echo(f"units    {data['units']}")
+    typer.echo(f"bbox min {fmt(f'{v:.6g}' for v in data['bbox_min'])}")
+    typer.echo(f"bbox max {fmt(f'{v:.6g}' for v in data['bbox_max'])}")
+    typer.echo(f"size     {fmt(f'{v:.6g}' for v in data['size'])}")
+    typer.echo(f"scans    {data['scans']}")
+    attributes = [name for name in ("normals", "colors", "intensity") if facts.extra.get(name)]
+    typer.echo(f"has      {', '.join(attributes) or '-'}")
+
+
+@app.command()
+def evaluate(
+    pred: Annotated[Path, typer.Argument(help="predicted mesh (GLB, PLY, OBJ, STL, OFF)")],
+    reference: Annotated[Path, typer.Argument(help="reference mesh in the same units and frame")],
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="write the JSON here instead of stdout")
+    ] = None,
+    normalise: Annotated[
+        str, typer.Option(help="unit_cube (Occupancy Networks) or none (mesh units)")
+    ] = "unit_cube",
+    samples: Annotated[int, typer.Option(help="surface samples per mesh")] = 100_000,
+    seed: Annotated[int, typer.Option(help="sampling seed")] = 0,
+) -> None:
+    """Compare a mesh with a reference: Chamfer, F-score, normal consistency, IoU, Hausdorff, quality."""
+    from models.io import read_mesh
+    from models.metrics import compare_meshes, mesh_quality
+
+    with user_errors():
+        predicted, ref = read_mesh(pred), read_mesh(reference)
+        data = {
+            "prediction": str(pred),
+            "reference": str(reference),
+            "compare": compare_meshes(
+                predicted, ref, n_samples=samples, seed=seed, normalise=normalise, iou_points=samples
+            ),
+            "quality": mesh_quality(predicted),
+            "reference_quality": mesh_quality(ref),
+        }
+        _write_json(data, out)
+
+
+@app.command()
+def methods() -> None:
+    """List the registered reconstruction methods."""
+    for spec in available_methods():
+        flags = ", ".join(
+            [f for f, on in (("default", spec.name == DEFAULT_METHOD), ("learned", spec.learned)) if on]
+        )
+        typer.echo(f"{spec.name:<18} {spec.description}{f'  [{flags}]' if flags else ''}")
+
+
+if __name__ == "__main__":
+    app()

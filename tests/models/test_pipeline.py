@@ -1,0 +1,169 @@
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from models import pipeline
+from models.baselines import BASELINES
+from models.errors import InvalidInput, ReconstructionFailed, UnknownComponent
+from models.methods import MethodSpec
+from models.pipeline import (
+    DEFAULT_METHOD,
+    STAGES,
+    ReconstructOptions,
+    available_methods,
+    get_method,
+    reconstruct,
+)
+from models.structures import Mesh, PointCloud
+
+#: a georeferenced origin far from zero: float32 would lose ~0.5 m here, float64 keeps it exact
+OFFSET = np.array([500_000.0, 4_000_000.0, 100.0])
+FAST = {"resolution": 64, "metric_points": 5_000}
+
+
+@pytest.fixture(scope="module")
+def part_mm() -> trimesh.Trimesh:
+    """sphere of radius 50 mm centred at (1000, 2000, 30) mm in the scan's local frame"""
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=50.0)
+    mesh.apply_translation([1000.0, 2000.0, 30.0])
+    return mesh
+
+
+@pytest.fixture(scope="module")
+def scan_mm(part_mm) -> PointCloud:
+    points, _ = trimesh.sample.sample_surface(part_mm, 6_000, seed=0)
+    return PointCloud(points=points.astype(np.float32), units="mm", offset=OFFSET.copy())
+
+
+@pytest.fixture(scope="module")
+def result(scan_mm, part_mm):
+    reference = Mesh(vertices=part_mm.vertices + OFFSET, faces=part_mm.faces.astype(np.int64), units="mm")
+    # 20k metric samples put the unit-cube CD-L1 floor of sampling alone near 0.006
+    return reconstruct(scan_mm, ReconstructOptions(reference=reference, resolution=64, metric_points=20_000))
+
+
+def test_reconstruct_mesh_is_in_the_scan_units_and_true_frame(result, scan_mm):
+    mesh = result.mesh
+    assert mesh.units == "mm" and mesh.vertices.dtype == np.float64
+    true_points = scan_mm.points.astype(np.float64) + OFFSET
+    np.testing.assert_allclose(mesh.vertices.min(axis=0), true_points.min(axis=0), atol=1.5)
+    np.testing.assert_allclose(mesh.vertices.max(axis=0), true_points.max(axis=0), atol=1.5)
+    # the georeferenced centre survives to well under a micrometre of float64 round-off
+    centre = 0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0))
+    np.testing.assert_allclose(centre - OFFSET, [1000.0, 2000.0, 30.0], atol=1.0)
+
+
+def test_reconstruct_poisson_sphere_is_watertight_and_matches_the_reference(result):
+    m = result.metrics
+    assert m["method"] == "poisson" and m["mesh"]["watertight"] and m["mesh"]["components"] == 1
+    assert m["mesh"]["volume"] == pytest.approx(4 / 3 * np.pi * 50.0**3, rel=0.03)
+    assert m["reference"]["normalise"] == "unit_cube"
+    assert m["reference"]["chamfer_l1"] < 0.009 and m["reference"]["iou"] > 0.95
+    # metric comparison in millimetres: every sample within 1 cm of the reference sphere
+    assert m["reference_metric"]["fscore@1cm"] == pytest.approx(1.0)
+    assert m["reference_metric"]["units"] == "mm"
+
+
+def test_reconstruct_input_fidelity_uses_taus_in_the_scan_units(result, scan_mm):
+    fidelity = result.metrics["input_fidelity"]
+    diag = float(np.linalg.norm(np.ptp(scan_mm.points.astype(np.float64), axis=0)))
+    assert fidelity["taus"]["1%diag"] == pytest.approx(0.01 * diag, rel=1e-3)
+    assert fidelity["taus"]["1cm"] == pytest.approx(10.0)  # 1 cm in millimetres
+    assert fidelity["mean"] < 0.5  # mm: Poisson at depth 6 sits within half a millimetre of the scan
+    assert fidelity["share_within@1%diag"] > 0.95
+
+
+def test_reconstruct_metrics_are_json_serialisable(result):
+    text = json.dumps(result.metrics)
+    assert json.loads(text)["mesh"]["watertight"] is True
+
+
+def test_reconstruct_reports_every_stage_in_order_and_times_it(scan_mm):
+    seen = []
+    out = reconstruct(scan_mm, ReconstructOptions(**FAST), lambda stage, f: seen.append((stage, f)))
+    stages = [s for i, (s, _) in enumerate(seen) if i == 0 or seen[i - 1][0] != s]
+    assert stages == list(STAGES)
+    for stage in STAGES:
+        fractions = [f for s, f in seen if s == stage]
+        assert fractions[0] == 0.0 and fractions[-1] == 1.0 and fractions == sorted(fractions)
+    assert set(out.timings) == {*STAGES, "total"}
+    assert out.timings["total"] >= sum(out.timings[s] for s in STAGES) - 1e-6
+    assert out.metrics["timings"] == out.timings
+
+
+def test_reconstruct_estimates_normals_only_when_the_method_needs_them(scan_mm):
+    assert reconstruct(scan_mm, ReconstructOptions(method="alpha", **FAST)).metrics["normals"] == "not needed"
+    assert reconstruct(scan_mm, ReconstructOptions(**FAST)).metrics["normals"] == "estimated"
+    centred = scan_mm.points - scan_mm.points.mean(axis=0)
+    with_normals = replace(scan_mm, normals=centred / np.linalg.norm(centred, axis=1, keepdims=True))
+    assert reconstruct(with_normals, ReconstructOptions(**FAST)).metrics["normals"] == "from scan"
+
+
+def test_reconstruct_unknown_units_get_only_relative_taus(scan_mm):
+    cloud = replace(scan_mm, units="unknown", offset=np.zeros(3))
+    out = reconstruct(cloud, ReconstructOptions(method="alpha", **FAST))
+    assert set(out.metrics["input_fidelity"]["taus"]) == {"0.5%diag", "1%diag", "2%diag"}
+
+
+def test_reconstruct_max_points_subsamples_deterministically(scan_mm):
+    a = reconstruct(scan_mm, ReconstructOptions(method="ball-pivoting", max_points=2_000, **FAST))
+    b = reconstruct(scan_mm, ReconstructOptions(method="ball-pivoting", max_points=2_000, **FAST))
+    assert a.metrics["input_points"] == 6_000 and a.metrics["used_points"] == 2_000
+    np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+
+
+@pytest.mark.parametrize(
+    ("points", "code"),
+    [
+        (np.full((100, 3), np.nan, np.float32), "all_non_finite"),
+        (np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32), "too_few_points"),
+        (
+            np.c_[np.random.default_rng(0).normal(size=(200, 2)), np.zeros(200)].astype(np.float32),
+            "coplanar_points",
+        ),
+        (np.ones((100, 3), np.float32), "degenerate_points"),
+    ],
+)
+def test_reconstruct_unusable_input_raises_invalid_input_with_its_code(points, code):
+    with pytest.raises(InvalidInput) as info:
+        reconstruct(PointCloud(points=points), ReconstructOptions(**FAST))
+    assert info.value.code == code
+
+
+@pytest.mark.parametrize(
+    "bad", [{"resolution": 4}, {"resolution": 4096}, {"completion": "maybe"}, {"max_points": 3}]
+)
+def test_reconstruct_options_reject_bad_values(bad):
+    with pytest.raises(InvalidInput) as info:
+        ReconstructOptions(**bad)
+    assert info.value.code == "invalid_option"
+
+
+def test_reconstruct_method_failure_surfaces_as_reconstruction_failed(monkeypatch, scan_mm):
+    def fail(cloud, params, progress):
+        raise ReconstructionFailed("nothing usable")
+
+    monkeypatch.setitem(BASELINES, "broken", MethodSpec(name="broken", run=fail, description="always fails"))
+    with pytest.raises(ReconstructionFailed):
+        reconstruct(scan_mm, ReconstructOptions(method="broken", **FAST))
+
+
+def test_get_method_unknown_name_lists_the_valid_ones():
+    with pytest.raises(UnknownComponent) as info:
+        get_method("marching-squares")
+    assert {"poisson", "ball-pivoting", "alpha"} <= set(info.value.details["valid"])
+
+
+def test_available_methods_start_with_the_baselines_and_default_to_poisson():
+    names = [m.name for m in available_methods()]
+    assert names[:3] == ["poisson", "ball-pivoting", "alpha"]
+    assert DEFAULT_METHOD == "poisson" == ReconstructOptions().method
+    assert get_method("poisson") is BASELINES["poisson"]
+
+
+def test_available_methods_without_the_network_module_are_the_baselines(monkeypatch):
+    monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
+    assert [m.name for m in available_methods()] == list(BASELINES)
