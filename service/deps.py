@@ -1,0 +1,115 @@
+"""FastAPI dependencies: settings, DB session, artifact store, task sender, tenant, rate limit.
+
+Everything is built from the settings held by the app (``create_app(settings)``), never at import.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from worker import tenants
+from worker.artifacts import LocalArtifactStore
+from worker.db import session_scope
+from worker.errors import RateLimited, Unauthorized
+from worker.settings import Settings
+from worker.submit import TaskSender
+
+LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost"})
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_session(settings: SettingsDep) -> Iterator[Session]:
+    with session_scope(settings.resolved_database_url) as session:
+        yield session
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+
+
+def get_store(request: Request) -> LocalArtifactStore:
+    return request.app.state.store
+
+
+StoreDep = Annotated[LocalArtifactStore, Depends(get_store)]
+
+
+def get_sender(request: Request) -> TaskSender:
+    return request.app.state.sender
+
+
+SenderDep = Annotated[TaskSender, Depends(get_sender)]
+
+
+def _presented_key(request: Request) -> str | None:
+    auth = request.headers.get("authorization", "")
+    if auth.lower().startswith("bearer "):
+        return auth[7:].strip() or None
+    return request.headers.get("x-api-key") or None
+
+
+def get_tenant(request: Request, settings: SettingsDep, session: SessionDep) -> str:
+    """The caller's tenant: from its API key, or the local tenant for key-less loopback use.
+
+    Without a key a request is accepted only when ``api_keys_required`` is False, or when it is
+    None (default), the client is on loopback and no key exists yet (the quickstart). Behind a
+    reverse proxy on the same host every client looks like loopback: create a key (any key
+    switches key-less access off) or set ``C2R3D_API_KEYS_REQUIRED=true``.
+    """
+    key = _presented_key(request)
+    if key is not None:
+        tenant = tenants.tenant_for_key(session, key)
+        if tenant is None:
+            raise Unauthorized("unknown or revoked API key")
+        return tenant
+    required = settings.api_keys_required
+    if required is None:
+        host = request.client.host if request.client else ""
+        required = host not in LOOPBACK or tenants.any_keys(session)
+    if required:
+        raise Unauthorized("an API key is required: 'Authorization: Bearer <key>' or 'X-API-Key: <key>'")
+    return settings.local_tenant
+
+
+TenantDep = Annotated[str, Depends(get_tenant)]
+
+
+class RateLimiter:
+    """Sliding one-minute window per tenant, in this API process (several API processes each count alone)."""
+
+    def __init__(self, per_minute: int):
+        self.per_minute = per_minute
+        self._hits: dict[str, collections.deque] = collections.defaultdict(collections.deque)
+        self._lock = threading.Lock()
+
+    def hit(self, tenant: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            hits = self._hits[tenant]
+            while hits and hits[0] <= now - 60:
+                hits.popleft()
+            if len(hits) >= self.per_minute:
+                retry = max(1, int(hits[0] + 60 - now) + 1)
+                raise RateLimited(f"more than {self.per_minute} submissions per minute", retry_after=retry)
+            hits.append(now)
+
+
+def rate_limited_tenant(request: Request, tenant: TenantDep) -> str:
+    request.app.state.rate_limiter.hit(tenant)
+    return tenant
+
+
+SubmitterDep = Annotated[str, Depends(rate_limited_tenant)]
+"""the tenant of a POST that creates work (counted by the rate limiter)"""

@@ -1,0 +1,148 @@
+"""The one table from error class to HTTP status, and the one JSON error shape.
+
+Every error answer is ``{"error": {"code": str, "message": str, "details": {...}}}``: domain
+errors (``C2R3DError`` and subclasses) by ``STATUS_BY_ERROR`` (most specific class wins, a few
+``InvalidInput`` codes refined by ``STATUS_BY_CODE``), request validation as 422
+``validation_error``, Starlette's own HTTP errors (404 route, 405) with their status. Routes
+contain no status codes except the 202 on submit.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from models.errors import C2R3DError, InvalidInput, ReconstructionFailed, UnknownComponent, WeightsUnavailable
+from worker.errors import (
+    ArtifactNotFound,
+    BatchNotFound,
+    ExceedsCapacity,
+    IdempotencyConflict,
+    JobNotFound,
+    JobNotReady,
+    JobStateConflict,
+    NotReady,
+    RateLimited,
+    Unauthorized,
+    UploadNotFound,
+    UploadStateConflict,
+    UploadTooLarge,
+)
+
+log = logging.getLogger(__name__)
+
+STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
+    C2R3DError: 400,
+    InvalidInput: 422,
+    UnknownComponent: 422,
+    ExceedsCapacity: 422,
+    ReconstructionFailed: 422,
+    Unauthorized: 401,
+    JobNotFound: 404,
+    BatchNotFound: 404,
+    UploadNotFound: 404,
+    ArtifactNotFound: 404,
+    JobNotReady: 409,
+    JobStateConflict: 409,
+    UploadStateConflict: 409,
+    IdempotencyConflict: 409,
+    UploadTooLarge: 413,
+    RateLimited: 429,
+    NotReady: 503,
+    WeightsUnavailable: 503,
+}
+
+#: InvalidInput codes that mean something more specific than 422
+STATUS_BY_CODE: dict[str, int] = {
+    "unsupported_format": 415,
+    "unrecognised_format": 415,
+    "unsupported_media_type": 415,
+    "too_large": 413,
+    "malformed_multipart": 400,
+}
+
+#: stable codes of Starlette's own HTTP errors (unknown route, wrong method, ...)
+CODE_BY_STATUS: dict[int, str] = {
+    400: "bad_request",
+    401: "unauthorized",
+    403: "forbidden",
+    404: "not_found",
+    405: "method_not_allowed",
+    406: "not_acceptable",
+    413: "upload_too_large",
+    415: "unsupported_media_type",
+    416: "range_not_satisfiable",
+    422: "validation_error",
+    429: "rate_limited",
+    500: "internal_error",
+    503: "not_ready",
+}
+
+
+def status_for(exc: C2R3DError) -> int:
+    if exc.code in STATUS_BY_CODE:
+        return STATUS_BY_CODE[exc.code]
+    for cls in type(exc).__mro__:
+        if cls in STATUS_BY_ERROR:
+            return STATUS_BY_ERROR[cls]
+    return 400
+
+
+def error_response(
+    status: int, code: str, message: str, details: dict | None = None, headers: dict | None = None
+) -> JSONResponse:
+    body = {"error": {"code": code, "message": message, "details": details or {}}}
+    return JSONResponse(body, status_code=status, headers=headers)
+
+
+def _jsonable_errors(errors: list) -> list[dict]:
+    out = []
+    for e in errors:
+        item = {
+            "loc": [str(p) for p in e.get("loc", ())],
+            "msg": str(e.get("msg")),
+            "type": str(e.get("type")),
+        }
+        out.append(item)
+    return out
+
+
+async def _domain(request: Request, exc: C2R3DError):
+    headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, RateLimited) else None
+    if isinstance(exc, Unauthorized):
+        headers = {"WWW-Authenticate": "Bearer"}
+    return error_response(status_for(exc), exc.code, exc.message, exc.details, headers)
+
+
+async def _validation(request: Request, exc: RequestValidationError | ValidationError):
+    errors = _jsonable_errors(exc.errors())
+    return error_response(422, "validation_error", "the request is invalid", {"errors": errors})
+
+
+async def _http(request: Request, exc: StarletteHTTPException):
+    if request.scope.get("c2r3d.body_too_large"):  # the body limit tripped inside a framework parser
+        limit = request.scope["c2r3d.body_too_large"]
+        return error_response(
+            413, "upload_too_large", f"request body exceeds {limit} bytes", {"limit_bytes": limit}
+        )
+    code = CODE_BY_STATUS.get(exc.status_code, f"http_{exc.status_code}")
+    message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
+    return error_response(exc.status_code, code, message, headers=getattr(exc, "headers", None))
+
+
+async def _unexpected(request: Request, exc: Exception):
+    log.exception("unhandled error on %s %s", request.method, request.url.path)
+    return error_response(500, "internal_error", "internal error; see the server log")
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(C2R3DError, _domain)
+    app.add_exception_handler(RequestValidationError, _validation)
+    app.add_exception_handler(ValidationError, _validation)
+    app.add_exception_handler(StarletteHTTPException, _http)
+    app.add_exception_handler(Exception, _unexpected)

@@ -1,0 +1,132 @@
+"""Readiness checks and the Prometheus collector (read from the job store at scrape time, so every
+API process reports the same cluster-wide numbers)."""
+
+from __future__ import annotations
+
+import time
+
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, SummaryMetricFamily
+from sqlalchemy import select, text
+
+from worker import jobs
+from worker.artifacts import LocalArtifactStore
+from worker.db import session_scope
+from worker.settings import Settings
+
+RECENT_JOBS = 1000
+"""stage-seconds summaries cover the latest this many finished jobs"""
+
+
+def check_database(settings: Settings) -> str:
+    with session_scope(settings.resolved_database_url) as session:
+        session.execute(text("SELECT 1"))
+    return "ok"
+
+
+def check_broker(settings: Settings) -> str:
+    from kombu import Connection
+
+    with Connection(settings.broker_url, connect_timeout=2, transport_options={"max_retries": 0}) as conn:
+        conn.ensure_connection(max_retries=1, timeout=2)
+    return "ok"
+
+
+def check_storage(store: LocalArtifactStore) -> str:
+    store.check()
+    return "ok"
+
+
+def check_weights(settings: Settings) -> str:
+    """Learned methods' weights, through the method registry; raises WeightsUnavailable when missing."""
+    from models.errors import WeightsUnavailable
+    from models.pipeline import available_methods
+
+    learned = [m.name for m in available_methods() if m.learned]
+    if not learned:
+        message = "no learned method registered"
+        if settings.require_weights:
+            raise WeightsUnavailable(message)
+        return message
+    return "registered: " + ", ".join(learned)
+
+
+def readiness(settings: Settings, store: LocalArtifactStore) -> dict[str, tuple[bool, str]]:
+    checks = {
+        "database": lambda: check_database(settings),
+        "broker": lambda: check_broker(settings),
+        "storage": lambda: check_storage(store),
+        "weights": lambda: check_weights(settings),
+    }
+    out = {}
+    for name, check in checks.items():
+        try:
+            out[name] = (True, check())
+        except Exception as exc:  # readiness reports every failure instead of raising the first
+            out[name] = (False, f"{type(exc).__name__}: {exc}"[:300])
+    return out
+
+
+class JobStoreCollector:
+    """Jobs by state, queue depth, per-stage seconds of recent jobs, attempts, webhook outcomes."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def collect(self):
+        started = time.perf_counter()
+        with session_scope(self.settings.resolved_database_url) as session:
+            counts = jobs.counts_by_status(session)
+            recent = session.execute(
+                select(jobs.Job.timings, jobs.Job.attempts, jobs.Job.webhook_status, jobs.Job.error_code)
+                .where(jobs.Job.status.in_(jobs.TERMINAL))
+                .order_by(jobs.Job.seq.desc())
+                .limit(RECENT_JOBS)
+            ).all()
+        by_state = GaugeMetricFamily("c2r3d_jobs", "jobs in the store by state", labels=["state"])
+        for state, n in counts.items():
+            by_state.add_metric([state], n)
+        yield by_state
+        yield GaugeMetricFamily("c2r3d_queue_depth", "jobs waiting for a worker", value=counts[jobs.QUEUED])
+        stage_sum: dict[str, float] = {}
+        stage_count: dict[str, int] = {}
+        retried = 0
+        webhooks: dict[str, int] = {}
+        errors: dict[str, int] = {}
+        for timings, attempts, webhook, error_code in recent:
+            for stage, seconds in (timings or {}).items():
+                if isinstance(seconds, (int, float)):
+                    stage_sum[stage] = stage_sum.get(stage, 0.0) + float(seconds)
+                    stage_count[stage] = stage_count.get(stage, 0) + 1
+            retried += int((attempts or 0) > 1)
+            if webhook:
+                webhooks[webhook] = webhooks.get(webhook, 0) + 1
+            if error_code:
+                errors[error_code] = errors.get(error_code, 0) + 1
+        summary = SummaryMetricFamily(
+            "c2r3d_stage_seconds", f"seconds per pipeline stage, latest {RECENT_JOBS} jobs", labels=["stage"]
+        )
+        for stage in sorted(stage_sum):
+            summary.add_metric([stage], count_value=stage_count[stage], sum_value=stage_sum[stage])
+        yield summary
+        yield GaugeMetricFamily(
+            "c2r3d_jobs_retried",
+            f"of the latest {RECENT_JOBS} finished jobs, those that needed more than one attempt",
+            value=retried,
+        )
+        failures = GaugeMetricFamily(
+            "c2r3d_job_errors", f"error codes of the latest {RECENT_JOBS} finished jobs", labels=["code"]
+        )
+        for code, n in sorted(errors.items()):
+            failures.add_metric([code], n)
+        yield failures
+        hooks = GaugeMetricFamily(
+            "c2r3d_webhooks", f"webhook outcomes of the latest {RECENT_JOBS} finished jobs", labels=["status"]
+        )
+        for status, n in sorted(webhooks.items()):
+            hooks.add_metric([status], n)
+        yield hooks
+        scrape = CounterMetricFamily(
+            "c2r3d_metrics_scrape_seconds", "time spent reading the job store for /metrics"
+        )
+        scrape.add_metric([], time.perf_counter() - started)
+        yield scrape

@@ -1,0 +1,65 @@
+"""Liveness, readiness, Prometheus metrics and the method list."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from pydantic import TypeAdapter
+
+from service.deps import SettingsDep, StoreDep
+from service.health import readiness
+from service.routes.common import errors
+from service.schemas import CheckPublic, HealthPublic, MethodList, MethodPublic, ReadyPublic
+from worker.errors import NotReady
+
+router = APIRouter(tags=["operations"])
+
+
+@router.get("/healthz", response_model=HealthPublic)
+def healthz() -> HealthPublic:
+    """The process is alive (no dependency is checked)."""
+    return HealthPublic()
+
+
+@router.get("/readyz", response_model=ReadyPublic, responses=errors(503))
+def readyz(settings: SettingsDep, store: StoreDep) -> ReadyPublic:
+    """Database, broker, storage and model weights; 503 with the failing checks when not ready."""
+    checks = readiness(settings, store)
+    if not all(ok for ok, _ in checks.values()):
+        failing = {name: detail for name, (ok, detail) in checks.items() if not ok}
+        raise NotReady("not ready: " + ", ".join(failing), details={"checks": failing})
+    return ReadyPublic(
+        status="ready", checks={k: CheckPublic(ok=ok, detail=d) for k, (ok, d) in checks.items()}
+    )
+
+
+@router.get("/metrics", response_class=Response, responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}})
+def metrics(request: Request) -> Response:
+    """Prometheus text format: jobs by state, queue depth, stage seconds, HTTP requests."""
+    return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
+
+
+def _method_options_schema(spec) -> dict:
+    from models.methods import MethodParams
+
+    schema = TypeAdapter(MethodParams).json_schema()
+    schema["properties"].pop("device", None)  # chosen by the worker, not the caller
+    return schema
+
+
+@router.get("/methods", response_model=MethodList)
+def methods() -> MethodList:
+    """The reconstruction methods this deployment offers, with their option schemas."""
+    from models.pipeline import available_methods
+
+    data = [
+        MethodPublic(
+            name=m.name,
+            description=m.description,
+            learned=m.learned,
+            needs_normals=m.needs_normals,
+            options=_method_options_schema(m),
+        )
+        for m in available_methods()
+    ]
+    return MethodList(data=data, count=len(data))

@@ -1,0 +1,226 @@
+"""Submission calls: POST /reconstruct, POST /batches, and the resumable upload."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from service import submission
+from service.deps import SenderDep, SessionDep, SettingsDep, StoreDep, SubmitterDep, TenantDep
+from service.routes.common import IdempotencyKey, errors
+from service.schemas import (
+    BatchCreate,
+    BatchPublic,
+    JobPublic,
+    ReconstructCreate,
+    UploadCreate,
+    UploadPublic,
+    batch_public,
+    upload_public,
+)
+from service.uploads import parse_multipart, receive_raw
+from worker import jobs, uploads
+
+router = APIRouter()
+
+_OPTION_SCHEMA = ReconstructCreate.model_json_schema()
+MULTIPART_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {
+                        "file": {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "the scan (PLY, E57, LAS/LAZ, ...)",
+                        },
+                        "reference": {
+                            "type": "string",
+                            "format": "binary",
+                            "description": "optional mesh to evaluate against",
+                        },
+                        **{k: v for k, v in _OPTION_SCHEMA["properties"].items() if k != "metadata"},
+                        "metadata": {
+                            "type": "string",
+                            "description": "JSON object of strings",
+                            "example": '{"asset_id": "PUMP-0042", "station": "S3"}',
+                        },
+                    },
+                },
+                "encoding": {"file": {"contentType": "application/octet-stream"}},
+            }
+        },
+    },
+}
+BATCH_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {
+                        "files": {"type": "array", "items": {"type": "string", "format": "binary"}},
+                        "method": {"type": "string", "example": "poisson"},
+                        "batch_metadata": {"type": "string", "example": '{"shift": "2026-12-12-late"}'},
+                    },
+                }
+            },
+            "application/json": {
+                "schema": BatchCreate.model_json_schema(),
+                "example": {
+                    "items": [{"upload_id": "9c1d...", "method": "poisson"}],
+                    "metadata": {"shift": "late"},
+                },
+            },
+        },
+    },
+}
+
+
+@router.post(
+    "/reconstruct",
+    status_code=202,
+    response_model=JobPublic,
+    tags=["jobs"],
+    openapi_extra=MULTIPART_BODY,
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+)
+async def reconstruct(
+    request: Request,
+    response: Response,
+    settings: SettingsDep,
+    session: SessionDep,
+    store: StoreDep,
+    send: SenderDep,
+    tenant: SubmitterDep,
+    idempotency_key: IdempotencyKey = None,
+) -> JobPublic:
+    """Submit one scan (``curl -F file=@scan.ply -F method=poisson http://host/reconstruct``)."""
+    form = await parse_multipart(request, submission.incoming_dir(settings), max_files=2)
+    try:
+        job = await run_in_threadpool(
+            submission.job_from_form,
+            form,
+            session=session,
+            store=store,
+            send=send,
+            settings=settings,
+            tenant=tenant,
+            idempotency_key=idempotency_key,
+        )
+    finally:
+        form.cleanup()
+    response.headers["Location"] = f"/jobs/{job.id}"
+    return JobPublic.from_row(job)
+
+
+@router.post(
+    "/batches",
+    status_code=202,
+    response_model=BatchPublic,
+    tags=["batches"],
+    openapi_extra=BATCH_BODY,
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+)
+async def create_batch(
+    request: Request,
+    response: Response,
+    settings: SettingsDep,
+    session: SessionDep,
+    store: StoreDep,
+    send: SenderDep,
+    tenant: SubmitterDep,
+    idempotency_key: IdempotencyKey = None,
+) -> BatchPublic:
+    """Many scans at once: multipart ``files`` + shared options, or a JSON manifest of committed uploads."""
+    common = dict(
+        session=session,
+        store=store,
+        send=send,
+        settings=settings,
+        tenant=tenant,
+        idempotency_key=idempotency_key,
+    )
+    if request.headers.get("content-type", "").startswith("application/json"):
+        body = BatchCreate.model_validate_json(await request.body())
+        batch = await run_in_threadpool(submission.batch_from_manifest, body, **common)
+    else:
+        form = await parse_multipart(request, submission.incoming_dir(settings))
+        try:
+            batch = await run_in_threadpool(submission.batch_from_form, form, **common)
+        finally:
+            form.cleanup()
+    response.headers["Location"] = f"/batches/{batch.id}"
+    return batch_public(
+        batch, jobs.batch_jobs(session, batch.id), jobs.counts_by_status(session, batch_id=batch.id)
+    )
+
+
+@router.post(
+    "/uploads",
+    status_code=201,
+    response_model=UploadPublic,
+    tags=["uploads"],
+    responses=errors(401, 413, 422),
+)
+def create_upload(
+    body: UploadCreate, settings: SettingsDep, session: SessionDep, tenant: TenantDep
+) -> UploadPublic:
+    """Start a resumable upload for a scan of several GB."""
+    uploads.check_size(body.size, settings.max_resumable_bytes)
+    upload = jobs.create_upload(session, tenant, body.filename, body.size)
+    return upload_public(upload, {}, settings.max_part_bytes)
+
+
+@router.put(
+    "/uploads/{upload_id}/parts/{number}",
+    response_model=UploadPublic,
+    tags=["uploads"],
+    openapi_extra={
+        "requestBody": {
+            "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}
+        }
+    },
+    responses=errors(401, 404, 409, 413, 422),
+)
+async def put_part(
+    upload_id: str,
+    number: int,
+    request: Request,
+    settings: SettingsDep,
+    session: SessionDep,
+    store: StoreDep,
+    tenant: TenantDep,
+) -> UploadPublic:
+    """Store part ``number`` (1-based, raw body); sending a part again replaces it."""
+    upload = jobs.get_upload(session, tenant, upload_id)
+    uploads.check_part(upload, number)
+    await receive_raw(request, store.local_path(uploads.part_key(upload_id, number)))
+    return upload_public(upload, uploads.parts_of(store, upload_id), settings.max_part_bytes)
+
+
+@router.get("/uploads/{upload_id}", response_model=UploadPublic, tags=["uploads"], responses=errors(401, 404))
+def get_upload(
+    upload_id: str, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: TenantDep
+) -> UploadPublic:
+    """Which parts are stored (resume by sending the others)."""
+    upload = jobs.get_upload(session, tenant, upload_id)
+    return upload_public(upload, uploads.parts_of(store, upload_id), settings.max_part_bytes)
+
+
+@router.post(
+    "/uploads/{upload_id}/commit",
+    response_model=UploadPublic,
+    tags=["uploads"],
+    responses=errors(401, 404, 409),
+)
+def commit_upload(
+    upload_id: str, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: TenantDep
+) -> UploadPublic:
+    """Assemble the parts; then submit with ``upload_id`` on /reconstruct or in a batch manifest."""
+    upload = uploads.commit_upload(session, store, jobs.get_upload(session, tenant, upload_id))
+    return upload_public(upload, {}, settings.max_part_bytes)

@@ -1,0 +1,130 @@
+"""Glue between a parsed request and ``worker.submit``: turn form fields and staged files into
+``JobRequest``s (validated by the schemas), then call the one submit function."""
+
+from __future__ import annotations
+
+from sqlalchemy.orm import Session
+
+from models.errors import InvalidInput
+from service.schemas import BatchCreate, ReconstructCreate
+from service.uploads import ParsedForm
+from worker import jobs, submit
+from worker.artifacts import LocalArtifactStore
+from worker.settings import Settings
+from worker.uploads import staged_from_upload
+
+LIST_FIELDS = frozenset({"outputs"})
+
+
+def options_from_fields(fields: dict[str, list[str]]) -> ReconstructCreate:
+    """Form fields -> validated options (a repeated field is a list only where the schema takes one)."""
+    values: dict = {}
+    for name, items in fields.items():
+        values[name] = items if name in LIST_FIELDS else items[-1]
+    return ReconstructCreate.model_validate(values)
+
+
+def _single_file(form: ParsedForm, name: str, required: bool) -> submit.StagedFile | None:
+    files = form.files.get(name, [])
+    if len(files) > 1:
+        raise InvalidInput(
+            f"send one {name!r} file per job (use POST /batches for many)", code="too_many_files"
+        )
+    if required and not files:
+        raise InvalidInput(
+            f"the multipart body needs a {name!r} file part (or an upload_id field)", code="missing_file"
+        )
+    return files[0] if files else None
+
+
+def job_from_form(
+    form: ParsedForm,
+    *,
+    session: Session,
+    store: LocalArtifactStore,
+    send: submit.TaskSender,
+    settings: Settings,
+    tenant: str,
+    idempotency_key: str | None,
+) -> jobs.Job:
+    options = options_from_fields(form.fields)
+    if options.upload_id:
+        scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
+    else:
+        scan = _single_file(form, "file", required=True)
+    reference = _single_file(form, "reference", required=False)
+    job, _created = submit.submit_job(
+        session,
+        store,
+        send,
+        settings,
+        tenant=tenant,
+        request=options.to_request(),
+        scan=scan,
+        reference=reference,
+        idempotency_key=idempotency_key,
+    )
+    return job
+
+
+def batch_from_form(
+    form: ParsedForm,
+    *,
+    session: Session,
+    store: LocalArtifactStore,
+    send: submit.TaskSender,
+    settings: Settings,
+    tenant: str,
+    idempotency_key: str | None,
+) -> jobs.Batch:
+    """Multipart batch: every ``files`` (or ``file``) part is one job with the shared options."""
+    fields = {k: v for k, v in form.fields.items() if k != "batch_metadata"}
+    options = options_from_fields(fields)
+    scans = form.files.get("files", []) + form.files.get("file", [])
+    meta = ReconstructCreate.model_validate(
+        {"metadata": (form.fields.get("batch_metadata") or [""])[-1]}
+    ).metadata
+    request = options.to_request()
+    batch, _ = submit.submit_batch(
+        session,
+        store,
+        send,
+        settings,
+        tenant=tenant,
+        items=[(request, scan) for scan in scans],
+        meta=meta,
+        idempotency_key=idempotency_key,
+    )
+    return batch
+
+
+def batch_from_manifest(
+    body: BatchCreate,
+    *,
+    session: Session,
+    store: LocalArtifactStore,
+    send: submit.TaskSender,
+    settings: Settings,
+    tenant: str,
+    idempotency_key: str | None,
+) -> jobs.Batch:
+    """JSON manifest batch: each item names a committed resumable upload and its own options."""
+    items = [
+        (item.to_request(), staged_from_upload(jobs.get_upload(session, tenant, item.upload_id)))
+        for item in body.items
+    ]
+    batch, _ = submit.submit_batch(
+        session,
+        store,
+        send,
+        settings,
+        tenant=tenant,
+        items=items,
+        meta=body.metadata,
+        idempotency_key=idempotency_key,
+    )
+    return batch
+
+
+def incoming_dir(settings: Settings):
+    return settings.data_dir.resolve() / "incoming"

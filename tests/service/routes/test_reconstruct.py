@@ -1,0 +1,170 @@
+"""POST /reconstruct, /batches and resumable uploads through the ASGI app (no broker: a recording sender)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.service.conftest import assert_error
+from tests.worker.helpers import write_scan
+
+pytestmark = pytest.mark.anyio
+
+
+@pytest.fixture
+def scan_bytes(tmp_path):
+    return write_scan(tmp_path / "scan.ply", n=400).read_bytes()
+
+
+async def test_reconstruct_accepts_a_scan_with_202_and_links(client, sender, scan_bytes):
+    r = await client.post(
+        "/reconstruct",
+        files={"file": ("part.ply", scan_bytes)},
+        data={"method": "poisson", "resolution": "64", "metadata": '{"asset_id": "P-1"}'},
+    )
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert (
+        job["status"] == "queued"
+        and job["metadata"] == {"asset_id": "P-1"}
+        and job["options"]["resolution"] == 64
+    )
+    assert r.headers["location"] == f"/jobs/{job['id']}" and sender.sent == [job["id"]]
+    assert job["input"]["format"] == "ply" and job["links"]["self"] == f"/jobs/{job['id']}"
+
+
+async def test_reconstruct_same_idempotency_key_same_job_other_body_409(client, sender, scan_bytes, tmp_path):
+    headers = {"Idempotency-Key": "abc-1"}
+    first = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
+    again = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
+    assert first.status_code == again.status_code == 202 and first.json()["id"] == again.json()["id"]
+    other = write_scan(tmp_path / "b.ply", n=400, seed=3).read_bytes()
+    conflict = await client.post("/reconstruct", files={"file": ("a.ply", other)}, headers=headers)
+    assert_error(conflict, 409, "idempotency_conflict")
+    assert len(sender.sent) == 1
+
+
+async def test_reconstruct_unrecognised_file_is_415(client, sender):
+    r = await client.post("/reconstruct", files={"file": ("x.bin", b"\x00\x9f\x13 garbage" * 50)})
+    assert_error(r, 415)
+    assert sender.sent == []
+
+
+async def test_reconstruct_corrupt_ply_is_422(client):
+    r = await client.post(
+        "/reconstruct",
+        files={
+            "file": ("x.ply", b"ply\nformat ascii 1.0\nelement vertex 9\nproperty float x\nend_header\n1\n")
+        },
+    )
+    assert_error(r, 422)
+
+
+async def test_reconstruct_bad_option_is_422_validation_error(client, scan_bytes):
+    r = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, data={"resolution": "4"})
+    err = assert_error(r, 422, "validation_error")
+    assert err["details"]["errors"][0]["loc"] == ["resolution"]
+    r = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, data={"colour": "red"})
+    assert_error(r, 422, "validation_error")
+
+
+async def test_reconstruct_unknown_method_is_422_listing_valid(client, scan_bytes):
+    r = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, data={"method": "magic"})
+    err = assert_error(r, 422, "unknown_component")
+    assert "poisson" in err["details"]["valid"]
+
+
+async def test_reconstruct_missing_file_and_wrong_content_type(client):
+    r = await client.post("/reconstruct", files={"notes": ("n.txt", b"hello")}, data={"method": "poisson"})
+    assert_error(r, 422, "missing_file")
+    assert_error(await client.post("/reconstruct", data={"method": "poisson"}), 415, "unsupported_media_type")
+    assert_error(await client.post("/reconstruct", json={"method": "poisson"}), 415, "unsupported_media_type")
+
+
+async def test_reconstruct_private_callback_url_refused(client, scan_bytes):
+    r = await client.post(
+        "/reconstruct",
+        files={"file": ("a.ply", scan_bytes)},
+        data={"callback_url": "http://169.254.169.254/latest/meta-data"},
+    )
+    assert_error(r, 422, "unsafe_callback_url")
+
+
+async def test_reconstruct_body_over_limit_is_413_from_content_length(client):
+    r = await client.post("/reconstruct", files={"file": ("big.ply", b"x" * (2 * 1024**2))})
+    err = assert_error(r, 413, "upload_too_large")
+    assert err["details"]["limit_bytes"] == 1024**2
+
+
+async def test_reconstruct_chunked_body_over_limit_is_413_before_the_body_is_read(client, settings):
+    produced = []
+    chunk = b"y" * 65536
+
+    async def body():
+        yield b'--B\r\nContent-Disposition: form-data; name="file"; filename="big.ply"\r\n\r\n'
+        for _ in range(200):  # 12.5 MiB offered, limit 1 MiB
+            produced.append(1)
+            yield chunk
+
+    r = await client.post(
+        "/reconstruct", content=body(), headers={"Content-Type": "multipart/form-data; boundary=B"}
+    )
+    assert_error(r, 413, "upload_too_large")
+    assert len(produced) < 40  # stopped soon after the limit, not after the whole body
+    assert list((settings.data_dir / "incoming").glob("*")) == []  # the partial file is gone
+
+
+async def test_batches_multipart_creates_one_job_per_file(client, sender, tmp_path):
+    files = [
+        ("files", (f"s{i}.ply", write_scan(tmp_path / f"s{i}.ply", n=300, seed=i).read_bytes()))
+        for i in range(3)
+    ]
+    r = await client.post(
+        "/batches", files=files, data={"method": "poisson", "batch_metadata": '{"shift": "late"}'}
+    )
+    assert r.status_code == 202, r.text
+    batch = r.json()
+    assert batch["total"] == 3 and batch["counts"]["queued"] == 3 and batch["metadata"] == {"shift": "late"}
+    assert sorted(j["id"] for j in batch["jobs"]) == sorted(sender.sent)
+    got = await client.get(f"/batches/{batch['id']}")
+    assert got.json()["total"] == 3
+
+
+async def test_resumable_upload_then_reconstruct_with_upload_id(client, sender, tmp_path):
+    data = write_scan(tmp_path / "big.ply", n=3000).read_bytes()
+    part = 32 * 1024
+    created = await client.post("/uploads", json={"filename": "big.ply", "size": len(data)})
+    assert created.status_code == 201, created.text
+    upload = created.json()
+    chunks = [data[i : i + part] for i in range(0, len(data), part)]
+    for number, chunk in enumerate(chunks[:-1], 1):
+        r = await client.put(f"/uploads/{upload['id']}/parts/{number}", content=chunk)
+        assert r.status_code == 200, r.text
+    early = await client.post(f"/uploads/{upload['id']}/commit")
+    assert_error(early, 409, "upload_incomplete")
+    status = await client.get(f"/uploads/{upload['id']}")  # resume: which parts are there?
+    assert status.json()["parts"] == list(range(1, len(chunks)))
+    await client.put(f"/uploads/{upload['id']}/parts/{len(chunks)}", content=chunks[-1])
+    committed = await client.post(f"/uploads/{upload['id']}/commit")
+    assert committed.json()["status"] == "committed"
+    r = await client.post("/reconstruct", files={"unused": ("x", b"")}, data={"upload_id": upload["id"]})
+    assert r.status_code == 202, r.text
+    assert r.json()["input"]["bytes"] == len(data)
+
+
+async def test_upload_part_over_part_limit_is_413(client):
+    upload = (await client.post("/uploads", json={"filename": "a.ply", "size": 10**6})).json()
+    r = await client.put(f"/uploads/{upload['id']}/parts/1", content=b"z" * (65 * 1024))
+    assert_error(r, 413, "upload_too_large")
+
+
+async def test_batch_manifest_of_uploads(client, sender, tmp_path):
+    ids = []
+    for i in range(2):
+        data = write_scan(tmp_path / f"m{i}.ply", n=300, seed=i).read_bytes()
+        up = (await client.post("/uploads", json={"filename": f"m{i}.ply", "size": len(data)})).json()
+        await client.put(f"/uploads/{up['id']}/parts/1", content=data)
+        await client.post(f"/uploads/{up['id']}/commit")
+        ids.append(up["id"])
+    r = await client.post("/batches", json={"items": [{"upload_id": u, "method": "poisson"} for u in ids]})
+    assert r.status_code == 202, r.text
+    assert r.json()["total"] == 2 and len(sender.sent) == 2
