@@ -1,0 +1,210 @@
+"""The ``c2r3d`` command line end to end on the shipped samples (see samples/README.md)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+from typer.testing import CliRunner
+
+from models.io import read_cloud, read_glb_metadata, read_mesh
+from models.metrics import mesh_quality
+from service.cli import _STEPS, EXIT_USER_ERROR, app, progress_bar
+
+runner = CliRunner()
+
+
+def _bbox(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(points, dtype=np.float64)
+    return p.min(axis=0), p.max(axis=0)
+
+
+def _one_line_error(result, code: str) -> None:
+    assert result.exit_code == EXIT_USER_ERROR, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"c2r3d: error: [{code}]"), result.stderr
+    assert "Traceback" not in result.output
+
+
+@pytest.fixture(scope="module")
+def part_run(samples_dir, tmp_path_factory):
+    """T-LESS object 06 (4096 points with normals, millimetres) against its CAD model."""
+    out = tmp_path_factory.mktemp("cli")
+    args = [
+        "reconstruct",
+        str(samples_dir / "4096_obj_06.pcd"),
+        "-o",
+        str(out / "part.glb"),
+        "--units",
+        "mm",
+        "--reference",
+        str(samples_dir / "obj_06.stl"),
+        "--metrics",
+        str(out / "metrics.json"),
+        "--max-points",
+        "4096",
+        "--resolution",
+        "128",
+        "--ply",
+    ]
+    return runner.invoke(app, args), out
+
+
+def test_reconstruct_sample_scan_writes_a_watertight_glb(part_run):
+    result, out = part_run
+    assert result.exit_code == 0, result.output
+    assert "watertight" in result.stdout and "NOT" not in result.stdout
+    glb = trimesh.load(out / "part.glb", force="mesh", process=False)
+    # trimesh's own check, independent of the project's metrics
+    assert glb.is_watertight and glb.volume > 0
+    assert mesh_quality(read_mesh(out / "part.glb"))["watertight"]
+
+
+def test_reconstruct_glb_is_in_the_scan_units_and_frame(part_run, samples_dir):
+    _, out = part_run
+    scan = read_cloud(samples_dir / "4096_obj_06.pcd", units="mm")
+    lo, hi = _bbox(scan.points)
+    diag = float(np.linalg.norm(hi - lo))  # ~97 mm
+    for name in ("part.glb", "part.ply"):
+        mesh = read_mesh(out / name)
+        mlo, mhi = _bbox(mesh.vertices)
+        np.testing.assert_allclose(mlo, lo, atol=0.02 * diag)
+        np.testing.assert_allclose(mhi, hi, atol=0.02 * diag)
+    assert read_glb_metadata(out / "part.glb")["units"] == "mm"
+
+
+def test_reconstruct_writes_the_metrics_json_with_reference_metrics(part_run):
+    _, out = part_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["method"] == "poisson" and metrics["units"] == "mm"
+    assert metrics["mesh"]["watertight"] is True
+    assert metrics["input_fidelity"]["taus"]["1cm"] == pytest.approx(10.0)
+    # Occupancy-Networks convention (unit cube of the CAD model); Poisson on 4096 samples
+    assert metrics["reference"]["chamfer_l1"] < 0.02 and metrics["reference"]["iou"] > 0.85
+    assert metrics["reference_metric"]["fscore@1cm"] > 0.95
+    assert set(metrics["timings"]) >= {"clean", "normalise", "reconstruct", "metrics", "total"}
+    assert metrics["outputs"] == [str(out / "part.glb"), str(out / "part.ply")]
+
+
+def test_reconstruct_quickstart_scan_reports_watertightness_honestly(samples_dir, tmp_path):
+    glb, report = tmp_path / "milk.glb", tmp_path / "milk.json"
+    args = ["reconstruct", str(samples_dir / "milk.pcd"), "-o", str(glb), "--metrics", str(report)]
+    result = runner.invoke(app, [*args, "--max-points", "3000", "--resolution", "64"])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads(report.read_text())
+    mesh = trimesh.load(glb, force="mesh", process=False)
+    # one view of a carton: whatever Poisson and its trimming give, the JSON says what the GLB is
+    assert metrics["mesh"]["watertight"] == mesh.is_watertight
+    lo, hi = _bbox(read_cloud(samples_dir / "milk.pcd").points)
+    margin = 0.1 * float(np.linalg.norm(hi - lo))
+    assert (mesh.bounds[0] >= lo - margin).all() and (mesh.bounds[1] <= hi + margin).all()
+    assert metrics["units"] == "m" and metrics["used_points"] == 3000
+
+
+def test_reconstruct_truncated_file_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\n"
+                    b"property float y\nproperty float z\nend_header\n" + b"\x00" * 100)  # fmt: skip
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(bad), "-o", str(tmp_path / "o.glb")]), "truncated_file"
+    )
+    assert not (tmp_path / "o.glb").exists()
+
+
+def test_reconstruct_unsupported_and_missing_files_exit_2(tmp_path):
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(bytes(range(256)) * 4)
+    out = str(tmp_path / "o.glb")
+    _one_line_error(runner.invoke(app, ["reconstruct", str(junk), "-o", out]), "unsupported_format")
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(tmp_path / "none.ply"), "-o", out]), "unreadable_file"
+    )
+
+
+def test_reconstruct_flat_scan_and_bad_options_exit_2(tmp_path):
+    plane = tmp_path / "plane.xyz"
+    rng = np.random.default_rng(0)
+    np.savetxt(plane, np.c_[rng.uniform(size=(200, 2)), np.zeros(200)])
+    out = str(tmp_path / "o.glb")
+    _one_line_error(runner.invoke(app, ["reconstruct", str(plane), "-o", out]), "coplanar_points")
+    cube = tmp_path / "cube.xyz"
+    np.savetxt(cube, rng.uniform(size=(200, 3)))
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(cube), "-o", out, "--method", "nope"]), "unknown_component"
+    )
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(cube), "-o", out, "--resolution", "2"]), "invalid_option"
+    )
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(cube), "-o", out, "--units", "parsec"]), "invalid_option"
+    )
+
+
+def test_info_prints_format_points_bbox_and_units(samples_dir):
+    result = runner.invoke(app, ["info", str(samples_dir / "milk.pcd")])
+    assert result.exit_code == 0, result.output
+    assert "pcd" in result.stdout and "13704" in result.stdout and "units    m" in result.stdout
+    data = json.loads(runner.invoke(app, ["info", str(samples_dir / "milk.pcd"), "--json"]).stdout)
+    assert data["format"] == "pcd" and data["points"] == 13704 and data["units"] == "m"
+    assert data["bbox_min"][2] == pytest.approx(0.714, abs=1e-3) and data["scans"] == 1
+
+
+def test_info_bad_file_exits_2(tmp_path):
+    empty = tmp_path / "empty.las"
+    empty.write_bytes(b"")
+    _one_line_error(runner.invoke(app, ["info", str(empty)]), "no_points")
+
+
+def test_evaluate_a_mesh_against_itself_scores_perfectly(samples_dir, tmp_path):
+    stl = str(samples_dir / "obj_06.stl")
+    result = runner.invoke(
+        app, ["evaluate", stl, stl, "--samples", "5000", "--out", str(tmp_path / "e.json")]
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "e.json").read_text())
+    assert data["compare"]["chamfer_l1"] == 0.0 and data["compare"]["fscore@0.01"] == 1.0
+    assert data["quality"]["watertight"] and data["reference_quality"] == data["quality"]
+
+
+def test_evaluate_a_point_cloud_as_prediction_exits_2(samples_dir):
+    result = runner.invoke(app, ["evaluate", str(samples_dir / "milk.pcd"), str(samples_dir / "obj_06.stl")])
+    _one_line_error(result, "unsupported_format")
+
+
+def test_methods_lists_the_baselines_and_marks_poisson_as_default():
+    result = runner.invoke(app, ["methods"])
+    assert result.exit_code == 0
+    lines = {line.split()[0]: line for line in result.stdout.splitlines()}
+    assert {"poisson", "ball-pivoting", "alpha"} <= set(lines)
+    assert "[default]" in lines["poisson"] and "[default]" not in lines["alpha"]
+
+
+def test_progress_bar_accepts_every_step_and_method_substages():
+    with progress_bar(True) as update:
+        for step in _STEPS:
+            update(step, 0.0)
+            update(step, 1.0)
+        update("poisson", 0.5)  # a method's own sub-stage counts as "reconstruct"
+
+
+def test_console_entry_point_exits_2_without_a_traceback(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "reconstruct",
+            str(tmp_path / "none.e57"),
+            "-o",
+            str(tmp_path / "o.glb"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == EXIT_USER_ERROR
+    assert (
+        proc.stderr.strip().startswith("c2r3d: error: [unreadable_file]") and "Traceback" not in proc.stderr
+    )
