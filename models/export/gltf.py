@@ -7,8 +7,9 @@ no LOD structure and no custom vertex attributes. The layout:
 - with LODs, the coarser meshes are nodes listed only in node 0's ``MSFT_lod`` extension
   (``extensionsUsed``, not ``Required``): viewers that know it (Babylon.js, Unity/Unreal
   importers) switch levels by ``MSFT_screencoverage``; the others ignore them;
-- ``asset.extras`` and ``scenes[0].extras`` carry the metadata (trimesh reads the latter into
-  ``Scene.metadata``); each mesh's ``extras`` says its level and face count;
+- the top-level ``extras`` (what ``models.io.read_glb_metadata`` and ``read_mesh`` read, units
+  included), ``asset.extras`` and ``scenes[0].extras`` (what trimesh reads into
+  ``Scene.metadata``) carry the metadata; each mesh's ``extras`` says its level and face count;
 - vertex attributes become application-specific attributes ``_NAME`` (float32 SCALAR, as the
   spec asks for 4-byte aligned elements), e.g. ``_DISTANCE_TO_SCAN``.
 
@@ -101,6 +102,7 @@ def write_glb(mesh: Mesh, path: Path, metadata: dict, *, lower_levels: Sequence[
         nodes.append(node)
     gltf: dict = {
         "asset": {"version": "2.0", "generator": "c2r3d", "extras": metadata},
+        "extras": metadata,
         "scene": 0,
         "scenes": [{"name": "c2r3d", "nodes": [0], "extras": metadata}],
         "nodes": nodes,

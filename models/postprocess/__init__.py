@@ -4,6 +4,7 @@ from models.postprocess.decimate import (
     DECIMATORS,
     DecimateConfig,
     DecimationReport,
+    Decimator,
     decimate,
     transfer_vertex_attributes,
 )
@@ -19,6 +20,7 @@ from models.postprocess.smooth import SmoothConfig, taubin_smooth
 
 __all__ = [
     "DECIMATORS",
+    "Decimator",
     "DEFAULT_LOD_FRACTIONS",
     "DecimateConfig",
     "DecimationReport",

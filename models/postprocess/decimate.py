@@ -4,7 +4,8 @@ Backends (a dict registry, tried in order):
 
 - ``fast-simplification`` (MIT; Fast-Quadric-Mesh-Simplification): ~10x faster than open3d on
   marching-cubes meshes, but on meshes with long thin triangles (CAD exports) it can stall
-  above the target or pinch the surface;
+  above the target or pinch the surface; tried twice (``agg`` 7, then the more careful 5)
+  unless it stalled;
 - ``open3d`` (MIT; ``simplify_quadric_decimation``): slower, robust on those meshes.
 
 Every candidate is checked (merged vertices, no boundary or non-manifold edges, consistent
@@ -29,17 +30,19 @@ from models.structures import Mesh
 DecimateFn = Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray]]
 
 
-def _fast_simplification(
-    vertices: np.ndarray, faces: np.ndarray, target: int
-) -> tuple[np.ndarray, np.ndarray]:
-    import fast_simplification
+def _fast_simplification(agg: float) -> DecimateFn:
+    def run(vertices: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
+        import fast_simplification
 
-    v, f = fast_simplification.simplify(
-        np.ascontiguousarray(vertices, dtype=np.float64),
-        np.ascontiguousarray(faces, dtype=np.int64),
-        target_count=target,
-    )
-    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+        v, f = fast_simplification.simplify(
+            np.ascontiguousarray(vertices, dtype=np.float64),
+            np.ascontiguousarray(faces, dtype=np.int64),
+            target_count=target,
+            agg=agg,
+        )
+        return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+
+    return run
 
 
 def _open3d(vertices: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
@@ -53,15 +56,32 @@ def _open3d(vertices: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.nd
     return np.asarray(out.vertices, dtype=np.float64), np.asarray(out.triangles, dtype=np.int64)
 
 
-#: decimation backends, tried in this order
-DECIMATORS: dict[str, DecimateFn] = {"fast-simplification": _fast_simplification, "open3d": _open3d}
+@dataclass(frozen=True)
+class Decimator:
+    """One decimation backend."""
+
+    run: DecimateFn
+    """``run(vertices (V, 3) float64, faces (F, 3) int64, target_faces) -> (vertices, faces)``"""
+    family: str
+    """backends of one family share an algorithm: once one stalls above the target (it cannot
+    collapse the mesh's thin triangles), the others of its family are skipped"""
+
+
+#: decimation backends; ``fast-simplification-careful`` (agg 5 instead of 7) avoids the rare
+#: pinch of the default on marching-cubes meshes (seen at the 5 % level of a 96^3 bracket,
+#: where agg 5 stays watertight) without paying open3d's import (~6 s) and run time
+DECIMATORS: dict[str, Decimator] = {
+    "fast-simplification": Decimator(_fast_simplification(7.0), "fast-simplification"),
+    "fast-simplification-careful": Decimator(_fast_simplification(5.0), "fast-simplification"),
+    "open3d": Decimator(_open3d, "open3d"),
+}
 
 
 @dataclass(frozen=True)
 class DecimateConfig:
     """How hard to try and what counts as a good result."""
 
-    backends: tuple[str, ...] = ("fast-simplification", "open3d")
+    backends: tuple[str, ...] = ("fast-simplification", "fast-simplification-careful", "open3d")
     """keys of ``DECIMATORS``, tried in order for each target"""
     max_volume_change: float = 0.03
     """largest accepted relative change of the enclosed volume (watertight inputs only)"""
@@ -161,10 +181,16 @@ def decimate(
         return mesh, report
     base = merged_trimesh(mesh)
     fallback: tuple[Mesh, DecimationReport] | None = None
+    stalled: set[str] = set()
     target = target_faces
     while target < n_in:
         for name in config.backends:
-            v, f = DECIMATORS[name](base.vertices, base.faces, target)
+            backend = DECIMATORS[name]
+            if backend.family in stalled:
+                continue
+            v, f = backend.run(base.vertices, base.faces, target)
+            if len(f) > target * (1.0 + config.target_slack):
+                stalled.add(backend.family)
             candidate = Mesh(vertices=v, faces=f, units=mesh.units)
             ok, rep, change, why = _judge(candidate, ref, config)
             repaired = False

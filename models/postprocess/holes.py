@@ -39,12 +39,8 @@ class HoleReport:
 
 def merged_trimesh(mesh: Mesh | trimesh.Trimesh) -> trimesh.Trimesh:
     """A trimesh copy with coincident vertices merged and unused vertices dropped."""
-    if isinstance(mesh, Mesh):
-        vertices, faces = mesh.vertices, mesh.faces
-    else:
-        vertices, faces = mesh.vertices, mesh.faces
     tm = trimesh.Trimesh(
-        np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64), process=False
+        np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64), process=False
     )
     tm.merge_vertices(merge_tex=True, merge_norm=True)
     tm.remove_unreferenced_vertices()
@@ -56,15 +52,14 @@ def check_holes(mesh: Mesh | trimesh.Trimesh) -> HoleReport:
     tm = merged_trimesh(mesh)
     if len(tm.faces) == 0:
         return HoleReport(False, 0, 0, False, 0, None)
-    edges = np.sort(tm.edges, axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    edges = np.sort(tm.edges, axis=1).astype(np.int64)
+    # one int64 key per undirected edge: a 1-D unique is ~10x faster than unique(axis=0)
+    _, counts = np.unique(edges[:, 0] * (len(tm.vertices) + 1) + edges[:, 1], return_counts=True)
     boundary = int(np.count_nonzero(counts == 1))
     non_manifold = int(np.count_nonzero(counts > 2))
     winding = bool(tm.is_winding_consistent)
     watertight = boundary == 0 and non_manifold == 0 and winding
-    components = int(
-        trimesh.graph.connected_components(tm.face_adjacency, nodes=np.arange(len(tm.faces))).__len__()
-    )
+    components = len(trimesh.graph.connected_components(tm.face_adjacency, nodes=np.arange(len(tm.faces))))
     volume = float(abs(tm.volume)) if watertight else None
     return HoleReport(watertight, boundary, non_manifold, winding, components, volume)
 

@@ -64,6 +64,15 @@ def test_export_glb_is_in_metres_scaled_exactly_with_extras(exported, scan_mesh)
     assert mesh.is_watertight
 
 
+def test_export_glb_reads_back_through_models_io_in_metres(exported, scan_mesh):
+    from models.io import read_glb_metadata, read_mesh
+
+    mesh = read_mesh(exported.artifacts["mesh.glb"])
+    assert mesh.units == "m" and len(mesh.faces) == len(scan_mesh.faces)
+    assert np.allclose(mesh.vertices, scan_mesh.vertices * 1e-3, rtol=1e-6)
+    assert read_glb_metadata(exported.artifacts["mesh.glb"].read_bytes())["original_units"] == "mm"
+
+
 def test_export_glb_carries_vertex_attributes_in_metres(exported, scan_mesh):
     mesh = trimesh.load(exported.artifacts["mesh.glb"], force="mesh", process=False)
     got = np.asarray(mesh.vertex_attributes["_DISTANCE_TO_SCAN"]).reshape(-1)

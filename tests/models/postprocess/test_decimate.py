@@ -5,7 +5,7 @@ import pytest
 
 from models.errors import InvalidInput, UnknownComponent
 from models.metrics import compare_meshes
-from models.postprocess import DECIMATORS, DecimateConfig, check_holes, decimate
+from models.postprocess import DECIMATORS, DecimateConfig, Decimator, check_holes, decimate
 from tests.models.postprocess.shapes import cad_plate, chamfer_noise_floor, mc_bracket, sample_meshes
 
 #: allowed Chamfer-L1 excess of a 10 % decimation over the sampling noise floor, as a share of
@@ -40,12 +40,12 @@ def test_decimate_to_10_percent_keeps_watertight_and_close(name):
 
 def _holey(vertices, faces, target):
     # a broken backend: decimates properly, then punches a hole by dropping a face
-    v, f = DECIMATORS["fast-simplification"](vertices, faces, target)
+    v, f = DECIMATORS["fast-simplification"].run(vertices, faces, target)
     return v, f[1:]
 
 
 def test_decimate_rejects_a_candidate_with_holes_and_falls_back(monkeypatch):
-    monkeypatch.setitem(DECIMATORS, "holey", _holey)
+    monkeypatch.setitem(DECIMATORS, "holey", Decimator(_holey, "test"))
     full = mc_bracket(64)
     config = DecimateConfig(backends=("holey", "fast-simplification"), repair=False)
     out, report = decimate(full, len(full.faces) // 10, config)
@@ -55,7 +55,7 @@ def test_decimate_rejects_a_candidate_with_holes_and_falls_back(monkeypatch):
 
 
 def test_decimate_repairs_a_simple_hole(monkeypatch):
-    monkeypatch.setitem(DECIMATORS, "holey", _holey)
+    monkeypatch.setitem(DECIMATORS, "holey", Decimator(_holey, "test"))
     full = mc_bracket(64)
     out, report = decimate(full, len(full.faces) // 10, DecimateConfig(backends=("holey",), repair=True))
     assert report.backend == "holey" and report.repaired
@@ -64,10 +64,10 @@ def test_decimate_repairs_a_simple_hole(monkeypatch):
 
 def test_decimate_keeps_the_input_when_no_candidate_is_watertight(monkeypatch):
     def pinch(vertices, faces, target):
-        v, f = DECIMATORS["fast-simplification"](vertices, faces, target)
+        v, f = DECIMATORS["fast-simplification"].run(vertices, faces, target)
         return v, np.concatenate([f, f[:1]])  # a duplicated face: three faces on its edges
 
-    monkeypatch.setitem(DECIMATORS, "pinch", pinch)
+    monkeypatch.setitem(DECIMATORS, "pinch", Decimator(pinch, "test"))
     full = mc_bracket(48)
     out, report = decimate(full, len(full.faces) // 10, DecimateConfig(backends=("pinch",)))
     assert out is full
@@ -102,3 +102,11 @@ def test_decimate_unknown_backend_lists_valid():
     with pytest.raises(UnknownComponent) as err:
         decimate(mc_bracket(32), 100, DecimateConfig(backends=("meshlab",)))
     assert "open3d" in err.value.details["valid"]
+
+
+def test_decimate_skips_a_stalled_family_and_says_so():
+    full = cad_plate(refine=6)  # thin triangles: fast-simplification stalls far above the target
+    out, report = decimate(full, len(full.faces) // 10)
+    assert report.backend == "open3d"
+    assert not any(a.startswith("fast-simplification-careful@") for a in report.attempts)
+    assert report.attempts[0].startswith("fast-simplification@") and "rejected" in report.attempts[0]
