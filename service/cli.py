@@ -242,5 +242,10 @@ def methods() -> None:
         typer.echo(f"{spec.name:<18} {spec.description}{f'  [{flags}]' if flags else ''}")
 
 
+# the service commands (serve, worker, keys, submit, submit-batch) live with the service
+from service.commands import register as _register_service_commands  # noqa: E402
+
+_register_service_commands(app)
+
 if __name__ == "__main__":
     app()

@@ -18,9 +18,11 @@ log = logging.getLogger(__name__)
 def register_tasks(app: Celery, settings: Settings, reconstruct: ReconstructFn | None = None) -> None:
     """Register ``c2r3d.reconstruct`` and ``c2r3d.webhook`` on ``app``.
 
-    ``reconstruct`` defaults to ``models.pipeline.reconstruct`` (resolved by the runner).
+    ``reconstruct`` defaults to ``models.pipeline.reconstruct`` (the runner's default).
     """
     send_webhook = webhook_sender(app, settings)
+
+    extra = {} if reconstruct is None else {"reconstruct": reconstruct}
 
     @app.task(name=RECONSTRUCT_TASK, acks_late=True, ignore_result=True)
     def reconstruct_task(job_id: str) -> None:
@@ -28,7 +30,7 @@ def register_tasks(app: Celery, settings: Settings, reconstruct: ReconstructFn |
             job_id,
             settings=settings,
             store=get_store(settings.resolved_artifact_root),
-            reconstruct=reconstruct,
+            **extra,
             send_webhook=send_webhook,
         )
 

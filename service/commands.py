@@ -1,0 +1,174 @@
+"""Service commands of the ``c2r3d`` CLI: ``serve``, ``worker``, ``keys create``, ``submit``,
+``submit-batch``. ``service/cli.py`` calls ``register(app)``; heavy imports happen inside commands.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+TERMINAL = ("succeeded", "failed", "cancelled")
+
+
+def _settings(data_dir: Path | None = None, broker: str | None = None, db: str | None = None):
+    from worker.settings import get_settings
+
+    updates = {k: v for k, v in {"data_dir": data_dir, "broker_url": broker, "database_url": db}.items() if v}
+    settings = get_settings()
+    return settings.model_copy(update=updates) if updates else settings
+
+
+def serve(
+    host: Annotated[
+        str, typer.Option(help="interface to listen on; anything but loopback requires API keys")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="TCP port of the API")] = 8000,
+    data_dir: Annotated[
+        Path | None, typer.Option(help="database, artifacts, uploads, broker (C2R3D_DATA_DIR)")
+    ] = None,
+    broker: Annotated[
+        str | None, typer.Option(help="redis:// or amqp:// URL; default: an embedded broker")
+    ] = None,
+    db: Annotated[
+        str | None, typer.Option(help="SQLAlchemy URL, e.g. postgresql://...; default: SQLite")
+    ] = None,
+) -> None:
+    """Run the REST API and a worker on this machine (embedded broker + SQLite unless told otherwise)."""
+    import logging
+
+    from service.embedded import serve as run
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    run(_settings(data_dir, broker, db), host=host, port=port, embedded_broker=broker is None)
+
+
+def worker(
+    queues: Annotated[str | None, typer.Option(help="comma-separated queues (default: gpu,cpu)")] = None,
+    concurrency: Annotated[
+        int | None, typer.Option(help="jobs at once (default: C2R3D_WORKER_CONCURRENCY)")
+    ] = None,
+    data_dir: Annotated[Path | None, typer.Option()] = None,
+    broker: Annotated[str | None, typer.Option(help="default: C2R3D_BROKER_URL")] = None,
+    db: Annotated[str | None, typer.Option(help="default: C2R3D_DATABASE_URL")] = None,
+) -> None:
+    """Run a worker for scale-out (Redis/RabbitMQ broker and PostgreSQL from settings or flags)."""
+    import logging
+
+    from worker.main import run_worker
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    run_worker(
+        _settings(data_dir, broker, db), queues=queues.split(",") if queues else None, concurrency=concurrency
+    )
+
+
+keys_app = typer.Typer(help="API keys (stored hashed; shown once).", no_args_is_help=True)
+
+
+@keys_app.command("create")
+def keys_create(
+    tenant: Annotated[str, typer.Option(help="tenant the key belongs to")],
+    data_dir: Annotated[Path | None, typer.Option()] = None,
+    db: Annotated[str | None, typer.Option()] = None,
+) -> None:
+    """Create an API key for TENANT and print it (once)."""
+    from worker import tenants
+    from worker.db import init_db, session_scope
+
+    settings = _settings(data_dir, None, db)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    init_db(settings.resolved_database_url)
+    with session_scope(settings.resolved_database_url) as session:
+        typer.echo(tenants.create_key(session, tenant))
+
+
+def _client(server: str, key: str | None):
+    import httpx
+
+    headers = {"X-API-Key": key} if key else {}
+    return httpx.Client(base_url=server.rstrip("/"), headers=headers, timeout=httpx.Timeout(30, read=600))
+
+
+def _check(response) -> dict:
+    if response.status_code >= 400:
+        try:
+            error = response.json()["error"]
+            message = f"[{error['code']}] {error['message']}"
+        except (ValueError, KeyError):
+            message = response.text[:200]
+        typer.echo(f"c2r3d: error: {response.status_code} {message}", err=True)
+        raise typer.Exit(2)
+    return response.json() if response.content else {}
+
+
+def _wait(client, job_id: str, poll: float) -> dict:
+    from rich.progress import Progress
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task("queued", total=1.0)
+        while True:
+            job = _check(client.get(f"/jobs/{job_id}"))
+            bar.update(task, completed=job["progress"], description=f"{job['status']}: {job['stage']}")
+            if job["status"] in TERMINAL:
+                return job
+            time.sleep(poll)
+
+
+def submit(
+    scan: Annotated[Path, typer.Argument(exists=True, dir_okay=False)],
+    server: Annotated[str, typer.Option(help="base URL of the service")] = "http://127.0.0.1:8000",
+    method: Annotated[str | None, typer.Option()] = None,
+    resolution: Annotated[int | None, typer.Option()] = None,
+    key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY", help="API key")] = None,
+    wait: Annotated[bool, typer.Option(help="poll until the job ends, then download mesh.glb")] = False,
+    out: Annotated[Path | None, typer.Option(help="where --wait puts mesh.glb")] = None,
+) -> None:
+    """Send SCAN to a C2R3D server; print the job (and with --wait, download its mesh)."""
+    fields = {k: str(v) for k, v in {"method": method, "resolution": resolution}.items() if v is not None}
+    with _client(server, key) as client, open(scan, "rb") as fh:
+        job = _check(client.post("/reconstruct", files={"file": (scan.name, fh)}, data=fields))
+        if wait:
+            job = _wait(client, job["id"], poll=0.5)
+            if job["status"] == "succeeded":
+                target = out or scan.with_suffix(".glb")
+                target.write_bytes(client.get(f"/jobs/{job['id']}/artifacts/mesh.glb").content)
+                typer.echo(f"wrote {target}", err=True)
+    typer.echo(json.dumps(job, indent=2))
+    if job["status"] in ("failed", "cancelled"):
+        raise typer.Exit(1)
+
+
+def submit_batch(
+    directory: Annotated[Path, typer.Argument(exists=True, file_okay=False)],
+    server: Annotated[str, typer.Option()] = "http://127.0.0.1:8000",
+    method: Annotated[str | None, typer.Option()] = None,
+    pattern: Annotated[str, typer.Option(help="glob of the scans in DIRECTORY")] = "*.*",
+    key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY")] = None,
+) -> None:
+    """Send every scan in DIRECTORY as one batch; print the batch."""
+    scans = sorted(p for p in directory.glob(pattern) if p.is_file())
+    if not scans:
+        typer.echo(f"c2r3d: error: no files match {pattern} in {directory}", err=True)
+        raise typer.Exit(2)
+    handles = [open(p, "rb") for p in scans]  # noqa: SIM115  (closed below)
+    try:
+        with _client(server, key) as client:
+            files = [("files", (p.name, fh)) for p, fh in zip(scans, handles)]
+            batch = _check(client.post("/batches", files=files, data={"method": method} if method else {}))
+    finally:
+        for fh in handles:
+            fh.close()
+    typer.echo(json.dumps(batch, indent=2))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the service commands to the ``c2r3d`` Typer app."""
+    app.command()(serve)
+    app.command()(worker)
+    app.command()(submit)
+    app.command("submit-batch")(submit_batch)
+    app.add_typer(keys_app, name="keys")
