@@ -1,6 +1,6 @@
 """Draw docs/parts.png: every part family next to one of its virtual scans.
 
-    python bench/parts_montage.py [--seed 3000000] [--preset tripod-2-views] [--out docs/parts.png]
+    python -m bench.parts_montage [--seed 3000000] [--preset tripod-2-views] [--out docs/parts.png]
 
 Off-screen (matplotlib Agg). The part is shaded by its face normals; the scan is coloured by the
 scanner position that saw each point (outliers grey, floor returns light brown).
@@ -8,14 +8,15 @@ scanner position that saw each point (outliers grey, floor returns light brown).
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
+from typing import Annotated
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import typer  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from models.data.parts import FAMILIES, make_part  # noqa: E402
@@ -49,7 +50,9 @@ def draw(out: Path, seed_base: int, preset: str) -> None:
         ax = fig.add_subplot(rows, 2 * cols, 2 * i + 1, projection="3d")
         shade = 0.35 + 0.65 * np.clip(mesh.face_normals @ light, 0, 1)
         colours = np.column_stack([0.55 * shade, 0.62 * shade, 0.72 * shade, np.ones_like(shade)])
-        ax.add_collection3d(Poly3DCollection(mesh.triangles, facecolors=colours, edgecolors="none"))
+        ax.add_collection3d(
+            Poly3DCollection(mesh.triangles, facecolors=colours, edgecolors="none", antialiased=False)
+        )
         _frame(ax, lo, hi)
         ext = mesh.extents
         ax.set_title(f"{name}\n{ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm", fontsize=8)
@@ -69,10 +72,13 @@ def draw(out: Path, seed_base: int, preset: str) -> None:
     plt.close(fig)
 
 
+def main(
+    seed: Annotated[int, typer.Option(help="seed of the first family; +1 per family")] = 3_000_000,
+    preset: Annotated[str, typer.Option(help="scanner preset of the scans shown")] = "tripod-2-views",
+    out: Annotated[Path, typer.Option(help="image to write")] = Path("docs/parts.png"),
+) -> None:
+    draw(out, seed, preset)
+
+
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=3_000_000, help="seed of the first family; +1 per family")
-    ap.add_argument("--preset", default="tripod-2-views")
-    ap.add_argument("--out", type=Path, default=Path("docs/parts.png"))
-    a = ap.parse_args()
-    draw(a.out, a.seed, a.preset)
+    typer.run(main)
