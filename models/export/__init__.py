@@ -7,6 +7,7 @@ from models.export.artifacts import (
     ExportResult,
     export,
     export_artifacts,
+    media_type,
     validate_options,
 )
 from models.export.metadata import RESERVED_KEYS, json_safe
@@ -22,6 +23,7 @@ __all__ = [
     "export",
     "export_artifacts",
     "json_safe",
+    "media_type",
     "scale_to_metres",
     "validate_options",
 ]

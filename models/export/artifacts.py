@@ -43,17 +43,28 @@ class Exporter:
     """file extension without the dot"""
     metres: bool
     """the format is in metres (the mesh is scaled); otherwise it keeps the scan's units"""
+    media_type: str
+    """IANA media type, for HTTP responses"""
 
 
 #: output format name -> exporter
 EXPORTERS: dict[str, Exporter] = {
-    "glb": Exporter(write_glb, "glb", metres=True),
-    "ply": Exporter(write_ply, "ply", metres=False),
-    "obj": Exporter(write_obj, "obj", metres=False),
-    "stl": Exporter(write_stl, "stl", metres=False),
-    "usdz": Exporter(write_usdz, "usdz", metres=True),
-    "usd": Exporter(write_usd, "usd", metres=True),
+    "glb": Exporter(write_glb, "glb", metres=True, media_type="model/gltf-binary"),
+    "ply": Exporter(write_ply, "ply", metres=False, media_type="application/x-ply"),
+    "obj": Exporter(write_obj, "obj", metres=False, media_type="model/obj"),
+    "stl": Exporter(write_stl, "stl", metres=False, media_type="model/stl"),
+    "usdz": Exporter(write_usdz, "usdz", metres=True, media_type="model/vnd.usdz+zip"),
+    "usd": Exporter(write_usd, "usd", metres=True, media_type="model/vnd.usd"),
 }
+
+
+def media_type(artifact_name: str) -> str:
+    """Media type of an artifact name such as ``mesh_lod1.usdz`` (by its extension)."""
+    extension = artifact_name.rsplit(".", 1)[-1]
+    for exporter in EXPORTERS.values():
+        if exporter.extension == extension:
+            return exporter.media_type
+    raise UnknownComponent("artifact extension", extension, [e.extension for e in EXPORTERS.values()])
 
 
 @dataclass(frozen=True)
@@ -179,8 +190,8 @@ def export(
         for k, level in enumerate(chosen):
             name = f"mesh.{exporter.extension}" if k == 0 else f"mesh_lod{k}.{exporter.extension}"
             file_meta = {
-                **user,
                 "generator": GENERATOR,
+                **user,
                 "units": "m" if exporter.metres else mesh.units,
                 "original_units": mesh.units,
                 "scale_to_metres": 1.0 if exporter.metres else factor,

@@ -26,10 +26,10 @@ RESERVED_KEYS: frozenset[str] = frozenset(
         "center_offset",
         "lod",
         "postprocess",
-        "generator",
     }
 )
 
+#: default ``generator`` entry; the caller's own ``generator`` key wins
 GENERATOR = "c2r3d"
 
 

@@ -61,7 +61,7 @@ def with_normals(mesh: Mesh) -> Mesh:
 def postprocess(mesh: Mesh, config: PostprocessConfig = PostprocessConfig()) -> PostprocessResult:
     """Smooth, decimate to the face budget and build LODs of ``mesh`` (vertices (V, 3), faces (F, 3))."""
     if len(mesh.faces) == 0:
-        raise InvalidInput("cannot post-process an empty mesh", code="invalid_option")
+        raise InvalidInput("cannot post-process an empty mesh", code="empty_mesh")
     if config.faces is not None and config.faces < 4:
         raise InvalidInput(f"faces must be >= 4, got {config.faces}", code="invalid_option")
     fractions = config.lod_fractions if config.lod else (1.0,)

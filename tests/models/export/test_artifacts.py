@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from models.errors import InvalidInput, UnknownComponent
-from models.export import ExportOptions, export, export_artifacts
+from models.export import ExportOptions, export, export_artifacts, media_type
 from models.structures import Mesh
 from tests.models.postprocess.shapes import mc_bracket
 
@@ -236,3 +236,24 @@ def test_export_refuses_metadata_that_claims_reserved_keys(tmp_path):
     with pytest.raises(InvalidInput) as err:
         export(mc_bracket(24), tmp_path, ExportOptions(), {"units": "m"})
     assert err.value.details["reserved"] == ["units"]
+
+
+def test_export_empty_mesh_raises_empty_mesh(tmp_path):
+    empty = Mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), units="mm")
+    with pytest.raises(InvalidInput) as err:
+        export(empty, tmp_path, ExportOptions(), {})
+    assert err.value.code == "empty_mesh"
+
+
+def test_export_caller_generator_key_is_kept(tmp_path):
+    paths = export_artifacts(
+        mc_bracket(24), tmp_path, formats=("glb",), metadata={"generator": "c2r3d-worker"}
+    )
+    assert trimesh.load(paths["mesh.glb"]).metadata["generator"] == "c2r3d-worker"
+
+
+def test_media_type_by_artifact_extension():
+    assert media_type("mesh_lod2.usdz") == "model/vnd.usdz+zip"
+    assert media_type("mesh.glb") == "model/gltf-binary"
+    with pytest.raises(UnknownComponent):
+        media_type("mesh.fbx")
