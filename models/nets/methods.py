@@ -1,0 +1,203 @@
+"""The learned reconstruction methods, registered for the pipeline (``NETWORK_METHODS``).
+
+``c2r3d-nocomplete``: stage 2 of the paper alone. The cloud (already in the unit sphere) is
+resampled to the network's trained input size by farthest-point sampling, encoded once, and its
+occupancy field is meshed coarse-to-fine (``models.meshing.extract_coarse_to_fine``) with
+batched decoder queries under ``torch.inference_mode``.
+
+Weights load lazily, once per process and device, from ``models/weights/`` through
+``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
+corrupt). That cache is the one piece of process state, as the style guide allows for networks.
+The ablations (no_dc / no_lsa / no_ba) are not registered: no weights were trained for them
+(see models/weights/MODEL_CARD.md).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from jaxtyping import Float
+
+from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
+from models.errors import InvalidInput, ReconstructionFailed
+from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
+from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.nets.graph import build_encoder_graph, collate_graphs
+from models.nets.occupancy import OccupancyNetwork
+from models.ops.knn import KnnIndex
+from models.preprocess import farthest_point_sample
+from models.structures import Mesh, PointCloud
+
+_CACHE: dict[tuple[str, str], LoadedNetworks] = {}
+_LOCK = threading.Lock()
+
+
+def get_networks(device: str = "cpu", checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> LoadedNetworks:
+    """The hash-checked networks for ``device``, loaded on first use and cached per process."""
+    key = (str(Path(checkpoint_dir).resolve()), str(device))
+    with _LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = load_networks(Path(checkpoint_dir), device)
+        return _CACHE[key]
+
+
+def clear_network_cache() -> None:
+    """Forget loaded networks (tests, or after new weights were written)."""
+    with _LOCK:
+        _CACHE.clear()
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """How the network is queried."""
+
+    query_chunk: int = 65_536
+    """decoder queries per forward pass (bounds memory: chunk x k x C floats)"""
+    half_precision_on_gpu: bool = True
+    """bfloat16 autocast on CUDA devices (CPU inference stays float32)"""
+
+
+def resample(points: Float[np.ndarray, "N 3"], n: int, seed: int) -> np.ndarray:
+    """Exactly ``n`` points: FPS when there are more, all of them plus random repeats when fewer
+    (training saw the same repeats for small scans)."""
+    if len(points) > n:
+        return points[farthest_point_sample(points, n, seed=seed)]
+    if len(points) < n:
+        rng = np.random.default_rng(seed)
+        return points[
+            np.concatenate([np.arange(len(points)), rng.integers(len(points), size=n - len(points))])
+        ]
+    return points
+
+
+class NetworkOccupancy:
+    """A cloud encoded once; calling it evaluates occupancy at (M, 3) points of the cloud's frame.
+
+    The input is mapped into the frame the network was trained in (centred on the input's
+    centroid, scaled so its farthest point lies at radius 1), and every query goes through the
+    same map, so the pipeline's normaliser and the training one may differ without harm.
+    """
+
+    def __init__(
+        self,
+        net: OccupancyNetwork,
+        points: Float[np.ndarray, "N 3"],
+        device: str = "cpu",
+        config: InferenceConfig = InferenceConfig(),
+    ):
+        self.net, self.device, self.config = net, device, config
+        p = np.asarray(points, dtype=np.float64)
+        self.center = p.mean(axis=0)
+        self.scale = 1.0 / (float(np.linalg.norm(p - self.center, axis=1).max()) or 1.0)
+        pn = ((p - self.center) * self.scale).astype(np.float32)
+        graph, enc = build_encoder_graph(pn, net.config)
+        self.index = KnnIndex(enc)
+        self.k = min(net.config.decoder_k, len(enc))
+        self.autocast = device.startswith("cuda") and config.half_precision_on_gpu
+        with torch.inference_mode(), self._autocast():
+            self.encoded = net.encode(
+                torch.from_numpy(pn)[None].to(device), collate_graphs([graph]).to(device)
+            )
+        self.queries = 0
+
+    def _autocast(self):
+        return torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.autocast)
+
+    def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
+        q = ((np.asarray(points, dtype=np.float64) - self.center) * self.scale).astype(np.float32)
+        out = np.empty(len(q), dtype=np.float32)
+        step = self.config.query_chunk
+        with torch.inference_mode(), self._autocast():
+            for s in range(0, len(q), step):
+                chunk = q[s : s + step]
+                idx = self.index.query(chunk, self.k).idx
+                logits = self.net.decode(
+                    self.encoded,
+                    torch.from_numpy(chunk)[None].to(self.device),
+                    torch.from_numpy(idx)[None].to(self.device),
+                )
+                out[s : s + len(chunk)] = torch.sigmoid(logits.float())[0].cpu().numpy()
+        self.queries += len(q)
+        return out
+
+
+def meshing_config(resolution: int, chunk: int) -> MeshingConfig:
+    """Coarse-to-fine from the largest power-of-two divisor of ``resolution`` not below 32."""
+    base = resolution
+    while base % 2 == 0 and base // 2 >= 32:
+        base //= 2
+    return MeshingConfig(resolution=resolution, base_resolution=base, chunk_size=chunk)
+
+
+def reconstruct_network(
+    cloud: PointCloud,
+    params: MethodParams,
+    progress: ProgressFn = no_progress,
+    *,
+    checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
+    inference: InferenceConfig = InferenceConfig(),
+) -> Mesh:
+    """``c2r3d-nocomplete``: cloud in the unit sphere -> watertight mesh in the same frame."""
+    if params.resolution < 8:
+        raise InvalidInput(f"resolution must be >= 8, got {params.resolution}", code="invalid_option")
+    loaded = get_networks(params.device, checkpoint_dir)
+    n = loaded.config.input_points
+    if len(cloud.points) < loaded.config.neighbours:
+        raise InvalidInput(
+            f"the network needs at least {loaded.config.neighbours} points, got {len(cloud.points)}",
+            code="too_few_points",
+        )
+    progress("occupancy", 0.0)
+    pts = resample(np.asarray(cloud.points, dtype=np.float32), n, params.seed)
+    field = NetworkOccupancy(loaded.occupancy, pts, params.device, inference)
+    progress("occupancy", 0.2)
+
+    def report(stage: str, fraction: float) -> None:
+        progress("occupancy", 0.2 + 0.8 * fraction)
+
+    result = extract_coarse_to_fine(field, meshing_config(params.resolution, inference.query_chunk), report)
+    if len(result.mesh.faces) == 0:
+        raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
+    progress("occupancy", 1.0)
+    return clean_mesh(result.mesh)
+
+
+NETWORK_METHODS: dict[str, MethodSpec] = {
+    "c2r3d-nocomplete": MethodSpec(
+        name="c2r3d-nocomplete",
+        run=reconstruct_network,
+        description="C2R3D occupancy network (FKAConv-LSA-DC encoder, boundary-aware decoder) without "
+        "the completion stage; coarse-to-fine marching cubes",
+        needs_normals=False,
+        learned=True,
+    ),
+}
+
+
+def weights_ready(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> bool:
+    """True when the shipped weights pass the hash check (readiness probes)."""
+    from models.checkpoints import verify_weights
+    from models.errors import WeightsUnavailable
+
+    try:
+        verify_weights(checkpoint_dir)
+    except WeightsUnavailable:
+        return False
+    return True
+
+
+__all__ = [
+    "NETWORK_METHODS",
+    "InferenceConfig",
+    "NetworkOccupancy",
+    "clear_network_cache",
+    "get_networks",
+    "meshing_config",
+    "reconstruct_network",
+    "resample",
+    "weights_ready",
+]

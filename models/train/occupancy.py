@@ -1,0 +1,374 @@
+"""Train the occupancy network (BCE on occupancy samples), resumable, logged, seeded.
+
+    LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 \\
+    MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\
+    python -m models.train.occupancy --config light --run runs/occ-light --steps 10000 \\
+        --source shards --data-dir data/train --val-dir data/val
+
+The run directory holds ``last.pt`` (model, optimiser, step, RNG states, written atomically
+every ``checkpoint_every_s`` seconds and at the end), ``best.pt`` (the weights with the best
+validation IoU so far), ``config.json`` and ``log.jsonl`` (one JSON object per line: training
+entries ``{"kind": "train", "step", "loss", "s_per_step", "wall_s", ...}`` and validation
+entries ``{"kind": "val", "step", "iou", "loss"}``). Starting again with the same ``--run``
+resumes from ``last.pt``. The same script runs on a GPU (``--device cuda``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from models.nets.config import NetConfig, get_net_config
+from models.nets.occupancy import OccupancyNetwork, count_parameters
+from models.train.data import (
+    Batch,
+    OccupancyStream,
+    SampleConfig,
+    collate,
+    make_sample,
+    part_loaders,
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (frozen; written to ``config.json`` in the run directory)."""
+
+    config: str = "light"
+    """network preset (models.nets.config.NET_PRESETS)"""
+    run: Path = Path("runs/occ-light")
+    """run directory (checkpoints, log); an existing run is resumed"""
+    steps: int = 10_000
+    """total optimiser steps (a resumed run continues up to this count)"""
+    batch_size: int = 4
+    """parts per step"""
+    input_points: int = 0
+    """encoder input points; 0 = the preset's input_points"""
+    queries: int = 1024
+    """occupancy queries per part"""
+    lr: float = 1e-3
+    """Adam learning rate (the paper's 1e-4 is for 60k steps; a short CPU budget needs more)"""
+    lr_final: float = 1e-4
+    """cosine decay from lr to lr_final over ``steps``"""
+    bf16: bool = True
+    """bfloat16 autocast (CPU with AMX / GPU); batch norm and the loss stay float32"""
+    seed: int = 0
+    """seeds python, numpy and torch; the data stream is seeded by (seed, resume step)"""
+    source: str = "generated"
+    """part source: generated (train split: shards from data_dir when present, else made on the
+    fly) | train-shards (train split, only the shards already in data_dir, which may grow while
+    training runs) | shards (every file of data_dir) | primitives (models.train.data.PART_SOURCES)"""
+    data_dir: Path | None = None
+    """training shards"""
+    train_seeds: tuple[int, int] = (0, 2000)
+    """index range of training parts of the train split (sources generated / primitives)"""
+    val_dir: Path | None = None
+    """validation shards (the val split); parts missing there are made on the fly"""
+    val_seeds: tuple[int, int] = (0, 6)
+    """index range of held-out validation parts (the val split for generated; primitives
+    offset these seeds by 900000 so they never meet training seeds)"""
+    val_parts: int = 6
+    """validation parts (fixed inputs, partial scans when available)"""
+    val_queries: int = 20_000
+    """uniform queries per validation part for IoU"""
+    val_every: int = 250
+    """steps between validations"""
+    checkpoint_every_s: float = 300.0
+    """seconds between ``last.pt`` writes"""
+    log_every: int = 10
+    """steps between training log lines"""
+    workers: int = 1
+    """data loader worker processes (kd-tree, FPS, labels); 0 = in the training process"""
+    threads: int = 2
+    """torch intra-op threads of the training process"""
+    device: str = "cpu"
+    """torch device"""
+    partial_share: float = 0.7
+    """probability that an input is a partial virtual scan (else complete surface samples)"""
+    max_wall_s: float = 0.0
+    """stop (with a checkpoint) after this many seconds of this invocation; 0 = no limit"""
+
+
+# ------------------------------------------------------------------ helpers
+
+#: the held-out counterpart of each training source
+VAL_SOURCES: dict[str, str] = {
+    "generated": "generated-val",
+    "train-shards": "generated-val",
+    "shards": "shards",
+    "primitives": "primitives",
+}
+
+
+def _to(batch: Batch, device: str) -> Batch:
+    return Batch(
+        batch.points.to(device),
+        batch.graph.to(device),
+        batch.queries.to(device),
+        batch.query_idx.to(device),
+        batch.labels.to(device),
+    )
+
+
+def _atomic_save(obj: dict, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _rng_state() -> dict:
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+
+
+def _set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+
+
+def _worker_init(_: int) -> None:
+    # the loader worker shares the 2 cores with the training process: one thread, no oversubscription
+    torch.set_num_threads(1)
+
+
+def lr_at(cfg: TrainConfig, step: int) -> float:
+    t = min(1.0, step / max(1, cfg.steps))
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * t))
+
+
+def iou_from_logits(logits: torch.Tensor, labels: torch.Tensor) -> float:
+    pred = logits > 0
+    gt = labels > 0.5
+    union = (pred | gt).sum().item()
+    return float((pred & gt).sum().item() / union) if union else 1.0
+
+
+def forward_loss(
+    net: OccupancyNetwork, batch: Batch, bf16: bool, device: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    dev_type = "cuda" if device.startswith("cuda") else "cpu"
+    with torch.autocast(dev_type, dtype=torch.bfloat16, enabled=bf16):
+        logits = net(batch.points, batch.graph, batch.queries, batch.query_idx)
+    logits = logits.float()
+    return F.binary_cross_entropy_with_logits(logits, batch.labels), logits
+
+
+def build_val_batches(cfg: TrainConfig, net_cfg: NetConfig, sample_cfg: SampleConfig) -> list[Batch]:
+    """Fixed validation samples: partial inputs (when the source has scans), uniform queries."""
+    seeds = range(*cfg.val_seeds)
+    if cfg.source == "shards":
+        loaders = part_loaders("shards", range(0), cfg.val_dir)
+    elif cfg.source == "primitives":
+        loaders = part_loaders("primitives", range(seeds.start + 900_000, seeds.stop + 900_000), None)
+    else:
+        loaders = part_loaders(VAL_SOURCES[cfg.source], seeds, cfg.val_dir)
+    loaders = loaders[: cfg.val_parts]
+    vcfg = replace(sample_cfg, queries=cfg.val_queries, near_share=0.0, partial_share=1.0, input_noise=0.0)
+    rng = np.random.default_rng(12345)
+    return [collate([make_sample(load(), net_cfg, vcfg, rng)]) for load in loaders]
+
+
+@torch.inference_mode()
+def validate(net: OccupancyNetwork, batches: list[Batch], cfg: TrainConfig) -> dict:
+    net.eval()
+    ious, losses = [], []
+    for b in batches:
+        b = _to(b, cfg.device)
+        loss, logits = forward_loss(net, b, cfg.bf16, cfg.device)
+        ious.append(iou_from_logits(logits, b.labels))
+        losses.append(float(loss))
+    net.train()
+    return {"iou": float(np.mean(ious)), "loss": float(np.mean(losses)), "ious": ious}
+
+
+# ------------------------------------------------------------------ main loop
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Run (or resume) training; returns the last log entry."""
+    torch.set_num_threads(cfg.threads)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    run = Path(cfg.run)
+    run.mkdir(parents=True, exist_ok=True)
+    net_cfg = get_net_config(cfg.config)
+    if cfg.input_points:
+        net_cfg = replace(net_cfg, input_points=cfg.input_points)
+    sample_cfg = SampleConfig(
+        input_points=net_cfg.input_points, queries=cfg.queries, partial_share=cfg.partial_share
+    )
+    net = OccupancyNetwork(net_cfg).to(cfg.device)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    step, best_iou, wall_before = 0, -1.0, 0.0
+    last = run / "last.pt"
+    if last.exists():
+        ck = torch.load(last, map_location=cfg.device, weights_only=False)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step, best_iou, wall_before = ck["step"], ck["best_iou"], ck["wall_s"]
+        _set_rng_state(ck["rng"])
+    (run / "config.json").write_text(
+        json.dumps(
+            {"train": asdict(cfg), "net": net_cfg.to_dict(), "parameters": count_parameters(net)},
+            default=str,
+            indent=2,
+        )
+    )
+    log = (run / "log.jsonl").open("a")
+
+    def write(entry: dict) -> None:
+        log.write(json.dumps(entry) + "\n")
+        log.flush()
+
+    if cfg.source == "shards":
+        loaders = part_loaders("shards", range(0), cfg.data_dir)
+    else:
+        loaders = part_loaders(cfg.source, range(*cfg.train_seeds), cfg.data_dir)
+    t_val = time.time()
+    val_batches = build_val_batches(cfg, net_cfg, sample_cfg)
+    stream = OccupancyStream(loaders, net_cfg, sample_cfg, cfg.seed, epoch_seed=step)
+    loader = torch.utils.data.DataLoader(
+        stream,
+        batch_size=cfg.batch_size,
+        collate_fn=collate,
+        num_workers=cfg.workers,
+        worker_init_fn=_worker_init if cfg.workers else None,
+        prefetch_factor=4 if cfg.workers else None,
+        persistent_workers=bool(cfg.workers),
+    )
+    t_start = time.time()
+    t_ckpt = t_start
+    write(
+        {
+            "kind": "start",
+            "step": step,
+            "time": time.time(),
+            "parts": len(loaders),
+            "val_parts": len(val_batches),
+            "val_build_s": time.time() - t_val,
+        }
+    )
+
+    def save(path: Path) -> None:
+        _atomic_save(
+            {
+                "model": net.state_dict(),
+                "optimizer": opt.state_dict(),
+                "step": step,
+                "best_iou": best_iou,
+                "wall_s": wall_before + time.time() - t_start,
+                "rng": _rng_state(),
+                "net_config": net_cfg.to_dict(),
+            },
+            path,
+        )
+
+    net.train()
+    entry: dict = {}
+    losses: list[float] = []
+    t_log = time.time()
+    wait = 0.0
+    it = iter(loader)
+    while step < cfg.steps:
+        t0 = time.time()
+        batch = _to(next(it), cfg.device)
+        wait += time.time() - t0
+        for g in opt.param_groups:
+            g["lr"] = lr_at(cfg, step)
+        loss, _ = forward_loss(net, batch, cfg.bf16, cfg.device)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        losses.append(float(loss.detach()))
+        if step % cfg.log_every == 0:
+            now = time.time()
+            entry = {
+                "kind": "train",
+                "step": step,
+                "loss": float(np.mean(losses)),
+                "lr": lr_at(cfg, step),
+                "s_per_step": (now - t_log) / len(losses),
+                "data_wait_s": wait / len(losses),
+                "wall_s": wall_before + now - t_start,
+            }
+            write(entry)
+            losses, wait, t_log = [], 0.0, now
+        if step % cfg.val_every == 0 or step == cfg.steps:
+            v = validate(net, val_batches, cfg)
+            write({"kind": "val", "step": step, "wall_s": wall_before + time.time() - t_start, **v})
+            if v["iou"] > best_iou:
+                best_iou = v["iou"]
+                _atomic_save(
+                    {
+                        "model": net.state_dict(),
+                        "net_config": net_cfg.to_dict(),
+                        "step": step,
+                        "val_iou": best_iou,
+                    },
+                    run / "best.pt",
+                )
+        if time.time() - t_ckpt > cfg.checkpoint_every_s:
+            save(last)
+            t_ckpt = time.time()
+        if cfg.max_wall_s and time.time() - t_start > cfg.max_wall_s:
+            break
+    save(last)
+    write({"kind": "stop", "step": step, "best_iou": best_iou, "wall_s": wall_before + time.time() - t_start})
+    log.close()
+    return entry
+
+
+def _cli() -> None:
+    import typer
+
+    defaults = TrainConfig()
+
+    def main(
+        config: str = defaults.config,
+        run: Path = defaults.run,
+        steps: int = defaults.steps,
+        batch_size: int = defaults.batch_size,
+        input_points: int = defaults.input_points,
+        queries: int = defaults.queries,
+        lr: float = defaults.lr,
+        lr_final: float = defaults.lr_final,
+        bf16: bool = defaults.bf16,
+        seed: int = defaults.seed,
+        source: str = defaults.source,
+        data_dir: Path | None = None,
+        val_dir: Path | None = None,
+        val_parts: int = defaults.val_parts,
+        val_every: int = defaults.val_every,
+        checkpoint_every_s: float = defaults.checkpoint_every_s,
+        log_every: int = defaults.log_every,
+        workers: int = defaults.workers,
+        threads: int = defaults.threads,
+        device: str = defaults.device,
+        partial_share: float = defaults.partial_share,
+        max_wall_s: float = defaults.max_wall_s,
+    ) -> None:
+        """Train the C2R3D occupancy network; every option is a field of TrainConfig."""
+        kw = dict(locals())
+        print(json.dumps(train(TrainConfig(**kw)), default=str))
+
+    typer.run(main)
+
+
+if __name__ == "__main__":
+    _cli()
+
+__all__ = ["TrainConfig", "iou_from_logits", "lr_at", "train", "validate"]

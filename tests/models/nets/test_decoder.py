@@ -1,0 +1,40 @@
+from dataclasses import replace
+
+import torch
+
+from models.nets.decoder import BoundaryAwareDecoder
+from models.nets.encoder import Encoded
+
+
+def _encoded(cfg, b=2, m=20):
+    return Encoded(torch.randn(b, m, 3), torch.randn(b, m, cfg.latent_dim))
+
+
+def test_decoder_output_shape(tiny):
+    dec = BoundaryAwareDecoder(tiny)
+    out = dec(_encoded(tiny), torch.randn(2, 11, 3), torch.randint(0, 20, (2, 11, tiny.decoder_k)))
+    assert out.shape == (2, 11)
+
+
+def test_decoder_alpha_starts_at_one(tiny):
+    dec = BoundaryAwareDecoder(tiny)
+    assert dec.alpha.item() == 1.0
+    assert dec.w.out_features == tiny.heads and dec.u.out_features == tiny.heads
+
+
+def test_decoder_no_ba_removes_alpha_and_u(tiny):
+    full = {n for n, _ in BoundaryAwareDecoder(tiny).named_parameters()}
+    ab = {n for n, _ in BoundaryAwareDecoder(replace(tiny, no_ba=True)).named_parameters()}
+    assert full - ab == {"alpha", "u.weight", "u.bias"}
+
+
+def test_decoder_boundary_term_changes_output(tiny):
+    torch.manual_seed(0)
+    dec = BoundaryAwareDecoder(tiny)
+    enc = _encoded(tiny)
+    q = torch.randn(2, 5, 3)
+    idx = torch.randint(0, 20, (2, 5, tiny.decoder_k))
+    a = dec(enc, q, idx)
+    with torch.no_grad():
+        dec.alpha.fill_(0.0)
+    assert not torch.allclose(a, dec(enc, q, idx))

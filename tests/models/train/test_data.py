@@ -1,0 +1,89 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from models.errors import UnknownComponent
+from models.nets.config import get_net_config
+from models.train.data import (
+    SampleConfig,
+    TrainPart,
+    collate,
+    inside_mesh,
+    make_sample,
+    part_loaders,
+    primitive_part,
+    random_rotation,
+    with_query_pool,
+)
+
+
+def _sphere_part(center=(3.0, -2.0, 1.0), radius=2.0) -> TrainPart:
+    m = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    m.apply_translation(center)
+    surf, _ = trimesh.sample.sample_surface(m, 5000, seed=0)
+    # a one-sided partial scan: the +x half
+    scan = surf[surf[:, 0] > center[0]]
+    return TrainPart(
+        np.asarray(m.vertices),
+        np.asarray(m.faces, dtype=np.int64),
+        surf.astype(np.float32),
+        [scan.astype(np.float32)],
+    )
+
+
+def test_random_rotation_is_proper_orthogonal():
+    r = random_rotation(np.random.default_rng(0))
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+def test_inside_mesh_sphere():
+    part = _sphere_part(center=(0, 0, 0), radius=1.0)
+    q = np.array([[0, 0, 0], [0.5, 0.2, 0.1], [1.2, 0, 0], [0, 0, -1.5]], dtype=np.float64)
+    assert inside_mesh(part.vertices, part.faces, q).tolist() == [True, True, False, False]
+
+
+@pytest.mark.parametrize("pooled", [False, True])
+def test_make_sample_labels_survive_rotation_and_mirror(pooled):
+    part = _sphere_part()
+    if pooled:
+        part = with_query_pool(part, seed=0)
+    cfg = get_net_config("tiny")
+    scfg = SampleConfig(input_points=256, queries=2000, partial_share=0.0, input_noise=0.0)
+    for seed in range(4):
+        s = make_sample(part, cfg, scfg, np.random.default_rng(seed))
+        # complete input: normalised by its own centroid and radius -> the sphere is ~ the unit sphere
+        r = np.linalg.norm(s.queries, axis=1)
+        clear = np.abs(r - 1.0) > 0.03
+        np.testing.assert_array_equal(s.labels[clear] > 0.5, r[clear] < 1.0)
+
+
+def test_make_sample_partial_input_shapes_and_normalisation():
+    part = _sphere_part()
+    cfg = get_net_config("tiny")
+    scfg = SampleConfig(input_points=256, queries=100, partial_share=1.0, input_noise=0.0)
+    s = make_sample(part, cfg, scfg, np.random.default_rng(0))
+    assert s.points.shape == (256, 3) and s.points.dtype == np.float32
+    assert np.linalg.norm(s.points - s.points.mean(0), axis=1).max() <= 1.0 + 1e-4
+    assert s.queries.shape == (100, 3) and s.labels.shape == (100,)
+    assert s.query_idx.shape == (100, cfg.decoder_k)
+    b = collate([s, s])
+    assert tuple(b.points.shape) == (2, 256, 3) and tuple(b.labels.shape) == (2, 100)
+
+
+def test_primitive_part_is_watertight_and_has_scans():
+    p = primitive_part(3, n_surface=2000)
+    assert trimesh.Trimesh(p.vertices, p.faces).is_watertight
+    assert len(p.scans) == 2 and all(len(s) > 100 for s in p.scans)
+
+
+def test_part_loaders_unknown_source():
+    with pytest.raises(UnknownComponent):
+        part_loaders("nope", range(1), None)
+
+
+def test_sample_config_is_frozen():
+    with pytest.raises(AttributeError):
+        replace(SampleConfig(), queries=3).queries = 4
