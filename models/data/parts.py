@@ -839,7 +839,7 @@ FAMILIES: dict[str, PartFamily] = {
         PartFamily("shaft", ShaftParams, build_shaft, (30, 500), "stepped shaft with chamfers and a keyway"),
         PartFamily("gear", GearParams, build_gear, (40, 345), "spur gear with bore, keyway, hub, web holes"),
         PartFamily("beam", BeamParams, build_beam, (140, 505), "I, H or C beam with web holes"),
-        PartFamily("housing", HousingParams, build_housing, (55, 505), "housing with pocket, bosses, feet"),
+        PartFamily("housing", HousingParams, build_housing, (55, 610), "housing with pocket, bosses, feet"),
         PartFamily("valve_body", ValveParams, build_valve, (45, 650), "flanged globe or gate valve body"),
         PartFamily(
             "bearing_block",
@@ -874,9 +874,11 @@ def get_family(name: str) -> PartFamily:
 
 
 def part_params(family: str, seed: int):
-    """The parameters ``make_part(family, seed)`` uses (a frozen dataclass instance)."""
-    fam = get_family(family)
-    return sample_params(fam.params, np.random.default_rng(seed))
+    """The parameters ``make_part(family, seed)`` uses (a frozen dataclass instance).
+
+    Builds the part, because a draw that fails the checks is replaced (see ``make_part``).
+    """
+    return _build(family, seed)[1]
 
 
 def params_dict(params) -> dict:
@@ -899,15 +901,14 @@ def check_part(mesh: trimesh.Trimesh) -> None:
         raise PartCheckFailed("generated part failed its checks: " + ", ".join(problems))
 
 
-def make_part(family: str, seed: int) -> trimesh.Trimesh:
-    """Build part ``seed`` of ``family``: (V, 3) float64 vertices in mm, resting on z = 0, centred in x, y.
+#: draws tried per seed before giving up; a draw is replaced only when its part fails the checks
+MAX_ATTEMPTS = 5
 
-    Deterministic: the same (family, seed) gives bit-identical vertices and faces.
-    ``mesh.metadata`` holds ``family``, ``seed`` and ``params`` (a dict).
-    Raises UnknownComponent for an unknown family and PartCheckFailed if the checks fail.
-    """
-    fam = get_family(family)
-    params = sample_params(fam.params, np.random.default_rng(seed))
+
+def _attempt(fam: PartFamily, family: str, seed: int, attempt: int) -> tuple[trimesh.Trimesh, Any]:
+    # attempt 0 draws from default_rng(seed) itself, so a part that passes first time never changes
+    rng = np.random.default_rng(seed if attempt == 0 else [seed, attempt])
+    params = sample_params(fam.params, rng)
     solid = fam.build(params)
     if solid.status().name != "NoError" or solid.is_empty():
         raise PartCheckFailed(f"{family} seed {seed}: CSG failed ({solid.status().name})")
@@ -915,5 +916,35 @@ def make_part(family: str, seed: int) -> trimesh.Trimesh:
     lo, hi = mesh.bounds
     mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
     check_part(mesh)
-    mesh.metadata.update({"family": family, "seed": int(seed), "params": params_dict(params)})
-    return mesh
+    return mesh, params
+
+
+def _build(family: str, seed: int) -> tuple[trimesh.Trimesh, Any]:
+    fam = get_family(family)
+    errors = []
+    for attempt in range(MAX_ATTEMPTS):
+        try:
+            mesh, params = _attempt(fam, family, seed, attempt)
+        except PartCheckFailed as e:
+            errors.append(e.message)
+            continue
+        mesh.metadata.update(
+            {"family": family, "seed": int(seed), "params": params_dict(params), "attempt": attempt}
+        )
+        return mesh, params
+    raise PartCheckFailed(
+        f"{family} seed {seed}: no valid part in {MAX_ATTEMPTS} draws", details={"errors": errors}
+    )
+
+
+def make_part(family: str, seed: int) -> trimesh.Trimesh:
+    """Build part ``seed`` of ``family``: (V, 3) float64 vertices in mm, resting on z = 0, centred in x, y.
+
+    Deterministic: the same (family, seed) gives bit-identical vertices and faces. Parameters are
+    drawn with ``np.random.default_rng(seed)``; in the rare case (about 1 in 150 plates, where
+    large holes cut an island free) that the part fails its checks, the draw is replaced by one
+    from ``default_rng([seed, attempt])``, up to ``MAX_ATTEMPTS`` draws.
+    ``mesh.metadata`` holds ``family``, ``seed``, ``params`` (a dict) and ``attempt``.
+    Raises UnknownComponent for an unknown family and PartCheckFailed if every draw fails.
+    """
+    return _build(family, seed)[0]

@@ -80,3 +80,21 @@ def test_make_part_assemblies_are_one_volume_larger_than_their_base():
     p = mesh.metadata["params"]
     assert mesh.extents[2] > p["plate_thickness"] + p["bracket_height"] * 0.9
     assert mesh.body_count == 1
+
+
+def test_make_part_replaces_a_draw_that_fails_its_checks():
+    # plate seed 1044's first draw has large overlapping holes that cut an island free (2 bodies)
+    mesh = make_part("plate", 1044)
+    assert mesh.metadata["attempt"] == 1
+    assert mesh.body_count == 1 and mesh.is_watertight
+    assert make_part("plate", 1043).metadata["attempt"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", list(FAMILIES))
+def test_make_part_many_seeds_all_valid_and_within_size(family):
+    lo_size, hi_size = FAMILIES[family].size_mm
+    for seed in range(1000, 1150):
+        mesh = make_part(family, seed)
+        assert mesh.is_watertight and mesh.body_count == 1 and mesh.volume > 0, (family, seed)
+        assert lo_size <= mesh.extents.max() <= hi_size, (family, seed)
