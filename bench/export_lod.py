@@ -8,8 +8,10 @@ unit sphere, its exact occupancy (libigl fast winding number > 0.5) is meshed wi
 ``models.meshing.extract_coarse_to_fine`` at the given resolution, and the mesh is mapped back
 to millimetres. Then ``models.export.export`` runs with ``lod=True`` (100 / 25 / 5 %) and every
 format; per LOD the table gives faces, watertightness, the decimation backend and seconds, the
-size of each file, and Chamfer-L1 / Hausdorff against the full-resolution mesh
-(``compare_meshes``, 100k samples, as a share of the part's longest side). The meshing time is
+size of each file, and the distance to the full-resolution mesh as a share of the part's
+longest side: Chamfer-L1 of ``compare_meshes`` (100k samples; it cannot go below its sampling
+noise floor, listed per mesh) and the exact point-to-surface distance of the same number of
+samples, both ways (mean and max; 0 for a perfect copy). The meshing time is
 not part of the export time. The machine is shared: compare rows of one run.
 Writes ``bench/results/export_lod.json`` and prints a markdown table.
 """
@@ -80,6 +82,24 @@ def noise_floor(mesh: Mesh, n_samples: int) -> float:
     return float(0.5 * (d_ab.mean() + d_ba.mean())) / length
 
 
+def surface_distance(a: Mesh, b: Mesh, n_samples: int) -> tuple[float, float]:
+    """Exact point-to-triangle distances (libigl AABB), both ways, of ``n_samples`` surface samples.
+
+    Returns (mean, max) over both directions as a share of ``b``'s longest side. Unlike the
+    sampled Chamfer, a perfect copy scores exactly 0: there is no sampling floor.
+    """
+    length = float((b.vertices.max(axis=0) - b.vertices.min(axis=0)).max())
+    pa, _ = sample_surface(a, n_samples, seed=3)
+    pb, _ = sample_surface(b, n_samples, seed=4)
+    d_ab = np.sqrt(
+        igl.point_mesh_squared_distance(pa.astype(np.float64), b.vertices, b.faces.astype(np.int64))[0]
+    )
+    d_ba = np.sqrt(
+        igl.point_mesh_squared_distance(pb.astype(np.float64), a.vertices, a.faces.astype(np.int64))[0]
+    )
+    return float(0.5 * (d_ab.mean() + d_ba.mean())) / length, float(max(d_ab.max(), d_ba.max())) / length
+
+
 def run_case(name: str, mesh: Mesh, formats: tuple[str, ...], n_samples: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-export-") as tmp:
         options = ExportOptions(formats=formats, lod=True)
@@ -91,6 +111,7 @@ def run_case(name: str, mesh: Mesh, formats: tuple[str, ...], n_samples: int) ->
             lod_mesh = trimesh.load(Path(tmp) / f"mesh{suffix}.ply", process=False)
             lod = Mesh(np.asarray(lod_mesh.vertices), np.asarray(lod_mesh.faces), units="mm")
             cmp = compare_meshes(lod, mesh, n_samples=n_samples, iou_points=0) if k > 0 else None
+            surf_mean, surf_max = surface_distance(lod, mesh, n_samples) if k > 0 else (0.0, 0.0)
             levels.append(
                 {
                     "level": k,
@@ -101,6 +122,8 @@ def run_case(name: str, mesh: Mesh, formats: tuple[str, ...], n_samples: int) ->
                     "decimate_seconds": rep["seconds"],
                     "chamfer_l1": 0.0 if cmp is None else cmp["chamfer_l1"],
                     "hausdorff": 0.0 if cmp is None else cmp["hausdorff"],
+                    "surface_distance_mean": surf_mean,
+                    "surface_distance_max": surf_max,
                     "bytes": {
                         f: result.report["bytes"][f"mesh{suffix}.{EXPORTERS[f].extension}"] for f in formats
                     },
@@ -121,7 +144,9 @@ def run_case(name: str, mesh: Mesh, formats: tuple[str, ...], n_samples: int) ->
 
 
 def markdown(results: list[dict], formats: tuple[str, ...]) -> str:
-    head = "| mesh | LOD | faces | watertight | backend | Chamfer-L1 | Hausdorff | "
+    head = (
+        "| mesh | LOD | faces | watertight | backend | Chamfer-L1 | surface dist. mean | surface dist. max | "
+    )
     head += " | ".join(f"{f} kB" for f in formats) + " | decimate s | write s |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for case in results:
@@ -129,7 +154,8 @@ def markdown(results: list[dict], formats: tuple[str, ...]) -> str:
             sizes = " | ".join(f"{lv['bytes'][f] / 1024:.0f}" for f in formats)
             lines.append(
                 f"| {case['name']} | {lv['level']} ({lv['fraction']:.0%}) | {lv['faces']} | {lv['watertight']} | "
-                f"{lv['backend'] or '-'} | {lv['chamfer_l1']:.5f} | {lv['hausdorff']:.4f} | {sizes} | "
+                f"{lv['backend'] or '-'} | {lv['chamfer_l1']:.5f} | {lv['surface_distance_mean']:.1e} | "
+                f"{lv['surface_distance_max']:.1e} | {sizes} | "
                 f"{lv['decimate_seconds']:.2f} | {lv['write_seconds']:.2f} |"
             )
     lines += [

@@ -67,9 +67,9 @@ class Decimator:
     collapse the mesh's thin triangles), the others of its family are skipped"""
 
 
-#: decimation backends; ``fast-simplification-careful`` (agg 5 instead of 7) avoids the rare
-#: pinch of the default on marching-cubes meshes (seen at the 5 % level of a 96^3 bracket,
-#: where agg 5 stays watertight) without paying open3d's import (~6 s) and run time
+#: decimation backends; ``fast-simplification-careful`` (agg 5 instead of 7, another collapse
+#: order) is a cheap second try after a real pinch, before paying open3d's import (~6 s) and
+#: its run time (~10x fast-simplification's)
 DECIMATORS: dict[str, Decimator] = {
     "fast-simplification": Decimator(_fast_simplification(7.0), "fast-simplification"),
     "fast-simplification-careful": Decimator(_fast_simplification(5.0), "fast-simplification"),
@@ -136,6 +136,26 @@ def transfer_vertex_attributes(src: Mesh, vertices: np.ndarray) -> dict:
     }
 
 
+def _drop_index_degenerate(mesh: Mesh) -> Mesh:
+    """``mesh`` without faces that name one vertex twice (after merging coincident vertices).
+
+    fast-simplification can leave a collapsed ``[a, b, a]`` face; it has no area, but its edges
+    are counted again and look like a pinch. Dropping it opens no hole: its two real edges
+    ``(a, b)`` and ``(b, a)`` cancel each other.
+    """
+    tm = merged_trimesh(mesh)
+    f = np.asarray(tm.faces, dtype=np.int64)
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    if keep.all():
+        return Mesh(vertices=np.asarray(tm.vertices, dtype=np.float64), faces=f, units=mesh.units)
+    used = np.unique(f[keep])
+    remap = np.full(len(tm.vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return Mesh(
+        vertices=np.asarray(tm.vertices, dtype=np.float64)[used], faces=remap[f[keep]], units=mesh.units
+    )
+
+
 def _judge(
     candidate: Mesh, ref: HoleReport, config: DecimateConfig
 ) -> tuple[bool, HoleReport, float | None, str]:
@@ -191,7 +211,7 @@ def decimate(
             v, f = backend.run(base.vertices, base.faces, target)
             if len(f) > target * (1.0 + config.target_slack):
                 stalled.add(backend.family)
-            candidate = Mesh(vertices=v, faces=f, units=mesh.units)
+            candidate = _drop_index_degenerate(Mesh(vertices=v, faces=f, units=mesh.units))
             ok, rep, change, why = _judge(candidate, ref, config)
             repaired = False
             if not ok and config.repair and rep.non_manifold_edges == 0 and rep.boundary_edges > 0:

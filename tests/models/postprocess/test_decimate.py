@@ -110,3 +110,18 @@ def test_decimate_skips_a_stalled_family_and_says_so():
     assert report.backend == "open3d"
     assert not any(a.startswith("fast-simplification-careful@") for a in report.attempts)
     assert report.attempts[0].startswith("fast-simplification@") and "rejected" in report.attempts[0]
+
+
+def test_decimate_drops_collapsed_faces_instead_of_rejecting(monkeypatch):
+    def collapsed(vertices, faces, target):
+        # what fast-simplification sometimes leaves: a zero-area face naming one vertex twice
+        v, f = DECIMATORS["fast-simplification"].run(vertices, faces, target)
+        a, b = f[0, 0], f[0, 1]
+        return v, np.concatenate([f, [[a, b, a]]])
+
+    monkeypatch.setitem(DECIMATORS, "collapsed", Decimator(collapsed, "test"))
+    full = mc_bracket(48)
+    out, report = decimate(full, len(full.faces) // 10, DecimateConfig(backends=("collapsed",)))
+    assert report.backend == "collapsed" and report.watertight_out
+    f = out.faces
+    assert not ((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).any()
