@@ -40,7 +40,15 @@ from models.errors import InvalidInput, UnknownComponent
 from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
-from models.preprocess import CleanConfig, clean, estimate_normals, normalize_unit_sphere, validate_geometry
+from models.preprocess import (
+    CleanConfig,
+    clean,
+    normalize_unit_sphere,
+    orient_consistently,
+    orient_towards_viewpoints,
+    pca_normals,
+    validate_geometry,
+)
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
 #: the method used when none is named; the lead switches it to the network once it beats Poisson
@@ -59,6 +67,13 @@ METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 NETWORK_MODULE = "models.nets.methods"
 
 COMPLETION_MODES = ("auto", "on", "off")
+
+#: how estimated normals are oriented (see ``estimate_oriented_normals``)
+ORIENT_MODES = ("auto", "scanner", "outward")
+
+#: in ``orient="auto"``, scanner poses are ignored when more than this share of the normals they
+#: orient disagrees with the outward orientation
+POSE_DISAGREEMENT = 0.5
 
 
 def available_methods() -> list[MethodSpec]:
@@ -109,6 +124,8 @@ class ReconstructOptions:
     """fewer usable points than this is ``InvalidInput(too_few_points)``"""
     normal_k: int = 16
     """neighbours for PCA normals when the method needs normals and the scan has none"""
+    orient: str = "auto"
+    """auto | scanner | outward: how estimated normals are oriented (``estimate_oriented_normals``)"""
     metric_points: int = 100_000
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
@@ -126,6 +143,10 @@ class ReconstructOptions:
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
+            )
+        if self.orient not in ORIENT_MODES:
+            raise InvalidInput(
+                f"orient must be one of {', '.join(ORIENT_MODES)}, got {self.orient!r}", code="invalid_option"
             )
         if self.metric_points < 1000:
             raise InvalidInput(
@@ -146,6 +167,42 @@ class ReconstructionResult:
     """the completed cloud of methods with a completion stage, in the scan's frame; None here"""
     timings: dict
     """stage -> seconds, plus ``total``"""
+
+
+def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "auto") -> tuple[PointCloud, str]:
+    """cloud with PCA normals over ``k`` neighbours, and a note saying how they were oriented.
+
+    ``scanner``: towards the scanner positions (exact for genuine poses); ``outward``: the
+    global propagation of ``models.preprocess.orient_consistently``; ``auto``: towards the
+    scanners unless most of those normals disagree with the outward orientation, which is what
+    placeholder poses do. Files often carry a pose that is no viewpoint at all: PCD's default
+    ``VIEWPOINT 0 0 0`` written for clouds sampled from CAD (``samples/4096_obj_06.pcd``, whose
+    origin is the part's centre) or an E57's identity pose for a merged cloud
+    (``samples/bunnyInt32.e57``); trusting them turns every normal inward and Poisson builds the
+    part inside out (IoU 0 against the CAD model). A genuine exterior view agrees with the
+    outward orientation almost everywhere (``samples/milk.pcd``, a real Kinect view). The
+    price: a scan taken from inside (a room) is oriented outward in ``auto`` mode; pass
+    ``scanner`` for those.
+    """
+    if len(cloud) < 3:
+        raise InvalidInput(f"{len(cloud)} points, at least 3 are needed for normals", code="too_few_points")
+    normals = pca_normals(cloud.points, k)
+    has_poses = cloud.scanner_positions is not None and len(cloud.scanner_positions) > 0
+    if orient == "scanner" and not has_poses:
+        raise InvalidInput("orient='scanner' needs a scan with scanner positions", code="invalid_option")
+    if has_poses and orient != "outward":
+        towards = orient_towards_viewpoints(cloud.points, normals, cloud.scanner_positions, cloud.scan_index)
+        if orient == "scanner":
+            return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
+        outward = orient_consistently(cloud.points, normals)
+        disagree = float((np.einsum("ij,ij->i", towards, outward) < 0).mean())
+        if disagree <= POSE_DISAGREEMENT:
+            return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
+        note = f"estimated, outward (scanner poses ignored: {disagree:.0%} of normals would face inward)"
+        return cloud.with_points(cloud.points, normals=outward), note
+    return cloud.with_points(
+        cloud.points, normals=orient_consistently(cloud.points, normals)
+    ), "estimated, outward"
 
 
 def _tau_table(points: np.ndarray, units: str) -> dict[str, float]:
@@ -246,8 +303,7 @@ def reconstruct(
     elif unit.normals is not None:
         normals = "from scan"
     else:
-        unit = estimate_normals(unit, k=options.normal_k)
-        normals = "estimated"
+        unit, normals = estimate_oriented_normals(unit, k=options.normal_k, orient=options.orient)
     end("normals")
 
     begin("reconstruct")
@@ -301,6 +357,7 @@ __all__ = [
     "ReconstructOptions",
     "ReconstructionResult",
     "available_methods",
+    "estimate_oriented_normals",
     "get_method",
     "reconstruct",
 ]

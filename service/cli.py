@@ -107,6 +107,9 @@ def reconstruct(
     units: Annotated[str | None, typer.Option(help="override the scan's unit label (m, mm, ft, ...)")] = None,
     ply: Annotated[bool, typer.Option("--ply", help="also write OUT.ply beside the mesh")] = False,
     completion: Annotated[str, typer.Option(help="auto | on | off (learned methods)")] = "auto",
+    orient: Annotated[
+        str, typer.Option(help="normals: auto | scanner | outward (auto ignores placeholder scanner poses)")
+    ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
@@ -121,6 +124,7 @@ def reconstruct(
             method=method,
             resolution=resolution,
             completion=completion,
+            orient=orient,
             max_points=max_points,
             seed=seed,
             device=device,

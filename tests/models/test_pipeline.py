@@ -14,6 +14,7 @@ from models.pipeline import (
     STAGES,
     ReconstructOptions,
     available_methods,
+    estimate_oriented_normals,
     get_method,
     reconstruct,
 )
@@ -96,7 +97,7 @@ def test_reconstruct_reports_every_stage_in_order_and_times_it(scan_mm):
 
 def test_reconstruct_estimates_normals_only_when_the_method_needs_them(scan_mm):
     assert reconstruct(scan_mm, ReconstructOptions(method="alpha", **FAST)).metrics["normals"] == "not needed"
-    assert reconstruct(scan_mm, ReconstructOptions(**FAST)).metrics["normals"] == "estimated"
+    assert reconstruct(scan_mm, ReconstructOptions(**FAST)).metrics["normals"] == "estimated, outward"
     centred = scan_mm.points - scan_mm.points.mean(axis=0)
     with_normals = replace(scan_mm, normals=centred / np.linalg.norm(centred, axis=1, keepdims=True))
     assert reconstruct(with_normals, ReconstructOptions(**FAST)).metrics["normals"] == "from scan"
@@ -134,7 +135,8 @@ def test_reconstruct_unusable_input_raises_invalid_input_with_its_code(points, c
 
 
 @pytest.mark.parametrize(
-    "bad", [{"resolution": 4}, {"resolution": 4096}, {"completion": "maybe"}, {"max_points": 3}]
+    "bad",
+    [{"resolution": 4}, {"resolution": 4096}, {"completion": "maybe"}, {"max_points": 3}, {"orient": "in"}],
 )
 def test_reconstruct_options_reject_bad_values(bad):
     with pytest.raises(InvalidInput) as info:
@@ -167,3 +169,42 @@ def test_available_methods_start_with_the_baselines_and_default_to_poisson():
 def test_available_methods_without_the_network_module_are_the_baselines(monkeypatch):
     monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
     assert [m.name for m in available_methods()] == list(BASELINES)
+
+
+@pytest.fixture(scope="module")
+def unit_sphere_cloud() -> PointCloud:
+    points, _ = trimesh.sample.sample_surface(trimesh.creation.icosphere(subdivisions=4), 4_000, seed=1)
+    return PointCloud(points=points.astype(np.float32))
+
+
+def _outward_share(cloud: PointCloud) -> float:
+    return float((np.einsum("ij,ij->i", cloud.normals, cloud.points) > 0).mean())
+
+
+def test_estimate_oriented_normals_ignores_a_placeholder_pose_at_the_part_centre(unit_sphere_cloud):
+    # what a PCD with the default VIEWPOINT 0 0 0 says about a part centred on the origin
+    posed = replace(unit_sphere_cloud, scanner_positions=np.zeros((1, 3), np.float32))
+    oriented, note = estimate_oriented_normals(posed)
+    assert _outward_share(oriented) > 0.99 and "ignored" in note
+    forced, note = estimate_oriented_normals(posed, orient="scanner")
+    assert _outward_share(forced) < 0.01 and note == "estimated, towards the scanners"
+
+
+def test_estimate_oriented_normals_keeps_a_genuine_exterior_pose(unit_sphere_cloud):
+    cap = unit_sphere_cloud.select(unit_sphere_cloud.points[:, 2] > 0.2)
+    posed = replace(cap, scanner_positions=np.float32([[0.0, 0.0, 5.0]]))
+    oriented, note = estimate_oriented_normals(posed)
+    assert note == "estimated, towards the scanners" and _outward_share(oriented) > 0.99
+
+
+def test_estimate_oriented_normals_scanner_mode_without_poses_is_invalid(unit_sphere_cloud):
+    with pytest.raises(InvalidInput) as info:
+        estimate_oriented_normals(unit_sphere_cloud, orient="scanner")
+    assert info.value.code == "invalid_option"
+
+
+def test_reconstruct_placeholder_pose_still_gives_an_outward_poisson_mesh(scan_mm):
+    centre = 0.5 * (scan_mm.points.min(axis=0) + scan_mm.points.max(axis=0))
+    posed = replace(scan_mm, scanner_positions=centre[None].astype(np.float32))
+    out = reconstruct(posed, ReconstructOptions(**FAST))
+    assert out.metrics["mesh"]["watertight"] and out.metrics["mesh"]["volume"] > 0
