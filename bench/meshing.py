@@ -153,6 +153,8 @@ def main(
     out: Path = Path("bench/results/meshing.json"),
 ) -> None:
     rows = []
+    load_before = os.getloadavg()
+    t0 = time.perf_counter()
     for name in shapes.split(","):
         fn = SHAPES[name]()
         for r in (int(x) for x in resolutions.split(",")):
@@ -164,11 +166,17 @@ def main(
         "cpu_count": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
         "python": platform.python_version(),
+        # the machine is shared: the 1-minute load average says how contended the seconds are
+        "loadavg_1min_before": round(load_before[0], 2),
+        "loadavg_1min_after": round(os.getloadavg()[0], 2),
+        "bench_seconds": round(time.perf_counter() - t0, 1),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": machine, "rows": rows}, indent=2) + "\n")
     print(
-        f"\nMachine: {machine['cpu']}, {machine['cpu_count']} cores, torch threads {machine['torch_threads']}\n"
+        f"\nMachine: {machine['cpu']}, {machine['cpu_count']} cores, torch threads "
+        f"{machine['torch_threads']}, load average {machine['loadavg_1min_before']} -> "
+        f"{machine['loadavg_1min_after']}, bench {machine['bench_seconds']} s\n"
     )
     print(
         "| shape | res | dense queries | c2f queries | ratio | dense s | c2f s | speedup | c2f occupancy s | CD-L1 c2f vs dense | watertight |"
