@@ -71,10 +71,6 @@ COMPLETION_MODES = ("auto", "on", "off")
 #: how estimated normals are oriented (see ``estimate_oriented_normals``)
 ORIENT_MODES = ("auto", "scanner", "outward")
 
-#: in ``orient="auto"``, scanner poses are ignored when more than this share of the normals they
-#: orient disagrees with the outward orientation
-POSE_DISAGREEMENT = 0.5
-
 
 def available_methods() -> list[MethodSpec]:
     """Every registered method: the baselines, then the networks when their module imports."""
@@ -174,35 +170,37 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
 
     ``scanner``: towards the scanner positions (exact for genuine poses); ``outward``: the
     global propagation of ``models.preprocess.orient_consistently``; ``auto``: towards the
-    scanners unless most of those normals disagree with the outward orientation, which is what
-    placeholder poses do. Files often carry a pose that is no viewpoint at all: PCD's default
-    ``VIEWPOINT 0 0 0`` written for clouds sampled from CAD (``samples/4096_obj_06.pcd``, whose
-    origin is the part's centre) or an E57's identity pose for a merged cloud
-    (``samples/bunnyInt32.e57``); trusting them turns every normal inward and Poisson builds the
-    part inside out (IoU 0 against the CAD model). A genuine exterior view agrees with the
-    outward orientation almost everywhere (``samples/milk.pcd``, a real Kinect view). The
-    price: a scan taken from inside (a room) is oriented outward in ``auto`` mode; pass
-    ``scanner`` for those.
+    scanners unless one of them lies inside the points' bounding box, then outward.
+
+    Why ``auto`` distrusts a pose inside the bounding box: files often carry a pose that is no
+    viewpoint at all, e.g. PCD's default ``VIEWPOINT 0 0 0`` written for a cloud sampled from CAD
+    (``samples/4096_obj_06.pcd``, whose origin is the part's centre); trusting it turns every
+    normal inward and Poisson builds the part inside out (IoU 0 against the CAD model). A
+    tripod or hand-held scan of an industrial part is taken from outside it. Two rules were
+    measured and rejected: "most scanner-oriented normals disagree with the outward ones" threw
+    away genuine poses on one-sided scans of brackets, where the outward propagation is the one
+    that is wrong (IoU 0.60 -> 0.00), and hidden-point removal called 68 % of a real Kinect view
+    (``samples/milk.pcd``) invisible from its own sensor. Known limits: a placeholder pose
+    outside the box (``samples/bunnyInt32.e57``: identity pose just below the bunny) is still
+    trusted, and a scan taken from inside (a room) is oriented outward; pass ``scanner`` there.
     """
     if len(cloud) < 3:
         raise InvalidInput(f"{len(cloud)} points, at least 3 are needed for normals", code="too_few_points")
     normals = pca_normals(cloud.points, k)
-    has_poses = cloud.scanner_positions is not None and len(cloud.scanner_positions) > 0
+    poses = cloud.scanner_positions
+    has_poses = poses is not None and len(poses) > 0
     if orient == "scanner" and not has_poses:
         raise InvalidInput("orient='scanner' needs a scan with scanner positions", code="invalid_option")
     if has_poses and orient != "outward":
-        towards = orient_towards_viewpoints(cloud.points, normals, cloud.scanner_positions, cloud.scan_index)
-        if orient == "scanner":
+        lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+        inside = bool(((poses >= lo) & (poses <= hi)).all(axis=1).any())
+        if orient == "scanner" or not inside:
+            towards = orient_towards_viewpoints(cloud.points, normals, poses, cloud.scan_index)
             return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
-        outward = orient_consistently(cloud.points, normals)
-        disagree = float((np.einsum("ij,ij->i", towards, outward) < 0).mean())
-        if disagree <= POSE_DISAGREEMENT:
-            return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
-        note = f"estimated, outward (scanner poses ignored: {disagree:.0%} of normals would face inward)"
-        return cloud.with_points(cloud.points, normals=outward), note
-    return cloud.with_points(
-        cloud.points, normals=orient_consistently(cloud.points, normals)
-    ), "estimated, outward"
+        note = "estimated, outward (a scanner pose inside the scan's bounding box was ignored)"
+        return cloud.with_points(cloud.points, normals=orient_consistently(cloud.points, normals)), note
+    outward = orient_consistently(cloud.points, normals)
+    return cloud.with_points(cloud.points, normals=outward), "estimated, outward"
 
 
 def _tau_table(points: np.ndarray, units: str) -> dict[str, float]:
