@@ -148,6 +148,10 @@ class WorkerSupervisor(threading.Thread):
         _stop(self.proc)
 
 
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(0)
+
+
 def serve(
     settings: Settings,
     *,
@@ -182,7 +186,13 @@ def serve(
         server = uvicorn.Server(
             uvicorn.Config(create_app(settings), host=host, port=port, log_level=log_level)
         )
-        server.run()
+        # uvicorn re-raises the SIGTERM it caught once it has shut down; with the default handler that
+        # would kill this process before the worker and broker are stopped below
+        previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
+        try:
+            server.run()
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     finally:
         if supervisor is not None:
             supervisor.stop()

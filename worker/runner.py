@@ -10,13 +10,15 @@ when the job was cancelled or the lease lost. Failures are recorded on the row a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
 import math
+import os
 import shutil
+import signal
 import tempfile
-import threading
 import time
 import uuid
 from collections.abc import Callable
@@ -88,54 +90,107 @@ def jsonable(value):
     return str(value)
 
 
+def _heartbeat_main(fd: int, url: str, job_id: str, owner: str, lease_seconds: float, parent: int) -> None:
+    """Body of the forked heartbeat process: renew until told to stop, the parent dies, or the lease is lost.
+
+    Writes ``C`` to ``fd`` when the job's cancel flag is seen and ``L`` when the lease is lost.
+    """
+    from worker import db
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    db.reset_after_fork()  # never touch the parent's pooled connections
+    interval = max(0.2, lease_seconds / 3)
+    while True:
+        time.sleep(interval)
+        if os.getppid() != parent:  # the worker died: let the lease expire so the reaper recovers the job
+            return
+        try:
+            with session_scope(url) as session:
+                if jobs.renew_lease(session, job_id, owner, lease_seconds):
+                    os.write(fd, b"C")
+        except LeaseLost:
+            os.write(fd, b"L")
+            return
+        except Exception:  # a database hiccup: try again next beat (the lease has slack for two misses)
+            continue
+
+
 class _Lease:
-    """Heartbeat + progress writer for one claimed attempt."""
+    """Heartbeat + progress writer for one claimed attempt.
+
+    The heartbeat runs in a forked process, not a thread: the pipeline's native calls (Open3D's
+    Poisson, normal estimation) hold the GIL for seconds to minutes, and a starved heartbeat
+    thread would let a healthy job's lease expire and be run twice.
+    """
 
     def __init__(self, job_id: str, owner: str, settings: Settings):
         self.job_id, self.owner, self.settings = job_id, owner, settings
         self.url = settings.resolved_database_url
-        self.lost = threading.Event()
-        self.cancelled = threading.Event()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
+        self.lost = False
+        self.cancelled = False
         self.stage, self.progress = "starting", 0.0
         self._last_write = 0.0
-        self._thread = threading.Thread(target=self._beat, name=f"lease-{job_id[:8]}", daemon=True)
+        self._pid: int | None = None
+        self._fd: int | None = None
 
     def start(self) -> None:
-        self._thread.start()
+        read_fd, write_fd = os.pipe()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # the heartbeat child
+            os.close(read_fd)
+            try:
+                _heartbeat_main(
+                    write_fd, self.url, self.job_id, self.owner, self.settings.lease_seconds, parent
+                )
+            finally:
+                os._exit(0)
+        os.close(write_fd)
+        os.set_blocking(read_fd, False)
+        self._pid, self._fd = pid, read_fd
 
     def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
+        if self._pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self._pid, signal.SIGTERM)
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(self._pid, 0)
+            self._pid = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def _poll(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            flags = os.read(self._fd, 64)
+        except BlockingIOError:
+            return
+        self.cancelled = self.cancelled or b"C" in flags
+        self.lost = self.lost or b"L" in flags
 
     def _renew(self, stage: str | None = None, progress: float | None = None) -> None:
-        with self._lock:
-            try:
-                with session_scope(self.url) as session:
-                    if jobs.renew_lease(
-                        session,
-                        self.job_id,
-                        self.owner,
-                        self.settings.lease_seconds,
-                        stage=stage,
-                        progress=progress,
-                    ):
-                        self.cancelled.set()
-            except LeaseLost:
-                self.lost.set()
-
-    def _beat(self) -> None:
-        interval = max(0.2, self.settings.lease_seconds / 3)
-        while not self._stop.wait(interval):
-            self._renew()
-            if self.lost.is_set():
-                return
+        try:
+            with session_scope(self.url) as session:
+                if jobs.renew_lease(
+                    session,
+                    self.job_id,
+                    self.owner,
+                    self.settings.lease_seconds,
+                    stage=stage,
+                    progress=progress,
+                ):
+                    self.cancelled = True
+        except LeaseLost:
+            self.lost = True
 
     def check(self) -> None:
-        if self.lost.is_set():
+        self._poll()
+        if self.lost:
             raise LeaseLost(f"lease on job {self.job_id} lost")
-        if self.cancelled.is_set():
+        if self.cancelled:
             raise JobCancelled("cancelled by the client")
 
     def __call__(self, stage: str, fraction: float) -> None:

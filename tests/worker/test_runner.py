@@ -4,6 +4,7 @@ stage boundary, failures are typed on the row, a lost lease discards the attempt
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 import trimesh
@@ -140,3 +141,21 @@ def test_jsonable_converts_numpy_and_non_finite():
         "c": None,
         "3": [1, 2],
     }
+
+
+def test_run_job_heartbeat_keeps_the_lease_through_a_long_gil_holding_stage(settings, store, job_id):
+    import re
+
+    short = settings.model_copy(update={"lease_seconds": 1.0})
+
+    def reconstruct(cloud, options, progress):
+        progress("reconstruct", 0.0)
+        deadline = time.monotonic() + 2.5  # > 2 leases without a progress call, the GIL held in C
+        while time.monotonic() < deadline:
+            re.match(r"(a+)+$", "a" * 22 + "b")  # catastrophic backtracking: never releases the GIL
+        with session_scope(settings.resolved_database_url) as s:
+            assert jobs.claim_job(s, job_id, "intruder", 1.0) is None  # the lease is still live
+        return standin_reconstruct(cloud, options, progress)
+
+    assert run_job(job_id, settings=short, store=store, reconstruct=reconstruct) == jobs.SUCCEEDED
+    assert row(settings, job_id).attempts == 1
