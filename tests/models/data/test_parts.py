@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from models.data.parts import FAMILIES, make_part, part_params
+from models.data.parts import FAMILIES, make_part, part_params, sample_params
 from models.errors import UnknownComponent
 
 #: seeds per family: enough to hit the branches of every family (choices, optional features)
@@ -43,7 +43,7 @@ def test_families_cover_at_least_twelve_kinds_with_documented_params():
 @pytest.mark.parametrize("family", list(FAMILIES))
 def test_part_params_within_declared_ranges(family):
     for seed in range(30):
-        p = part_params(family, seed)
+        p = sample_params(FAMILIES[family].params, np.random.default_rng(seed))
         for f in dataclasses.fields(p):
             v = getattr(p, f.name)
             if f.metadata["kind"] == "choice":
@@ -59,6 +59,7 @@ def test_make_part_same_seed_gives_identical_mesh(family):
     assert np.array_equal(a.vertices, b.vertices)
     assert np.array_equal(a.faces, b.faces)
     assert a.metadata["params"] == b.metadata["params"]
+    assert dataclasses.asdict(part_params(family, 42)) == a.metadata["params"]
 
 
 @pytest.mark.parametrize("family", list(FAMILIES))
