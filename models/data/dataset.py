@@ -4,9 +4,9 @@ STATUS (for the network engineer): READY since 2026-12-12 17:40 UTC. ``make_part
 families), ``scan_mesh`` with presets, ``surface_samples`` / ``occupancy_samples``,
 ``python -m models.data.generate`` and ``load_part`` work and are tested; the field list below
 is stable (``FORMAT_VERSION`` is bumped on any change). Shards are being generated (niced) into
-``/work/main/data/train`` (2000 parts, ~28 parts/min on both cores when idle; use whatever
-exists, a shard appears atomically), ``data/val`` (60) and ``data/test`` (the fixed split,
-manifest ``models/data/test_manifest.json``). Load one: ``load_part(path)`` (~0.1 s, ~4 MB).
+``/work/main/data/train`` (2000 parts; speed in ``bench/results/data_speed.json``; use whatever
+exists, a shard appears atomically under its final name), ``data/val`` (60) and ``data/test``
+(the fixed split, manifest ``models/data/test_manifest.json``). ``load_part(path)`` reads one.
 
 Everything is stored in the part's own frame in **millimetres**, resting on the floor (z_min = 0)
 and centred in x and y; normalisation (e.g. into the unit sphere) is the consumer's job, using
