@@ -1,0 +1,70 @@
+# C2R3D at scale on one host: Redis broker, PostgreSQL job store, the API and a GPU worker, with
+# the artifact store on a shared volume. More workers: `docker compose up --scale worker=4`
+# (one per GPU; give each its own device_ids). Needs the NVIDIA container toolkit for the worker.
+name: c2r3d
+
+x-c2r3d-env: &c2r3d-env
+  C2R3D_DATABASE_URL: postgresql+psycopg2://c2r3d:c2r3d@postgres:5432/c2r3d
+  C2R3D_BROKER_URL: redis://redis:6379/0
+  C2R3D_DATA_DIR: /data
+  C2R3D_API_KEYS_REQUIRED: "true"
+  C2R3D_WEBHOOK_SECRET: ${C2R3D_WEBHOOK_SECRET:-change-me}
+
+services:
+  redis:
+    image: redis:7-alpine
+    command: ["redis-server", "--appendonly", "yes"]
+    volumes: ["redis-data:/data"]
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      retries: 10
+
+  postgres:
+    image: postgres:16-alpine
+    environment:
+      POSTGRES_USER: c2r3d
+      POSTGRES_PASSWORD: c2r3d
+      POSTGRES_DB: c2r3d
+    volumes: ["postgres-data:/var/lib/postgresql/data"]
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U c2r3d"]
+      interval: 5s
+      retries: 10
+
+  api:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.api
+    environment: *c2r3d-env
+    ports: ["8000:8000"]
+    volumes: ["artifacts:/data"]
+    depends_on:
+      redis: {condition: service_healthy}
+      postgres: {condition: service_healthy}
+    restart: unless-stopped
+
+  worker:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.worker
+    environment:
+      <<: *c2r3d-env
+      C2R3D_DEVICE: cuda
+    volumes: ["artifacts:/data"]
+    depends_on:
+      redis: {condition: service_healthy}
+      postgres: {condition: service_healthy}
+    restart: unless-stopped
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+
+volumes:
+  redis-data:
+  postgres-data:
+  artifacts:
