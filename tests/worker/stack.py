@@ -79,6 +79,16 @@ def _env(data_dir: Path, **settings) -> dict[str, str]:
     return env
 
 
+def _delete_amqp_queues(url: str, names: list[str]) -> None:
+    from kombu import Connection
+
+    with contextlib.suppress(Exception), Connection(url, connect_timeout=5) as conn:
+        channel = conn.channel()
+        for name in names:
+            channel.queue_delete(name)
+            channel.exchange_delete(name)
+
+
 @contextlib.contextmanager
 def scale_out_stack(tmp: Path, *, workers: int = 1, **settings):
     """uvicorn API + ``workers`` Celery worker processes on Redis (own db + queues) and a fresh PostgreSQL DB."""
@@ -88,13 +98,8 @@ def scale_out_stack(tmp: Path, *, workers: int = 1, **settings):
     logs = tmp / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     with postgres_database() as db_url:
-        env = _env(
-            tmp / "data",
-            database_url=db_url,
-            broker_url=f"redis://{REDIS_HOST}:{REDIS_PORT}/{db_number}",
-            **queues,
-            **settings,
-        )
+        broker = settings.pop("broker_url", f"redis://{REDIS_HOST}:{REDIS_PORT}/{db_number}")
+        env = _env(tmp / "data", database_url=db_url, broker_url=broker, **queues, **settings)
         port = free_port()
         stack = Stack(f"http://127.0.0.1:{port}", env, tmp / "data", logs)
         try:
@@ -126,6 +131,8 @@ def scale_out_stack(tmp: Path, *, workers: int = 1, **settings):
         finally:
             for proc in stack.processes:
                 stop_process(proc)
+            if broker.startswith("amqp"):
+                _delete_amqp_queues(broker, list(queues.values()))
             with contextlib.suppress(redis.RedisError):
                 r = redis.Redis(REDIS_HOST, REDIS_PORT, db=db_number)
                 keys = [k for q in queues.values() for k in r.scan_iter(f"*{q}*")]

@@ -61,6 +61,7 @@ def stack(tmp_path_factory):
         webhook_allow_private="true",
         webhook_secret=SECRET,
         webhook_backoff_seconds=0.5,
+        max_upload_bytes=2 * 1024**2,
     ) as s:
         try:
             yield s
@@ -155,3 +156,116 @@ def test_worker_killed_mid_job_is_recovered_by_lease_and_reaper(stack, tmp_path)
         done = stack.wait(job["id"], timeout=240, client=c)
         assert done["status"] == "succeeded", (done["error"], done["attempts"], stack.log_tail())
         assert done["attempts"] == 2
+
+
+def raw_chunked_upload(base_url: str, limit_chunks: int, chunk: bytes, headers: dict) -> tuple[int, dict]:
+    """Send a chunked multipart body over a raw socket, stop after ``limit_chunks`` chunks without
+    finishing it, and read the answer: a 413 here was sent before the body was complete."""
+    import socket
+    from urllib.parse import urlsplit
+
+    url = urlsplit(base_url)
+    sock = socket.create_connection((url.hostname, url.port), timeout=30)
+    try:
+        head = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+        sock.sendall(
+            (
+                f"POST /reconstruct HTTP/1.1\r\nHost: {url.netloc}\r\nTransfer-Encoding: chunked\r\n"
+                f"Content-Type: multipart/form-data; boundary=B\r\n{head}\r\n"
+            ).encode()
+        )
+        preamble = b'--B\r\nContent-Disposition: form-data; name="file"; filename="big.ply"\r\n\r\n'
+        for piece in [preamble] + [chunk] * limit_chunks:
+            sock.sendall(f"{len(piece):x}\r\n".encode() + piece + b"\r\n")
+        response = b""
+        while b"\r\n\r\n" not in response or not response.rstrip().endswith(b"}"):
+            data = sock.recv(65536)
+            if not data:
+                break
+            response += data
+    finally:
+        sock.close()
+    status = int(response.split(b" ", 2)[1])
+    return status, json.loads(
+        response.split(b"\r\n\r\n", 1)[1].split(b"\r\n", 1)[-1]
+        if b"chunked" in response.split(b"\r\n\r\n", 1)[0].lower()
+        else response.split(b"\r\n\r\n", 1)[1]
+    )
+
+
+def test_error_paths_over_http_keys_tenants_idempotency_413_415_422(stack, tmp_path):
+    """Runs last in this module: creating a key switches key-less loopback access off."""
+    import subprocess
+    import sys
+
+    c2r3d = Path(sys.executable).with_name("c2r3d")
+    keys = {
+        t: subprocess.run(
+            [str(c2r3d), "keys", "create", "--tenant", t],
+            env=stack.env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=True,
+        ).stdout.strip()
+        for t in ("acme", "globex")
+    }
+    scan = write_scan(tmp_path / "e.ply", n=500).read_bytes()
+    with stack.client() as anonymous:
+        r = anonymous.get("/jobs")
+        assert r.status_code == 401 and r.json()["error"]["code"] == "unauthorized"
+    with (
+        stack.client(headers={"X-API-Key": keys["acme"]}) as acme,
+        stack.client(headers={"Authorization": f"Bearer {keys['globex']}"}) as globex,
+    ):
+        first = acme.post(
+            "/reconstruct",
+            files={"file": ("e.ply", scan)},
+            data={"method": "ball-pivoting"},
+            headers={"Idempotency-Key": "shift-7-scan-1"},
+        )
+        again = acme.post(
+            "/reconstruct",
+            files={"file": ("e.ply", scan)},
+            data={"method": "ball-pivoting"},
+            headers={"Idempotency-Key": "shift-7-scan-1"},
+        )
+        assert first.status_code == again.status_code == 202 and first.json()["id"] == again.json()["id"]
+        other = acme.post(
+            "/reconstruct",
+            files={"file": ("e.ply", scan)},
+            data={"method": "poisson"},
+            headers={"Idempotency-Key": "shift-7-scan-1"},
+        )
+        assert other.status_code == 409 and other.json()["error"]["code"] == "idempotency_conflict"
+        job_id = first.json()["id"]
+        for method, path in [
+            ("GET", f"/jobs/{job_id}"),
+            ("POST", f"/jobs/{job_id}/cancel"),
+            ("GET", f"/jobs/{job_id}/artifacts/mesh.glb"),
+            ("DELETE", f"/jobs/{job_id}"),
+        ]:
+            r = globex.request(method, path)
+            assert r.status_code == 404 and r.json()["error"]["code"] == "job_not_found", (method, path)
+        r = acme.post("/reconstruct", files={"file": ("x.bin", b"\x00\x13\x37garbage" * 100)})
+        assert r.status_code == 415 and set(r.json()["error"]) == {"code", "message", "details"}
+        r = acme.post("/reconstruct", files={"file": ("e.ply", scan)}, data={"resolution": "100000"})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "validation_error"
+        assert stack.wait(job_id, client=acme, timeout=180)["status"] == "succeeded"
+    # 2 MiB limit (stack settings): 48 chunks of 64 KiB = 3 MiB sent, body never finished
+    status, body = raw_chunked_upload(stack.base_url, 48, b"z" * 65536, {"X-API-Key": keys["acme"]})
+    assert status == 413 and body["error"]["code"] == "upload_too_large"
+
+
+@pytest.fixture
+def rabbit_stack(tmp_path):
+    with scale_out_stack(tmp_path, broker_url="amqp://guest:guest@127.0.0.1:5672//") as s:
+        yield s
+
+
+def test_rabbitmq_broker_runs_a_job(rabbit_stack, tmp_path):
+    scan = write_scan(tmp_path / "r.ply", n=1500).read_bytes()
+    with rabbit_stack.client() as c:
+        job = c.post("/reconstruct", files={"file": ("r.ply", scan)}, data={"method": "ball-pivoting"}).json()
+        done = rabbit_stack.wait(job["id"], timeout=180, client=c)
+    assert done["status"] == "succeeded", (done["error"], rabbit_stack.log_tail())
