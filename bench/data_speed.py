@@ -24,7 +24,7 @@ import numpy as np
 from models.data.dataset import save_part
 from models.data.generate import generate, make_sample
 from models.data.parts import FAMILIES, make_part
-from models.data.sampling import occupancy_samples, surface_samples
+from models.data.sampling import inside, occupancy_samples, surface_samples, winding_inside
 from models.data.scanner import SCANNER_PRESETS, scan_mesh
 
 OUT = Path(__file__).resolve().parent / "results" / "data_speed.json"
@@ -78,6 +78,12 @@ def main() -> dict:
             "points_per_view_max": float(np.max(counts)),
         }
 
+    # the two inside tests on the same 100k uniform queries (the labels use the first)
+    gear = meshes["gear"]
+    q = np.random.default_rng(0).uniform(*gear.bounds, size=(100_000, 3))
+    t_contains, lab_contains = timed(inside, gear, q)
+    t_winding, lab_winding = timed(winding_inside, gear, q)
+
     surf_t = [timed(surface_samples, m, 100_000, 0)[0] for m in list(meshes.values())[:6]]
     occ_t = [timed(occupancy_samples, m, 50_000, 50_000, seed=0)[0] for m in list(meshes.values())[:6]]
 
@@ -112,6 +118,9 @@ def main() -> dict:
         "sampling": {
             "surface_100k_median_s": statistics.median(surf_t),
             "occupancy_100k_median_s": statistics.median(occ_t),
+            "inside_100k_gear_contains_embree_s": t_contains,
+            "inside_100k_gear_winding_number_igl_s": t_winding,
+            "inside_agreement": float((lab_contains == lab_winding).mean()),
         },
         "shards": {
             "seconds_per_shard_one_core": statistics.mean(shard_t),

@@ -3,9 +3,10 @@
 Occupancy follows Occupancy Networks / POCO: a share of points uniform in the padded bounding box
 and the rest near the surface (surface samples plus isotropic Gaussian offsets at two scales).
 Labels come from ``trimesh``'s ray-parity inside test accelerated by embree (``mesh.contains``),
-which is exact for the watertight, consistently wound parts made here and ~15x faster on this
-machine than libigl's fast winding number (100k queries on a gear: 0.38 s vs 5.7 s, identical
-labels); ``winding_inside`` is kept as the independent reference the tests compare against.
+which is exact for the watertight, consistently wound parts made here and an order of magnitude
+faster on this machine than libigl's fast winding number (``bench/data_speed.py`` times both on
+the same 100k queries and records their agreement); ``winding_inside`` is kept as the
+independent reference the tests compare against.
 """
 
 from __future__ import annotations
