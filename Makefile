@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-QUICKSTART_SCAN ?= samples/quickstart_scan.pcd
+QUICKSTART_SCAN ?= samples/milk.pcd
 OUT ?= out/quickstart
 
 .PHONY: setup demo test test-fast lint clean
