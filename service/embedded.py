@@ -27,6 +27,14 @@ from worker.settings import Settings
 log = logging.getLogger(__name__)
 
 
+def _die_with_parent() -> None:
+    """preexec_fn: on Linux, SIGTERM this child when ``serve`` dies, even by SIGKILL (no orphans)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -93,7 +101,9 @@ class EmbeddedBroker:
             "--loglevel",
             "warning",
         ]
-        self.proc = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL)
+        self.proc = subprocess.Popen(
+            argv, start_new_session=True, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL
+        )
         _wait_port(self.port, timeout, self.proc)
         return self.url
 
@@ -129,7 +139,12 @@ class WorkerSupervisor(threading.Thread):
         self.restarts = 0
 
     def _spawn(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "worker"], env=self.env, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "worker"],
+            env=self.env,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
 
     def run(self) -> None:
         self._spawn()

@@ -38,7 +38,7 @@ class ReconstructCreate(BaseModel):
     completion: Literal["auto", "on", "off"] = "auto"
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     outputs: list[str] = Field(
-        default_factory=lambda: ["glb", "ply", "metrics"], examples=[["glb", "metrics"]]
+        default_factory=lambda: ["glb", "ply", "metrics", "preview"], examples=[["glb", "metrics"]]
     )
     units: str | None = Field(None, examples=["mm"], description="override the file's units")
     seed: int = 0

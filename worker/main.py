@@ -60,8 +60,19 @@ def build_worker_app(settings: Settings, reconstruct: ReconstructFn | None = Non
     return app
 
 
+def _warm_registry() -> None:
+    from models.pipeline import available_methods
+
+    try:
+        available_methods()  # imports the method modules (torch for the networks) once per process
+    except Exception:  # a broken method module shows up on the job that uses it, with its error code
+        log.exception("warming the method registry failed")
+
+
 def _after_fork(**_kwargs) -> None:
     db.reset_after_fork()
+    # worker_process_init must return quickly: import the registry in the background instead
+    threading.Thread(target=_warm_registry, name="c2r3d-warm", daemon=True).start()
 
 
 def run_worker(

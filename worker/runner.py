@@ -34,6 +34,7 @@ from worker import jobs
 from worker.artifacts import ArtifactStore, attempt_prefix
 from worker.db import session_scope
 from worker.errors import JobCancelled, LeaseLost
+from worker.preview import render_preview
 from worker.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -68,9 +69,10 @@ MEDIA_TYPES = {
     "mesh.ply": "application/octet-stream",
     "completed.ply": "application/octet-stream",
     "metrics.json": "application/json",
+    "preview.png": "image/png",
 }
 
-DEFAULT_OUTPUTS = ("glb", "ply", "metrics")
+DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
 
 
 def jsonable(value):
@@ -236,6 +238,9 @@ def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scr
     if "completed" in outputs and completed is not None:
         files["completed.ply"] = scratch / "completed.ply"
         write_cloud(completed, files["completed.ply"], format="ply")
+    if "preview" in outputs:
+        files["preview.png"] = scratch / "preview.png"
+        render_preview(result.mesh.vertices, result.mesh.faces, files["preview.png"])
     if "metrics" in outputs:
         files["metrics.json"] = scratch / "metrics.json"
         document = {

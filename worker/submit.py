@@ -34,7 +34,13 @@ TaskSender = Callable[[str], None]
 HEAD_BYTES = 64 * 1024
 
 #: output names a caller may ask for -> artifact file name
-OUTPUTS = {"glb": "mesh.glb", "ply": "mesh.ply", "completed": "completed.ply", "metrics": "metrics.json"}
+OUTPUTS = {
+    "glb": "mesh.glb",
+    "ply": "mesh.ply",
+    "completed": "completed.ply",
+    "metrics": "metrics.json",
+    "preview": "preview.png",
+}
 
 #: reference-mesh formats accepted for evaluation
 MESH_FORMATS = frozenset({"ply", "obj", "stl", "off", "glb"})

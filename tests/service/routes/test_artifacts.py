@@ -50,6 +50,6 @@ async def test_artifact_unknown_name_is_404_listing_available(client, done_job):
     job, sender = done_job
     sender.run(job["id"])
     err = assert_error(
-        await client.get(f"/jobs/{job['id']}/artifacts/preview.png"), 404, "artifact_not_found"
+        await client.get(f"/jobs/{job['id']}/artifacts/thumbnail.jpg"), 404, "artifact_not_found"
     )
     assert "mesh.glb" in err["details"]["available"]

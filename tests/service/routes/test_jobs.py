@@ -35,7 +35,7 @@ async def test_get_job_after_run_shows_succeeded_with_artifact_links(client, sen
     sender.run(job["id"])
     got = (await client.get(f"/jobs/{job['id']}")).json()
     assert got["status"] == "succeeded" and got["progress"] == 1.0
-    assert {a["name"] for a in got["artifacts"]} == {"mesh.glb", "mesh.ply", "metrics.json"}
+    assert {a["name"] for a in got["artifacts"]} == {"mesh.glb", "mesh.ply", "metrics.json", "preview.png"}
     assert got["links"]["mesh.glb"] == f"/jobs/{job['id']}/artifacts/mesh.glb"
 
 
