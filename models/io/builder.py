@@ -147,28 +147,34 @@ class CloudBuilder:
         colors: np.ndarray | None = None,
         intensity: np.ndarray | None = None,
         scan_index: np.ndarray | None = None,
+        local: bool = False,
     ) -> None:
         """Add rows. xyz: (n, 3) any float; normals (n, 3); colors (n, 3) any numeric; intensity (n,);
-        scan_index (n,). Every call must pass the same set of attributes."""
+        scan_index (n,). Every call must pass the same set of attributes. ``local``: xyz already has
+        the builder's (explicit) offset removed and is float32-ready."""
         n = len(xyz)
         self.rows_read += n
         if n == 0:
             return
-        finite = np.isfinite(xyz).all(axis=1)
-        kept = int(finite.sum())
+        # min/max propagate NaN and inf: two SIMD reductions, no (n, 3) temporary, in the common case
+        if np.isfinite(xyz.min()) and np.isfinite(xyz.max()):
+            kept, pick = n, slice(None)
+        else:
+            finite = np.isfinite(xyz).all(axis=1)
+            kept, pick = int(finite.sum()), finite
         self.dropped += n - kept
         if kept == 0:
             return
-        if kept == n:
-            pick = slice(None)
-        else:
-            pick = finite
-        xyz = xyz[pick]
-        self._decide_offset(xyz)
-        if self.offset is not None and self.offset.any():
-            points = (xyz.astype(np.float64) - self.offset).astype(np.float32)
-        else:
+        if kept != n:
+            xyz = xyz[pick]
+        if local:
             points = np.asarray(xyz, dtype=np.float32)
+        else:
+            self._decide_offset(xyz)
+            if self.offset is not None and self.offset.any():
+                points = (xyz.astype(np.float64) - self.offset).astype(np.float32)
+            else:
+                points = np.asarray(xyz, dtype=np.float32)
         parts: dict[str, np.ndarray] = {"points": points}
         if normals is not None:
             parts["normals"] = np.asarray(normals[pick], dtype=np.float32)
@@ -273,6 +279,14 @@ def _columns(rows: np.ndarray, names: tuple[str, ...] | None, dtype) -> np.ndarr
     """Stack the named fields of a structured chunk into a fresh (n, len(names)) array."""
     if names is None:
         return None
+    first = rows.dtype.fields[names[0]]
+    step = first[0].itemsize
+    if all(rows.dtype.fields[n][0] == first[0] and rows.dtype.fields[n][1] == first[1] + k * step
+           for k, n in enumerate(names)):  # fmt: skip
+        # evenly spaced fields of one type (x, y, z side by side): one strided view, one copy
+        view = np.ndarray((len(rows), len(names)), dtype=first[0], buffer=rows,
+                          offset=first[1], strides=(rows.dtype.itemsize, step))  # fmt: skip
+        return np.array(view, dtype=dtype, copy=True)
     out = np.empty((len(rows), len(names)), dtype=dtype)
     for j, name in enumerate(names):
         out[:, j] = rows[name]

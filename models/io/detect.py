@@ -212,7 +212,8 @@ def detect_format(head: bytes, filename: str | None = None, size: int | None = N
         return "obj"
     if _looks_ptx(lines):
         return "ptx"
-    if _looks_pts(lines) and (ext == "pts" or ext not in ("xyz", "txt", "csv", "asc")):
+    # a lone integer line followed by 3/4/6/7-column rows is PTS whatever the name says
+    if _looks_pts(lines):
         return "pts"
     if _looks_table(lines):
         return "xyz"

@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import io
 import re
+import struct
 
 import numpy as np
 
 from models.errors import InvalidInput
-from models.io.builder import RECENTRE_ABOVE, CloudBuilder, add_structured, resolve_units
+from models.io.builder import RECENTRE_ABOVE, CloudBuilder, resolve_units
 from models.io.source import Source
 from models.structures import PointCloud
 
@@ -75,9 +76,35 @@ def _offset_for(header) -> np.ndarray:
     return np.zeros(3)
 
 
+def precheck_header(buffer) -> None:
+    """Validate the public header block before laspy sees it.
+
+    laspy trusts the header's VLR count and loops over it (0xFFFFFFFF VLRs spin for minutes on a
+    40-byte file), so the counts and offsets are checked against the file size here first.
+    """
+    size = len(buffer)
+    if size < 227:
+        raise InvalidInput("LAS: the file ends inside the 227-byte header", code="truncated_file")
+    head = bytes(buffer[:375])
+    header_size, point_offset, n_vlrs = struct.unpack_from("<HII", head, 94)
+    minor = head[25]
+    if header_size < 227 or point_offset < header_size:
+        raise InvalidInput("LAS: header size / point offset are inconsistent", code="corrupt_file")
+    if point_offset > size:
+        raise InvalidInput("LAS: the point data starts past the end of the file", code="truncated_file")
+    if n_vlrs * 54 > point_offset - header_size:
+        raise InvalidInput(f"LAS: {n_vlrs} VLRs cannot fit before the point data", code="header_mismatch")
+    if minor >= 4 and size >= 375 and header_size >= 375:
+        start_evlr, n_evlrs = struct.unpack_from("<QI", head, 235)
+        if n_evlrs and (start_evlr > size or n_evlrs * 60 > size - start_evlr):
+            raise InvalidInput(f"LAS: {n_evlrs} EVLRs cannot fit in the file", code="header_mismatch")
+
+
 def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
     """LAS or LAZ (decided by the header's compression bit)."""
     import laspy
+
+    precheck_header(source.buffer)
 
     try:
         stream = source.stream()
@@ -96,14 +123,31 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
         offsets = np.asarray(header.offsets, dtype=np.float64)
         recentre = _offset_for(header)
 
-        def scale(raw_xyz: np.ndarray) -> np.ndarray:
-            # true coordinates in float64; the builder subtracts ``recentre`` before float32
-            return raw_xyz * scales + offsets
+        shift = offsets - recentre
 
         builder = CloudBuilder(max_points=max_points, seed=seed, offset=recentre)
         names = set(header.point_format.dimension_names)
         colours = ("red", "green", "blue") if {"red", "green", "blue"} <= names else None
-        fields = {"xyz": ("X", "Y", "Z"), "colors": colours, "intensity": "intensity", "transform": scale}
+
+        def add(rows: np.ndarray) -> None:
+            # per 256k-row slice: X * scale + (offset - recentre) in float64 temporaries that stay
+            # in cache, stored straight into float32 (the builder gets local coordinates)
+            scratch = np.empty((262_144, 3), dtype=np.float64)
+            for begin in range(0, len(rows), 262_144):
+                part = rows[begin : begin + 262_144]
+                # X, Y, Z are the first three int32 of every record: one strided (n, 3) view
+                raw = np.ndarray((len(part), 3), dtype="<i4", buffer=part, strides=(part.dtype.itemsize, 4))
+                tmp = scratch[: len(part)]
+                np.multiply(raw, scales, out=tmp)
+                tmp += shift
+                local = tmp.astype(np.float32)
+                builder.add(
+                    local,
+                    colors=None if colours is None else np.stack([part[c] for c in colours], axis=1),
+                    intensity=part["intensity"].astype(np.float32),
+                    local=True,
+                )
+
         compressed = bool(header.are_points_compressed)
         if not compressed:
             start = int(header.offset_to_point_data)
@@ -115,7 +159,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 )
             dtype = header.point_format.dtype()
             rows = np.frombuffer(source.buffer, dtype, count, start)
-            add_structured(builder, rows, xyz_dtype=np.float64, **fields)
+            add(rows)
             del rows
         else:
             if count * 2 > source.size * 200:  # LAZ rarely beats 10:1; 400:1 is a lie
@@ -124,7 +168,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 )
             try:
                 for chunk in reader.chunk_iterator(LAZ_CHUNK):
-                    add_structured(builder, chunk.array, xyz_dtype=np.float64, **fields)
+                    add(chunk.array)
             except InvalidInput:
                 raise
             except BaseException as exc:
