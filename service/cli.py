@@ -91,6 +91,44 @@ def _write_json(data: dict, path: Path | None) -> None:
         path.write_text(text + "\n")
 
 
+def _output_formats(out: Path, ply: bool, extra: str) -> list[str]:
+    """The formats to write: OUT's own (from its suffix), PLY with --ply, then --format's list."""
+    from models.export import EXPORTERS
+
+    main = out.suffix.lower().lstrip(".")
+    if main not in EXPORTERS:
+        raise InvalidInput(
+            f"cannot write {out.name}: use one of .{', .'.join(sorted(EXPORTERS))}", code="invalid_option"
+        )
+    wanted = [main] + (["ply"] if ply else []) + [f.strip().lower() for f in extra.split(",") if f.strip()]
+    return list(dict.fromkeys(wanted))
+
+
+def _export_outputs(
+    mesh, out: Path, *, formats: list[str], options: dict, metadata: dict
+) -> tuple[list[Path], dict]:
+    """Write ``mesh`` as OUT (and its siblings OUT.<ext>, OUT_lod<k>.<ext>) through ``models.export``.
+
+    GLB/USD come out in metres as their specifications require (the scan's unit is recorded in
+    the file); PLY/OBJ/STL keep the scan's units. Files appear only when complete.
+    """
+    import shutil
+    import tempfile
+
+    from models.export import ExportOptions, export
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".c2r3d-", dir=out.parent) as scratch:
+        result = export(mesh, Path(scratch), ExportOptions(formats=tuple(formats), **options), metadata)
+        written = []
+        for name, path in result.artifacts.items():
+            target = out.parent / (out.stem + name.removeprefix("mesh"))
+            shutil.move(path, target)
+            written.append(target)
+    written.sort(key=lambda p: (p != out, str(p)))
+    return written, result.report
+
+
 @app.command()
 def reconstruct(
     scan: Annotated[
@@ -106,6 +144,18 @@ def reconstruct(
     max_points: Annotated[int, typer.Option(help="subsample the scan to at most this many points")] = 200_000,
     units: Annotated[str | None, typer.Option(help="override the scan's unit label (m, mm, ft, ...)")] = None,
     ply: Annotated[bool, typer.Option("--ply", help="also write OUT.ply beside the mesh")] = False,
+    formats: Annotated[
+        str,
+        typer.Option("--format", help="extra formats beside OUT, comma-separated: glb,ply,obj,stl,usdz,usd"),
+    ] = "",
+    faces: Annotated[
+        int | None, typer.Option(help="decimate to this face budget (watertightness kept)")
+    ] = None,
+    lod: Annotated[bool, typer.Option("--lod", help="also write levels of detail (25 %, 5 %)")] = False,
+    smooth: Annotated[int, typer.Option(help="Taubin smoothing iterations (volume kept)")] = 0,
+    center: Annotated[
+        bool, typer.Option("--center", help="centre the mesh instead of keeping the scan frame")
+    ] = False,
     completion: Annotated[str, typer.Option(help="auto | on | off (learned methods)")] = "auto",
     orient: Annotated[
         str, typer.Option(help="normals: auto | scanner | outward (auto ignores placeholder scanner poses)")
@@ -115,7 +165,7 @@ def reconstruct(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
 ) -> None:
     """Reconstruct a watertight mesh from a scan and write it (with metrics)."""
-    from models.io import read_cloud, read_mesh, write_mesh
+    from models.io import read_cloud, read_mesh
     from models.pipeline import reconstruct as run_pipeline
 
     with user_errors():
@@ -143,18 +193,18 @@ def reconstruct(
                 "watertight": result.metrics["mesh"]["watertight"],
                 "source": scan.name,
             }
-            write_mesh(result.mesh, out, metadata={"c2r3d": summary})
-            written = [out]
-            if ply:
-                ply_path = out.with_suffix(".ply")
-                if ply_path == out:
-                    raise InvalidInput(f"--ply would overwrite {out}", code="invalid_option")
-                write_mesh(result.mesh, ply_path, format="ply", metadata={"c2r3d": json.dumps(summary)})
-                written.append(ply_path)
+            written, export_report = _export_outputs(
+                result.mesh,
+                out,
+                formats=_output_formats(out, ply, formats),
+                options=dict(faces=faces, lod=lod, smooth=smooth, center=center),
+                metadata={"source": scan.name, "method": summary["method"], "metrics": result.metrics},
+            )
             report = {
                 **result.metrics,
                 "source": {"path": str(scan), "format": cloud.source_format, "load_seconds": load_seconds},
                 "outputs": [str(p) for p in written],
+                "export": export_report,
             }
             if metrics is not None:
                 _write_json(report, metrics)

@@ -62,17 +62,20 @@ def test_reconstruct_sample_scan_writes_a_watertight_glb(part_run):
     assert mesh_quality(read_mesh(out / "part.glb"))["watertight"]
 
 
-def test_reconstruct_glb_is_in_the_scan_units_and_frame(part_run, samples_dir):
+def test_reconstruct_outputs_keep_the_scan_frame_glb_in_metres_ply_in_scan_units(part_run, samples_dir):
+    """glTF is metres by definition: the GLB is the scan (mm here) scaled exactly to metres, with the
+    scan's unit recorded; the PLY keeps the scan's own units. Both keep the scan's frame."""
     _, out = part_run
     scan = read_cloud(samples_dir / "4096_obj_06.pcd", units="mm")
     lo, hi = _bbox(scan.points)
     diag = float(np.linalg.norm(hi - lo))  # ~97 mm
-    for name in ("part.glb", "part.ply"):
+    for name, to_scan_units in (("part.glb", 1000.0), ("part.ply", 1.0)):
         mesh = read_mesh(out / name)
-        mlo, mhi = _bbox(mesh.vertices)
+        mlo, mhi = _bbox(mesh.vertices * to_scan_units)
         np.testing.assert_allclose(mlo, lo, atol=0.02 * diag)
         np.testing.assert_allclose(mhi, hi, atol=0.02 * diag)
-    assert read_glb_metadata(out / "part.glb")["units"] == "mm"
+    glb_meta = read_glb_metadata(out / "part.glb")
+    assert glb_meta["units"] == "m" and glb_meta["original_units"] == "mm" and glb_meta["frame"] == "scan"
 
 
 def test_reconstruct_writes_the_metrics_json_with_reference_metrics(part_run):
