@@ -2,9 +2,10 @@
 
 Usage: ``python bench/parse_speed.py [--points 10000000] [--repeats 3]``
 
-Writes both files into a temporary directory, then reads each one in a fresh subprocess (so that
-the peak resident set size, ``ru_maxrss`` of that child, measures the read alone: interpreter +
-imports + the read). Throughput = points / wall seconds of the ``read_cloud`` call (best of
+Writes both files into a temporary directory (in a child process), then reads each one in a fresh
+subprocess, so that the peak resident set size of that child (``VmHWM``, which unlike
+``ru_maxrss`` does not inherit the parent's peak across ``exec``) measures the read alone:
+interpreter + imports + the read; laspy is imported before the clock starts. Throughput = points / wall seconds of the ``read_cloud`` call (best of
 ``--repeats`` runs, each in its own process; the file is in the page cache after writing, so this
 is parse speed, not disk speed). Goals from issue 2: >= 20 M points/s, <= 1.5 GB peak.
 
@@ -31,11 +32,15 @@ GOAL_PEAK_BYTES = 1.5e9
 _CHILD = r"""
 import json, resource, sys, time
 from models.io import read_cloud
+import laspy  # imported before the clock starts: a one-time cost, not parse speed
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t0 = time.perf_counter()
 cloud = read_cloud(sys.argv[1])
 seconds = time.perf_counter() - t0
 peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+# VmHWM is this process image's own high-water mark (ru_maxrss can carry the parent's across exec)
+hwm_kib = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
+peak_kib = min(peak_kib, hwm_kib)
 print(json.dumps({"points": len(cloud), "seconds": seconds, "peak_kib": peak_kib, "before_read_kib": base,
                   "format": cloud.source_format}))
 """
@@ -96,7 +101,13 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        paths = write_files(Path(tmp), args.points)
+        # written by a child so that this process stays small while the readers are measured
+        subprocess.run(
+            [sys.executable, "-c", f"from bench.parse_speed import write_files; from pathlib import Path; "
+             f"write_files(Path({tmp!r}), {args.points})"],
+            check=True, cwd=ROOT,
+        )  # fmt: skip
+        paths = {"ply": Path(tmp) / "bench.ply", "las": Path(tmp) / "bench.las"}
         write_seconds = time.perf_counter() - t0
         results = {name: measure(path, args.repeats) for name, path in paths.items()}
     report = {

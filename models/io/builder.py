@@ -148,16 +148,18 @@ class CloudBuilder:
         intensity: np.ndarray | None = None,
         scan_index: np.ndarray | None = None,
         local: bool = False,
+        known_finite: bool = False,
     ) -> None:
         """Add rows. xyz: (n, 3) any float; normals (n, 3); colors (n, 3) any numeric; intensity (n,);
         scan_index (n,). Every call must pass the same set of attributes. ``local``: xyz already has
-        the builder's (explicit) offset removed and is float32-ready."""
+        the builder's (explicit) offset removed and is float32-ready; ``known_finite``: the caller
+        guarantees finite coordinates (integer-coded formats), so the check is skipped."""
         n = len(xyz)
         self.rows_read += n
         if n == 0:
             return
         # min/max propagate NaN and inf: two SIMD reductions, no (n, 3) temporary, in the common case
-        if np.isfinite(xyz.min()) and np.isfinite(xyz.max()):
+        if known_finite or (np.isfinite(xyz.min()) and np.isfinite(xyz.max())):
             kept, pick = n, slice(None)
         else:
             finite = np.isfinite(xyz).all(axis=1)

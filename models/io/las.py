@@ -100,6 +100,24 @@ def precheck_header(buffer) -> None:
             raise InvalidInput(f"LAS: {n_evlrs} EVLRs cannot fit in the file", code="header_mismatch")
 
 
+def _integer_recentring(header, scales, offsets, recentre):
+    """(centre (3,) int32, scales float32, residual float32) for the fast path, or (None, None, None).
+
+    true - recentre = (raw - c) * scale + (offsets + c * scale - recentre). The int32 difference
+    ``raw - c`` is exact; it is then small enough (< 2**24 steps from the header box, checked) for
+    float32 to hold exactly, so the float32 result is as precise as the float64 route.
+    """
+    mins, maxs = np.asarray(header.mins, np.float64), np.asarray(header.maxs, np.float64)
+    if not (np.isfinite(mins).all() and np.isfinite(maxs).all()) or np.any(scales <= 0):
+        return None, None, None
+    centre = np.round((recentre - offsets) / scales)
+    lo, hi = (mins - offsets) / scales - centre, (maxs - offsets) / scales - centre
+    if np.abs(np.concatenate([lo, hi])).max() >= 2**24 or np.abs(centre).max() >= 2**31:
+        return None, None, None
+    residual = offsets + centre * scales - recentre
+    return centre.astype(np.int32), scales.astype(np.float32), residual.astype(np.float32)
+
+
 def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
     """LAS or LAZ (decided by the header's compression bit)."""
     import laspy
@@ -124,6 +142,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
         recentre = _offset_for(header)
 
         shift = offsets - recentre
+        integer_centre, scales32, residual32 = _integer_recentring(header, scales, offsets, recentre)
 
         builder = CloudBuilder(max_points=max_points, seed=seed, offset=recentre)
         names = set(header.point_format.dimension_names)
@@ -137,15 +156,22 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 part = rows[begin : begin + 262_144]
                 # X, Y, Z are the first three int32 of every record: one strided (n, 3) view
                 raw = np.ndarray((len(part), 3), dtype="<i4", buffer=part, strides=(part.dtype.itemsize, 4))
-                tmp = scratch[: len(part)]
-                np.multiply(raw, scales, out=tmp)
-                tmp += shift
-                local = tmp.astype(np.float32)
+                if integer_centre is not None:
+                    # exact integer recentring, then float32 scaling of small integers
+                    local = np.subtract(raw, integer_centre, dtype=np.int32).astype(np.float32)
+                    local *= scales32
+                    local += residual32
+                else:
+                    tmp = scratch[: len(part)]
+                    np.multiply(raw, scales, out=tmp)
+                    tmp += shift
+                    local = tmp.astype(np.float32)
                 builder.add(
                     local,
                     colors=None if colours is None else np.stack([part[c] for c in colours], axis=1),
                     intensity=part["intensity"].astype(np.float32),
                     local=True,
+                    known_finite=True,
                 )
 
         compressed = bool(header.are_points_compressed)

@@ -122,3 +122,15 @@ def test_las_absurd_vlr_count_is_rejected_at_once(tmp_path):
     with pytest.raises(InvalidInput) as err:
         read_cloud(bytes(data))
     assert err.value.code == "header_mismatch" and time.perf_counter() - start < 2.0
+
+
+def test_las_wide_extent_takes_the_float64_route_and_stays_exact(tmp_path):
+    """30 km at 1 mm steps exceeds float32's exact-integer range: the reader must not lose it."""
+    true = np.array(
+        [[500000.0, 4000000.0, 10.0], [530000.0, 4030000.0, 12.5], [515000.123, 4015000.456, 11.0]]
+    )
+    offset = np.array([500000.0, 4000000.0, 0.0])
+    write_las(PointCloud(points=(true - offset).astype(np.float32), offset=offset), tmp_path / "w.las")
+    back = read_cloud(tmp_path / "w.las")
+    # float32 at +-15 km keeps ~1 mm; the 1 mm grid of the file is the limit
+    np.testing.assert_allclose(back.points.astype(np.float64) + back.offset, true, atol=3e-3)
