@@ -50,6 +50,8 @@ PLY_NAMES: dict[str, str] = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "
 
 _ENDIAN = {"ascii": "<", "binary_little_endian": "<", "binary_big_endian": ">"}
 _HEADER_LIMIT = 1 << 20
+#: ascii rows parsed per np.loadtxt call
+ASCII_CHUNK = 500_000
 
 NORMAL_NAMES = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
 COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
@@ -322,42 +324,58 @@ def _binary_elements(buffer, header: PlyHeader, wanted: set[str]) -> dict[str, o
 # ----------------------------------------------------------------------------- ascii blocks
 
 
-def _ascii_lines(source: Source, header: PlyHeader):
-    text = io.TextIOWrapper(io.BytesIO(bytes(source.buffer[header.data_start :])), encoding="latin-1")
-    return (line for line in text if line.strip())
-
-
 def _ascii_elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, object]:
-    """Parse ascii elements (vertex rows in chunks through ``np.loadtxt``)."""
-    lines = _ascii_lines(source, header)
+    """Parse ascii elements from a text stream over the file: scalar rows in chunks of
+    ``ASCII_CHUNK`` lines through ``np.loadtxt`` into one preallocated structured array."""
     out: dict[str, object] = {}
-    for element in header.elements:
-        chunk = list(itertools.islice(lines, element.count))
-        if len(chunk) < element.count:
-            raise _bad(
-                f"header promises {element.count} {element.name} rows, the file has {len(chunk)}",
-                "header_mismatch" if source.buffer[-1:] in (b"\n", b"\r") else "truncated_file",
-            )
-        if element.name not in wanted:
-            continue
-        if element.has_lists:
-            out[element.name] = _ascii_lists(chunk, element)
-            continue
-        ncols = len(element.properties)
-        try:
-            values = (
-                np.loadtxt(chunk, dtype=np.float64, ndmin=2, comments=None) if chunk else np.zeros((0, ncols))
-            )
-        except ValueError as exc:
-            raise _bad(f"bad number in element {element.name}: {exc}") from exc
-        if values.shape[1] != ncols:
-            raise _bad(f"{element.name} rows have {values.shape[1]} values, the header declares {ncols}")
-        rows = np.empty(len(values), dtype=element.row_dtype("="))
-        for j, p in enumerate(element.properties):
-            rows[p.name] = values[:, j]
-        out[element.name] = rows
-        if not wanted - set(out):
-            break
+    ends_cleanly = bytes(source.buffer[-1:]) in (b"\n", b"\r")
+    with source.stream() as raw:
+        raw.seek(header.data_start)
+        text = io.TextIOWrapper(raw, encoding="latin-1")
+        lines = (line for line in text if line.strip())
+        for element in header.elements:
+            if not wanted - set(out):
+                break
+
+            def missing(got: int, element=element) -> InvalidInput:
+                return _bad(
+                    f"header promises {element.count} {element.name} rows, the file has {got}",
+                    "header_mismatch" if ends_cleanly else "truncated_file",
+                )
+
+            if element.name not in wanted:
+                got = sum(1 for _ in itertools.islice(lines, element.count))
+                if got < element.count:
+                    raise missing(got)
+                continue
+            if element.has_lists:
+                chunk = list(itertools.islice(lines, element.count))
+                if len(chunk) < element.count:
+                    raise missing(len(chunk))
+                out[element.name] = _ascii_lists(chunk, element)
+                continue
+            ncols = len(element.properties)
+            rows = np.empty(element.count, dtype=element.row_dtype("="))
+            done = 0
+            while done < element.count:
+                chunk = list(itertools.islice(lines, min(ASCII_CHUNK, element.count - done)))
+                if not chunk:
+                    raise missing(done)
+                try:
+                    values = np.loadtxt(chunk, dtype=np.float64, ndmin=2, comments=None)
+                except ValueError as exc:
+                    if len(chunk) < min(ASCII_CHUNK, element.count - done) or not ends_cleanly:
+                        raise missing(done + len(chunk)) from exc
+                    raise _bad(f"bad number in element {element.name}: {exc}") from exc
+                if values.shape[1] != ncols:
+                    raise _bad(
+                        f"{element.name} rows have {values.shape[1]} values, the header declares {ncols}"
+                    )
+                block = rows[done : done + len(values)]
+                for j, p in enumerate(element.properties):
+                    block[p.name] = values[:, j]
+                done += len(values)
+            out[element.name] = rows
     return out
 
 

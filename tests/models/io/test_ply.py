@@ -231,3 +231,18 @@ def test_ply_reads_plyfile_written_big_endian_mesh():
     mesh = read_mesh(buf.getvalue())
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2]])
     np.testing.assert_array_equal(mesh.vertices[1], [1, 0, 0])
+
+
+def test_ply_ascii_vertices_span_several_parse_chunks(monkeypatch):
+    import models.io.ply as ply
+
+    monkeypatch.setattr(ply, "ASCII_CHUNK", 3)
+    body = "".join(f"{i} {i} {i}\n" for i in range(10)).encode()
+    c = read_cloud(_ply("ascii", XYZ, 10, body))
+    np.testing.assert_array_equal(c.points[:, 0], np.arange(10))
+
+
+def test_ply_ascii_cut_mid_row_is_truncated():
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(_ply("ascii", XYZ, 3, b"0 0 0\n1 1 1\n2 2"))
+    assert err.value.code == "truncated_file"

@@ -14,6 +14,7 @@ def test_xyz_round_trip_with_header_line(tmp_path, cloud):
     np.testing.assert_allclose(back.normals, cloud.normals, atol=1e-6)
     np.testing.assert_array_equal(back.colors, cloud.colors)
     np.testing.assert_allclose(back.intensity, cloud.intensity, atol=1e-6)
+    assert back.units == "mm"  # from the "# units mm" comment the writer emits
 
 
 def test_xyz_round_trip_keeps_georeferenced_precision(tmp_path):
