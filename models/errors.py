@@ -30,7 +30,8 @@ class InvalidInput(C2R3DError):
     ``unsupported_format``, ``unrecognised_format``, ``truncated_file``, ``header_mismatch``,
     ``corrupt_file``, ``no_points``, ``too_few_points``, ``all_non_finite``, ``degenerate_points``
     (all identical), ``collinear_points``, ``coplanar_points``, ``too_large``, ``unsafe_file``,
-    ``invalid_option``.
+    ``invalid_option``, ``no_faces`` (a mesh reader got a file without faces), ``unreadable_file``
+    (the path is missing or not a regular file).
     """
 
     code = "invalid_input"
