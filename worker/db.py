@@ -5,8 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
+from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 
@@ -68,6 +69,9 @@ def init_db(url: str) -> None:
     """Create the tables that do not exist yet (idempotent)."""
     from worker import jobs, tenants  # noqa: F401  (registers the tables on Base.metadata)
 
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite" and parsed.database and parsed.database != ":memory:":
+        Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
     Base.metadata.create_all(get_engine(url))
 
 

@@ -1,0 +1,89 @@
+"""The service commands of the CLI against a real uvicorn server in this process (jobs are run by
+the test's sender with a stand-in reconstruction, so no broker is needed)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+import trimesh
+import uvicorn
+from typer.testing import CliRunner
+
+from service.app import create_app
+from service.cli import app as cli
+from tests.worker.helpers import free_port, standin_reconstruct, write_scan
+from worker.artifacts import LocalArtifactStore
+from worker.db import dispose_all, init_db
+from worker.runner import run_job
+from worker.settings import Settings
+
+
+@pytest.fixture
+def server(tmp_path):
+    settings = Settings(data_dir=tmp_path / "data", lease_seconds=5)
+    init_db(settings.resolved_database_url)
+    store = LocalArtifactStore(settings.resolved_artifact_root)
+
+    def send(job_id: str) -> None:  # run the job a moment later, as a worker would
+        threading.Timer(
+            0.2,
+            run_job,
+            args=(job_id,),
+            kwargs={"settings": settings, "store": store, "reconstruct": standin_reconstruct},
+        ).start()
+
+    port = free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(settings, sender=send), host="127.0.0.1", port=port, log_level="warning")
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}", settings
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+        dispose_all()
+
+
+def test_submit_wait_downloads_the_mesh(server, tmp_path):
+    url, _ = server
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    result = CliRunner().invoke(
+        cli, ["submit", str(scan), "--server", url, "--wait", "--out", str(tmp_path / "m.glb")]
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["status"] == "succeeded"
+    assert len(trimesh.load(tmp_path / "m.glb", force="mesh").faces) == 12
+
+
+def test_submit_batch_sends_every_file_of_the_directory(server, tmp_path):
+    url, _ = server
+    folder = tmp_path / "scans"
+    folder.mkdir()
+    for i in range(3):
+        write_scan(folder / f"s{i}.ply", n=300, seed=i)
+    result = CliRunner().invoke(cli, ["submit-batch", str(folder), "--server", url, "--pattern", "*.ply"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["total"] == 3
+
+
+def test_keys_create_then_submit_without_key_fails_with_the_error_code(server, tmp_path):
+    url, settings = server
+    created = CliRunner().invoke(
+        cli, ["keys", "create", "--tenant", "acme", "--data-dir", str(settings.data_dir)]
+    )
+    assert created.exit_code == 0 and created.stdout.strip().startswith("c2r3d_")
+    scan = write_scan(tmp_path / "p.ply", n=300)
+    refused = CliRunner().invoke(cli, ["submit", str(scan), "--server", url])
+    assert refused.exit_code == 2 and "unauthorized" in refused.output
+    accepted = CliRunner().invoke(
+        cli, ["submit", str(scan), "--server", url, "--key", created.stdout.strip()]
+    )
+    assert accepted.exit_code == 0, accepted.output
