@@ -68,3 +68,47 @@ def test_deliver_posts_signed_json_to_a_local_receiver():
     headers, body = received[0]
     assert status == 204 and json.loads(body) == {"event": "job.succeeded"}
     assert webhooks.verify("k", headers[webhooks.TIMESTAMP_HEADER], body, headers[webhooks.SIGNATURE_HEADER])
+
+
+def test_deliver_job_webhook_records_retrying_then_delivered(settings):
+    from worker import jobs
+    from worker.db import session_scope
+
+    answers = [500, 200]
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_POST(self):
+            self.rfile.read(int(self.headers["Content-Length"]))
+            self.send_response(answers.pop(0))
+            self.end_headers()
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    local = settings.model_copy(update={"webhook_allow_private": True})
+    try:
+        with session_scope(settings.resolved_database_url) as s:
+            job_id = jobs.create_job(
+                s,
+                tenant="acme",
+                method="poisson",
+                input_key="k",
+                input_format="ply",
+                callback_url=f"http://127.0.0.1:{server.server_port}/h",
+            ).id
+            s.commit()
+        with pytest.raises(webhooks.WebhookFailed):
+            webhooks.deliver_job_webhook(job_id, local, attempt=1)
+        with session_scope(settings.resolved_database_url) as s:
+            assert jobs.get_job(s, None, job_id).webhook_status == "retrying"
+        assert webhooks.deliver_job_webhook(job_id, local, attempt=2) == "delivered"
+        # the same URL is refused when private targets are not allowed (checked at every delivery)
+        assert webhooks.deliver_job_webhook(job_id, settings, attempt=3) == "refused"
+    finally:
+        server.shutdown()
+        server.server_close()
+    with session_scope(settings.resolved_database_url) as s:
+        job = jobs.get_job(s, None, job_id)
+        assert (job.webhook_status, job.webhook_attempts) == ("refused", 3)
