@@ -36,6 +36,7 @@ from worker.db import session_scope
 from worker.errors import JobCancelled, LeaseLost
 from worker.preview import render_preview
 from worker.settings import Settings
+from worker.stages import cloud_key, load_cloud, save_cloud, stages_prefix
 
 log = logging.getLogger(__name__)
 
@@ -295,12 +296,19 @@ def run_job(
     started = time.perf_counter()
     try:
         lease("load", 0.0)
-        cloud = read_cloud(
-            store.local_path(job.input_key),
-            format=job.input_format,
-            max_points=settings.max_points,
-            units=job.options.get("units"),
-        )
+        # a retry resumes after the load: the parsed cloud of a slow parse is kept for the next attempt
+        source = f"{job.input_sha256}:{job.options.get('units')}:{settings.max_points}"
+        cloud = load_cloud(store, cloud_key(job_id), source)
+        if cloud is None:
+            parse_started = time.perf_counter()
+            cloud = read_cloud(
+                store.local_path(job.input_key),
+                format=job.input_format,
+                max_points=settings.max_points,
+                units=job.options.get("units"),
+            )
+            if time.perf_counter() - parse_started >= settings.stage_cache_min_seconds:
+                save_cloud(store, cloud_key(job_id), cloud, source)
         reference = None
         if job.reference_key:
             reference = read_mesh(store.local_path(job.reference_key), format=job.reference_format)
@@ -368,6 +376,7 @@ def run_job(
     if not ok:
         store.delete_prefix(prefix)
         return None
+    store.delete_prefix(stages_prefix(job_id))  # the job is finished: no attempt will resume
     if status != jobs.SUCCEEDED:
         store.delete_prefix(prefix)
     if job.callback_url and send_webhook is not None:
