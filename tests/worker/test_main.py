@@ -175,8 +175,11 @@ def raw_chunked_upload(base_url: str, limit_chunks: int, chunk: bytes, headers: 
             ).encode()
         )
         preamble = b'--B\r\nContent-Disposition: form-data; name="file"; filename="big.ply"\r\n\r\n'
-        for piece in [preamble] + [chunk] * limit_chunks:
-            sock.sendall(f"{len(piece):x}\r\n".encode() + piece + b"\r\n")
+        try:
+            for piece in [preamble] + [chunk] * limit_chunks:
+                sock.sendall(f"{len(piece):x}\r\n".encode() + piece + b"\r\n")
+        except (BrokenPipeError, ConnectionResetError):  # the server answered and stopped reading
+            pass
         response = b""
         while b"\r\n\r\n" not in response or not response.rstrip().endswith(b"}"):
             data = sock.recv(65536)
@@ -252,8 +255,8 @@ def test_error_paths_over_http_keys_tenants_idempotency_413_415_422(stack, tmp_p
         r = acme.post("/reconstruct", files={"file": ("e.ply", scan)}, data={"resolution": "100000"})
         assert r.status_code == 422 and r.json()["error"]["code"] == "validation_error"
         assert stack.wait(job_id, client=acme, timeout=180)["status"] == "succeeded"
-    # 2 MiB limit (stack settings): 48 chunks of 64 KiB = 3 MiB sent, body never finished
-    status, body = raw_chunked_upload(stack.base_url, 48, b"z" * 65536, {"X-API-Key": keys["acme"]})
+    # 2 MiB limit (stack settings): 34 chunks of 64 KiB = 2.1 MiB sent, the body never finished
+    status, body = raw_chunked_upload(stack.base_url, 34, b"z" * 65536, {"X-API-Key": keys["acme"]})
     assert status == 413 and body["error"]["code"] == "upload_too_large"
 
 
