@@ -16,7 +16,7 @@ from prometheus_client import CollectorRegistry, Counter
 from service.deps import RateLimiter
 from service.errors import install_error_handlers
 from service.health import JobStoreCollector
-from service.routes import artifacts, batches, health, jobs, reconstruct
+from service.routes import artifacts, batches, health, jobs, reconstruct, ui
 from service.uploads import BodyLimitMiddleware
 from worker.artifacts import get_store
 from worker.db import init_db
@@ -94,7 +94,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     )
     app.state.registry = registry
     install_error_handlers(app)
-    for module in (reconstruct, jobs, batches, artifacts, health):
+    for module in (reconstruct, jobs, batches, artifacts, health, ui):
         app.include_router(module.router)
 
     def limit_for(scope) -> int:
