@@ -1,0 +1,475 @@
+"""Every registered method on the same inputs, through the same pipeline: reconstruction quality.
+
+    python -m bench.quality --quick          # a few minutes on 2 cores: 3 parts, 5 presets, samples
+    python -m bench.quality                  # the whole test split (32 parts x 5 presets) + samples
+    python -m bench.quality --methods poisson,alpha --parts 0,1 --presets clean
+
+Inputs (the same cloud for every method):
+
+- **synthetic test split**: the parts of ``models/data/test_manifest.json``; each part's first
+  scan (``k = 0``) with every scanner preset of ``models.data.scanner.SCANNER_PRESETS``. The shard
+  in ``data/test/`` is read when present; otherwise part and scan are regenerated
+  deterministically (``make_part(family, seed)`` and ``scan_mesh_detailed`` with the split's scan
+  seed), so the bench runs on a fresh checkout. Floor returns (only the ``noisy`` preset has
+  them) are removed with the scanner's ground-truth flags: floor removal is the scene stage's job
+  (``bench/scene_scale.py``), and here only the reconstruction is compared. Outliers stay in.
+  Millimetres; reference = the part's CAD mesh.
+- **T-LESS obj_06** (``samples/4096_obj_06.pcd``, 4096 points sampled from the object, millimetres,
+  normals dropped so every method works from points alone) against its CAD mesh
+  ``samples/obj_06.stl``.
+- **milk.pcd** (``samples/milk.pcd``, a real one-view Kinect scan in metres): no reference exists,
+  so only input fidelity, watertightness and components are reported.
+
+Every (input, method) goes through ``models.pipeline.reconstruct`` with ``options.reference``, so
+loading, cleaning, normalising, normals, metrics and their sampling are identical. Conventions:
+``reference`` metrics in the Occupancy Networks unit cube (lengths divided by the reference's
+longest bounding-box side; F-score at 0.5/1/2 % of it), ``reference_metric`` in real units for
+scans whose units are known (F-score at 1/1.5/2 cm: the paper's Table 5), input fidelity as the
+share of input points within 1 % of the scan's bounding-box diagonal of the mesh, and its mean
+distance as a share of that diagonal. Seconds are wall seconds of the whole ``reconstruct`` call
+on this (shared) machine: compare methods within one run only.
+
+Learned methods load their weights from ``models/weights/``; when they are absent the row says
+``weights unavailable`` and carries no number. Any other typed failure is recorded with its
+code. Writes ``bench/results/quality.json`` (``--out``), plots ``docs/figures/quality_bars.png``
+and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from bench.env import FIGURES, RESULTS, ROOT, pyplot, stamp, write_json
+from models.data.generate import part_of, scan_seed
+from models.data.scanner import SCANNER_PRESETS
+from models.errors import C2R3DError, WeightsUnavailable
+from models.structures import Mesh, PointCloud
+
+MANIFEST = ROOT / "models" / "data" / "test_manifest.json"
+TEST_DIR = ROOT / "data" / "test"
+SAMPLES = ROOT / "samples"
+OUT = RESULTS / "quality.json"
+
+#: row key -> (where in ``ReconstructionResult.metrics``, key there)
+METRIC_KEYS: dict[str, tuple[str, str]] = {
+    "cd_l1": ("reference", "chamfer_l1"),
+    "cd_l2": ("reference", "chamfer_l2"),
+    "f@0.5%": ("reference", "fscore@0.005"),
+    "f@1%": ("reference", "fscore@0.01"),
+    "f@2%": ("reference", "fscore@0.02"),
+    "nc": ("reference", "normal_consistency"),
+    "iou": ("reference", "iou"),
+    "f@1cm": ("reference_metric", "fscore@1cm"),
+    "f@1.5cm": ("reference_metric", "fscore@1.5cm"),
+    "f@2cm": ("reference_metric", "fscore@2cm"),
+    "fidelity@1%diag": ("input_fidelity", "share_within@1%diag"),
+}
+#: columns of the per-input tables, in order (labels as printed)
+TABLE_COLUMNS = (
+    "cd_l1",
+    "cd_l2",
+    "f@0.5%",
+    "f@1%",
+    "f@2%",
+    "f@1cm",
+    "f@1.5cm",
+    "f@2cm",
+    "nc",
+    "iou",
+    "watertight",
+    "components",
+    "fidelity@1%diag",
+    "fidelity_mean",
+    "seconds",
+)
+#: lower is better for these (the plots say so)
+LOWER_IS_BETTER = {"cd_l1", "cd_l2", "seconds", "components", "fidelity_mean"}
+
+
+@dataclass(frozen=True)
+class QualityConfig:
+    """Which inputs and methods one run covers."""
+
+    parts: tuple[int, ...] | None = None
+    """test-split part indices (manifest order); None: every part of the manifest"""
+    presets: tuple[str, ...] = tuple(SCANNER_PRESETS)
+    """scanner presets (each part's first scan with each)"""
+    methods: tuple[str, ...] | None = None
+    """method names; None: every registered method (``models.pipeline.available_methods``)"""
+    samples: bool = True
+    """also the real samples (T-LESS obj_06 vs CAD, milk.pcd fidelity)"""
+    resolution: int = 128
+    """marching-cubes resolution / Poisson depth 2^d, the same for every method"""
+    metric_points: int = 100_000
+    """surface samples per mesh for the reference metrics (and IoU query points)"""
+
+
+#: quick: three families of different character (plate, flange, gear), every preset,
+#: coarser grid and metric sampling; sized for a few minutes on 2 shared cores
+QUICK = QualityConfig(parts=(0, 3, 9), resolution=64, metric_points=20_000)
+FULL = QualityConfig()
+
+
+@dataclass(frozen=True)
+class Case:
+    """One input: a cloud and (optionally) the surface it was taken from."""
+
+    name: str
+    group: str
+    """the table it belongs to: a scanner preset, or a sample's name"""
+    family: str
+    cloud: PointCloud
+    reference: Mesh | None
+
+
+def _manifest_parts(indices: tuple[int, ...] | None) -> list[dict]:
+    parts = json.loads(MANIFEST.read_text())["parts"]
+    if indices is None:
+        return parts
+    by_index = {p["index"]: p for p in parts}
+    return [by_index[i] for i in indices]
+
+
+def _scan_cloud(points, scan_index, positions, is_floor, seed: int) -> PointCloud:
+    keep = ~np.asarray(is_floor, bool)
+    return PointCloud(
+        points=np.asarray(points, np.float32)[keep],
+        units="mm",
+        scanner_positions=np.asarray(positions, np.float32),
+        scan_index=np.asarray(scan_index, np.int32)[keep],
+        source_format="virtual-scanner",
+        meta={"seed": int(seed)},
+    )
+
+
+def synthetic_cases(config: QualityConfig) -> list[Case]:
+    """The test-split inputs (shards when present, regenerated otherwise; see the docstring)."""
+    from models.data.dataset import load_part
+    from models.data.parts import make_part
+    from models.data.scanner import scan_mesh_detailed
+
+    cases = []
+    for entry in _manifest_parts(config.parts):
+        family, seed = part_of("test", entry["index"])
+        shard = TEST_DIR / entry["file"]
+        name = f"{entry['index']:02d} {family}"
+        if shard.exists():
+            ps = load_part(shard)
+            reference = Mesh(
+                np.asarray(ps.mesh_vertices, np.float64), np.asarray(ps.mesh_faces, np.int64), units="mm"
+            )
+            for preset in config.presets:
+                s = ps.scans[preset][0]
+                cloud = _scan_cloud(s.points, s.scan_index, s.scanner_positions, s.is_floor, s.seed)
+                cases.append(Case(name, preset, family, cloud, reference))
+            continue
+        mesh = make_part(family, seed)
+        reference = Mesh.from_trimesh(mesh, units="mm")
+        for preset in config.presets:
+            s = scan_seed(seed, preset, 0)
+            r = scan_mesh_detailed(mesh, preset, s, units="mm")
+            c = r.cloud
+            cases.append(
+                Case(
+                    name,
+                    preset,
+                    family,
+                    _scan_cloud(c.points, c.scan_index, c.scanner_positions, r.is_floor, s),
+                    reference,
+                )
+            )
+    return cases
+
+
+def sample_cases() -> list[Case]:
+    """T-LESS obj_06 against its CAD mesh, and the milk carton scan without a reference."""
+    from models.io import read_cloud, read_mesh
+
+    tless = read_cloud(SAMPLES / "4096_obj_06.pcd", units="mm")
+    cad = read_mesh(SAMPLES / "obj_06.stl", units="mm")
+    milk = read_cloud(SAMPLES / "milk.pcd")
+    return [
+        Case("T-LESS obj_06 (4096 pts)", "T-LESS obj_06 vs CAD", "t-less", replace(tless, normals=None), cad),
+        Case(
+            "milk.pcd (Kinect, 1 view)", "milk.pcd (no reference)", "milk", replace(milk, normals=None), None
+        ),
+    ]
+
+
+def _method_names(config: QualityConfig) -> list[str]:
+    from models.pipeline import available_methods
+
+    registered = [m.name for m in available_methods()]
+    if config.methods is None:
+        return registered
+    return list(config.methods)
+
+
+def run_case(case: Case, method: str, config: QualityConfig) -> dict:
+    """One (input, method): a row with every metric, or with ``status`` saying why there is none."""
+    from models.pipeline import ReconstructOptions, reconstruct
+
+    row: dict = {
+        "case": case.name,
+        "group": case.group,
+        "family": case.family,
+        "method": method,
+        "points": len(case.cloud),
+        "units": case.cloud.units,
+    }
+    options = ReconstructOptions(
+        method=method,
+        resolution=config.resolution,
+        reference=case.reference,
+        metric_points=config.metric_points,
+    )
+    t0 = time.perf_counter()
+    try:
+        result = reconstruct(case.cloud, options)
+    except WeightsUnavailable as exc:
+        row.update(status="weights unavailable", detail=str(exc)[:200])
+        return row
+    except C2R3DError as exc:
+        row.update(status=f"failed: {exc.code}", detail=str(exc)[:200], seconds=time.perf_counter() - t0)
+        return row
+    m = result.metrics
+    row["status"] = "ok"
+    row["seconds"] = m["timings"]["total"]
+    row["reconstruct_seconds"] = m["timings"]["reconstruct"]
+    row["watertight"] = bool(m["mesh"]["watertight"])
+    row["components"] = int(m["mesh"]["components"])
+    row["faces"] = int(m["mesh"]["faces"])
+    for key, (section, name) in METRIC_KEYS.items():
+        value = m.get(section, {}).get(name)
+        row[key] = None if value is None else float(value)
+    fid = m["input_fidelity"]
+    diag = fid["taus"]["1%diag"] / 0.01
+    row["fidelity_mean"] = float(fid["mean"]) / diag if diag > 0 else None
+    return row
+
+
+def _mean(values) -> float | None:
+    v = [float(x) for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def summarise(rows: list[dict], key: str) -> dict:
+    """``{group value: {method: {metric: mean, "ok": n, "runs": n, "status": ...}}}`` over ``key``
+    (``group`` or ``family``); means over the rows that produced a mesh."""
+    out: dict = {}
+    for r in rows:
+        out.setdefault(r[key], {}).setdefault(r["method"], []).append(r)
+    summary: dict = {}
+    for g, by_method in out.items():
+        summary[g] = {}
+        for method, rs in by_method.items():
+            ok = [r for r in rs if r["status"] == "ok"]
+            entry: dict = {"runs": len(rs), "ok": len(ok)}
+            if not ok:
+                entry["status"] = rs[0]["status"]
+            else:
+                for col in TABLE_COLUMNS:
+                    entry[col] = _mean([float(r[col]) if r.get(col) is not None else None for r in ok])
+                failed = sorted({r["status"] for r in rs if r["status"] != "ok"})
+                if failed:
+                    entry["status"] = ", ".join(failed)
+            summary[g][method] = entry
+    return summary
+
+
+def evaluate(config: QualityConfig, progress=print) -> dict:
+    """Run every method on every input of ``config``; the JSON payload (rows + summaries)."""
+    t0 = time.perf_counter()
+    run_stamp = stamp()
+    methods = _method_names(config)
+    cases = synthetic_cases(config) + (sample_cases() if config.samples else [])
+    rows = []
+    for case in cases:
+        for method in methods:
+            row = run_case(case, method, config)
+            rows.append(row)
+            progress(
+                f"{case.group:<22} {case.name:<28} {method:<18} {row['status']:<20} "
+                + (f"{row['seconds']:6.1f} s F@1%={row['f@1%'] or 0:.3f}" if row["status"] == "ok" else "")
+            )
+    return {
+        "bench": "quality",
+        **run_stamp,
+        "load_average_after": stamp()["load_average"],
+        "wall_seconds": time.perf_counter() - t0,
+        "config": {
+            "parts": list(config.parts) if config.parts is not None else "all",
+            "presets": list(config.presets),
+            "methods": methods,
+            "samples": config.samples,
+            "resolution": config.resolution,
+            "metric_points": config.metric_points,
+        },
+        "convention": (
+            "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
+            "reference's longest bbox side, F at 0.5/1/2 %); F at 1/1.5/2 cm in real units (scans in mm); "
+            "fidelity = share of input points within 1 % of the scan's bbox diagonal, mean distance / diagonal"
+        ),
+        "baseline": "screened Poisson (poisson) is the baseline every method is compared with, same inputs, same run",
+        "rows": rows,
+        "by_group": summarise(rows, "group"),
+        "by_family": summarise(rows, "family"),
+    }
+
+
+def _fmt(value, col: str) -> str:
+    if value is None:
+        return "–"
+    if col in ("cd_l1", "cd_l2"):
+        return f"{value:.2e}" if col == "cd_l2" else f"{value:.4f}"
+    if col == "seconds":
+        return f"{value:.1f}"
+    if col == "components":
+        return f"{value:.1f}"
+    if col == "fidelity_mean":
+        return f"{value:.4f}"
+    return f"{value:.3f}"
+
+
+def group_table(entries: dict, columns: tuple[str, ...] = TABLE_COLUMNS) -> str:
+    """Markdown table: one row per method of one ``by_group`` / ``by_family`` entry."""
+    head = "| method | ok/runs | " + " | ".join(columns) + " |"
+    lines = [head, "|" + "---|" * (len(columns) + 2)]
+    for method, e in entries.items():
+        if e["ok"] == 0:
+            lines.append(f"| {method} | 0/{e['runs']} | {e['status']} |" + " |" * (len(columns) - 1))
+            continue
+        cells = " | ".join(_fmt(e.get(c), c) for c in columns)
+        note = f" ({e['status']})" if e.get("status") else ""
+        lines.append(f"| {method} | {e['ok']}/{e['runs']}{note} | {cells} |")
+    return "\n".join(lines)
+
+
+def family_table(by_family: dict, metric: str = "f@1%") -> str:
+    """Markdown table: families as rows, methods as columns, one metric (means over presets)."""
+    methods: list[str] = []
+    for entries in by_family.values():
+        methods += [m for m in entries if m not in methods]
+    lines = ["| family | " + " | ".join(methods) + " |", "|" + "---|" * (len(methods) + 1)]
+    for fam, entries in by_family.items():
+        cells = []
+        for m in methods:
+            e = entries.get(m)
+            if e is None:
+                cells.append("")
+            elif e["ok"] == 0:
+                cells.append(e["status"])
+            else:
+                cells.append(_fmt(e.get(metric), metric))
+        lines.append(f"| {fam} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def markdown(result: dict) -> str:
+    """The per-input and per-family tables of a quality result."""
+    parts = []
+    for group, entries in result["by_group"].items():
+        columns = TABLE_COLUMNS
+        if group.startswith("milk"):
+            columns = ("watertight", "components", "fidelity@1%diag", "fidelity_mean", "seconds")
+        elif group.startswith("T-LESS"):
+            columns = tuple(c for c in TABLE_COLUMNS)
+        parts.append(f"**{group}**\n\n" + group_table(entries, columns))
+    synthetic = {k: v for k, v in result["by_family"].items() if k not in ("t-less", "milk")}
+    if synthetic:
+        parts.append(
+            "**F-score at 1 % (unit cube) per part family, mean over presets**\n\n" + family_table(synthetic)
+        )
+        parts.append(
+            "**CD-L1 (unit cube) per part family, mean over presets**\n\n" + family_table(synthetic, "cd_l1")
+        )
+    return "\n\n".join(parts)
+
+
+#: metrics drawn in the bar chart
+BAR_METRICS = ("f@1%", "cd_l1", "nc", "iou", "watertight", "seconds")
+
+
+def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
+    """``quality_bars.png``: per metric, one group of bars per input group, one bar per method."""
+    plt = pyplot()
+    groups = [g for g in result["by_group"] if not g.startswith("milk")]
+    methods: list[str] = []
+    for g in groups:
+        methods += [m for m in result["by_group"][g] if m not in methods]
+    if not groups or not methods:
+        return []
+    fig, axes = plt.subplots(2, 3, figsize=(16, 8.5))
+    width = 0.8 / len(methods)
+    x = np.arange(len(groups))
+    for ax, metric in zip(axes.flat, BAR_METRICS, strict=False):
+        for i, m in enumerate(methods):
+            vals = []
+            for g in groups:
+                e = result["by_group"][g].get(m)
+                v = e.get(metric) if e and e["ok"] else None
+                vals.append(np.nan if v is None else v)
+            ax.bar(x + (i - (len(methods) - 1) / 2) * width, vals, width, label=m)
+        better = "lower" if metric in LOWER_IS_BETTER else "higher"
+        ax.set_title(f"{metric} ({better} is better)")
+        ax.set_xticks(x, groups, rotation=25, ha="right", fontsize=8)
+        if metric in ("cd_l1", "seconds"):
+            ax.set_yscale("log")
+        ax.grid(axis="y", alpha=0.3)
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle(
+        f"Quality per input group (mean over parts); unit-cube convention; commit {result.get('commit')}",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    figures.mkdir(parents=True, exist_ok=True)
+    path = figures / "quality_bars.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return [path]
+
+
+def _csv(value: str | None, cast=str):
+    return None if value is None else tuple(cast(x) for x in value.split(",") if x)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the small quick configuration")
+    parser.add_argument("--parts", help="comma-separated test-split indices (default: all / quick set)")
+    parser.add_argument("--presets", help="comma-separated scanner presets")
+    parser.add_argument("--methods", help="comma-separated method names (default: every registered one)")
+    parser.add_argument("--no-samples", action="store_true", help="skip the real samples")
+    parser.add_argument("--resolution", type=int)
+    parser.add_argument("--metric-points", type=int)
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--figures", type=Path, default=FIGURES)
+    args = parser.parse_args(argv)
+    config = QUICK if args.quick else FULL
+    overrides = {
+        "parts": _csv(args.parts, int),
+        "presets": _csv(args.presets),
+        "methods": _csv(args.methods),
+        "resolution": args.resolution,
+        "metric_points": args.metric_points,
+    }
+    config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    if args.no_samples:
+        config = replace(config, samples=False)
+    result = evaluate(config)
+    result["mode"] = "quick" if args.quick else "full"
+    write_json(args.out, result)
+    plots(result, args.figures)
+    print()
+    print(markdown(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
