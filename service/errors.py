@@ -15,6 +15,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import ValidationError
+from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from models.errors import C2R3DError, InvalidInput, ReconstructionFailed, UnknownComponent, WeightsUnavailable
@@ -27,6 +28,7 @@ from worker.errors import (
     JobNotReady,
     JobStateConflict,
     NotReady,
+    RangeNotSatisfiable,
     RateLimited,
     Unauthorized,
     UploadNotFound,
@@ -47,6 +49,7 @@ STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     BatchNotFound: 404,
     UploadNotFound: 404,
     ArtifactNotFound: 404,
+    RangeNotSatisfiable: 416,
     JobNotReady: 409,
     JobStateConflict: 409,
     UploadStateConflict: 409,
@@ -64,6 +67,7 @@ STATUS_BY_CODE: dict[str, int] = {
     "unsupported_media_type": 415,
     "too_large": 413,
     "malformed_multipart": 400,
+    "malformed_range": 400,
 }
 
 #: stable codes of Starlette's own HTTP errors (unknown route, wrong method, ...)
@@ -116,6 +120,8 @@ async def _domain(request: Request, exc: C2R3DError):
     headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, RateLimited) else None
     if isinstance(exc, Unauthorized):
         headers = {"WWW-Authenticate": "Bearer"}
+    if isinstance(exc, RangeNotSatisfiable):
+        headers = {"Content-Range": f"bytes */{exc.size}"}
     return error_response(status_for(exc), exc.code, exc.message, exc.details, headers)
 
 
@@ -135,6 +141,21 @@ async def _http(request: Request, exc: StarletteHTTPException):
     return error_response(exc.status_code, code, message, headers=getattr(exc, "headers", None))
 
 
+async def _database(request: Request, exc: Exception):
+    # the job store is down or locked: a retry later can succeed, so 503 with Retry-After, not 500
+    log.warning("job store unavailable on %s %s: %s", request.method, request.url.path, exc)
+    return error_response(
+        503,
+        "database_unavailable",
+        "the job store is unavailable; retry later",
+        headers={"Retry-After": str(DATABASE_RETRY_AFTER_S)},
+    )
+
+
+DATABASE_RETRY_AFTER_S = 5
+"""Retry-After of ``database_unavailable`` (seconds)"""
+
+
 async def _unexpected(request: Request, exc: Exception):
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return error_response(500, "internal_error", "internal error; see the server log")
@@ -145,4 +166,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation)
     app.add_exception_handler(ValidationError, _validation)
     app.add_exception_handler(StarletteHTTPException, _http)
+    app.add_exception_handler(OperationalError, _database)
     app.add_exception_handler(Exception, _unexpected)

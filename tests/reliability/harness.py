@@ -1,0 +1,452 @@
+"""Chaos harness shared by tests/reliability and ``bench/chaos.py``: a scale-out stack whose workers
+run the stand-in task (``tests.reliability.standin_worker``), concurrent submitting clients, a
+killer that signals worker processes, and an audit of the job store and the artifact tree.
+
+Every process started here belongs to the stack (``tests.worker.stack``) and is stopped in its
+``finally``; everything talks to 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import httpx
+
+from tests.worker.helpers import stop_process, write_scan
+from tests.worker.stack import TERMINAL, Stack, scale_out_stack
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+KILL_KINDS = ("sigkill_child", "sigkill_group", "sigterm", "sigquit")
+"""how the killer stops a worker: SIGKILL of a pool child (Celery forks a new one), SIGKILL of the
+whole process group (main, pool, heartbeats), SIGTERM (warm shutdown), SIGQUIT (cold shutdown)"""
+
+#: settings of chaos stacks: short leases and a fast reaper so recovery is quick and measurable
+CHAOS_SETTINGS = dict(
+    lease_seconds=3,
+    reaper_interval_seconds=1,
+    requeue_queued_after_seconds=15,
+    max_attempts=3,
+    rate_limit_per_minute=100_000,
+    max_active_jobs_per_tenant=100_000,
+)
+
+
+def start_standin_worker(
+    stack: Stack, name: str | None = None, task_seconds: float = 0.5
+) -> subprocess.Popen:
+    """A ``tests.reliability.standin_worker`` process in its own process group, owned by ``stack``."""
+    name = name or f"w{len(stack.workers)}"
+    log = open(stack.logs / f"worker-{name}.log", "ab")  # noqa: SIM115  (closed with the process)
+    env = {**stack.env, "CHAOS_TASK_SECONDS": str(task_seconds)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tests.reliability.standin_worker"],
+        env=env,
+        cwd=REPO_ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    stack.workers.append(proc)
+    stack.processes.append(proc)
+    return proc
+
+
+@contextlib.contextmanager
+def chaos_stack(tmp: Path, *, workers: int = 2, task_seconds: float = 0.5, **settings):
+    """uvicorn API + ``workers`` stand-in workers on the machine's Redis and a fresh PostgreSQL DB."""
+    with scale_out_stack(tmp, workers=0, **{**CHAOS_SETTINGS, **settings}) as stack:
+        stack.task_seconds = task_seconds
+        for _ in range(workers):
+            start_standin_worker(stack, task_seconds=task_seconds)
+        yield stack
+
+
+def scan_bytes(n: int = 400, seed: int = 0) -> bytes:
+    """A binary PLY sphere of ``n`` points."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return write_scan(Path(tmp) / "scan.ply", n=n, seed=seed).read_bytes()
+
+
+def submit(
+    client: httpx.Client, scan: bytes, *, key: str | None = None, name: str = "scan.ply"
+) -> httpx.Response:
+    headers = {"Idempotency-Key": key} if key else {}
+    return client.post(
+        "/reconstruct",
+        files={"file": (name, scan)},
+        data={"method": "poisson", "outputs": "glb,metrics"},
+        headers=headers,
+    )
+
+
+def pool_children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (Celery's pool processes of a worker's main process)."""
+    out = []
+    with contextlib.suppress(OSError):
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with contextlib.suppress(OSError), open(f"/proc/{pid}/task/{task}/children") as fh:
+                out += [int(p) for p in fh.read().split()]
+    return out
+
+
+def live_workers(stack: Stack) -> list[subprocess.Popen]:
+    return [p for p in stack.workers if p.poll() is None]
+
+
+def is_busy(proc: subprocess.Popen) -> bool:
+    """A worker is running a job when a pool child has a child of its own (the lease heartbeat)."""
+    return any(pool_children(child) for child in pool_children(proc.pid))
+
+
+def pick_busy_worker(stack: Stack, rng: random.Random, wait_s: float) -> subprocess.Popen | None:
+    """A live worker that is running a job (polled for up to ``wait_s``), else any live worker."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        busy = [p for p in live_workers(stack) if is_busy(p)]
+        if busy:
+            return rng.choice(busy)
+        time.sleep(0.05)
+    live = live_workers(stack)
+    return rng.choice(live) if live else None
+
+
+def kill_worker(stack: Stack, proc: subprocess.Popen, kind: str, task_seconds: float) -> bool:
+    """Signal one worker as ``kind`` says; returns True when a replacement worker was started."""
+    if kind == "sigkill_child":
+        children = pool_children(proc.pid)
+        if children:
+            os.kill(children[0], signal.SIGKILL)  # Celery's main process forks a new pool child
+        return False
+    if kind == "sigkill_group":
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    elif kind == "sigterm":
+        proc.send_signal(signal.SIGTERM)
+    elif kind == "sigquit":
+        proc.send_signal(signal.SIGQUIT)
+    else:
+        raise ValueError(f"unknown kill kind {kind!r}; valid: {KILL_KINDS}")
+    stack.workers.remove(proc)  # never picked again (a warm shutdown may take a while); still stopped at exit
+    start_standin_worker(stack, task_seconds=task_seconds)  # the replacement starts at once
+    threading.Thread(target=_reap, args=(proc,), daemon=True).start()
+    return True
+
+
+def _reap(proc: subprocess.Popen, grace_s: float = 60) -> None:
+    """Let a signalled worker finish its shutdown on its own; end its group if it overstays."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=grace_s)
+    stop_process(proc)
+
+
+@dataclass
+class ChaosReport:
+    jobs: int
+    clients: int
+    workers: int
+    task_seconds: float
+    accepted: int = 0
+    submit_5xx: int = 0
+    submit_errors: list[str] = field(default_factory=list)
+    kills: list[tuple[float, str]] = field(default_factory=list)
+    """(seconds since start, kind)"""
+    statuses: dict[str, int] = field(default_factory=dict)
+    lost: int = 0
+    """accepted jobs missing from the store or not terminal at the end"""
+    stuck_running: int = 0
+    published_sets: dict[str, int] = field(default_factory=dict)
+    """attempt folders holding a full artifact set per succeeded job -> count of such jobs"""
+    duplicate_sets: int = 0
+    """succeeded jobs with more than one full artifact set on disk"""
+    orphan_attempt_dirs: int = 0
+    """attempt folders other than the published one (left by killed attempts)"""
+    attempts: dict[int, int] = field(default_factory=dict)
+    """attempts -> number of jobs"""
+    error_codes: dict[str, int] = field(default_factory=dict)
+    last_kill_s: float = 0.0
+    last_submit_s: float = 0.0
+    settled_s: float | None = None
+    """seconds since start at which every accepted job was terminal"""
+    settle_after_last_kill_s: float | None = None
+    submit_latency_s: list[float] = field(default_factory=list)
+    timeline: list[tuple[float, int, int, int]] = field(default_factory=list)
+    """(seconds, terminal, running, queued) samples"""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _counts(client: httpx.Client) -> dict[str, int]:
+    """Job counts by status from the Prometheus endpoint (cluster-wide, one request)."""
+    counts = {}
+    for line in client.get("/metrics").text.splitlines():
+        if line.startswith("c2r3d_jobs{"):
+            state = line.split('state="', 1)[1].split('"', 1)[0]
+            counts[state] = int(float(line.rsplit(" ", 1)[1]))
+    return counts
+
+
+def run_chaos(
+    stack: Stack,
+    *,
+    jobs: int,
+    clients: int,
+    kills: list[str],
+    kill_every_s: float,
+    settle_timeout_s: float,
+    scan_points: int = 400,
+    seed: int = 0,
+) -> ChaosReport:
+    """Submit ``jobs`` from ``clients`` threads while a killer applies ``kills`` (one every
+    ``kill_every_s``), then wait until every accepted job is terminal and audit the result."""
+    rng = random.Random(seed)
+    task_seconds = stack.task_seconds
+    report = ChaosReport(
+        jobs=jobs, clients=clients, workers=len(live_workers(stack)), task_seconds=task_seconds
+    )
+    scans = [scan_bytes(scan_points, seed=i) for i in range(8)]
+    ids: list[str] = []
+    lock = threading.Lock()
+    start = time.monotonic()
+    per_client = [jobs // clients + (1 if i < jobs % clients else 0) for i in range(clients)]
+
+    def client_loop(index: int) -> None:
+        with stack.client() as c:
+            for k in range(per_client[index]):
+                t0 = time.monotonic()
+                try:
+                    r = submit(c, scans[(index + k) % len(scans)])
+                except httpx.HTTPError as exc:
+                    with lock:
+                        report.submit_errors.append(f"{type(exc).__name__}: {exc}")
+                    continue
+                with lock:
+                    report.submit_latency_s.append(time.monotonic() - t0)
+                    report.last_submit_s = time.monotonic() - start
+                    if r.status_code == 202:
+                        ids.append(r.json()["id"])
+                    else:
+                        report.submit_5xx += r.status_code >= 500
+                        report.submit_errors.append(f"{r.status_code}: {r.text[:200]}")
+
+    def killer() -> None:
+        for kind in kills:
+            time.sleep(kill_every_s)
+            target = pick_busy_worker(stack, rng, wait_s=kill_every_s)
+            if target is None:
+                continue
+            kill_worker(stack, target, kind, task_seconds)
+            report.kills.append((round(time.monotonic() - start, 2), kind))
+
+    threads = [threading.Thread(target=client_loop, args=(i,), daemon=True) for i in range(clients)]
+    kill_thread = threading.Thread(target=killer, daemon=True)
+    for t in [*threads, kill_thread]:
+        t.start()
+    with stack.client() as c:
+        deadline = None
+        while True:
+            now = time.monotonic() - start
+            counts = _counts(c)
+            terminal = sum(counts.get(s, 0) for s in TERMINAL)
+            report.timeline.append(
+                (round(now, 2), terminal, counts.get("running", 0), counts.get("queued", 0))
+            )
+            submitting = any(t.is_alive() for t in threads) or kill_thread.is_alive()
+            if not submitting and deadline is None:
+                deadline = time.monotonic() + settle_timeout_s
+            if (
+                not submitting
+                and terminal >= len(ids)
+                and counts.get("running", 0) == 0
+                and not counts.get("queued")
+            ):
+                report.settled_s = round(now, 2)
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        report.accepted = len(ids)
+        report.last_kill_s = report.kills[-1][0] if report.kills else 0.0
+        if report.settled_s is not None:
+            report.settle_after_last_kill_s = round(report.settled_s - max(report.last_kill_s, 0.0), 2)
+        audit(stack, c, ids, report)
+    return report
+
+
+def audit(stack: Stack, client: httpx.Client, ids: list[str], report: ChaosReport) -> None:
+    """Fill the report's correctness fields from the API and the artifact tree."""
+    statuses, attempts, codes, sets = Counter(), Counter(), Counter(), Counter()
+    root = stack.data_dir / "artifacts" / "jobs"
+    for job_id in ids:
+        r = client.get(f"/jobs/{job_id}")
+        if r.status_code != 200:
+            report.lost += 1
+            continue
+        job = r.json()
+        statuses[job["status"]] += 1
+        attempts[job["attempts"]] += 1
+        if job["status"] not in TERMINAL:
+            report.lost += 1
+        if job["error"]:
+            codes[job["error"]["code"]] += 1
+        attempt_dirs = sorted((root / job_id / "attempts").glob("*")) if (root / job_id).exists() else []
+        full = [d for d in attempt_dirs if (d / "mesh.glb").is_file() and (d / "metrics.json").is_file()]
+        if job["status"] == "succeeded":
+            sets[len(full)] += 1
+            report.duplicate_sets += len(full) > 1
+            published = {a["key"].rsplit("/", 1)[0] for a in job_artifacts(stack, job_id)}
+            report.orphan_attempt_dirs += sum(
+                1
+                for d in attempt_dirs
+                if d.relative_to(stack.data_dir / "artifacts").as_posix() not in published
+            )
+        else:
+            report.orphan_attempt_dirs += len(attempt_dirs)
+    report.statuses = dict(statuses)
+    report.stuck_running = statuses.get("running", 0)
+    report.attempts = dict(sorted(attempts.items()))
+    report.error_codes = dict(codes)
+    report.published_sets = {str(k): v for k, v in sorted(sets.items())}
+
+
+def job_artifacts(stack: Stack, job_id: str) -> list[dict]:
+    """The job row's published artifact records, straight from the database."""
+    from worker import jobs
+    from worker.db import session_scope
+
+    with session_scope(stack.env["C2R3D_DATABASE_URL"]) as session:
+        return list(jobs.get_job(session, None, job_id).artifacts.values())
+
+
+class PrivateRedis:
+    """A ``redis-server`` of its own on a free loopback port, no persistence (a restart loses every
+    message, the harshest case); ``kill`` / ``terminate`` and ``start`` again on the same port."""
+
+    def __init__(self, logs: Path):
+        from tests.worker.helpers import free_port
+
+        self.port = free_port()
+        self.logs = logs
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def start(self) -> None:
+        from tests.worker.helpers import wait_for_port
+
+        log = open(self.logs / "redis.log", "ab")  # noqa: SIM115  (closed with the process)
+        self.proc = subprocess.Popen(
+            [
+                "redis-server",
+                "--port",
+                str(self.port),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        wait_for_port(self.port, 20, self.proc)
+
+    def kill(self, sig: int = signal.SIGKILL) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            self.proc.wait(timeout=20)
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            stop_process(self.proc)
+
+
+class TcpProxy:
+    """A loopback TCP forwarder (threads) in front of ``target_port``; ``down()`` closes the listener
+    and every forwarded connection (the database becomes unreachable), ``up()`` listens again."""
+
+    def __init__(self, target_port: int):
+        from tests.worker.helpers import free_port
+
+        self.target_port, self.port = target_port, free_port()
+        self._conns: list = []
+        self._listener = None
+        self._lock = threading.Lock()
+
+    def up(self) -> None:
+        import socket
+
+        listener = socket.socket()
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind(("127.0.0.1", self.port))
+        listener.listen(64)
+        self._listener = listener
+        threading.Thread(target=self._accept, args=(listener,), daemon=True).start()
+
+    def _accept(self, listener) -> None:
+        import socket
+
+        while True:
+            try:
+                client, _ = listener.accept()
+            except OSError:
+                return
+            if self._listener is not listener:  # went down while accepting
+                client.close()
+                return
+            try:
+                upstream = socket.create_connection(("127.0.0.1", self.target_port), timeout=5)
+            except OSError:
+                client.close()
+                continue
+            upstream.settimeout(None)  # idle pooled connections must not time out inside the proxy
+            with self._lock:
+                self._conns += [client, upstream]
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pipe, args=(a, b), daemon=True).start()
+
+    @staticmethod
+    def _pipe(a, b) -> None:
+        import socket
+
+        try:
+            while data := a.recv(65536):
+                b.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for s in (a, b):
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+
+    def down(self) -> None:
+        import socket
+
+        if self._listener is not None:
+            with contextlib.suppress(OSError):  # wakes the accept() blocked in the other thread (Linux)
+                self._listener.shutdown(socket.SHUT_RDWR)
+            self._listener.close()
+            self._listener = None
+        with self._lock:
+            conns, self._conns = self._conns, []
+        for s in conns:
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            with contextlib.suppress(OSError):
+                s.close()
