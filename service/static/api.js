@@ -73,6 +73,10 @@ export async function getJob(id) {
   return getJson(`/jobs/${encodeURIComponent(id)}`);
 }
 
+export async function cancelJob(id) {
+  return (await request(`/jobs/${encodeURIComponent(id)}/cancel`, { method: "POST" })).json();
+}
+
 /** POST /reconstruct (one file) or POST /batches (several): resolves to a list of jobs. */
 export async function submit(files, options) {
   const form = new FormData();

@@ -3,7 +3,7 @@
 // error, each job's <li> has data-job-id and data-status.
 
 import * as api from "./api.js";
-import { COLORMAP_CSS, METRES_PER_UNIT, parseCloud, pointToMeshDistances, subsample, summarize } from "./clouds.js";
+import { COLORMAP_CSS, MAX_PARSE_BYTES, METRES_PER_UNIT, parseCloud, pointToMeshDistances, subsample, summarize } from "./clouds.js";
 import { PLYLoader } from "./vendor/three/addons/loaders/PLYLoader.js";
 import { Viewer } from "./viewer.js";
 
@@ -152,7 +152,16 @@ function jobItem(job) {
     const bar = document.createElement("progress");
     bar.max = 1;
     bar.value = job.progress;
-    li.append(bar);
+    const cancel = document.createElement("button");
+    cancel.type = "button";
+    cancel.className = "cancel";
+    cancel.textContent = job.cancel_requested ? "cancelling…" : "cancel";
+    cancel.disabled = !!job.cancel_requested;
+    cancel.addEventListener("click", (ev) => {
+      ev.stopPropagation();
+      api.cancelJob(job.id).then(refresh).catch((err) => showError("#jobs-error", err));
+    });
+    li.append(bar, cancel);
   }
   if (job.error) {
     const e = document.createElement("div");
@@ -298,7 +307,7 @@ async function showJob(job) {
       if (points.length < parsed.points.length) notes.push(`input overlay: ${points.length / 3} of ${parsed.points.length / 3} points (random subset)`);
     } else {
       notes.push(file
-        ? `input points: ${file.name} is not a format this page parses (PLY, PCD, XYZ); the service does not serve the input back`
+        ? `input points: ${file.name} is not a format this page parses (PLY, PCD, XYZ up to ${formatBytes(MAX_PARSE_BYTES)}); the service does not serve the input back`
         : "input points: only shown for scans uploaded from this tab (the service does not serve the input back)");
     }
     // per-vertex distances the GLB may carry

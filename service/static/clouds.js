@@ -12,6 +12,9 @@ import { PLYLoader } from "./vendor/three/addons/loaders/PLYLoader.js";
 /** The most points drawn as an overlay (a random subset above it keeps the page responsive). */
 export const MAX_OVERLAY_POINTS = 300_000;
 
+/** Larger uploads are not parsed in the page (the whole file would sit in browser memory). */
+export const MAX_PARSE_BYTES = 256 * 1024 ** 2;
+
 /** Metres per unit, as models/structures.py: METRES_PER_UNIT. */
 export const METRES_PER_UNIT = {
   m: 1.0, mm: 1e-3, cm: 1e-2, um: 1e-6, km: 1e3, in: 0.0254, ft: 0.3048, "us-ft": 1200 / 3937, unknown: 1.0,
@@ -34,7 +37,10 @@ export function parsableFormat(filename, head) {
   return ext in PARSERS ? ext : null;
 }
 
-/** Whitespace or comma separated rows; the first three numbers of a row are x y z. */
+/**
+ * Whitespace or comma separated rows; the first three numbers of a row are x y z. Float64, so
+ * georeferenced coordinates (UTM northings ~5e6 m) keep millimetres.
+ */
 export function parseXyz(text) {
   const out = [];
   for (const line of text.split(/\r?\n/)) {
@@ -44,14 +50,16 @@ export function parseXyz(text) {
     // a PTS file's first line is the point count: one column, skipped above
     if (Number.isFinite(x) && Number.isFinite(y) && Number.isFinite(z)) out.push(x, y, z);
   }
-  return new Float32Array(out);
+  return Float64Array.from(out);
 }
 
 /**
  * Points of an uploaded scan as a Float64Array (N*3) in the file's own units, without
- * non-finite rows, or null when the page cannot parse this format.
+ * non-finite rows, or null when the page cannot parse this format or the file is larger than
+ * MAX_PARSE_BYTES. PLY and PCD coordinates come through three's loaders as float32.
  */
 export async function parseCloud(file) {
+  if (file.size > MAX_PARSE_BYTES) return null;
   const buffer = await file.arrayBuffer();
   const format = parsableFormat(file.name, new Uint8Array(buffer, 0, Math.min(64, buffer.byteLength)));
   if (!format) return null;

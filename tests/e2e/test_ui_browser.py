@@ -306,3 +306,59 @@ def test_ui_job_list_shows_progress_failures_and_sends_the_key(page):
     assert failed.inner_text() == "reconstruction_failed: poisson produced no surface"
     page.click("#key-clear")
     assert page.evaluate("sessionStorage.getItem('c2r3d.apiKey')") is None
+
+
+def test_ui_georeferenced_mesh_with_per_vertex_distances(page, tmp_path):
+    """A job whose GLB sits at UTM-sized coordinates and carries ``_DISTANCE_TO_SCAN`` (answers
+    stubbed in the browser): the page centres in float64, so points 2 cm off a 1 m sphere measure
+    2 cm, not the ~0.5 m float32 step at 5e6 m; the mesh colours by its own distances."""
+    from models.export.gltf import write_glb
+    from models.structures import Mesh
+
+    origin = np.array([500_000.0, 5_000_000.0, 100.0])
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    mesh = Mesh(
+        vertices=sphere.vertices + origin,
+        faces=np.asarray(sphere.faces, dtype=np.int64),
+        vertex_attributes={"distance_to_scan": np.abs(sphere.vertices[:, 2]) * 0.01},
+    )
+    write_glb(mesh, tmp_path / "mesh.glb", {"units": "m"})
+    glb = (tmp_path / "mesh.glb").read_bytes()
+    directions = np.random.default_rng(1).normal(size=(2000, 3))
+    points = origin + 1.02 * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    xyz = "\n".join(f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in points).encode()
+    job = _job(
+        "geo1",
+        "succeeded",
+        stage="done",
+        progress=1.0,
+        input={"filename": "site.xyz", "format": "xyz", "bytes": len(xyz)},
+        metrics={"units": "m", "mesh": {"vertices": len(mesh.vertices)}},
+        artifacts=[
+            {
+                "name": "mesh.glb",
+                "size": len(glb),
+                "sha256": hashlib.sha256(glb).hexdigest(),
+                "media_type": "model/gltf-binary",
+                "url": "/jobs/geo1/artifacts/mesh.glb",
+            }
+        ],
+    )
+    page.route("**/reconstruct", lambda route: route.fulfill(status=202, json=job))
+    page.route("**/jobs?limit=*", lambda route: route.fulfill(json={"data": [job], "count": 1}))
+    page.route("**/jobs/geo1/artifacts/mesh.glb", lambda route: route.fulfill(body=glb))
+    page.set_input_files("#file-input", {"name": "site.xyz", "mimeType": "text/plain", "buffer": xyz})
+    page.click("#submit-button")
+    page.wait_for_selector("#viewer[data-state=ready]", timeout=30_000)
+    mean_m = float(page.get_attribute("#distance-table", "data-mean-m"))
+    # 2 cm plus at most the facets' sagitta (~1 mm at this subdivision)
+    assert 0.019 < mean_m < 0.0215, mean_m
+    assert "input point" in page.inner_text("#legend-caption")
+    coloured = settled_pixels(page)
+    assert coloured.std() > 10
+    # without the input overlay the legend describes the mesh's own per-vertex distances
+    page.uncheck("#show-input")
+    page.uncheck("#color-distance")
+    plain = settled_pixels(page)
+    page.check("#color-distance")
+    assert changed_share(settled_pixels(page), plain) > 0.01
