@@ -10,6 +10,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from worker.submit import OUTPUTS, JobRequest
 
+#: outputs written when the caller names none: small and fast (no LOD, no USD)
+DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
+
+#: most Taubin iterations a job may ask for (each costs about one pass over the vertices)
+MAX_SMOOTH = 100
+
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -29,8 +35,32 @@ class ErrorBody(BaseModel):
     error: ErrorDetail
 
 
+def _split_outputs(value):
+    """``"glb,stl"`` / ``["glb,stl"]`` / ``["glb", "stl"]`` -> ``["glb", "stl"]``: known names only,
+    repeats dropped (order kept), empty -> None (the caller's default)."""
+    if isinstance(value, str):
+        value = [value]
+    if isinstance(value, list) and all(isinstance(v, str) for v in value):
+        value = [part.strip().lower() for v in value for part in v.split(",") if part.strip()]
+        unknown = sorted(set(value) - set(OUTPUTS))
+        if unknown:
+            raise ValueError(f"unknown outputs {unknown}; valid: {sorted(OUTPUTS)}")
+        return list(dict.fromkeys(value)) or None
+    return value
+
+
+def _empty_is_unset(value):
+    """An empty form field (an HTML form's blank input) means "not given"."""
+    return None if isinstance(value, str) and not value.strip() else value
+
+
 class ReconstructCreate(BaseModel):
-    """Options of ``POST /reconstruct``: plain form fields beside ``file`` (or ``upload_id``)."""
+    """Options of ``POST /reconstruct``: plain form fields beside ``file`` (or ``upload_id``).
+
+    The mesh options (``outputs``' mesh formats, ``faces``, ``lod``, ``smooth``, ``center``) are
+    those of ``models.export.ExportOptions``, exactly as the CLI's ``--format/--faces/--lod/
+    --smooth/--center``.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -38,7 +68,33 @@ class ReconstructCreate(BaseModel):
     completion: Literal["auto", "on", "off"] = "auto"
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     outputs: list[str] = Field(
-        default_factory=lambda: ["glb", "ply", "metrics", "preview"], examples=[["glb", "metrics"]]
+        default_factory=lambda: list(DEFAULT_OUTPUTS),
+        examples=[["glb", "stl", "usdz", "metrics"]],
+        description=(
+            "comma-separated or repeated: mesh formats glb, ply, obj, stl, usdz, usd (mesh.<ext>; "
+            "GLB/USD in metres, PLY/OBJ/STL in the scan's units), and completed (completed.ply), "
+            "metrics (metrics.json), preview (preview.png); default glb,ply,metrics,preview"
+        ),
+    )
+    faces: int | None = Field(
+        None,
+        ge=4,
+        examples=[50000],
+        description="face budget of mesh.<ext> (quadric decimation, watertightness kept); empty = full resolution",
+    )
+    lod: bool = Field(
+        False,
+        description=(
+            "also write levels of detail mesh_lod1.<ext> (25 %) and mesh_lod2.<ext> (5 % of mesh.<ext>) "
+            "in every mesh format; mesh.glb also carries them as MSFT_lod nodes"
+        ),
+    )
+    smooth: int = Field(
+        0, ge=0, le=MAX_SMOOTH, description="Taubin smoothing iterations before decimation (volume kept)"
+    )
+    center: bool = Field(
+        False,
+        description="move the bounding-box centre to the origin (recorded as center_offset) instead of the scan frame",
     )
     units: str | None = Field(None, examples=["mm"], description="override the file's units")
     seed: int = 0
@@ -51,15 +107,15 @@ class ReconstructCreate(BaseModel):
 
     @field_validator("outputs", mode="before")
     @classmethod
-    def _split_outputs(cls, value):
-        if isinstance(value, str):
-            value = [v.strip() for v in value.split(",") if v.strip()]
-        elif isinstance(value, list) and len(value) == 1 and "," in value[0]:
-            value = [v.strip() for v in value[0].split(",") if v.strip()]
-        unknown = set(value) - set(OUTPUTS)
-        if unknown:
-            raise ValueError(f"unknown outputs {sorted(unknown)}; valid: {sorted(OUTPUTS)}")
-        return value
+    def _outputs(cls, value):
+        value = _split_outputs(value)
+        return list(DEFAULT_OUTPUTS) if value is None else value
+
+    @field_validator("faces", "lod", "smooth", "center", mode="before")
+    @classmethod
+    def _blank_is_default(cls, value, info):
+        value = _empty_is_unset(value)
+        return cls.model_fields[info.field_name].default if value is None else value
 
     @field_validator("metadata", mode="before")
     @classmethod
@@ -79,6 +135,10 @@ class ReconstructCreate(BaseModel):
             "resolution": self.resolution,
             "outputs": self.outputs,
             "seed": self.seed,
+            "faces": self.faces,
+            "lod": self.lod,
+            "smooth": self.smooth,
+            "center": self.center,
         }
         if self.units:
             options["units"] = self.units
@@ -98,9 +158,24 @@ class JobRestart(BaseModel):
     completion: Literal["auto", "on", "off"] | None = None
     resolution: int | None = Field(None, ge=16, le=512)
     seed: int | None = None
+    outputs: list[str] | None = Field(None, examples=[["glb", "usdz", "metrics"]])
+    faces: int | None = Field(None, ge=4, description="a new face budget; null = full resolution")
+    lod: bool | None = None
+    smooth: int | None = Field(None, ge=0, le=MAX_SMOOTH)
+    center: bool | None = None
+
+    @field_validator("outputs", mode="before")
+    @classmethod
+    def _outputs(cls, value):
+        return _split_outputs(value)
 
     def options(self) -> dict:
-        return self.model_dump(exclude_none=True)
+        """The options to change: every field given, except that only ``faces`` may be set to null
+        (back to full resolution); the other nulls mean "keep"."""
+        changed = self.model_dump(exclude_none=True)
+        if "faces" in self.model_fields_set:
+            changed["faces"] = self.faces
+        return changed
 
 
 class JobError(BaseModel):

@@ -42,6 +42,18 @@ class ArtifactNotFound(C2R3DError):
         )
 
 
+class RangeNotSatisfiable(C2R3DError):
+    """A ``Range`` request starts at or beyond the end of the artifact (HTTP 416)."""
+
+    code = "range_not_satisfiable"
+
+    def __init__(self, name: str, size: int):
+        super().__init__(
+            f"the Range lies outside {name!r} ({size} bytes)", details={"name": name, "size": size}
+        )
+        self.size = size
+
+
 class JobNotReady(C2R3DError):
     """The job has not succeeded, so it has no artifacts yet."""
 

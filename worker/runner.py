@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from models.errors import C2R3DError
-from models.io import read_cloud, read_mesh, write_cloud, write_mesh
+from models.export import EXPORTERS, ExportOptions, export, media_type
+from models.io import read_cloud, read_mesh, write_cloud
 from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
 from worker import jobs
@@ -65,15 +66,33 @@ CODE_BY_EXCEPTION = {
     "MemoryError": "out_of_memory",
 }
 
+#: media types of the artifacts that are not meshes; every other name goes by ``models.export.media_type``
 MEDIA_TYPES = {
-    "mesh.glb": "model/gltf-binary",
-    "mesh.ply": "application/octet-stream",
-    "completed.ply": "application/octet-stream",
     "metrics.json": "application/json",
     "preview.png": "image/png",
 }
 
+#: outputs of a job whose row names none (rows written before ``outputs`` existed)
 DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
+
+
+def artifact_media_type(name: str) -> str:
+    """``metrics.json`` -> application/json; ``mesh_lod1.usdz``, ``completed.ply`` by their extension."""
+    return MEDIA_TYPES.get(name) or media_type(name)
+
+
+def export_options_for(options: dict) -> ExportOptions:
+    """A job row's stored options as ``models.export.ExportOptions``: the mesh formats among its
+    ``outputs`` (in the caller's order) and ``faces``/``lod``/``smooth``/``center`` (defaults when a
+    row predates them)."""
+    outputs = options.get("outputs") or DEFAULT_OUTPUTS
+    return ExportOptions(
+        formats=tuple(name for name in outputs if name in EXPORTERS),
+        faces=options.get("faces"),
+        lod=bool(options.get("lod", False)),
+        smooth=int(options.get("smooth") or 0),
+        center=bool(options.get("center", False)),
+    )
 
 
 def jsonable(value):
@@ -224,17 +243,28 @@ def _options_for(job: jobs.Job, reference, settings: Settings):
 
 
 def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scratch: Path) -> dict:
+    """Export the mesh (``models.export.export`` into ``scratch``), add completed/preview/metrics,
+    and store every file under the attempt's ``prefix``."""
     outputs = set(job.options.get("outputs") or DEFAULT_OUTPUTS)
     metrics = jsonable(getattr(result, "metrics", {}) or {})
     timings = jsonable(getattr(result, "timings", {}) or {})
-    metadata = {"job_id": job.id, "method": job.method, "source": job.input_name, "generator": "c2r3d"}
     files: dict[str, Path] = {}
-    if "glb" in outputs:
-        files["mesh.glb"] = scratch / "mesh.glb"
-        write_mesh(result.mesh, files["mesh.glb"], format="glb", metadata=metadata)
-    if "ply" in outputs:
-        files["mesh.ply"] = scratch / "mesh.ply"
-        write_mesh(result.mesh, files["mesh.ply"], format="ply")
+    export_report: dict | None = None
+    options = export_options_for(job.options)
+    if options.formats:
+        # carried inside every file that can hold it (GLB extras, USD customData, PLY/OBJ comments)
+        metadata = {
+            "generator": "c2r3d",
+            "job_id": job.id,
+            "method": job.method,
+            "source": job.input_name,
+            "job_metadata": dict(job.meta or {}),
+            "metrics": metrics,
+        }
+        exported = export(result.mesh, scratch / "export", options, metadata)
+        files.update(exported.artifacts)
+        export_report = exported.report
+        timings["export"] = round(export_report["seconds"]["total"], 3)
     completed = getattr(result, "completed", None)
     if "completed" in outputs and completed is not None:
         files["completed.ply"] = scratch / "completed.ply"
@@ -251,13 +281,15 @@ def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scr
             "input": job.input_name,
             "metrics": metrics,
             "timings": timings,
+            "export": export_report,
+            "artifacts": sorted(files),
         }
         files["metrics.json"].write_text(json.dumps(document, indent=2, sort_keys=True))
     artifacts = {}
     for name, path in files.items():
         key = f"{prefix}/{name}"
         size, sha = store.put_file(key, path, move=True)
-        artifacts[name] = {"key": key, "size": size, "sha256": sha, "media_type": MEDIA_TYPES[name]}
+        artifacts[name] = {"key": key, "size": size, "sha256": sha, "media_type": artifact_media_type(name)}
     return {"artifacts": artifacts, "metrics": metrics, "timings": timings}
 
 

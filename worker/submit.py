@@ -20,6 +20,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
+from models.export import EXPORTERS
 from worker import jobs
 from worker.artifacts import ArtifactStore, input_key
 from worker.errors import ExceedsCapacity, RateLimited
@@ -33,10 +34,10 @@ TaskSender = Callable[[str], None]
 
 HEAD_BYTES = 64 * 1024
 
-#: output names a caller may ask for -> artifact file name
+#: output names a caller may ask for -> artifact file name (LOD 0; ``lod`` adds ``mesh_lod<k>.<ext>``);
+#: the mesh formats are exactly ``models.export.EXPORTERS``
 OUTPUTS = {
-    "glb": "mesh.glb",
-    "ply": "mesh.ply",
+    **{name: f"mesh.{exporter.extension}" for name, exporter in EXPORTERS.items()},
     "completed": "completed.ply",
     "metrics": "metrics.json",
     "preview": "preview.png",

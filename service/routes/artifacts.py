@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import FileResponse
+from starlette.responses import MalformedRangeHeader
+from starlette.responses import RangeNotSatisfiable as StarletteRangeNotSatisfiable
 
+from models.errors import InvalidInput
 from service.deps import SessionDep, StoreDep, TenantDep
 from service.routes.common import errors
 from worker import jobs
-from worker.errors import ArtifactNotFound, JobNotReady
+from worker.errors import ArtifactNotFound, JobNotReady, RangeNotSatisfiable
 
 router = APIRouter(tags=["artifacts"])
 
@@ -21,17 +26,50 @@ def artifact_of(job: jobs.Job, name: str) -> dict:
     return job.artifacts[name]
 
 
+def check_range(request: Request, response: FileResponse, size: int, name: str) -> None:
+    """Refuse a bad ``Range`` before streaming, as typed errors in the one JSON shape (Starlette's
+    FileResponse would answer them in plain text): malformed -> 400 ``malformed_range``, outside
+    the file -> 416 ``range_not_satisfiable`` with ``Content-Range: bytes */size``.
+
+    Same rules as Starlette's own (its parser is reused, so a Range it would serve is never
+    refused here); a Range it would ignore (``If-Range`` not matching) is not checked.
+    """
+    http_range = request.headers.get("range")
+    if http_range is None or request.method not in ("GET", "HEAD"):
+        return
+    if_range = request.headers.get("if-range")
+    if if_range is not None and (
+        if_range.startswith("W/")
+        or if_range not in (response.headers.get("etag"), response.headers.get("last-modified"))
+    ):
+        return
+    try:
+        FileResponse._parse_range_header(http_range, size)
+    except MalformedRangeHeader as exc:
+        raise InvalidInput(
+            f"malformed Range header {http_range!r}: {exc.content}",
+            code="malformed_range",
+            details={"range": http_range},
+        ) from None
+    except StarletteRangeNotSatisfiable:
+        raise RangeNotSatisfiable(name, size) from None
+
+
 def file_response(request: Request, path, etag: str, media_type: str, filename: str) -> Response:
     """FileResponse (streams, answers Range with 206) plus conditional GET on the ETag."""
     if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
         return Response(status_code=304, headers={"ETag": etag})
-    return FileResponse(
+    stat = os.stat(path)
+    response = FileResponse(
         path,
         media_type=media_type,
         filename=filename,
+        stat_result=stat,
         content_disposition_type="attachment",
         headers={"ETag": etag, "Accept-Ranges": "bytes", "Cache-Control": "private, max-age=86400"},
     )
+    check_range(request, response, stat.st_size, filename)
+    return response
 
 
 @router.get(
@@ -47,7 +85,8 @@ def file_response(request: Request, path, etag: str, media_type: str, filename: 
 def get_artifact(
     job_id: str, name: str, request: Request, session: SessionDep, store: StoreDep, tenant: TenantDep
 ) -> Response:
-    """``mesh.glb``, ``mesh.ply``, ``completed.ply`` or ``metrics.json`` of a succeeded job."""
+    """An artifact of a succeeded job: ``mesh.<ext>`` / ``mesh_lod<k>.<ext>`` for each requested
+    format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``."""
     artifact = artifact_of(jobs.get_job(session, tenant, job_id), name)
     return file_response(
         request, store.local_path(artifact["key"]), f'"{artifact["sha256"]}"', artifact["media_type"], name

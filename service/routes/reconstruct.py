@@ -64,7 +64,12 @@ BATCH_BODY = {
                     "type": "object",
                     "properties": {
                         "files": {"type": "array", "items": {"type": "string", "format": "binary"}},
-                        "method": {"type": "string", "example": "poisson"},
+                        # every job of the batch gets the same options as one POST /reconstruct
+                        **{
+                            k: v
+                            for k, v in _OPTION_SCHEMA["properties"].items()
+                            if k not in ("metadata", "upload_id")
+                        },
                         "batch_metadata": {"type": "string", "example": '{"shift": "2026-12-12-late"}'},
                     },
                 }
@@ -72,7 +77,15 @@ BATCH_BODY = {
             "application/json": {
                 "schema": BatchCreate.model_json_schema(),
                 "example": {
-                    "items": [{"upload_id": "9c1d...", "method": "poisson"}],
+                    "items": [
+                        {"upload_id": "9c1d...", "method": "poisson"},
+                        {
+                            "upload_id": "7e02...",
+                            "method": "poisson",
+                            "outputs": ["glb", "usdz"],
+                            "lod": True,
+                        },
+                    ],
                     "metadata": {"shift": "late"},
                 },
             },
@@ -99,7 +112,12 @@ async def reconstruct(
     tenant: SubmitterDep,
     idempotency_key: IdempotencyKey = None,
 ) -> JobPublic:
-    """Submit one scan (``curl -F file=@scan.ply -F method=poisson http://host/reconstruct``)."""
+    """Submit one scan (``curl -F file=@scan.ply -F method=poisson http://host/reconstruct``).
+
+    Digital-twin outputs: ``-F outputs=glb,stl,usdz -F lod=true -F faces=50000`` writes
+    ``mesh.glb``, ``mesh.stl``, ``mesh.usdz`` (at most 50 000 faces) and ``mesh_lod1.*`` (25 %),
+    ``mesh_lod2.*`` (5 %); ``smooth=N`` Taubin iterations, ``center=true`` drops the scan frame.
+    """
     form = await parse_multipart(request, submission.incoming_dir(settings), max_files=2)
     try:
         job = await run_in_threadpool(

@@ -1,0 +1,82 @@
+"""The export options of ``ReconstructCreate`` / ``JobRestart`` (issue 10): parsing of form values,
+typed validation errors, and what is stored on the job."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import ValidationError
+
+from service.schemas import DEFAULT_OUTPUTS, BatchManifestItem, JobRestart, ReconstructCreate
+
+
+def error_locs(values: dict, model=ReconstructCreate) -> list[tuple]:
+    with pytest.raises(ValidationError) as info:
+        model.model_validate(values)
+    return [e["loc"] for e in info.value.errors()]
+
+
+def test_reconstruct_create_defaults_are_glb_ply_without_lod():
+    options = ReconstructCreate().to_request().options
+    assert options["outputs"] == list(DEFAULT_OUTPUTS) == ["glb", "ply", "metrics", "preview"]
+    assert (options["faces"], options["lod"], options["smooth"], options["center"]) == (None, False, 0, False)
+
+
+def test_reconstruct_create_form_strings_parse_to_typed_options():
+    options = (
+        ReconstructCreate.model_validate(
+            {
+                "outputs": ["glb,STL", "usdz", "glb"],
+                "faces": "5000",
+                "lod": "true",
+                "smooth": "3",
+                "center": "1",
+            }
+        )
+        .to_request()
+        .options
+    )
+    assert options["outputs"] == ["glb", "stl", "usdz"]  # comma lists and repeats, order kept, no duplicates
+    assert (options["faces"], options["lod"], options["smooth"], options["center"]) == (5000, True, 3, True)
+
+
+def test_reconstruct_create_blank_fields_mean_the_defaults():
+    options = (
+        ReconstructCreate.model_validate({"outputs": "", "faces": "", "lod": "", "smooth": " ", "center": ""})
+        .to_request()
+        .options
+    )
+    assert options["outputs"] == list(DEFAULT_OUTPUTS)
+    assert (options["faces"], options["lod"], options["smooth"], options["center"]) == (None, False, 0, False)
+
+
+@pytest.mark.parametrize(
+    ("values", "loc"),
+    [
+        ({"outputs": "glb,fbx"}, ("outputs",)),
+        ({"faces": "3"}, ("faces",)),
+        ({"faces": "many"}, ("faces",)),
+        ({"faces": "2.5"}, ("faces",)),
+        ({"smooth": "-1"}, ("smooth",)),
+        ({"smooth": "101"}, ("smooth",)),
+        ({"lod": "perhaps"}, ("lod",)),
+        ({"center": "2"}, ("center",)),
+    ],
+)
+def test_reconstruct_create_bad_export_option_names_its_field(values, loc):
+    assert error_locs(values) == [loc]
+
+
+def test_batch_manifest_item_takes_the_same_export_options():
+    item = BatchManifestItem.model_validate({"upload_id": "u1", "outputs": ["usd"], "lod": True, "faces": 64})
+    assert item.to_request().options["outputs"] == ["usd"] and item.to_request().options["lod"] is True
+    assert error_locs({"upload_id": "u1", "faces": 1}, BatchManifestItem) == [("faces",)]
+
+
+def test_job_restart_changes_only_the_options_given_and_can_clear_faces():
+    assert JobRestart.model_validate({"lod": True, "outputs": "glb,usdz"}).options() == {
+        "lod": True,
+        "outputs": ["glb", "usdz"],
+    }
+    assert JobRestart.model_validate({"faces": None}).options() == {"faces": None}
+    assert JobRestart.model_validate({}).options() == {}
+    assert error_locs({"outputs": ["step"]}, JobRestart) == [("outputs",)]
