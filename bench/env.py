@@ -48,6 +48,13 @@ def gpu_name() -> str | None:
     return f"{torch.cuda.get_device_name(0)} (x{torch.cuda.device_count()})"
 
 
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when torch sees a GPU, else ``cpu``; any other name unchanged."""
+    if device != "auto":
+        return device
+    return "cuda" if gpu_name() else "cpu"
+
+
 def machine() -> dict:
     """cpu, cores, gpu (None without one), python version."""
     return {

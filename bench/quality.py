@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.env import FIGURES, RESULTS, ROOT, pyplot, stamp, write_json
+from bench.env import FIGURES, RESULTS, ROOT, pyplot, resolve_device, stamp, write_json
 from models.data.generate import part_of, scan_seed
 from models.data.scanner import SCANNER_PRESETS
 from models.errors import C2R3DError, WeightsUnavailable
@@ -108,6 +108,8 @@ class QualityConfig:
     """marching-cubes resolution / Poisson depth 2^d, the same for every method"""
     metric_points: int = 100_000
     """surface samples per mesh for the reference metrics (and IoU query points)"""
+    device: str = "cpu"
+    """torch device of the learned methods (``--device auto`` picks cuda when present)"""
 
 
 #: quick: three families of different character (plate, flange, gear), every preset,
@@ -213,13 +215,14 @@ def _method_names(config: QualityConfig) -> list[str]:
 
 def run_case(case: Case, method: str, config: QualityConfig) -> dict:
     """One (input, method): a row with every metric, or with ``status`` saying why there is none."""
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions, get_method, reconstruct
 
     row: dict = {
         "case": case.name,
         "group": case.group,
         "family": case.family,
         "method": method,
+        "learned": get_method(method).learned,
         "points": len(case.cloud),
         "units": case.cloud.units,
     }
@@ -228,6 +231,7 @@ def run_case(case: Case, method: str, config: QualityConfig) -> dict:
         resolution=config.resolution,
         reference=case.reference,
         metric_points=config.metric_points,
+        device=config.device,
     )
     t0 = time.perf_counter()
     try:
@@ -310,6 +314,7 @@ def evaluate(config: QualityConfig, progress=print) -> dict:
             "samples": config.samples,
             "resolution": config.resolution,
             "metric_points": config.metric_points,
+            "device": config.device,
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
@@ -448,6 +453,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-samples", action="store_true", help="skip the real samples")
     parser.add_argument("--resolution", type=int)
     parser.add_argument("--metric-points", type=int)
+    parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
     args = parser.parse_args(argv)
@@ -458,6 +464,7 @@ def main(argv: list[str] | None = None) -> dict:
         "methods": _csv(args.methods),
         "resolution": args.resolution,
         "metric_points": args.metric_points,
+        "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
     if args.no_samples:

@@ -1,0 +1,589 @@
+"""Regenerate ``docs/benchmarks.md`` (and its PNG plots in ``docs/figures/``) from every result.
+
+    python -m bench.report                       # bench/results -> docs/benchmarks.md
+    python -m bench.report --results DIR --doc OUT.md --figures DIR
+
+Reads every ``bench/results/<name>.json`` (and ``<name>.jsonl``); for a bench that has only a
+quick result (``bench/results/quick/<name>.json``, written by ``python -m bench <name> --quick``),
+that one is shown, labelled "quick". Each section names the machine, the commit and the load
+average the numbers were measured with, and where model numbers appear, their convention (unit
+cube of the reference, or metres) and the baseline they are compared with. Sections come from a
+registry of renderers (``RENDERERS``); a result nobody registered yet is still shown, as a
+generic table of its rows. Nothing is computed here that a bench did not measure: the report
+only formats and plots the JSON.
+
+Commit of a result: the ``commit`` the bench recorded, else the run record of ``python -m bench``
+(``runs.json``), else the commit that last changed the result file (``git log``), said as such.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from bench.env import FIGURES, RESULTS, ROOT, pyplot
+
+DOC = ROOT / "docs" / "benchmarks.md"
+#: bench name -> the order of sections in the document (unknown names follow, sorted)
+ORDER = (
+    "quality",
+    "quality_network",
+    "baselines",
+    "robustness",
+    "scale",
+    "meshing",
+    "parse_speed",
+    "export_lod",
+    "data_speed",
+    "train_sweep",
+    "scene_scale",
+    "chaos",
+)
+#: the paper's speed figure (issue 7): the number to beat, quoted with its card
+PAPER_SECONDS = "13.2 s per object on an RTX 4070 (the paper)"
+
+
+@dataclass(frozen=True)
+class Result:
+    """One bench's result file, read."""
+
+    name: str
+    path: Path
+    data: dict | list
+    mode: str
+    """quick | full"""
+    run: dict
+    """its ``runs.json`` record, or {}"""
+
+
+@dataclass(frozen=True)
+class Section:
+    """What a renderer returns."""
+
+    title: str
+    body: str
+    """Markdown (tables, notes)"""
+    figures: tuple[Path, ...] = ()
+    convention: str = ""
+    """the convention of its model numbers (unit cube / metres), empty when none"""
+    baseline: str = ""
+    """what its model numbers are compared with, empty when none"""
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+def _read(path: Path) -> dict | list:
+    if path.suffix == ".jsonl":
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return json.loads(path.read_text())
+
+
+def collect(results: Path = RESULTS) -> list[Result]:
+    """Every result under ``results`` (full ones first, quick ones where no full one exists)."""
+    found: dict[str, Result] = {}
+    quick_dir = results / "quick"
+    for folder, mode in ((results, "full"), (quick_dir, "quick")):
+        runs_path = folder / "runs.json"
+        runs = json.loads(runs_path.read_text()) if runs_path.exists() else {}
+        for path in sorted(folder.glob("*.json")) + sorted(folder.glob("*.jsonl")):
+            name = path.stem
+            if name == "runs" or name in found:
+                continue
+            try:
+                data = _read(path)
+            except (OSError, json.JSONDecodeError):
+                continue
+            declared = data.get("mode") if isinstance(data, dict) else None
+            found[name] = Result(name, path, data, declared or mode, runs.get(name, {}))
+    rank = {n: i for i, n in enumerate(ORDER)}
+    return sorted(found.values(), key=lambda r: (rank.get(r.name, len(ORDER)), r.name))
+
+
+def _git_commit_of(path: Path) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "log", "-1", "--format=%h %cd", "--date=format:%Y-%m-%d %H:%M", "--", str(path)],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=20,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out or None
+
+
+def machine_of(r: Result) -> str:
+    """The machine a result names, in one line ('not recorded' when it names none)."""
+    d = r.data
+    m = d.get("machine") if isinstance(d, dict) else None
+    if m is None and isinstance(d, list) and d and isinstance(d[0], dict) and "cpu" in d[0]:
+        m = {"cpu": d[0]["cpu"], "threads": d[0].get("threads")}
+    if m is None and r.run.get("machine"):
+        m = r.run["machine"]
+    if isinstance(m, str):
+        return m
+    if isinstance(m, dict):
+        parts = [m.get("cpu", "unknown CPU")]
+        cores = m.get("cores", m.get("cpu_count"))
+        if cores:
+            parts.append(f"{cores} cores")
+        if m.get("threads") or m.get("torch_threads"):
+            parts.append(f"{m.get('threads') or m.get('torch_threads')} torch threads")
+        if "gpu" in m:
+            parts.append(m["gpu"] or "no GPU")
+        return ", ".join(str(p) for p in parts)
+    return "not recorded"
+
+
+def commit_of(r: Result) -> str:
+    d = r.data
+    if isinstance(d, dict) and d.get("commit"):
+        return f"`{d['commit']}`"
+    if r.run.get("commit"):
+        return f"`{r.run['commit']}` (run record)"
+    git = _git_commit_of(r.path)
+    if git:
+        h, _, when = git.partition(" ")
+        return f"`{h}` (the commit that last changed the result file, {when} UTC)"
+    return "not recorded (uncommitted result)"
+
+
+def load_of(r: Result) -> str:
+    d = r.data if isinstance(r.data, dict) else {}
+    m = d.get("machine") if isinstance(d.get("machine"), dict) else {}
+    for before, after in (
+        (d.get("load_average"), d.get("load_average_after")),
+        (d.get("load_average_before"), d.get("load_average_after")),
+        (m.get("load_average_before"), m.get("load_average_after")),
+        (m.get("loadavg_1min_before"), m.get("loadavg_1min_after")),
+        (r.run.get("load_average"), r.run.get("load_average_after")),
+    ):
+        if before is None:
+            continue
+        b = before[0] if isinstance(before, list) else before
+        a = after[0] if isinstance(after, list) else after
+        return f"{b:.1f}" + (f" -> {a:.1f}" if a is not None else "")
+    return "not recorded"
+
+
+# ---------------------------------------------------------------------------- formatting
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if v == 0:
+            return "0"
+        if abs(v) >= 1e5 or abs(v) < 1e-3:
+            return f"{v:.3g}"
+        return f"{v:.4g}"
+    if isinstance(v, int):
+        return f"{v:,}"
+    return str(v).replace("|", "/")
+
+
+def table(rows: list[dict], columns: list[str] | None = None, limit: int = 14) -> str:
+    """Markdown table of the scalar fields of ``rows`` (``columns`` or the first ``limit`` seen)."""
+    if not rows:
+        return "_no rows_"
+    if columns is None:
+        columns = []
+        for r in rows:
+            for k, v in r.items():
+                if k not in columns and (v is None or isinstance(v, (str, int, float, bool))):
+                    columns.append(k)
+        columns = columns[:limit]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for r in rows:
+        lines.append("| " + " | ".join(_cell(r.get(c)) for c in columns) + " |")
+    return "\n".join(lines)
+
+
+def _rows_of(data) -> list[dict] | None:
+    if isinstance(data, list) and data and isinstance(data[0], dict):
+        return data
+    if isinstance(data, dict):
+        for key in ("rows", "results"):
+            v = data.get(key)
+            if isinstance(v, list) and v and isinstance(v[0], dict):
+                return v
+    return None
+
+
+# ---------------------------------------------------------------------------- renderers
+
+
+def render_generic(r: Result, figures: Path) -> Section:
+    rows = _rows_of(r.data)
+    if rows is not None:
+        body = table(rows)
+    elif isinstance(r.data, dict):
+        scalars = {k: v for k, v in r.data.items() if isinstance(v, (str, int, float, bool)) or v is None}
+        body = "\n".join(f"- {k}: {_cell(v)}" for k, v in scalars.items()) or "_no scalar fields_"
+    else:
+        body = "_unrecognised result format_"
+    d = r.data if isinstance(r.data, dict) else {}
+    return Section(
+        r.name.replace("_", " "),
+        body,
+        convention=str(d.get("convention", "")),
+        baseline=str(d.get("baseline", "")),
+    )
+
+
+def render_quality(r: Result, figures: Path) -> Section:
+    from bench import quality
+
+    d = r.data
+    cfg = d.get("config", {})
+    intro = (
+        f"Methods: {', '.join(cfg.get('methods', []))}; parts {cfg.get('parts')}, presets "
+        f"{', '.join(cfg.get('presets', []))}; resolution {cfg.get('resolution')}, "
+        f"{cfg.get('metric_points')} metric samples; {len(d.get('rows', []))} runs in "
+        f"{d.get('wall_seconds', 0):.0f} s. Rows are means over the parts of a group; `ok/runs` "
+        "counts the runs that produced a mesh. `watertight` is the watertight share; `fidelity@1%diag` "
+        "the share of input points within 1 % of the scan's diagonal of the mesh. Run "
+        "`python -m bench.quality` for the whole split."
+    )
+    return Section(
+        "Quality: every method on the same inputs",
+        intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
+        tuple(quality.plots(d, figures)),
+        convention=d.get("convention", ""),
+        baseline=d.get("baseline", ""),
+    )
+
+
+def headline(d: dict) -> str:
+    """Each learned method against Poisson on the synthetic groups (ratios from one run)."""
+    rows = d.get("rows", [])
+    learned = {r["method"] for r in rows if r.get("learned")}
+    lines = []
+    for method in dict.fromkeys(r["method"] for r in rows):
+        if method not in learned:
+            continue
+        mine = [r for r in rows if r["method"] == method]
+        ok = [r for r in mine if r["status"] == "ok"]
+        if not ok:
+            lines.append(f"- **{method}**: {mine[0]['status']} at this commit: no number is reported for it.")
+            continue
+        pairs = [
+            (
+                r,
+                next(
+                    (
+                        p
+                        for p in rows
+                        if p["method"] == "poisson" and p["case"] == r["case"] and p["group"] == r["group"]
+                    ),
+                    None,
+                ),
+            )
+            for r in ok
+        ]
+        pairs = [
+            (a, b) for a, b in pairs if b is not None and b["status"] == "ok" and a.get("f@1%") is not None
+        ]
+        if not pairs:
+            continue
+        wins = sum(a["f@1%"] > b["f@1%"] for a, b in pairs)
+        fa = sum(a["f@1%"] for a, _ in pairs) / len(pairs)
+        fb = sum(b["f@1%"] for _, b in pairs) / len(pairs)
+        lines.append(
+            f"- **{method} vs poisson**, same {len(pairs)} inputs: mean F@1% {fa:.3f} vs {fb:.3f} "
+            f"(ratio {fa / fb:.2f}); higher F@1% on {wins} of {len(pairs)} inputs."
+        )
+    return "\n".join(lines) if lines else ""
+
+
+def render_robustness(r: Result, figures: Path) -> Section:
+    from bench import robustness
+
+    d = r.data
+    cfg = d.get("config", {})
+    intro = (
+        f"Parts {cfg.get('parts')} (clean 4-view scans, {cfg.get('base_points')} points), levels "
+        f"{cfg.get('levels')}; resolution {cfg.get('resolution')}. One plot per metric, one line per method."
+    )
+    figs = tuple(robustness.plots(d, figures))
+    return Section(
+        "Robustness: noise, outliers, missing data",
+        intro + "\n\n" + robustness.markdown(d),
+        figs,
+        convention=d.get("convention", ""),
+        baseline=d.get("baseline", ""),
+    )
+
+
+def render_scale(r: Result, figures: Path) -> Section:
+    from bench import scale
+
+    d = r.data
+    intro = (
+        f"Input: {d.get('input')}. Each row is a fresh process; peak memory is its VmHWM. "
+        f"The figure to beat: {PAPER_SECONDS}; absolute seconds here are this machine's only."
+    )
+    return Section(
+        "Speed and scale: input size, stages, memory, threads",
+        intro + "\n\n" + scale.markdown(d),
+        tuple(scale.plots(d, figures)),
+        baseline=d.get("baseline", ""),
+    )
+
+
+def render_baselines(r: Result, figures: Path) -> Section:
+    from bench.baselines import markdown
+
+    d = r.data
+    return Section(
+        "Classical baselines on primitives, parts and the T-LESS sample",
+        f"Resolution {d.get('resolution')}, {d.get('metric_points')} metric samples.\n\n"
+        + markdown(d["rows"]),
+        convention=d.get("convention", "unit cube of the reference"),
+        baseline="the classical methods against each other (no learned method in this bench)",
+    )
+
+
+def render_quality_network(r: Result, figures: Path) -> Section:
+    from bench.quality_network import markdown
+
+    d = r.data
+    s = d.get("settings", {})
+    return Section(
+        "Occupancy network vs screened Poisson (network engineer's bench)",
+        f"Preset {s.get('preset')}, resolution {s.get('resolution')}, {s.get('n_samples')} samples.\n\n"
+        + markdown(d["summary"]),
+        convention=f"{s.get('normalise', 'unit_cube')} (Occupancy Networks), F-score at 1 %",
+        baseline="screened Poisson (poisson), same inputs, same run",
+    )
+
+
+def render_meshing(r: Result, figures: Path) -> Section:
+    rows = r.data["rows"]
+    cols = [
+        "shape",
+        "resolution",
+        "dense_queries",
+        "c2f_queries",
+        "query_ratio",
+        "dense_seconds",
+        "c2f_seconds",
+        "speedup",
+        "chamfer_l1_c2f_vs_dense",
+    ]
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    labels = [f"{x['shape']} {x['resolution']}³" for x in rows]
+    ax.bar(range(len(rows)), [x["query_ratio"] for x in rows], label="queries dense / c2f")
+    ax.plot(range(len(rows)), [x["speedup"] for x in rows], "ko", label="seconds dense / c2f")
+    ax.set_xticks(range(len(rows)), labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("ratio (dense / coarse-to-fine)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    figures.mkdir(parents=True, exist_ok=True)
+    path = figures / "meshing_ratio.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return Section(
+        "Meshing: dense vs coarse-to-fine",
+        "Query counts are exact; seconds are contended. CD-L1 between the two meshes as a share of "
+        "the dense mesh's bounding box (0 = identical).\n\n" + table(rows, cols),
+        (path,),
+        convention="CD-L1 in the dense mesh's bounding box",
+        baseline="dense extraction (the reference)",
+    )
+
+
+def render_parse_speed(r: Result, figures: Path) -> Section:
+    d = r.data
+    rows = []
+    for fmt, x in d.get("results", {}).items():
+        rows.append(
+            {
+                "format": fmt,
+                "points": x.get("points"),
+                "file MB": x.get("file_bytes", 0) / 1e6,
+                "best s": x.get("seconds_best"),
+                "M points/s": x.get("points_per_s", 0) / 1e6,
+                "peak MB": x.get("peak_rss_bytes", 0) / 1e6,
+            }
+        )
+    goals = d.get("goals", {})
+    return Section(
+        "I/O: parse speed and peak memory",
+        f"Goals (issue 2): >= {goals.get('points_per_s', 0) / 1e6:.0f} M points/s, <= "
+        f"{goals.get('peak_rss_bytes', 0) / 1e9:.1f} GB peak.\n\n" + table(rows),
+    )
+
+
+def render_export_lod(r: Result, figures: Path) -> Section:
+    from bench.export_lod import markdown
+
+    d = r.data
+    return Section(
+        "Export and LODs",
+        markdown(d["results"], tuple(d.get("formats", ()))),
+        convention=str(d.get("chamfer", "")),
+        baseline="the full-resolution mesh",
+    )
+
+
+def render_data_speed(r: Result, figures: Path) -> Section:
+    d = r.data
+    rows = [
+        {"what": "parts per minute, one core", "value": d.get("parts", {}).get("parts_per_min_one_core")},
+        {"what": "shards per minute, one core", "value": d.get("shards", {}).get("shards_per_min_one_core")},
+        {
+            "what": "shards per minute, two workers",
+            "value": d.get("shards", {}).get("shards_per_min_two_workers"),
+        },
+        {"what": "MB per shard", "value": d.get("shards", {}).get("mb_per_shard")},
+    ]
+    for k, v in d.get("sampling", {}).items():
+        rows.append({"what": k, "value": v})
+    return Section("Synthetic data generation speed", table(rows, ["what", "value"]))
+
+
+def render_train_sweep(r: Result, figures: Path) -> Section:
+    rows = r.data if isinstance(r.data, list) else r.data.get("rows", [])
+    cols = [
+        "preset",
+        "batch",
+        "points",
+        "queries",
+        "bf16",
+        "parameters",
+        "median_s_per_step",
+        "min_s_per_step",
+    ]
+    return Section("Training step time (fp32 vs bf16)", table(rows, cols))
+
+
+#: bench name -> renderer (result, figures folder) -> Section
+RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
+    "quality": render_quality,
+    "robustness": render_robustness,
+    "scale": render_scale,
+    "baselines": render_baselines,
+    "quality_network": render_quality_network,
+    "meshing": render_meshing,
+    "parse_speed": render_parse_speed,
+    "export_lod": render_export_lod,
+    "data_speed": render_data_speed,
+    "train_sweep": render_train_sweep,
+}
+
+
+def render(r: Result, figures: Path) -> Section:
+    """The registered renderer, or the generic one when it is missing or the format changed."""
+    fn = RENDERERS.get(r.name, render_generic)
+    try:
+        return fn(r, figures)
+    except (KeyError, TypeError, ValueError, AttributeError, ImportError) as exc:
+        # a bench changed its JSON: still show its rows, and say the renderer needs an update
+        s = render_generic(r, figures)
+        return Section(
+            s.title, f"_(renderer fell back to a generic table: {type(exc).__name__}: {exc})_\n\n" + s.body
+        )
+
+
+# ---------------------------------------------------------------------------- document
+
+
+def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> str:
+    """Render every result into ``doc`` (plots into ``figures``); returns the Markdown."""
+    from bench.__main__ import BENCHES
+
+    found = collect(results)
+    rel = Path("figures") if figures.parent == doc.parent else figures
+    out = [
+        "# C2R3D benchmarks",
+        "",
+        "Generated by `python -m bench.report` from `bench/results/*.json`; do not edit by hand. "
+        "Rerun a bench with `python -m bench <name> [--quick]` (list: `python -m bench list`) or all of "
+        "them with `python -m bench all [--quick]`; every section names the machine, commit and load "
+        "it was measured with. The machine is shared with other work (2 cores, load average often "
+        "above 10): compare rows of one run, read absolute seconds as this machine's only.",
+        "",
+        "## Contents",
+        "",
+    ]
+    sections = []
+    for r in found:
+        s = render(r, figures)
+        sections.append((r, s))
+        out.append(f"- [{s.title}](#{_anchor(s.title.lower())}) ({r.mode})")
+    missing = [n for n, b in BENCHES.items() if b.result and n not in {r.name for r in found}]
+    if missing:
+        out.append(f"- not yet run: {', '.join(missing)}")
+    gpus = sorted({g for r in found if (g := _gpu_of(r))})
+    out += [
+        "",
+        f"GPU results: {', '.join(gpus)}."
+        if gpus
+        else "GPU: no GPU result yet. `python -m bench scale --device cuda` and `python -m bench quality "
+        "--device cuda` run unchanged on a CUDA machine; the card is named in each result's machine line.",
+        "",
+    ]
+    for r, s in sections:
+        out.append(f"## {s.title}")
+        out.append("")
+        meta = [
+            f"Machine: {machine_of(r)}",
+            f"commit {commit_of(r)}",
+            f"load average {load_of(r)}",
+            f"mode: {r.mode}",
+            f"source: `{r.path.relative_to(ROOT) if r.path.is_relative_to(ROOT) else r.path}`",
+        ]
+        out.append("_" + "; ".join(meta) + "._")
+        out.append("")
+        if s.convention or s.baseline:
+            out.append(
+                "Convention: " + (s.convention or "n/a") + ". Baseline: " + (s.baseline or "n/a") + "."
+            )
+            out.append("")
+        out.append(s.body)
+        out.append("")
+        for f in s.figures:
+            name = Path(f).name
+            out.append(f"![{name}]({(rel / name).as_posix()})")
+            out.append("")
+    text = "\n".join(out).rstrip() + "\n"
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text(text)
+    return text
+
+
+def _gpu_of(r: Result) -> str | None:
+    m = r.data.get("machine") if isinstance(r.data, dict) else None
+    return m.get("gpu") if isinstance(m, dict) else None
+
+
+def _anchor(title: str) -> str:
+    keep = "".join(c for c in title if c.isalnum() or c in " -_")
+    return keep.strip().replace(" ", "-")
+
+
+def main(argv: list[str] | None = None) -> str:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    parser.add_argument("--doc", type=Path, default=DOC)
+    parser.add_argument("--figures", type=Path, default=FIGURES)
+    args = parser.parse_args(argv)
+    text = build(args.results, args.doc, args.figures)
+    print(f"wrote {args.doc} ({len(text.splitlines())} lines), figures in {args.figures}")
+    return text
+
+
+if __name__ == "__main__":
+    main()
