@@ -12,7 +12,7 @@ from __future__ import annotations
 import mimetypes
 from pathlib import Path
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 from starlette.exceptions import HTTPException
 
@@ -47,18 +47,23 @@ def static_file(path: str) -> Path:
     return target
 
 
-def _serve(target: Path) -> Response:
+def _serve(target: Path, request: Request) -> Response:
+    stat = target.stat()
+    etag = f'"{stat.st_mtime_ns:x}-{stat.st_size:x}"'
+    headers = {**HEADERS, "ETag": etag}
+    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+        return Response(status_code=304, headers=headers)
     media_type = MEDIA_TYPES.get(target.suffix) or mimetypes.guess_type(target.name)[0]
-    return FileResponse(target, media_type=media_type or "application/octet-stream", headers=HEADERS)
+    return FileResponse(target, media_type=media_type or "application/octet-stream", headers=headers)
 
 
 @router.api_route("/", methods=["GET", "HEAD"])
-def index() -> Response:
+def index(request: Request) -> Response:
     """The single-page UI."""
-    return _serve(static_file("index.html"))
+    return _serve(static_file("index.html"), request)
 
 
 @router.api_route("/ui/{path:path}", methods=["GET", "HEAD"])
-def ui_file(path: str) -> Response:
+def ui_file(path: str, request: Request) -> Response:
     """A static file of the page (its modules, styles, vendored three.js)."""
-    return _serve(static_file(path))
+    return _serve(static_file(path), request)

@@ -140,9 +140,11 @@ function jobItem(job) {
   li.dataset.status = job.status;
   const name = job.input?.filename || job.id.slice(0, 8);
   li.innerHTML = `
-    <div class="row"><span class="name"></span><span class="badge ${job.status}">${job.status}</span></div>
+    <div class="row"><span class="name"></span><span class="badge"></span></div>
     <div class="row muted"><span class="meta"></span><span class="stage"></span></div>`;
   li.querySelector(".name").textContent = name;
+  li.querySelector(".badge").textContent = job.status;
+  li.querySelector(".badge").classList.add(job.status);
   li.querySelector(".name").title = `${name} — job ${job.id}`;
   li.querySelector(".meta").textContent = `${job.method} · ${job.options?.resolution ?? "?"}³`;
   li.querySelector(".stage").textContent = ACTIVE.has(job.status)
@@ -389,6 +391,7 @@ function setViewerState(name, message) {
 function showError(sel, err) {
   const box = $(sel);
   box.textContent = typeof err === "string" ? err : err.describe ? err.describe() : String(err.message || err);
+  if (err && err.status === 401) box.textContent += " — enter an API key above (c2r3d keys create --tenant NAME)";
   if (err && err.details && Object.keys(err.details).length) box.title = JSON.stringify(err.details);
   box.hidden = false;
 }

@@ -66,8 +66,9 @@ def save_screenshot(png: bytes, name: str, artifacts_dir: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """``c2r3d serve`` in its own process group; stopped (TERM, then KILL) in ``finally``."""
+def served(tmp_path_factory):
+    """``c2r3d serve`` in its own process group; stopped (TERM, then KILL) in ``finally``.
+    Yields (base URL, data directory)."""
     tmp = tmp_path_factory.mktemp("serve")
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("C2R3D_")}
@@ -91,7 +92,7 @@ def server(tmp_path_factory):
             if time.monotonic() > deadline:
                 pytest.fail(f"c2r3d serve not ready in 90 s: {(tmp / 'serve.log').read_text()[-3000:]}")
             time.sleep(0.3)
-        yield base
+        yield base, tmp / "data"
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGTERM)
@@ -102,6 +103,11 @@ def server(tmp_path_factory):
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
         log.close()
+
+
+@pytest.fixture(scope="module")
+def server(served) -> str:
+    return served[0]
 
 
 @pytest.fixture(scope="module")
@@ -362,3 +368,29 @@ def test_ui_georeferenced_mesh_with_per_vertex_distances(page, tmp_path):
     plain = settled_pixels(page)
     page.check("#color-distance")
     assert changed_share(settled_pixels(page), plain) > 0.01
+
+
+# last in the module on purpose: once a key exists, the shared server refuses key-less calls
+def test_ui_with_api_keys_lists_jobs_only_after_the_key_is_entered(page, served):
+    base, data_dir = served
+    exe = Path(sys.executable).with_name("c2r3d")
+    argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "service.cli"]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("C2R3D_")}
+    key = subprocess.run(
+        [*argv, "keys", "create", "--tenant", "station-3", "--data-dir", str(data_dir)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout.strip()
+    page.reload()
+    page.wait_for_selector("body[data-ready=true]", timeout=30_000)
+    page.wait_for_selector("#jobs-error:not([hidden])", timeout=15_000)
+    assert page.inner_text("#jobs-error").startswith("401 unauthorized")
+    page.fill("#api-key", key)
+    page.click("#key-save")
+    page.wait_for_selector("#jobs-error", state="hidden", timeout=15_000)
+    # the new tenant has no jobs yet; the local tenant's jobs are not shown to it
+    page.wait_for_selector("#jobs li.muted", timeout=15_000)
+    assert page.locator(".job").count() == 0

@@ -41,6 +41,15 @@ def test_ui_file_modules_are_served_as_javascript(client):
         assert r.headers["content-type"].startswith("text/javascript"), path
 
 
+def test_ui_file_revalidation_answers_304_for_the_same_etag(client):
+    first = client.get("/ui/app.js")
+    etag = first.headers["etag"]
+    again = client.get("/ui/app.js", headers={"If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b""
+    other = client.get("/ui/app.js", headers={"If-None-Match": '"stale"'})
+    assert other.status_code == 200 and other.content == first.content
+
+
 @pytest.mark.parametrize(
     "path", ["/ui/nope.js", "/ui/..%2f..%2fpyproject.toml", "/ui/%2e%2e/routes/ui.py", "/ui/vendor"]
 )
