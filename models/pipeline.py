@@ -49,6 +49,10 @@ from models.preprocess import (
     pca_normals,
     validate_geometry,
 )
+from models.scene.implicit import IMPLICIT_METHODS
+from models.scene.region import Ball, Box
+from models.scene.run import SceneConfig
+from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
 #: the method used when none is named; the lead switches it to the network once it beats Poisson
@@ -89,10 +93,13 @@ def _registry() -> dict[str, MethodSpec]:
     # imported on demand: the network module pulls in torch, which `c2r3d info` should not pay for
     try:
         networks = importlib.import_module(NETWORK_MODULE).NETWORK_METHODS
+        # the two-stage method (completion -> occupancy), issue 6
+        networks = {**networks, **importlib.import_module("models.completion.method").COMPLETION_METHODS}
     except ImportError:
         networks = {}
     # a network can never shadow a baseline of the same name
-    return {**BASELINES, **{k: v for k, v in networks.items() if k not in BASELINES}}
+    classical = {**BASELINES, **IMPLICIT_METHODS}
+    return {**classical, **{k: v for k, v in networks.items() if k not in classical}}
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,16 @@ class ReconstructOptions:
     metric_points: int = 100_000
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
+    crop: Box | None = None
+    """keep only points inside this box (axis-aligned or oriented), in the scan's true frame and
+    units; applied to the whole scan before anything else (``models.scene.region``)"""
+    roi: Ball | None = None
+    """keep only points within a radius of a point (true frame, scan units); with ``crop``, both"""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    """scene clean-up (floor, walls, outliers, far points) and mode single | largest | all
+    (``models.scene.run``)"""
+    tiling: TilingConfig = field(default_factory=TilingConfig)
+    """tiled reconstruction of large objects for occupancy methods (``models.scene.tiling``)"""
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 1024:
@@ -163,6 +180,9 @@ class ReconstructionResult:
     """the completed cloud of methods with a completion stage, in the scan's frame; None here"""
     timings: dict
     """stage -> seconds, plus ``total``"""
+    objects: tuple = ()
+    """``models.scene.run.ObjectResult`` per object when ``options.scene.mode == "all"`` (then
+    ``mesh`` is their union); empty otherwise"""
 
 
 def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "auto") -> tuple[PointCloud, str]:
@@ -261,6 +281,11 @@ def reconstruct(
     learned method without weights.
     """
     method = get_method(options.method)
+    if options.crop is not None or options.roi is not None or options.scene.active:
+        # region, clean-up and object separation first; each object comes back here without them
+        from models.scene.run import reconstruct_scene
+
+        return reconstruct_scene(cloud, options, progress)
     timings: dict[str, float] = {}
     start = time.perf_counter()
     clock = [start]
@@ -316,7 +341,13 @@ def reconstruct(
         seen[0] = max(seen[0], min(max(float(fraction), 0.0), 1.0))
         progress("reconstruct", seen[0])
 
-    unit_mesh = method.run(unit, params, method_progress)
+    from models.scene.providers import run_maybe_tiled
+
+    unit_mesh, tiling = run_maybe_tiled(
+        method, unit, params, options.tiling, transform.scale, method_progress
+    )
+    if unit_mesh is None:
+        unit_mesh = method.run(unit, params, method_progress)
     end("reconstruct")
 
     begin("denormalise")
@@ -337,6 +368,7 @@ def reconstruct(
         "used_points": len(cloud),
         "normals": normals,
         "clean": report.to_dict(),
+        "tiling": tiling,
         "mesh": mesh_quality(local),
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }
@@ -346,7 +378,12 @@ def reconstruct(
 
     timings["total"] = time.perf_counter() - start
     result_metrics["timings"] = dict(timings)
-    return ReconstructionResult(mesh=mesh, metrics=result_metrics, completed=None, timings=timings)
+    # stage 1's completed cloud (scan frame) and the observed/inferred shares (models.completion)
+    from models.completion.outputs import completion_outputs
+
+    completed, extra = completion_outputs(unit_mesh, local, transform, cloud)
+    result_metrics.update(extra)
+    return ReconstructionResult(mesh=mesh, metrics=result_metrics, completed=completed, timings=timings)
 
 
 __all__ = [

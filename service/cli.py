@@ -2,6 +2,9 @@
 
     c2r3d reconstruct SCAN -o OUT.glb [--method poisson] [--resolution 128] [--reference MESH]
                                       [--metrics OUT.json] [--max-points N] [--units mm] [--ply]
+                                      [--crop X0,Y0,Z0,X1,Y1,Z1 | --crop-box CX,CY,CZ,HX,HY,HZ[,YAW[,PITCH,ROLL]]]
+                                      [--roi X,Y,Z,R] [--mode single|largest|all] [--remove-floor]
+                                      [--tiling auto|on|off --detail D]
     c2r3d info SCAN
     c2r3d evaluate PRED REFERENCE [--out OUT.json]
     c2r3d methods
@@ -91,6 +94,75 @@ def _write_json(data: dict, path: Path | None) -> None:
         path.write_text(text + "\n")
 
 
+def _floats(text: str | None, counts: tuple[int, ...], name: str) -> list[float] | None:
+    """'1,2,3' -> [1.0, 2.0, 3.0] with one of ``counts`` values; InvalidInput otherwise."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in counts:
+        raise InvalidInput(
+            f"--{name} takes {' or '.join(map(str, counts))} comma-separated numbers, got {text!r}",
+            code="invalid_option",
+        )
+    return values
+
+
+def _scene_options(
+    crop: str | None,
+    crop_box: str | None,
+    roi: str | None,
+    mode: str,
+    remove_floor: bool,
+    remove_walls: bool,
+    up: str | None,
+    max_range: float | None,
+    radius_outliers: float | None,
+    statistical_outliers: float | None,
+    gap: float | None,
+    min_object_points: int,
+    min_object_size: float,
+    tiling: str,
+    detail: float | None,
+    tile_cells: int,
+) -> dict:
+    """The ReconstructOptions fields of the scene flags (crop, roi, scene, tiling)."""
+    from models.scene.cleanup import SceneCleanConfig
+    from models.scene.cluster import ClusterConfig
+    from models.scene.region import Ball, Box
+    from models.scene.run import SceneConfig
+    from models.scene.tiling import TilingConfig
+
+    if crop is not None and crop_box is not None:
+        raise InvalidInput("give --crop or --crop-box, not both", code="invalid_option")
+    box = None
+    corners = _floats(crop, (6,), "crop")
+    if corners is not None:
+        box = Box.from_corners(tuple(corners[:3]), tuple(corners[3:]))
+    oriented = _floats(crop_box, (6, 7, 9), "crop-box")
+    if oriented is not None:
+        box = Box.oriented(tuple(oriented[:3]), tuple(oriented[3:6]), *oriented[6:])
+    ball = _floats(roi, (4,), "roi")
+    up_vector = _floats(up, (3,), "up")
+    clean = SceneCleanConfig(
+        max_range=max_range,
+        remove_floor=remove_floor,
+        remove_walls=remove_walls,
+        up=None if up_vector is None else tuple(up_vector),
+        radius=radius_outliers,
+        statistical_std_ratio=statistical_outliers,
+    )
+    cluster = ClusterConfig(gap=gap, min_object_points=min_object_points, min_object_size=min_object_size)
+    return {
+        "crop": box,
+        "roi": None if ball is None else Ball(tuple(ball[:3]), ball[3]),
+        "scene": SceneConfig(mode=mode, clean=clean, cluster=cluster),
+        "tiling": TilingConfig(mode=tiling, detail=detail, tile_cells=tile_cells),
+    }
+
+
 def _output_formats(out: Path, ply: bool, extra: str) -> list[str]:
     """The formats to write: OUT's own (from its suffix), PLY with --ply, then --format's list."""
     from models.export import EXPORTERS
@@ -163,6 +235,45 @@ def reconstruct(
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
+    crop: Annotated[
+        str | None, typer.Option(help="keep an axis-aligned box X0,Y0,Z0,X1,Y1,Z1 (true frame, scan units)")
+    ] = None,
+    crop_box: Annotated[
+        str | None,
+        typer.Option(help="keep an oriented box CX,CY,CZ,HX,HY,HZ[,YAW[,PITCH,ROLL]] (half sizes, degrees)"),
+    ] = None,
+    roi: Annotated[str | None, typer.Option(help="keep a ball X,Y,Z,R (true frame, scan units)")] = None,
+    mode: Annotated[str, typer.Option(help="single | largest | all (one mesh per object)")] = "single",
+    remove_floor: Annotated[
+        bool, typer.Option("--remove-floor", help="drop the floor/table plane (RANSAC)")
+    ] = False,
+    remove_walls: Annotated[
+        bool, typer.Option("--remove-walls", help="also drop large vertical planes")
+    ] = False,
+    up: Annotated[str | None, typer.Option(help="the scan's up vector X,Y,Z for floor detection")] = None,
+    max_range: Annotated[
+        float | None, typer.Option(help="drop points farther than this from the scanner")
+    ] = None,
+    radius_outliers: Annotated[
+        float | None, typer.Option(help="drop points with < 4 neighbours within this radius")
+    ] = None,
+    statistical_outliers: Annotated[
+        float | None, typer.Option(help="drop statistical outliers beyond mean + RATIO std")
+    ] = None,
+    gap: Annotated[
+        float | None, typer.Option(help="objects closer than this merge (scan units; auto)")
+    ] = None,
+    min_object_points: Annotated[int, typer.Option(help="objects with fewer points are debris")] = 200,
+    min_object_size: Annotated[
+        float, typer.Option(help="objects smaller than this (scan units) are debris")
+    ] = 0.0,
+    tiling: Annotated[
+        str, typer.Option(help="auto | on | off: tiled reconstruction (occupancy methods)")
+    ] = "auto",
+    detail: Annotated[
+        float | None, typer.Option(help="target cell size in scan units (tiles when needed)")
+    ] = None,
+    tile_cells: Annotated[int, typer.Option(help="lattice cells per tile edge")] = 64,
 ) -> None:
     """Reconstruct a watertight mesh from a scan and write it (with metrics)."""
     from models.io import read_cloud, read_mesh
@@ -170,7 +281,32 @@ def reconstruct(
 
     with user_errors():
         options_reference = read_mesh(reference) if reference is not None else None
+        scene_fields = _scene_options(
+            crop,
+            crop_box,
+            roi,
+            mode,
+            remove_floor,
+            remove_walls,
+            up,
+            max_range,
+            radius_outliers,
+            statistical_outliers,
+            gap,
+            min_object_points,
+            min_object_size,
+            tiling,
+            detail,
+            tile_cells,
+        )
+        # a region or scene stage must see the whole scan: the pipeline subsamples after them
+        scene_first = (
+            scene_fields["crop"] is not None
+            or scene_fields["roi"] is not None
+            or scene_fields["scene"].active
+        )
         options = ReconstructOptions(
+            **scene_fields,
             method=method,
             resolution=resolution,
             completion=completion,
@@ -183,7 +319,7 @@ def reconstruct(
         with progress_bar(not quiet and sys.stderr.isatty()) as progress:
             progress("load", 0.0)
             started = time.perf_counter()
-            cloud = read_cloud(scan, max_points=max_points, units=units, seed=seed)
+            cloud = read_cloud(scan, max_points=None if scene_first else max_points, units=units, seed=seed)
             load_seconds = time.perf_counter() - started
             result = run_pipeline(cloud, options, progress)
             progress("write", 0.0)
@@ -200,6 +336,20 @@ def reconstruct(
                 options=dict(faces=faces, lod=lod, smooth=smooth, center=center),
                 metadata={"source": scan.name, "method": summary["method"], "metrics": result.metrics},
             )
+            if result.objects:
+                from models.export import ExportOptions
+                from models.scene.export import export_scene
+
+                scene_dir = out.parent / f"{out.stem}_scene"
+                scene_export = export_scene(
+                    result.objects,
+                    scene_dir,
+                    ExportOptions(
+                        formats=tuple(_output_formats(out, ply, formats)), faces=faces, lod=lod, smooth=smooth
+                    ),
+                    {"source": scan.name, "method": summary["method"]},
+                )
+                written += sorted(scene_export.artifacts.values())
             report = {
                 **result.metrics,
                 "source": {"path": str(scan), "format": cloud.source_format, "load_seconds": load_seconds},

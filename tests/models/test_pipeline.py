@@ -168,7 +168,10 @@ def test_available_methods_start_with_the_baselines_and_default_to_poisson():
 
 def test_available_methods_without_the_network_module_are_the_baselines(monkeypatch):
     monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
-    assert [m.name for m in available_methods()] == list(BASELINES)
+    # the classical occupancy method of models.scene (implicit-hoppe) registers beside the baselines
+    from models.scene.implicit import IMPLICIT_METHODS
+
+    assert [m.name for m in available_methods()] == list(BASELINES) + list(IMPLICIT_METHODS)
 
 
 @pytest.fixture(scope="module")

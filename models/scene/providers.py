@@ -1,0 +1,98 @@
+"""Occupancy providers by method name, and the tiled path of a method run.
+
+A method can be tiled when it exposes its occupancy field: ``OCCUPANCY_PROVIDERS[name](params)``
+returns ``provider(tile_cloud_in_unit_sphere) -> occupancy`` (see ``models.scene.tiling``).
+Poisson, ball pivoting and alpha shapes build meshes directly and have no field, so they are
+never tiled (``tiling=on`` with them is ``InvalidInput``). The network's field comes from
+``models.nets.methods.NetworkOccupancy`` (imported on first use, so torch is only paid for
+when a learned method is tiled).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from models.errors import InvalidInput, UnknownComponent
+from models.methods import MethodParams, MethodSpec, ProgressFn
+from models.scene.implicit import hoppe_provider
+from models.scene.tiling import OccupancyProvider, TilingConfig, plan_tiles, tiled_mesh
+from models.structures import Mesh, PointCloud
+
+
+def _hoppe(params: MethodParams) -> OccupancyProvider:
+    return hoppe_provider
+
+
+def _network(params: MethodParams) -> OccupancyProvider:
+    from models.nets.methods import NetworkOccupancy, get_networks, resample
+
+    loaded = get_networks(params.device)
+
+    def provider(cloud: PointCloud):
+        pts = resample(np.asarray(cloud.points, dtype=np.float32), loaded.config.input_points, params.seed)
+        return NetworkOccupancy(loaded.occupancy, pts, params.device)
+
+    return provider
+
+
+#: method name -> (params -> occupancy provider)
+OCCUPANCY_PROVIDERS: dict[str, Callable[[MethodParams], OccupancyProvider]] = {
+    "implicit-hoppe": _hoppe,
+    "c2r3d-nocomplete": _network,
+}
+
+#: measured occupancy queries per second per provider (bench/scene_scale.py, 2-core Xeon under
+#: load), for the pre-flight time estimate; None where not measured
+QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 60_000.0, "c2r3d-nocomplete": None}
+
+
+def get_provider(name: str, params: MethodParams) -> OccupancyProvider:
+    """The occupancy provider of method ``name``; UnknownComponent for methods without a field."""
+    if name not in OCCUPANCY_PROVIDERS:
+        raise UnknownComponent("occupancy method (tiling)", name, list(OCCUPANCY_PROVIDERS))
+    return OCCUPANCY_PROVIDERS[name](params)
+
+
+def run_maybe_tiled(
+    method: MethodSpec,
+    unit: PointCloud,
+    params: MethodParams,
+    tiling: TilingConfig,
+    scale: float,
+    progress: ProgressFn,
+) -> tuple[Mesh | None, dict]:
+    """The tiled mesh of ``unit`` (points in the pipeline's unit sphere; ``scale`` = unit-sphere
+    units per scan unit) when ``tiling`` asks for it, else (None, report): the caller runs the
+    method whole. The report always says what was decided and why."""
+    if tiling.mode == "off":
+        return None, {"tiled": False, "reason": "tiling off"}
+    if method.name not in OCCUPANCY_PROVIDERS:
+        if tiling.mode == "on":
+            raise InvalidInput(
+                f"method {method.name!r} has no occupancy field and cannot be tiled; "
+                f"use one of {', '.join(OCCUPANCY_PROVIDERS)}",
+                code="invalid_option",
+            )
+        return None, {"tiled": False, "reason": f"method {method.name} has no occupancy field"}
+    plan = plan_tiles(
+        unit.points,
+        params.resolution,
+        tiling,
+        units_per_scan_unit=scale,
+        queries_per_second=QUERIES_PER_SECOND.get(method.name),
+    )
+    if plan.tiled and plan.tiles > tiling.max_tiles:
+        raise InvalidInput(
+            f"tiling would need {plan.tiles} tiles (limit {tiling.max_tiles}): coarsen the detail",
+            code="too_large",
+            details=plan.to_dict(),
+        )
+    if not plan.tiled:
+        return None, {"tiled": False, "reason": plan.reason, "plan": plan.to_dict()}
+    mesh, report = tiled_mesh(unit, get_provider(method.name, params), plan, tiling, progress)
+    report["tiled"] = True
+    report["reason"] = plan.reason
+    report["cell_scan_units"] = plan.cell / scale
+    return mesh, report
