@@ -141,7 +141,7 @@ export class Viewer {
     const size = box.getSize(new THREE.Vector3()).length() || 1;
     this.camera.near = size / 1000;
     this.camera.far = size * 100;
-    this.camera.position.set(0.6 * size, 0.4 * size, 0.75 * size);
+    this.camera.position.set(0.75 * size, 0.5 * size, 0.95 * size);
     this.camera.updateProjectionMatrix();
     this.controls.target.set(0, 0, 0);
     this.controls.update();
