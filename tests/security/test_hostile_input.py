@@ -86,9 +86,7 @@ async def test_path_traversal_in_upload_names_stays_inside_the_store(client, sen
     assert (await client.post(f"/uploads/{upload_id}/commit")).status_code == 200
     allowed = [f"artifacts/inputs/{job_id}/", f"artifacts/uploads/{upload_id}/"]
     assert files_outside(settings.data_dir, allowed) == []
-    assert not (settings.data_dir.parent / "evil.ply").exists() and not __import__("os").path.exists(
-        "/tmp/evil.ply"
-    )
+    assert not (settings.data_dir.parent / "evil.ply").exists() and not os.path.exists("/tmp/evil.ply")
 
 
 async def test_artifact_names_and_part_numbers_cannot_escape(client, sender):
