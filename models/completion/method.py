@@ -1,0 +1,158 @@
+"""The two-stage ``c2r3d`` method: complete the cloud, then the occupancy network meshes it.
+
+``reconstruct_two_stage`` receives the pipeline's cleaned cloud in the unit sphere and
+
+1. ``completion="off"``: skips stage 1; ``"on"``: always runs it; ``"auto"``: runs the network,
+   and uses its output only when the coverage estimate (share of the predicted complete surface
+   within the scan's spacing of an observed point, ``models.completion.complete``) is below
+   ``CompletionOptions.auto_coverage``, i.e. when the scan misses a real part of the surface;
+2. feeds the completed cloud (observed points + inferred points, <= 3000) or the scan itself to
+   the occupancy method ``c2r3d-nocomplete`` of ``models.nets.methods``;
+3. annotates every mesh vertex with ``distance_to_scan`` (scan units) and ``observed``
+   (``models.completion.provenance``), measured against the full observed scan.
+
+It returns a ``CompletedMesh``: a ``Mesh`` that also carries the completed cloud (unit frame)
+and a ``completion`` info dict. The pipeline's de-normalisation (``dataclasses.replace``) keeps
+both; ``completion_outputs`` turns them into ``ReconstructionResult.completed`` (scan frame)
+and the metrics entry.
+
+Completion weights load lazily, hash-checked, once per process and device (the one cache of
+network state the style guide allows); ``WeightsUnavailable`` when missing or corrupt.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from models.checkpoints import DEFAULT_CHECKPOINT_DIR
+from models.completion.complete import CompletionOptions, complete
+from models.completion.outputs import completion_outputs
+from models.completion.provenance import annotate
+from models.errors import InvalidInput
+from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.nets.completion import CompletionNetwork, load_completion
+from models.structures import Mesh, PointCloud
+
+COMPLETION_MODES = ("auto", "on", "off")
+#: the occupancy method that meshes the (completed) cloud
+OCCUPANCY_METHOD = "c2r3d-nocomplete"
+
+#: merge and auto-coverage settings of the registered method
+DEFAULT_OPTIONS = CompletionOptions()
+
+_CACHE: dict[tuple[str, str], tuple[CompletionNetwork, dict]] = {}
+_LOCK = threading.Lock()
+
+
+def get_completion_network(
+    device: str = "cpu", checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR
+) -> tuple[CompletionNetwork, dict]:
+    """The hash-checked completion network and its record, loaded once per process and device."""
+    key = (str(Path(checkpoint_dir).resolve()), str(device))
+    with _LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = load_completion(Path(checkpoint_dir), device)
+        return _CACHE[key]
+
+
+def clear_completion_cache() -> None:
+    """Forget loaded completion networks (tests, or after new weights were written)."""
+    with _LOCK:
+        _CACHE.clear()
+
+
+@dataclass(frozen=True)
+class CompletedMesh(Mesh):
+    """A mesh from ``c2r3d`` with what stage 1 did.
+
+    completed: the completed cloud in the method's (unit-sphere) frame, normals set and
+    ``meta["observed"]`` (N,) bool, or None when completion did not run or was skipped;
+    completion: {"mode", "ran", "used", "coverage_estimate", "auto_coverage", "observed_points",
+    "inferred_points", "seconds"}.
+    """
+
+    completed: PointCloud | None = None
+    completion: dict = field(default_factory=dict)
+
+
+def reconstruct_two_stage(
+    cloud: PointCloud,
+    params: MethodParams,
+    progress: ProgressFn = no_progress,
+    *,
+    checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
+    options: CompletionOptions = DEFAULT_OPTIONS,
+) -> CompletedMesh:
+    """cloud in the unit sphere -> ``CompletedMesh`` in the same frame (see module docstring)."""
+    import time
+
+    from models.nets.methods import NETWORK_METHODS
+
+    if params.completion not in COMPLETION_MODES:
+        raise InvalidInput(
+            f"completion must be one of {', '.join(COMPLETION_MODES)}, got {params.completion!r}",
+            code="invalid_option",
+        )
+    info: dict = {
+        "mode": params.completion,
+        "ran": False,
+        "used": False,
+        "auto_coverage": options.auto_coverage,
+    }
+    completed: PointCloud | None = None
+    stage_input = cloud
+    if params.completion != "off":
+        t0 = time.perf_counter()
+        progress("completion", 0.0)
+        model, _ = get_completion_network(params.device, checkpoint_dir)
+        result = complete(model, cloud.points, options, seed=params.seed, device=params.device)
+        use = params.completion == "on" or result.coverage < options.auto_coverage
+        info.update(
+            ran=True,
+            used=bool(use),
+            coverage_estimate=result.coverage,
+            observed_points=result.n_observed,
+            inferred_points=result.n_inferred,
+            seconds=time.perf_counter() - t0,
+        )
+        if use:
+            completed = result.to_cloud(cloud)
+            stage_input = PointCloud(
+                points=result.points, normals=result.normals, units=cloud.units, meta=cloud.meta
+            )
+        progress("completion", 1.0)
+    mesh = NETWORK_METHODS[OCCUPANCY_METHOD].run(stage_input, params, progress)
+    scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
+    mesh = annotate(mesh, cloud.points, scale=scale)
+    return CompletedMesh(
+        vertices=mesh.vertices,
+        faces=mesh.faces,
+        vertex_normals=mesh.vertex_normals,
+        vertex_attributes=mesh.vertex_attributes,
+        units=mesh.units,
+        completed=completed,
+        completion=info,
+    )
+
+
+COMPLETION_METHODS: dict[str, MethodSpec] = {
+    "c2r3d": MethodSpec(
+        name="c2r3d",
+        run=reconstruct_two_stage,
+        description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "
+        "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
+        needs_normals=False,
+        learned=True,
+    ),
+}
+
+__all__ = [
+    "COMPLETION_METHODS",
+    "CompletedMesh",
+    "clear_completion_cache",
+    "completion_outputs",
+    "get_completion_network",
+    "reconstruct_two_stage",
+]

@@ -1,0 +1,74 @@
+"""The two-stage ``c2r3d`` method: registration, option checks, weights errors, frame mapping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.completion.method import COMPLETION_METHODS, CompletedMesh, reconstruct_two_stage
+from models.completion.outputs import completion_outputs
+from models.errors import InvalidInput, WeightsUnavailable
+from models.methods import MethodParams
+from models.structures import Mesh, PointCloud, Transform
+
+
+def _cloud() -> PointCloud:
+    p = np.random.default_rng(0).normal(size=(500, 3))
+    return PointCloud(points=(p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32))
+
+
+def test_c2r3d_is_registered_in_the_pipeline():
+    from models.pipeline import get_method
+
+    spec = get_method("c2r3d")
+    assert spec is COMPLETION_METHODS["c2r3d"] and spec.learned
+
+
+def test_reconstruct_two_stage_rejects_unknown_completion_mode():
+    with pytest.raises(InvalidInput) as e:
+        reconstruct_two_stage(_cloud(), MethodParams(completion="maybe"))
+    assert e.value.code == "invalid_option"
+
+
+def test_reconstruct_two_stage_without_completion_weights_raises(tmp_path):
+    with pytest.raises(WeightsUnavailable):
+        reconstruct_two_stage(_cloud(), MethodParams(completion="on"), checkpoint_dir=tmp_path)
+
+
+def test_completion_outputs_maps_completed_cloud_to_scan_frame():
+    unit = PointCloud(
+        points=np.array([[0.5, 0, 0], [0, -1, 0]], np.float32),
+        normals=np.array([[1, 0, 0], [0, -1, 0]], np.float32),
+        meta={"observed": np.array([True, False])},
+    )
+    mesh = CompletedMesh(
+        vertices=np.zeros((3, 3)),
+        faces=np.array([[0, 1, 2]]),
+        vertex_attributes={
+            "observed": np.array([1, 0, 1], np.uint8),
+            "distance_to_scan": np.zeros(3, np.float32),
+        },
+        completed=unit,
+        completion={"mode": "on", "ran": True, "used": True, "coverage_estimate": 0.4},
+    )
+    tf = Transform(center=np.array([10.0, 0, 0]), scale=0.1)
+    scan = PointCloud(points=np.zeros((1, 3), np.float32), units="mm", offset=np.array([1000.0, 0, 0]))
+    completed, metrics = completion_outputs(mesh, mesh, tf, scan)
+    assert np.allclose(completed.points, [[15, 0, 0], [10, -10, 0]])
+    assert completed.units == "mm" and completed.offset[0] == 1000.0
+    assert completed.meta["observed"].tolist() == [True, False]
+    assert metrics["completion"]["coverage_estimate"] == 0.4 and "provenance" in metrics
+
+
+def test_completion_outputs_of_a_plain_mesh_is_empty():
+    mesh = Mesh(vertices=np.zeros((3, 3)), faces=np.array([[0, 1, 2]]))
+    assert completion_outputs(mesh, mesh, Transform.identity(), _cloud()) == (None, {})
+
+
+def test_completed_mesh_survives_the_pipelines_denormalisation():
+    unit = PointCloud(points=np.zeros((2, 3), np.float32))
+    mesh = CompletedMesh(
+        vertices=np.ones((3, 3)), faces=np.array([[0, 1, 2]]), completed=unit, completion={"ran": True}
+    )
+    local = Transform(center=np.zeros(3), scale=2.0).inverse_mesh(mesh, "mm")
+    assert isinstance(local, CompletedMesh) and local.completed is unit and np.allclose(local.vertices, 0.5)
