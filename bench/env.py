@@ -71,14 +71,20 @@ def machine_line(m: dict) -> str:
     return f"{m.get('cpu', 'unknown CPU')}, {m.get('cores', '?')} cores, {gpu}"
 
 
+#: the paths whose uncommitted changes can change a number (others edit the same working tree:
+#: a change to the service or the docs does not make a quality number "dirty")
+DIRTY_PATHS = ("models", "bench", "pyproject.toml")
+
+
 def commit() -> str:
-    """Short commit hash of HEAD, ``+dirty`` when tracked files differ; ``unknown`` outside git."""
+    """Short commit hash of HEAD, ``+dirty`` when tracked files under ``DIRTY_PATHS`` differ from it;
+    ``unknown`` outside git."""
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", *DIRTY_PATHS],
             cwd=ROOT,
             capture_output=True,
             text=True,

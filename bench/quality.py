@@ -1,6 +1,6 @@
 """Every registered method on the same inputs, through the same pipeline: reconstruction quality.
 
-    python -m bench.quality --quick          # a few minutes on 2 cores: 3 parts, 5 presets, samples
+    python -m bench.quality --quick          # a few minutes on 2 cores: 2 parts, 5 presets, samples
     python -m bench.quality                  # the whole test split (32 parts x 5 presets) + samples
     python -m bench.quality --methods poisson,alpha --parts 0,1 --presets clean
 
@@ -110,11 +110,13 @@ class QualityConfig:
     """surface samples per mesh for the reference metrics (and IoU query points)"""
     device: str = "cpu"
     """torch device of the learned methods (``--device auto`` picks cuda when present)"""
+    max_points: int | None = 200_000
+    """the pipeline's seeded subsample cap (its default); the same cloud reaches every method"""
 
 
-#: quick: three families of different character (plate, flange, gear), every preset,
-#: coarser grid and metric sampling; sized for a few minutes on 2 shared cores
-QUICK = QualityConfig(parts=(0, 3, 9), resolution=64, metric_points=20_000)
+#: quick: two families of different character (plate, gear), every preset, at most 8000 points
+#: per scan, coarser grid and metric sampling; sized for a few minutes on 2 shared cores
+QUICK = QualityConfig(parts=(0, 9), resolution=64, metric_points=10_000, max_points=8_000)
 FULL = QualityConfig()
 
 
@@ -232,6 +234,7 @@ def run_case(case: Case, method: str, config: QualityConfig) -> dict:
         reference=case.reference,
         metric_points=config.metric_points,
         device=config.device,
+        max_points=config.max_points,
     )
     t0 = time.perf_counter()
     try:
@@ -249,6 +252,7 @@ def run_case(case: Case, method: str, config: QualityConfig) -> dict:
     row["watertight"] = bool(m["mesh"]["watertight"])
     row["components"] = int(m["mesh"]["components"])
     row["faces"] = int(m["mesh"]["faces"])
+    row["used_points"] = int(m["used_points"])
     for key, (section, name) in METRIC_KEYS.items():
         value = m.get(section, {}).get(name)
         row[key] = None if value is None else float(value)
@@ -300,7 +304,8 @@ def evaluate(config: QualityConfig, progress=print) -> dict:
             rows.append(row)
             progress(
                 f"{case.group:<22} {case.name:<28} {method:<18} {row['status']:<20} "
-                + (f"{row['seconds']:6.1f} s F@1%={row['f@1%'] or 0:.3f}" if row["status"] == "ok" else "")
+                + (f"{row['seconds']:6.1f} s " if row["status"] == "ok" else "")
+                + (f"F@1%={row['f@1%']:.3f}" if row.get("f@1%") is not None else "")
             )
     return {
         "bench": "quality",
@@ -315,6 +320,7 @@ def evaluate(config: QualityConfig, progress=print) -> dict:
             "resolution": config.resolution,
             "metric_points": config.metric_points,
             "device": config.device,
+            "max_points": config.max_points,
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "

@@ -118,9 +118,22 @@ def _git_commit_of(path: Path) -> str | None:
     return out or None
 
 
+def _meta(data) -> dict:
+    """The dict holding a result's machine/commit/load: the result itself, or a nested record such
+    as ``{"started": bench.env.stamp()}``."""
+    if not isinstance(data, dict):
+        return {}
+    if "machine" in data or "commit" in data:
+        return data
+    for v in data.values():
+        if isinstance(v, dict) and ("machine" in v or "commit" in v):
+            return v
+    return data
+
+
 def machine_of(r: Result) -> str:
     """The machine a result names, in one line ('not recorded' when it names none)."""
-    d = r.data
+    d = _meta(r.data) or r.data
     m = d.get("machine") if isinstance(d, dict) else None
     if m is None and isinstance(d, list) and d and isinstance(d[0], dict) and "cpu" in d[0]:
         m = {"cpu": d[0]["cpu"], "threads": d[0].get("threads")}
@@ -142,7 +155,7 @@ def machine_of(r: Result) -> str:
 
 
 def commit_of(r: Result) -> str:
-    d = r.data
+    d = _meta(r.data)
     if isinstance(d, dict) and d.get("commit"):
         return f"`{d['commit']}`"
     if r.run.get("commit"):
@@ -155,7 +168,7 @@ def commit_of(r: Result) -> str:
 
 
 def load_of(r: Result) -> str:
-    d = r.data if isinstance(r.data, dict) else {}
+    d = _meta(r.data)
     m = d.get("machine") if isinstance(d.get("machine"), dict) else {}
     for before, after in (
         (d.get("load_average"), d.get("load_average_after")),
@@ -222,13 +235,28 @@ def _rows_of(data) -> list[dict] | None:
 # ---------------------------------------------------------------------------- renderers
 
 
+def _scalars(d: dict) -> dict:
+    return {k: v for k, v in d.items() if isinstance(v, (str, int, float, bool)) or v is None}
+
+
 def render_generic(r: Result, figures: Path) -> Section:
+    """Every list of row dicts as a table, every dict of scalars as a list (no renderer needed)."""
     rows = _rows_of(r.data)
-    if rows is not None:
+    if rows is not None and not (isinstance(r.data, dict) and len(r.data) > 2):
         body = table(rows)
     elif isinstance(r.data, dict):
-        scalars = {k: v for k, v in r.data.items() if isinstance(v, (str, int, float, bool)) or v is None}
-        body = "\n".join(f"- {k}: {_cell(v)}" for k, v in scalars.items()) or "_no scalar fields_"
+        blocks = []
+        top = _scalars(r.data)
+        if top:
+            blocks.append("\n".join(f"- {k}: {_cell(v)}" for k, v in top.items()))
+        for key, v in r.data.items():
+            if isinstance(v, list) and v and isinstance(v[0], dict):
+                blocks.append(f"**{key}**\n\n" + table(v))
+            elif isinstance(v, dict) and v is not _meta(r.data) and _scalars(v):
+                blocks.append(
+                    f"**{key}**\n\n" + "\n".join(f"- {k}: {_cell(x)}" for k, x in _scalars(v).items())
+                )
+        body = "\n\n".join(blocks) or "_no scalar fields_"
     else:
         body = "_unrecognised result format_"
     d = r.data if isinstance(r.data, dict) else {}
@@ -248,7 +276,8 @@ def render_quality(r: Result, figures: Path) -> Section:
     intro = (
         f"Methods: {', '.join(cfg.get('methods', []))}; parts {cfg.get('parts')}, presets "
         f"{', '.join(cfg.get('presets', []))}; resolution {cfg.get('resolution')}, "
-        f"{cfg.get('metric_points')} metric samples; {len(d.get('rows', []))} runs in "
+        f"{cfg.get('metric_points')} metric samples, at most {cfg.get('max_points', 200_000)} points per scan "
+        f"(seeded subsample); {len(d.get('rows', []))} runs in "
         f"{d.get('wall_seconds', 0):.0f} s. Rows are means over the parts of a group; `ok/runs` "
         "counts the runs that produced a mesh. `watertight` is the watertight share; `fidelity@1%diag` "
         "the share of input points within 1 % of the scan's diagonal of the mesh. Run "
@@ -497,6 +526,30 @@ def render(r: Result, figures: Path) -> Section:
         )
 
 
+#: bench/service_load.py writes its table into docs/service.md between these markers (no JSON)
+SERVICE_DOC = ROOT / "docs" / "service.md"
+SERVICE_MARKS = ("<!-- bench:service -->", "<!-- /bench:service -->")
+
+
+def service_section(doc: Path = SERVICE_DOC) -> Section | None:
+    """The service bench's table, copied from ``docs/service.md`` (None when it is not there)."""
+    if not doc.exists():
+        return None
+    text = doc.read_text()
+    start, end = SERVICE_MARKS
+    if start not in text or end not in text:
+        return None
+    block = text[text.index(start) + len(start) : text.index(end)].strip()
+    git = _git_commit_of(doc)
+    where = f"commit `{git.split()[0]}` of docs/service.md" if git else "docs/service.md (uncommitted)"
+    return Section(
+        "Service: throughput, latency, overhead over the CLI",
+        f"_Copied from docs/service.md ({where}), written by `python bench/service_load.py`, which "
+        "names its machine below._\n\n" + block,
+        baseline="the same job through the CLI and the library",
+    )
+
+
 # ---------------------------------------------------------------------------- document
 
 
@@ -523,6 +576,9 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
         s = render(r, figures)
         sections.append((r, s))
         out.append(f"- [{s.title}](#{_anchor(s.title.lower())}) ({r.mode})")
+    service = service_section()
+    if service is not None:
+        out.append(f"- [{service.title}](#{_anchor(service.title.lower())}) (full)")
     missing = [n for n, b in BENCHES.items() if b.result and n not in {r.name for r in found}]
     if missing:
         out.append(f"- not yet run: {', '.join(missing)}")
@@ -558,6 +614,8 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
             name = Path(f).name
             out.append(f"![{name}]({(rel / name).as_posix()})")
             out.append("")
+    if service is not None:
+        out += [f"## {service.title}", "", f"Baseline: {service.baseline}.", "", service.body, ""]
     text = "\n".join(out).rstrip() + "\n"
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)

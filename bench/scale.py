@@ -1,6 +1,6 @@
 """Speed and memory against input size: load -> preprocess -> reconstruct, each run in a fresh process.
 
-    python -m bench.scale --quick      # 1k, 10k, 100k, 1M points, poisson; threads 1 vs 2 at 100k
+    python -m bench.scale --quick      # 1k ... 1M points (cap 50k), poisson; threads 1 vs 2 at 10k
     python -m bench.scale              # 1k ... 10M points, every registered method; threads 1 vs 2
     python -m bench.scale --sizes 1000,100000 --methods poisson --no-cap
 
@@ -70,7 +70,8 @@ class ScaleConfig:
 QUICK = ScaleConfig(
     sizes=(1_000, 10_000, 100_000, 1_000_000),
     methods=("poisson",),
-    thread_sizes=(100_000,),
+    thread_sizes=(10_000,),
+    max_points=50_000,
     resolution=64,
     timeout_s=300.0,
 )
@@ -292,16 +293,20 @@ def thread_ratio(rows: list[dict], config: ScaleConfig) -> list[dict]:
 def markdown(result: dict) -> str:
     th = result.get("slope_threads", 2)
     lines = [
-        "| points | method | threads | load s | preprocess s | reconstruct s | total s | used points | peak MB | status |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| points | method | threads | load s | preprocess s | reconstruct s | total s | used points | peak MB "
+        "| peak - imports MB | status |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         if r["status"] != "ok":
-            lines.append(f"| {r['points']:,} | {r['method']} | {r['threads']} | | | | | | | {r['status']} |")
+            lines.append(
+                f"| {r['points']:,} | {r['method']} | {r['threads']} | | | | | | | | {r['status']} |"
+            )
             continue
         lines.append(
             f"| {r['points']:,} | {r['method']} | {r['threads']} | {r['load']:.2f} | {r['preprocess']:.2f} | "
-            f"{r['reconstruct']:.2f} | {r['total']:.2f} | {r['used_points']:,} | {r['peak_rss_bytes'] / 1e6:.0f} | ok |"
+            f"{r['reconstruct']:.2f} | {r['total']:.2f} | {r['used_points']:,} | {r['peak_rss_bytes'] / 1e6:.0f} | "
+            f"{(r['peak_rss_bytes'] - r['rss_after_imports_bytes']) / 1e6:.0f} | ok |"
         )
     lines += [
         "",
