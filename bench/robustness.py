@@ -71,9 +71,9 @@ QUICK = RobustnessConfig(
     noise=(0.0, 0.005, 0.02),
     outliers=(0.0, 0.05, 0.2),
     missing=(0.0, 0.3, 0.6),
-    base_points=10_000,
+    base_points=6_000,
     resolution=64,
-    metric_points=20_000,
+    metric_points=10_000,
 )
 FULL = RobustnessConfig()
 
