@@ -121,6 +121,40 @@ BENCHES: dict[str, Bench] = {
         out_option=None,
         skip_quick="trains eight fixed configurations; it would compete with a training run",
     ),
+    "completion": Bench(
+        "completion",
+        "stage 1: completion Chamfer per preset; two-stage vs one-stage reconstruction (network engineer's)",
+        "completion.json",
+        quick_args=("--pairs-per-preset", "8", "--reconstruct", "0"),
+    ),
+    "scene_scale": Bench(
+        "scene_scale",
+        "scene stages vs scan size, tiled reconstruction vs asset size, object separation",
+        "scene_scale.json",
+        quick_args=None,
+        out_option=None,
+        skip_quick="it writes bench/results/scene_scale.json and its figure at fixed paths (no --out): "
+        "a quick run would replace the full numbers",
+    ),
+    "chaos": Bench(
+        "chaos",
+        "worker kills and broker restarts under load, every job audited (writes docs/reliability.md)",
+        "reliability_chaos.json",
+        quick_args=(
+            "--jobs",
+            "20",
+            "--clients",
+            "4",
+            "--kills",
+            "2",
+            "--kill-every",
+            "3",
+            "--broker-jobs",
+            "10",
+            "--no-write",
+        ),
+        out_option=None,
+    ),
     "service_load": Bench(
         "service_load",
         "jobs per minute, latency percentiles, overhead over the CLI (writes docs/service.md)",
@@ -139,6 +173,7 @@ def command(bench: Bench, quick: bool) -> list[str] | None:
         return base + list(bench.full_args)
     if bench.quick_args is None:
         return None
+    # a bench without an output option gets quick settings that do not write (see BENCHES)
     args = list(bench.quick_args)
     if bench.out_option:
         args += [bench.out_option, str(QUICK_RESULTS / bench.result)]
@@ -176,7 +211,7 @@ def run_bench(name: str, quick: bool) -> dict:
         entry["status"] = f"timeout after {timeout:.0f} s"
     entry["wall_seconds"] = round(time.perf_counter() - t0, 1)
     entry["load_average_after"] = load_average()
-    if bench.result:
+    if bench.result and (bench.out_option or not quick):
         entry["result"] = str(((QUICK_RESULTS if quick else RESULTS) / bench.result).relative_to(ROOT))
     print(f"== {name}: {entry['status']} in {entry['wall_seconds']} s", flush=True)
     _record(quick, name, entry)

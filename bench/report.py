@@ -40,9 +40,15 @@ ORDER = (
     "export_lod",
     "data_speed",
     "train_sweep",
+    "completion",
     "scene_scale",
-    "chaos",
+    "reliability_chaos",
 )
+#: figures that benches draw themselves, by result name (shown under their section); a result's
+#: own ``docs/figures/<name>*.png`` are found without an entry here
+OWN_FIGURES: dict[str, tuple[str, ...]] = {
+    "reliability_chaos": ("reliability_kills.png", "reliability_broker.png"),
+}
 #: the paper's speed figure (issue 7): the number to beat, quoted with its card
 PAPER_SECONDS = "13.2 s per object on an RTX 4070 (the paper)"
 
@@ -260,9 +266,13 @@ def render_generic(r: Result, figures: Path) -> Section:
     else:
         body = "_unrecognised result format_"
     d = r.data if isinstance(r.data, dict) else {}
+    own = sorted(figures.glob(f"{r.name}*.png")) + [
+        figures / n for n in OWN_FIGURES.get(r.name, ()) if (figures / n).exists()
+    ]
     return Section(
         r.name.replace("_", " "),
         body,
+        tuple(own),
         convention=str(d.get("convention", "")),
         baseline=str(d.get("baseline", "")),
     )
@@ -579,7 +589,9 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
     service = service_section()
     if service is not None:
         out.append(f"- [{service.title}](#{_anchor(service.title.lower())}) (full)")
-    missing = [n for n, b in BENCHES.items() if b.result and n not in {r.name for r in found}]
+    missing = [
+        n for n, b in BENCHES.items() if b.result and Path(b.result).stem not in {r.name for r in found}
+    ]
     if missing:
         out.append(f"- not yet run: {', '.join(missing)}")
     gpus = sorted({g for r in found if (g := _gpu_of(r))})

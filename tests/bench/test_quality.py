@@ -1,0 +1,41 @@
+"""bench.quality: one real (input, method) run through the pipeline, and the summaries."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from bench.quality import Case, QualityConfig, run_case, summarise
+from models.structures import Mesh, PointCloud
+
+
+def test_run_case_poisson_on_sphere_scan_has_iou_above_0_9():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=50.0)
+    points, _ = trimesh.sample.sample_surface(sphere, 3000, seed=0)
+    case = Case(
+        "sphere",
+        "primitives",
+        "sphere",
+        PointCloud(points=points.astype(np.float32), units="mm"),
+        Mesh.from_trimesh(sphere),
+    )
+    row = run_case(case, "poisson", QualityConfig(resolution=64, metric_points=5000))
+    assert row["status"] == "ok"
+    assert row["iou"] > 0.9
+    # millimetres are known units, so the metric F-scores exist (a 100 mm sphere: 1 cm is loose)
+    assert row["f@1cm"] > 0.9
+    assert row["used_points"] == 3000 and row["learned"] is False
+
+
+def test_summarise_means_only_over_rows_that_produced_a_mesh():
+    rows = [
+        {"group": "g", "family": "f", "method": "m", "status": "ok", "f@1%": 0.2, "seconds": 1.0},
+        {"group": "g", "family": "f", "method": "m", "status": "ok", "f@1%": 0.4, "seconds": 3.0},
+        {"group": "g", "family": "f", "method": "m", "status": "failed: empty_mesh"},
+        {"group": "g", "family": "f", "method": "net", "status": "weights unavailable"},
+    ]
+    s = summarise(rows, "group")["g"]
+    assert s["m"]["ok"] == 2 and s["m"]["runs"] == 3
+    assert abs(s["m"]["f@1%"] - 0.3) < 1e-12 and s["m"]["seconds"] == 2.0
+    assert s["m"]["status"] == "failed: empty_mesh"
+    assert s["net"] == {"runs": 1, "ok": 0, "status": "weights unavailable"}
