@@ -72,7 +72,21 @@ BENCHES: dict[str, Bench] = {
         "baselines",
         "classical methods on primitives, synthetic parts and the T-LESS sample",
         "baselines.json",
-        quick_args=("--parts", "1", "--presets", "clean", "--resolution", "64", "--metric-points", "10000"),
+        # alpha is left out of the quick run: its ladder costs ~15 s per 20k-point primitive here,
+        # and bench.quality runs it on the same parts anyway
+        quick_args=(
+            "--parts",
+            "1",
+            "--presets",
+            "clean",
+            "--resolution",
+            "64",
+            "--metric-points",
+            "10000",
+            "--methods",
+            "poisson",
+            "ball-pivoting",
+        ),
     ),
     "quality": Bench(
         "quality",

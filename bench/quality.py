@@ -407,7 +407,7 @@ def markdown(result: dict) -> str:
 BAR_METRICS = ("f@1%", "cd_l1", "nc", "iou", "watertight", "seconds")
 
 
-def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
+def plots(result: dict, figures: Path = FIGURES, stem: str = "quality") -> list[Path]:
     """``quality_bars.png``: per metric, one group of bars per input group, one bar per method."""
     plt = pyplot()
     groups = [g for g in result["by_group"] if not g.startswith("milk")]
@@ -440,7 +440,7 @@ def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
     )
     fig.tight_layout()
     figures.mkdir(parents=True, exist_ok=True)
-    path = figures / "quality_bars.png"
+    path = figures / f"{stem}_bars.png"
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return [path]
@@ -478,7 +478,7 @@ def main(argv: list[str] | None = None) -> dict:
     result = evaluate(config)
     result["mode"] = "quick" if args.quick else "full"
     write_json(args.out, result)
-    plots(result, args.figures)
+    plots(result, args.figures, args.out.stem)
     print()
     print(markdown(result))
     return result

@@ -296,7 +296,7 @@ def render_quality(r: Result, figures: Path) -> Section:
     return Section(
         "Quality: every method on the same inputs",
         intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
-        tuple(quality.plots(d, figures)),
+        tuple(quality.plots(d, figures, r.name)),
         convention=d.get("convention", ""),
         baseline=d.get("baseline", ""),
     )
@@ -353,7 +353,7 @@ def render_robustness(r: Result, figures: Path) -> Section:
         f"Parts {cfg.get('parts')} (clean 4-view scans, {cfg.get('base_points')} points), levels "
         f"{cfg.get('levels')}; resolution {cfg.get('resolution')}. One plot per metric, one line per method."
     )
-    figs = tuple(robustness.plots(d, figures))
+    figs = tuple(robustness.plots(d, figures, r.name))
     return Section(
         "Robustness: noise, outliers, missing data",
         intro + "\n\n" + robustness.markdown(d),
@@ -374,7 +374,7 @@ def render_scale(r: Result, figures: Path) -> Section:
     return Section(
         "Speed and scale: input size, stages, memory, threads",
         intro + "\n\n" + scale.markdown(d),
-        tuple(scale.plots(d, figures)),
+        tuple(scale.plots(d, figures, r.name)),
         baseline=d.get("baseline", ""),
     )
 
@@ -523,9 +523,19 @@ RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
 }
 
 
+def _family(name: str) -> str:
+    """``scale_gpu`` -> ``scale``: a variant of a registered bench (e.g. a GPU run written with
+    ``--out bench/results/scale_gpu.json``) is drawn by that bench's renderer."""
+    best = ""
+    for known in RENDERERS:
+        if name.startswith(known + "_") and len(known) > len(best):
+            best = known
+    return best
+
+
 def render(r: Result, figures: Path) -> Section:
     """The registered renderer, or the generic one when it is missing or the format changed."""
-    fn = RENDERERS.get(r.name, render_generic)
+    fn = RENDERERS.get(r.name) or RENDERERS.get(_family(r.name), render_generic)
     try:
         return fn(r, figures)
     except (KeyError, TypeError, ValueError, AttributeError, ImportError) as exc:
@@ -599,8 +609,10 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
         "",
         f"GPU results: {', '.join(gpus)}."
         if gpus
-        else "GPU: no GPU result yet. `python -m bench scale --device cuda` and `python -m bench quality "
-        "--device cuda` run unchanged on a CUDA machine; the card is named in each result's machine line.",
+        else "GPU: no GPU result yet (no GPU machine was available to this suite). The speed bench runs "
+        "unchanged on one, bounded, results to a folder: `timeout 900 python -m bench.scale --quick "
+        "--device cuda --out OUT/scale_gpu.json --figures OUT` (likewise `bench.quality --device cuda`); "
+        "copied into bench/results/, a `scale_gpu.json` is drawn like `scale` with the card named.",
         "",
     ]
     for r, s in sections:

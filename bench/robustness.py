@@ -226,7 +226,7 @@ def markdown(result: dict, metric: str = "f@1%") -> str:
     return "\n\n".join(parts)
 
 
-def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
+def plots(result: dict, figures: Path = FIGURES, stem: str = "robustness") -> list[Path]:
     """One PNG per metric: three panels (noise, outliers, missing), one line per method."""
     plt = pyplot()
     figures.mkdir(parents=True, exist_ok=True)
@@ -253,7 +253,7 @@ def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
             fontsize=10,
         )
         fig.tight_layout()
-        path = figures / f"robustness_{metric.replace('%', 'pct').replace('@', '_at_')}.png"
+        path = figures / f"{stem}_{metric.replace('%', 'pct').replace('@', '_at_')}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
         paths.append(path)
@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> dict:
     result = evaluate(config)
     result["mode"] = "quick" if args.quick else "full"
     write_json(args.out, result)
-    plots(result, args.figures)
+    plots(result, args.figures, args.out.stem)
     print()
     print(markdown(result))
     return result

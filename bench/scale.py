@@ -1,6 +1,6 @@
 """Speed and memory against input size: load -> preprocess -> reconstruct, each run in a fresh process.
 
-    python -m bench.scale --quick      # 1k ... 1M points (cap 50k), poisson; threads 1 vs 2 at 10k
+    python -m bench.scale --quick      # 1k ... 1M points (cap 50k), poisson + networks; threads 1 vs 2 at 10k
     python -m bench.scale              # 1k ... 10M points, every registered method; threads 1 vs 2
     python -m bench.scale --sizes 1000,100000 --methods poisson --no-cap
 
@@ -69,7 +69,7 @@ class ScaleConfig:
 
 QUICK = ScaleConfig(
     sizes=(1_000, 10_000, 100_000, 1_000_000),
-    methods=("poisson",),
+    methods=("poisson", "c2r3d-nocomplete", "c2r3d"),
     thread_sizes=(10_000,),
     max_points=50_000,
     resolution=64,
@@ -211,6 +211,7 @@ def evaluate(config: ScaleConfig, progress=print) -> dict:
     run_stamp = stamp()
     methods = _method_names(QualityConfig(methods=config.methods))
     rows = []
+    unavailable: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="c2r3d-scale-") as tmp:
         for n in config.sizes:
             path = make_input(n, Path(tmp))
@@ -219,7 +220,18 @@ def evaluate(config: ScaleConfig, progress=print) -> dict:
                 counts += [t for t in config.compare_threads if t not in counts]
             for method in methods:
                 for threads in counts:
-                    row = run_child(path, n, method, threads, config)
+                    if method in unavailable:
+                        # its first child said so: no need to start one per size to hear it again
+                        row = {
+                            "points": n,
+                            "method": method,
+                            "threads": threads,
+                            "status": unavailable[method],
+                        }
+                    else:
+                        row = run_child(path, n, method, threads, config)
+                        if row["status"] == "weights unavailable":
+                            unavailable[method] = row["status"]
                     rows.append(row)
                     progress(
                         f"{n:>9,} pts {method:<18} {threads} thr {row['status']:<14} "
@@ -340,7 +352,7 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
+def plots(result: dict, figures: Path = FIGURES, stem: str = "scale") -> list[Path]:
     """``scale_loglog.png``: seconds per stage and peak memory against points, log-log, with slopes."""
     plt = pyplot()
     th = result.get("slope_threads", 2)
@@ -377,7 +389,7 @@ def plots(result: dict, figures: Path = FIGURES) -> list[Path]:
     )
     fig.tight_layout()
     figures.mkdir(parents=True, exist_ok=True)
-    path = figures / "scale_loglog.png"
+    path = figures / f"{stem}_loglog.png"
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return [path]
@@ -420,7 +432,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     result = evaluate(config)
     result["mode"] = "quick" if args.quick else "full"
     write_json(args.out, result)
-    plots(result, args.figures)
+    plots(result, args.figures, args.out.stem)
     print()
     print(markdown(result))
     return result
