@@ -28,7 +28,7 @@ from models.baselines import BASELINES
 from models.data.dataset import load_part
 from models.methods import MethodParams, no_progress
 from models.metrics import compare_meshes, mesh_quality
-from models.nets.methods import clear_network_cache, reconstruct_network
+from models.nets.methods import clear_network_cache, get_networks, reconstruct_network
 from models.preprocess import estimate_normals, normalize_unit_sphere
 from models.structures import Mesh, PointCloud
 from models.train.export import cpu_model
@@ -73,11 +73,7 @@ def evaluate(
     rows = []
     clear_network_cache()
     # load (and hash-check) the weights outside the timings
-    run_network(
-        PointCloud(np.random.default_rng(0).normal(size=(4096, 3)).astype(np.float32) * 0.5),
-        MethodParams(resolution=32),
-        checkpoint_dir,
-    )
+    get_networks("cpu", checkpoint_dir)
     for path in shards:
         ps = load_part(path)
         gt = Mesh(np.asarray(ps.mesh_vertices, np.float64), np.asarray(ps.mesh_faces, np.int64), units="mm")

@@ -3,7 +3,8 @@
 ``c2r3d-nocomplete``: stage 2 of the paper alone. The cloud (already in the unit sphere) is
 resampled to the network's trained input size by farthest-point sampling, encoded once, and its
 occupancy field is meshed coarse-to-fine (``models.meshing.extract_coarse_to_fine``) with
-batched decoder queries under ``torch.inference_mode``.
+batched decoder queries under ``torch.inference_mode``, at the iso-level recorded with the
+weights (calibrated on validation parts, see ``models.train.export``; 0.5 by default).
 
 Weights load lazily, once per process and device, from ``models/weights/`` through
 ``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
@@ -125,12 +126,18 @@ class NetworkOccupancy:
         return out
 
 
-def meshing_config(resolution: int, chunk: int) -> MeshingConfig:
+def meshing_config(resolution: int, chunk: int, level: float = 0.5) -> MeshingConfig:
     """Coarse-to-fine from the largest power-of-two divisor of ``resolution`` not below 32."""
     base = resolution
     while base % 2 == 0 and base // 2 >= 32:
         base //= 2
-    return MeshingConfig(resolution=resolution, base_resolution=base, chunk_size=chunk)
+    return MeshingConfig(resolution=resolution, base_resolution=base, chunk_size=chunk, level=level)
+
+
+def iso_level(loaded: LoadedNetworks) -> float:
+    """The occupancy level the weights were calibrated for (``iso_level`` in the weights
+    record, chosen on validation parts by ``models.train.export``); 0.5 when absent."""
+    return float(loaded.record.get("iso_level", 0.5))
 
 
 def reconstruct_network(
@@ -159,7 +166,8 @@ def reconstruct_network(
     def report(stage: str, fraction: float) -> None:
         progress("occupancy", 0.2 + 0.8 * fraction)
 
-    result = extract_coarse_to_fine(field, meshing_config(params.resolution, inference.query_chunk), report)
+    config = meshing_config(params.resolution, inference.query_chunk, iso_level(loaded))
+    result = extract_coarse_to_fine(field, config, report)
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
@@ -196,6 +204,7 @@ __all__ = [
     "NetworkOccupancy",
     "clear_network_cache",
     "get_networks",
+    "iso_level",
     "meshing_config",
     "reconstruct_network",
     "resample",

@@ -2,9 +2,15 @@
 
     python -m models.train.export --run runs/occ-light --out models/weights
 
-Reads ``best.pt`` (weights with the best validation IoU) and ``last.pt`` / ``log.jsonl`` for
-provenance, writes ``occupancy.pt`` + ``occupancy.json`` (SHA-256, config, steps, wall time,
-validation IoU, machine) through ``models.checkpoints.save_weights``.
+Reads ``--which`` (``last.pt`` by default; ``best.pt`` holds the weights with the best
+validation IoU at level 0.5) and writes ``occupancy.pt`` + ``occupancy.json`` (SHA-256, config,
+steps, wall time, machine) through ``models.checkpoints.save_weights``.
+
+Iso-level calibration: a briefly trained network is under-confident (inside probabilities
+around 0.4), so marching cubes at 0.5 finds no surface. As Occupancy Networks did (threshold
+tuned on validation data), the level that maximises the mean IoU on ``--val-parts`` held-out
+validation parts (partial scans, uniform queries) is chosen from a fixed ladder and recorded as
+``iso_level``; inference meshes at that level. Test-split parts are never used for it.
 """
 
 from __future__ import annotations
@@ -34,12 +40,40 @@ def cpu_model() -> str:
     return platform.processor()
 
 
-def export_run(run: Path, out: Path, which: str = "best.pt") -> dict:
-    """Write the weights of ``run/which`` into ``out``; returns the hash record."""
+LEVELS: tuple[float, ...] = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
+
+
+@torch.inference_mode()
+def calibrate_level(net: OccupancyNetwork, config: NetConfig, val_dir: Path | None, val_parts: int) -> dict:
+    """Mean validation IoU per level of ``LEVELS`` and the best level."""
+    from models.train.data import SampleConfig
+    from models.train.occupancy import TrainConfig, build_val_batches
+
+    cfg = TrainConfig(source="train-shards", val_dir=val_dir, val_parts=val_parts, val_seeds=(0, val_parts))
+    batches = build_val_batches(cfg, config, SampleConfig(input_points=config.input_points))
+    net.eval()
+    ious = {lv: [] for lv in LEVELS}
+    for b in batches:
+        p = torch.sigmoid(net(b.points, b.graph, b.queries, b.query_idx))
+        gt = b.labels > 0.5
+        for lv in LEVELS:
+            pred = p > lv
+            union = (pred | gt).sum().item()
+            ious[lv].append((pred & gt).sum().item() / union if union else 1.0)
+    mean = {str(lv): float(sum(v) / len(v)) for lv, v in ious.items()}
+    best = max(LEVELS, key=lambda lv: mean[str(lv)])
+    return {"iso_level": best, "val_iou_by_level": mean, "val_parts": len(batches)}
+
+
+def export_run(
+    run: Path, out: Path, which: str = "last.pt", val_dir: Path | None = Path("data/val"), val_parts: int = 16
+) -> dict:
+    """Write the weights of ``run/which`` into ``out`` with a calibrated iso-level; returns the record."""
     ck = torch.load(run / which, map_location="cpu", weights_only=False)
     config = NetConfig.from_dict(ck["net_config"])
     net = OccupancyNetwork(config)
     net.load_state_dict(ck["model"])
+    calibration = calibrate_level(net, config, val_dir, val_parts)
     last = (
         torch.load(run / "last.pt", map_location="cpu", weights_only=False)
         if (run / "last.pt").exists()
@@ -53,12 +87,13 @@ def export_run(run: Path, out: Path, which: str = "best.pt") -> dict:
     provenance = {
         "checkpoint": which,
         "step": ck.get("step"),
-        "val_iou": ck.get("val_iou"),
+        "val_iou_at_0.5": ck.get("val_iou"),
         "run_steps_total": last.get("step"),
         "run_wall_s": last.get("wall_s"),
         "train_config": train_cfg,
         "machine": f"{cpu_model()}, {torch.get_num_threads()} torch threads",
         "torch": torch.__version__,
+        **calibration,
     }
     record = save_weights(net, config, out, provenance=provenance)
     if record["bytes"] > MAX_BYTES:
@@ -70,10 +105,14 @@ def _cli() -> None:
     import typer
 
     def main(
-        run: Path = Path("runs/occ-light"), out: Path = Path("models/weights"), which: str = "best.pt"
+        run: Path = Path("runs/occ-light"),
+        out: Path = Path("models/weights"),
+        which: str = "last.pt",
+        val_dir: Path = Path("data/val"),
+        val_parts: int = 16,
     ) -> None:
-        """Export run/which into out (occupancy.pt + occupancy.json)."""
-        print(json.dumps(export_run(run, out, which), indent=2, default=str))
+        """Export run/which into out (occupancy.pt + occupancy.json) with a calibrated iso-level."""
+        print(json.dumps(export_run(run, out, which, val_dir, val_parts), indent=2, default=str))
 
     typer.run(main)
 

@@ -10,7 +10,8 @@ every ``checkpoint_every_s`` seconds and at the end), ``best.pt`` (the weights w
 validation IoU so far), ``config.json`` and ``log.jsonl`` (one JSON object per line: training
 entries ``{"kind": "train", "step", "loss", "s_per_step", "wall_s", ...}`` and validation
 entries ``{"kind": "val", "step", "iou", "loss"}``). Starting again with the same ``--run``
-resumes from ``last.pt``. The same script runs on a GPU (``--device cuda``).
+resumes from ``last.pt``; SIGTERM or Ctrl-C stops cleanly after the current step (``last.pt``
+written). The same script runs on a GPU (``--device cuda``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import signal
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -276,6 +278,13 @@ def train(cfg: TrainConfig) -> dict:
             path,
         )
 
+    # SIGTERM / SIGINT: finish the current step, write last.pt, stop (a clean, resumable stop)
+    stop = {"requested": False}
+
+    def request_stop(signum, frame) -> None:
+        stop["requested"] = True
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     net.train()
     entry: dict = {}
     losses: list[float] = []
@@ -324,9 +333,11 @@ def train(cfg: TrainConfig) -> dict:
         if time.time() - t_ckpt > cfg.checkpoint_every_s:
             save(last)
             t_ckpt = time.time()
-        if cfg.max_wall_s and time.time() - t_start > cfg.max_wall_s:
+        if stop["requested"] or (cfg.max_wall_s and time.time() - t_start > cfg.max_wall_s):
             break
     save(last)
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
     write({"kind": "stop", "step": step, "best_iou": best_iou, "wall_s": wall_before + time.time() - t_start})
     log.close()
     return entry

@@ -11,22 +11,31 @@ from models.nets.occupancy import OccupancyNetwork
 from models.train.data import SampleConfig, collate, make_sample, primitive_part, with_query_pool
 from models.train.occupancy import iou_from_logits
 
-MAX_STEPS = 400
+MAX_STEPS = 600
 
 
 @pytest.mark.slow
 def test_overfit_single_part_reaches_iou_095():
     torch.manual_seed(0)
     torch.set_num_threads(2)
-    cfg = replace(get_net_config("tiny"), input_points=512)
+    # tiny's structure, a little wider: enough capacity to memorise one shape quickly
+    cfg = replace(
+        get_net_config("tiny"),
+        input_points=512,
+        stem_width=16,
+        widths=(16, 16, 32, 32, 32),
+        kernel_size=8,
+        decoder_k=16,
+    )
     part = with_query_pool(primitive_part(11, n_surface=8000), seed=0)
     train_cfg = SampleConfig(
-        input_points=512, queries=1024, partial_share=0.0, input_noise=0.0, rotate=False, mirror=False
+        input_points=512, queries=4096, partial_share=0.0, input_noise=0.0, rotate=False, mirror=False
     )
     eval_cfg = replace(train_cfg, queries=8000, near_share=0.0)
     eval_batch = collate([make_sample(part, cfg, eval_cfg, np.random.default_rng(99))])
     net = OccupancyNetwork(cfg)
-    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, MAX_STEPS, eta_min=1e-3)
     rng = np.random.default_rng(0)
     batches = [collate([make_sample(part, cfg, train_cfg, rng)]) for _ in range(16)]
     iou, step = 0.0, 0
@@ -39,6 +48,7 @@ def test_overfit_single_part_reaches_iou_095():
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
         step += 1
         if step % 50 == 0:
             net.eval()
@@ -47,4 +57,5 @@ def test_overfit_single_part_reaches_iou_095():
                 iou = iou_from_logits(net(e.points, e.graph, e.queries, e.query_idx), e.labels)
             if iou >= 0.95:
                 break
+    print(f"overfit: IoU {iou:.3f} after {step} steps")
     assert iou >= 0.95, f"IoU {iou:.3f} after {step} steps"

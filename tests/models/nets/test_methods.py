@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+import torch
+
+from models.checkpoints import save_weights
+from models.errors import WeightsUnavailable
+from models.methods import MethodParams
+from models.nets.config import get_net_config
+from models.nets.methods import (
+    NETWORK_METHODS,
+    NetworkOccupancy,
+    clear_network_cache,
+    get_networks,
+    meshing_config,
+    reconstruct_network,
+    resample,
+)
+from models.nets.occupancy import OccupancyNetwork
+from models.structures import Mesh, PointCloud
+
+from .conftest import sphere_points
+
+
+@pytest.fixture
+def tiny_weights(tmp_path):
+    torch.manual_seed(0)
+    cfg = get_net_config("tiny")
+    save_weights(OccupancyNetwork(cfg), cfg, tmp_path)
+    clear_network_cache()
+    yield tmp_path
+    clear_network_cache()
+
+
+def test_network_methods_registry():
+    spec = NETWORK_METHODS["c2r3d-nocomplete"]
+    assert spec.learned and not spec.needs_normals and spec.name == "c2r3d-nocomplete"
+
+
+def test_resample_gives_exact_count():
+    p = sphere_points(500, 0)
+    assert resample(p, 256, 0).shape == (256, 3)
+    up = resample(p[:100], 256, 0)
+    assert up.shape == (256, 3) and len(np.unique(up, axis=0)) == 100
+
+
+def test_meshing_config_is_coarse_to_fine_compatible():
+    assert meshing_config(128, 1000).base_resolution == 32
+    assert meshing_config(96, 1000).base_resolution == 48
+    assert meshing_config(100, 1000).base_resolution == 50
+
+
+def test_get_networks_loads_once(tiny_weights):
+    a = get_networks("cpu", tiny_weights)
+    assert get_networks("cpu", tiny_weights) is a
+
+
+def test_missing_weights_raise_weights_unavailable(tmp_path):
+    clear_network_cache()
+    cloud = PointCloud(sphere_points(300, 0))
+    with pytest.raises(WeightsUnavailable):
+        reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tmp_path)
+
+
+def test_network_occupancy_is_frame_consistent(tiny_weights):
+    net = get_networks("cpu", tiny_weights).occupancy
+    p = sphere_points(256, 1)
+    q = np.random.default_rng(0).uniform(-1, 1, (50, 3)).astype(np.float32)
+    a = NetworkOccupancy(net, p)(q)
+    # the same cloud shifted and scaled, queried at the same shifted points, gives the same field
+    b = NetworkOccupancy(net, p * 0.5 + 0.25)(q * 0.5 + 0.25)
+    assert a.shape == (50,) and np.all((a >= 0) & (a <= 1))
+    np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_reconstruct_network_runs_end_to_end(tiny_weights):
+    # an untrained net: the surface is arbitrary, but the run must give a mesh or a typed failure
+    cloud = PointCloud(sphere_points(400, 2))
+    from models.errors import ReconstructionFailed
+
+    try:
+        mesh = reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tiny_weights)
+    except ReconstructionFailed:
+        return
+    assert isinstance(mesh, Mesh) and mesh.vertices.shape[1] == 3
