@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -341,6 +342,14 @@ def headline(d: dict) -> str:
             f"- **{method} vs poisson**, same {len(pairs)} inputs: mean F@1% {fa:.3f} vs {fb:.3f} "
             f"(ratio {fa / fb:.2f}); higher F@1% on {wins} of {len(pairs)} inputs."
         )
+    best = []
+    for group, entries in d.get("by_group", {}).items():
+        scored = {m: e["f@1%"] for m, e in entries.items() if e.get("ok") and e.get("f@1%") is not None}
+        if scored:
+            top = max(scored, key=scored.get)
+            best.append(f"{group}: **{top}** ({scored[top]:.3f})")
+    if best:
+        lines.append("- Highest mean F@1% per input group: " + "; ".join(best) + ".")
     return "\n".join(lines) if lines else ""
 
 
@@ -371,6 +380,25 @@ def render_scale(r: Result, figures: Path) -> Section:
         f"Input: {d.get('input')}. Each row is a fresh process; peak memory is its VmHWM. "
         f"The figure to beat: {PAPER_SECONDS}; absolute seconds here are this machine's only."
     )
+    learned = [
+        r
+        for r in d.get("rows", [])
+        if r.get("status") == "ok"
+        and r["method"].startswith("c2r3d")
+        and r["threads"] == d.get("slope_threads")
+    ]
+    # one line per network: the size nearest the paper's 3000 input points
+    nearest: dict[str, dict] = {}
+    for r in learned:
+        key = abs(math.log(r["points"] / 3000))
+        if r["method"] not in nearest or key < abs(math.log(nearest[r["method"]]["points"] / 3000)):
+            nearest[r["method"]] = r
+    for r in nearest.values():
+        intro += (
+            f"\n- {r['method']}, {r['points']:,} points: {r['total']:.1f} s end to end (reconstruct "
+            f"{r['reconstruct']:.1f} s) on this CPU, against the paper's 13.2 s on an RTX 4070: different "
+            "hardware, so not a ratio."
+        )
     return Section(
         "Speed and scale: input size, stages, memory, threads",
         intro + "\n\n" + scale.markdown(d),
