@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import trimesh
 
@@ -39,3 +41,19 @@ def test_summarise_means_only_over_rows_that_produced_a_mesh():
     assert abs(s["m"]["f@1%"] - 0.3) < 1e-12 and s["m"]["seconds"] == 2.0
     assert s["m"]["status"] == "failed: empty_mesh"
     assert s["net"] == {"runs": 1, "ok": 0, "status": "weights unavailable"}
+
+
+def test_main_tiny_run_writes_json_and_bar_chart(tmp_path):
+    from bench.quality import main
+
+    out, figures = tmp_path / "quality.json", tmp_path / "figures"
+    result = main(
+        ["--parts", "0", "--presets", "clean", "--methods", "poisson", "--no-samples", "--resolution", "32",
+         "--metric-points", "2000", "--device", "cpu", "--out", str(out), "--figures", str(figures)]
+    )  # fmt: skip
+    saved = json.loads(out.read_text())
+    assert saved["rows"] == json.loads(json.dumps(result["rows"]))
+    assert [r["method"] for r in saved["rows"]] == ["poisson"] and saved["rows"][0]["status"] == "ok"
+    assert saved["machine"]["cpu"] and saved["commit"] and saved["mode"] == "full"
+    assert set(saved["by_group"]) == {"clean"} and set(saved["by_family"]) == {"plate"}
+    assert (figures / "quality_bars.png").read_bytes()[:4] == b"\x89PNG"
