@@ -201,6 +201,10 @@ def slopes(rows: list[dict], threads: int) -> dict:
         xs = [r["points"] for r in mine]
         out[method] = {s: fit_slope(xs, [r[s] for r in mine]) for s in STAGE_SERIES}
         out[method]["peak_rss_bytes"] = fit_slope(xs, [r["peak_rss_bytes"] for r in mine])
+        # what the data costs: the interpreter and its imports (~0.5 GB) hide it in the raw peak
+        out[method]["peak_above_imports"] = fit_slope(
+            xs, [r["peak_rss_bytes"] - r["rss_after_imports_bytes"] for r in mine]
+        )
     return out
 
 
@@ -324,8 +328,8 @@ def markdown(result: dict) -> str:
         "",
         f"Fitted log-log slopes ({th} threads; 1 = linear in the input size):",
         "",
-        "| method | load | preprocess | reconstruct | total | peak memory |",
-        "|---|---|---|---|---|---|",
+        "| method | load | preprocess | reconstruct | total | peak memory | peak - imports |",
+        "|---|---|---|---|---|---|---|",
     ]
 
     def f(x):
@@ -334,7 +338,7 @@ def markdown(result: dict) -> str:
     for method, s in result["slopes"].items():
         lines.append(
             f"| {method} | {f(s['load'])} | {f(s['preprocess'])} | {f(s['reconstruct'])} | {f(s['total'])} | "
-            f"{f(s['peak_rss_bytes'])} |"
+            f"{f(s['peak_rss_bytes'])} | {f(s.get('peak_above_imports'))} |"
         )
     if result.get("thread_ratio"):
         lines += [
@@ -367,13 +371,23 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "scale") -> list[Pa
             slope = result["slopes"].get(method, {}).get(series)
             label = f"{method} {series}" + (f" (slope {slope:.2f})" if slope is not None else "")
             ax_t.loglog(xs, [max(r[series], 1e-4) for r in mine], style, marker="o", label=label)
-        mslope = result["slopes"].get(method, {}).get("peak_rss_bytes")
-        ax_m.loglog(
-            xs,
-            [r["peak_rss_bytes"] / 1e6 for r in mine],
-            marker="o",
-            label=f"{method} peak RSS" + (f" (slope {mslope:.2f})" if mslope is not None else ""),
-        )
+        for key, style, what in (
+            ("peak_rss_bytes", "-", "peak RSS"),
+            ("peak_above_imports", "--", "peak - imports"),
+        ):
+            mslope = result["slopes"].get(method, {}).get(key)
+            values = [
+                (r["peak_rss_bytes"] - (r["rss_after_imports_bytes"] if key == "peak_above_imports" else 0))
+                / 1e6
+                for r in mine
+            ]
+            ax_m.loglog(
+                xs,
+                [max(v, 1e-3) for v in values],
+                style,
+                marker="o",
+                label=f"{method} {what}" + (f" (slope {mslope:.2f})" if mslope is not None else ""),
+            )
     ax_t.set_xlabel("input points")
     ax_t.set_ylabel("seconds")
     ax_t.grid(alpha=0.3, which="both")
