@@ -632,6 +632,7 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
     ]
     if missing:
         out.append(f"- not yet run: {', '.join(missing)}")
+    out.append("- [The benches](#the-benches): what each one measures and its quick settings")
     gpus = sorted({g for r in found if (g := _gpu_of(r))})
     out += [
         "",
@@ -668,10 +669,24 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
             out.append("")
     if service is not None:
         out += [f"## {service.title}", "", f"Baseline: {service.baseline}.", "", service.body, ""]
+    out += ["## The benches", "", bench_table(BENCHES, found), ""]
     text = "\n".join(out).rstrip() + "\n"
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)
     return text
+
+
+def bench_table(benches: dict, found: list[Result]) -> str:
+    """One row per registered bench: what it measures, its quick settings, the result shown."""
+    by_name = {r.name: r for r in found}
+    lines = ["| bench | measures | quick mode | result shown |", "|---|---|---|---|"]
+    for name, b in benches.items():
+        quick = "`" + " ".join(b.quick_args) + "`" if b.quick_args is not None else f"none: {b.skip_quick}"
+        stem = Path(b.result).stem if b.result else ""
+        r = by_name.get(stem)
+        shown = f"{r.mode}, `{r.path.name}`" if r else ("docs/service.md" if not b.result else "not run yet")
+        lines.append(f"| `{name}` | {b.summary} | {quick} | {shown} |")
+    return "\n".join(lines)
 
 
 def _gpu_of(r: Result) -> str | None:
