@@ -14,6 +14,13 @@
 8. ``metrics``: mesh quality and input fidelity always; reference metrics when
    ``options.reference`` is given.
 
+Scenes and large assets (``models.scene``): with ``options.crop`` / ``options.roi`` or an active
+``options.scene`` (clean-up flags, mode ``largest`` | ``all``), ``reconstruct`` first runs the
+stages ``region`` (on the whole cloud, before the subsample) and ``scene`` (floor/wall/outlier
+removal, object separation), then this pipeline once per object; mode ``all`` returns the
+objects in ``ReconstructionResult.objects``. ``options.tiling`` replaces the method's single
+pass by tiles (occupancy methods only, ``models.scene.providers``) when the detail needs it.
+
 Conventions, decided here once:
 
 - the reference mesh is taken to be in the scan's units and in its true (georeferenced) frame,

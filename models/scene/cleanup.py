@@ -178,9 +178,15 @@ def ransac_plane(
 
 
 def _sample(points: np.ndarray, limit: int, threshold: float, seed: int) -> np.ndarray:
+    """At most ``limit`` points, spread evenly: a seeded random pre-pick of 10 x ``limit`` (so the
+    voxel pass never sorts a 50 M point scan: it cost 2 minutes at 10 M), then one point per
+    ``threshold``-wide voxel (near-scanner floor is far denser than the rest), then a random cut."""
+    rng = np.random.default_rng(seed)
+    if len(points) > 10 * limit:
+        points = points[np.sort(rng.choice(len(points), 10 * limit, replace=False))]
     idx = voxel_downsample(points, threshold)
     if len(idx) > limit:
-        idx = np.sort(np.random.default_rng(seed).choice(idx, limit, replace=False))
+        idx = np.sort(rng.choice(idx, limit, replace=False))
     return points[idx]
 
 

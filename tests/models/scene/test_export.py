@@ -1,0 +1,54 @@
+import numpy as np
+import trimesh
+
+from models.export import ExportOptions
+from models.export.gltf import read_glb_json
+from models.scene.cluster import SceneObject
+from models.scene.export import export_scene, write_scene_glb
+from models.scene.run import ObjectResult
+from models.structures import Mesh
+
+
+def _box(centre, size, units="mm") -> Mesh:
+    b = trimesh.creation.box(size)
+    b.apply_translation(centre)
+    return Mesh.from_trimesh(b, units=units)
+
+
+def _object(i: int, mesh: Mesh) -> ObjectResult:
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    record = SceneObject(i, f"object_{i:02d}", 100 - i, tuple(lo), tuple(hi), tuple((lo + hi) / 2))
+    return ObjectResult(record=record, mesh=mesh, metrics={})
+
+
+def test_scene_glb_has_one_named_node_per_object_in_metres(tmp_path):
+    path = tmp_path / "scene.glb"
+    write_scene_glb([("object_00", _box((0, 0, 0), (100, 50, 20))), ("object_01", _box((500, 0, 0), (10, 10, 10)))], path, {"source": "t"})
+    gltf = read_glb_json(path)
+    assert [n["name"] for n in gltf["nodes"]] == ["object_00", "object_01"]
+    assert gltf["scenes"][0]["nodes"] == [0, 1]
+    scene = trimesh.load(path)
+    bounds = scene.bounds
+    assert np.allclose(bounds, [[-0.05, -0.025, -0.01], [0.505, 0.025, 0.01]], atol=1e-6)
+
+
+def test_scene_glb_far_away_objects_keep_their_true_position(tmp_path):
+    path = tmp_path / "scene.glb"
+    far = (636600.0, 849200.0, 460.0)
+    write_scene_glb([("object_00", _box(far, (30, 30, 30), units="ft"))], path, {})
+    gltf = read_glb_json(path)
+    assert "translation" in gltf["nodes"][0]
+    scene = trimesh.load(path)
+    assert np.allclose(scene.bounds.mean(axis=0), np.asarray(far) * 0.3048, atol=1e-3)
+
+
+def test_export_scene_writes_objects_folders_and_scene(tmp_path):
+    objects = [_object(0, _box((0, 0, 0), (100, 50, 20))), _object(1, _box((300, 0, 0), (20, 20, 20)))]
+    result = export_scene(objects, tmp_path, ExportOptions(formats=("glb", "ply")), {"source": "scan.ply"})
+    assert set(result.artifacts) == {
+        "objects/00/mesh.glb", "objects/00/mesh.ply", "objects/01/mesh.glb", "objects/01/mesh.ply", "scene.glb",
+    }  # fmt: skip
+    ply = trimesh.load(result.artifacts["objects/01/mesh.ply"])
+    assert np.allclose(ply.bounds.mean(axis=0), [300, 0, 0])  # PLY keeps the scan's units (mm)
+    extras = read_glb_json(result.artifacts["objects/00/mesh.glb"])["extras"]
+    assert extras["object"]["name"] == "object_00" and extras["source"] == "scan.ply"

@@ -1,0 +1,142 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from models.errors import InvalidInput
+from models.io import read_cloud
+from models.metrics import compare_meshes
+from models.pipeline import ReconstructOptions, reconstruct
+from models.scene.cleanup import SceneCleanConfig, clean_scene
+from models.scene.cluster import ClusterConfig, segment_objects
+from models.scene.region import Ball, Box
+from models.scene.run import SceneConfig
+from models.structures import Mesh
+
+FLOOR = SceneCleanConfig(remove_floor=True)
+
+
+def test_synthetic_scene_separates_every_part_and_drops_the_floor(three_part_scene):
+    scan = three_part_scene.scan
+    # carry each point's original index through clean-up in the intensity channel
+    cloud = replace(scan.cloud, intensity=np.arange(len(scan.cloud), dtype=np.float32))
+    cleaned, report = clean_scene(cloud, FLOOR)
+    objects, index, _ = segment_objects(cleaned)
+    assert report.planes[0].kind == "floor"
+    assert len(objects) == len(three_part_scene.parts)
+    original = cleaned.intensity.astype(np.int64)
+    in_object = index >= 0
+    assert scan.is_floor[original[in_object]].mean() < 0.01  # the floor is gone
+    faces = scan.face_index[original]
+    for obj in objects:
+        mine = (index == obj.index) & (faces >= 0)
+        parts = three_part_scene.part_of_face[faces[mine]]
+        assert np.bincount(parts).max() / len(parts) > 0.99  # each object is one part
+
+
+def test_synthetic_scene_mode_all_meshes_overlap_their_parts(three_part_scene):
+    options = ReconstructOptions(method="implicit-hoppe", resolution=64, scene=SceneConfig(mode="all", clean=FLOOR))
+    result = reconstruct(three_part_scene.scan.cloud, options)
+    assert len(result.objects) == 3 and result.metrics["scene"]["cluster"]["objects"] == 3
+    assert len(result.metrics["objects"]) == 3 and result.metrics["mesh"]["components"] >= 3
+    for obj in result.objects:
+        centre = np.asarray(obj.record.centroid)
+        k = int(np.argmin([np.linalg.norm(p.bounds.mean(axis=0)[:2] - centre[:2]) for p in three_part_scene.parts]))
+        part = Mesh.from_trimesh(three_part_scene.parts[k], units="mm")
+        m = compare_meshes(obj.mesh, part, n_samples=20000, iou_points=20000)
+        assert m["iou"] > 0.45, (three_part_scene.families[k], m["iou"])
+        assert obj.metrics["mesh"]["watertight"]
+
+
+def test_mode_largest_returns_the_biggest_object_only(three_part_scene):
+    options = ReconstructOptions(method="ball-pivoting", scene=SceneConfig(mode="largest", clean=FLOOR))
+    result = reconstruct(three_part_scene.scan.cloud, options)
+    scene = result.metrics["scene"]
+    assert result.objects == () and scene["selected"]["name"] == "object_00"
+    lo, hi = result.mesh.vertices.min(axis=0), result.mesh.vertices.max(axis=0)
+    assert np.all(lo >= np.asarray(scene["selected"]["bbox_min"]) - 5)
+    assert np.all(hi <= np.asarray(scene["selected"]["bbox_max"]) + 5)
+
+
+def test_crop_keeps_one_part_of_the_scene(three_part_scene):
+    part = three_part_scene.parts[2]
+    lo, hi = part.bounds
+    options = ReconstructOptions(method="ball-pivoting", crop=Box.from_corners(tuple(lo - 5), tuple(hi + 5)))
+    result = reconstruct(three_part_scene.scan.cloud, options)
+    region = result.metrics["scene"]["region"]
+    assert region["kept_points"] < 0.2 * region["input_points"]
+    assert np.all(result.mesh.vertices.min(axis=0) >= lo - 6)
+
+
+def test_no_object_left_is_a_typed_error(three_part_scene):
+    options = ReconstructOptions(
+        scene=SceneConfig(mode="all", clean=FLOOR, cluster=ClusterConfig(min_object_points=10**7))
+    )
+    with pytest.raises(InvalidInput) as err:
+        reconstruct(three_part_scene.scan.cloud, options)
+    assert err.value.code == "no_objects"
+
+
+def test_pcl_tabletop_finds_the_mug(samples_dir):
+    cloud = read_cloud(samples_dir / "table_scene_mug_stereo_textured.pcd")
+    # the sensor is at the origin: drop the room behind the table, then the table plane
+    clean = SceneCleanConfig(remove_floor=True, max_range=1.5)
+    options = ReconstructOptions(
+        method="ball-pivoting",
+        scene=SceneConfig(mode="all", clean=clean, cluster=ClusterConfig(min_object_size=0.03)),
+    )
+    result = reconstruct(cloud, options)
+    assert [o.record.name for o in result.objects] == ["object_00"]
+    size = np.asarray(result.objects[0].record.size)
+    assert np.all((size > 0.05) & (size < 0.2))  # a mug, in metres
+
+
+def test_autzen_tile_crop_and_mode_all_stay_georeferenced(samples_dir):
+    cloud = read_cloud(samples_dir / "autzen_trim.laz")
+    crop = Ball((636600.0, 849200.0, 460.0), 300.0)  # true State Plane feet, as `c2r3d info` prints
+    options = ReconstructOptions(
+        method="ball-pivoting",
+        roi=crop,
+        scene=SceneConfig(
+            mode="all",
+            clean=SceneCleanConfig(remove_floor=True, up=(0, 0, 1)),
+            cluster=ClusterConfig(min_object_size=20.0),
+        ),
+    )
+    result = reconstruct(cloud, options)
+    assert 1 <= len(result.objects) <= 12
+    assert result.mesh.units == "ft"
+    centre = result.mesh.vertices.mean(axis=0)
+    assert np.linalg.norm(centre[:2] - [636600.0, 849200.0]) < 300.0  # metres-in-metres-out: offsets kept
+
+
+def test_cli_mode_all_writes_objects_and_scene_glb(samples_dir, tmp_path):
+    import json
+
+    import trimesh
+
+    from service.cli import app
+
+    out = tmp_path / "mug.glb"
+    args = [
+        "reconstruct", str(samples_dir / "table_scene_mug_stereo_textured.pcd"), "-o", str(out), "--method",
+        "ball-pivoting", "--mode", "all", "--remove-floor", "--max-range", "1.5", "--min-object-size", "0.03",
+        "--metrics", str(tmp_path / "m.json"), "-q",
+    ]  # fmt: skip
+    done = CliRunner().invoke(app, args)
+    assert done.exit_code == 0, done.output
+    assert (tmp_path / "mug_scene" / "objects" / "00" / "mesh.glb").exists()
+    scene = trimesh.load(tmp_path / "mug_scene" / "scene.glb")
+    assert "object_00" in {scene.graph[n][1] for n in scene.graph.nodes_geometry} | set(scene.geometry)
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert metrics["scene"]["cluster"]["objects"] == 1
+
+
+def test_cli_bad_crop_is_a_one_line_error(samples_dir, tmp_path):
+    from service.cli import app
+
+    done = CliRunner().invoke(
+        app, ["reconstruct", str(samples_dir / "milk.pcd"), "-o", str(tmp_path / "x.glb"), "--crop", "1,2,3"]
+    )
+    assert done.exit_code == 2 and "invalid_option" in done.output
