@@ -7,8 +7,11 @@ its own ``Settings`` (and may pass its own ``sender``) without touching globals.
 
 from __future__ import annotations
 
+import contextlib
 import re
+import time
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI
 from prometheus_client import CollectorRegistry, Counter
@@ -17,6 +20,7 @@ from service.deps import RateLimiter
 from service.errors import install_error_handlers
 from service.health import JobStoreCollector
 from service.routes import artifacts, batches, health, jobs, reconstruct, ui
+from service.submission import incoming_dir
 from service.uploads import BodyLimitMiddleware
 from worker.artifacts import get_store
 from worker.db import init_db
@@ -33,6 +37,21 @@ Errors always have the shape `{"error": {"code", "message", "details"}}`.
 Authenticate with `Authorization: Bearer <key>` or `X-API-Key: <key>` (keys: `c2r3d keys create --tenant NAME`);
 a server on 127.0.0.1 with no keys created needs none.
 """
+
+
+def sweep_staging(folder: Path, max_age_seconds: float) -> int:
+    """Delete staging files idle longer than ``max_age_seconds`` (an API killed mid-upload leaves
+    its partial body there); returns how many were deleted."""
+    if not folder.is_dir():
+        return 0
+    cutoff = time.time() - max_age_seconds
+    removed = 0
+    for path in folder.iterdir():
+        with contextlib.suppress(FileNotFoundError):  # another API process may sweep the same folder
+            if path.is_file() and path.stat().st_mtime < cutoff:
+                path.unlink()
+                removed += 1
+    return removed
 
 
 class _LazyCelerySender:
@@ -80,6 +99,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         init_db(settings.resolved_database_url)
+        sweep_staging(incoming_dir(settings), settings.staging_max_age_seconds)
         yield
 
     app = FastAPI(title="C2R3D", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)

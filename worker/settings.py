@@ -28,6 +28,9 @@ class Settings(BaseSettings):
     artifact_root: Path | None = None
     """local artifact store root; default ``<data_dir>/artifacts``"""
 
+    staging_max_age_seconds: float = 3600.0
+    """at API start, request-body staging files (``<data_dir>/incoming``) idle this long are deleted
+    (left by an API process killed mid-upload; a live upload keeps its file's mtime fresh)"""
     max_upload_bytes: int = 2 * 1024**3
     """largest request body accepted by ``POST /reconstruct`` and ``/batches`` (413 beyond it)"""
     max_part_bytes: int = 256 * 1024**2

@@ -18,6 +18,7 @@ import tempfile
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -79,6 +80,10 @@ def scan_bytes(n: int = 400, seed: int = 0) -> bytes:
         return write_scan(Path(tmp) / "scan.ply", n=n, seed=seed).read_bytes()
 
 
+SUBMIT_FIELDS = {"method": "poisson", "outputs": "glb,metrics"}
+"""form fields of every chaos submission (the stand-in ignores the method; two outputs keep writes short)"""
+
+
 def submit(
     client: httpx.Client, scan: bytes, *, key: str | None = None, name: str = "scan.ply"
 ) -> httpx.Response:
@@ -86,7 +91,7 @@ def submit(
     return client.post(
         "/reconstruct",
         files={"file": (name, scan)},
-        data={"method": "poisson", "outputs": "glb,metrics"},
+        data=SUBMIT_FIELDS,
         headers=headers,
     )
 
@@ -208,9 +213,11 @@ def run_chaos(
     settle_timeout_s: float,
     scan_points: int = 400,
     seed: int = 0,
+    disrupt: Callable[[Callable[[str], None]], None] | None = None,
 ) -> ChaosReport:
     """Submit ``jobs`` from ``clients`` threads while a killer applies ``kills`` (one every
-    ``kill_every_s``), then wait until every accepted job is terminal and audit the result."""
+    ``kill_every_s``) and ``disrupt(record)`` runs, then wait until every accepted job is terminal
+    and audit the result."""
     rng = random.Random(seed)
     task_seconds = stack.task_seconds
     report = ChaosReport(
@@ -250,9 +257,15 @@ def run_chaos(
             kill_worker(stack, target, kind, task_seconds)
             report.kills.append((round(time.monotonic() - start, 2), kind))
 
+    def record(kind: str) -> None:
+        report.kills.append((round(time.monotonic() - start, 2), kind))
+
     threads = [threading.Thread(target=client_loop, args=(i,), daemon=True) for i in range(clients)]
     kill_thread = threading.Thread(target=killer, daemon=True)
-    for t in [*threads, kill_thread]:
+    disruptors = [kill_thread]
+    if disrupt is not None:  # another disruption (a broker restart), running alongside; it logs with record()
+        disruptors.append(threading.Thread(target=disrupt, args=(record,), daemon=True))
+    for t in [*threads, *disruptors]:
         t.start()
     with stack.client() as c:
         deadline = None
@@ -263,7 +276,7 @@ def run_chaos(
             report.timeline.append(
                 (round(now, 2), terminal, counts.get("running", 0), counts.get("queued", 0))
             )
-            submitting = any(t.is_alive() for t in threads) or kill_thread.is_alive()
+            submitting = any(t.is_alive() for t in [*threads, *disruptors])
             if not submitting and deadline is None:
                 deadline = time.monotonic() + settle_timeout_s
             if (
@@ -450,3 +463,39 @@ class TcpProxy:
                 s.shutdown(socket.SHUT_RDWR)
             with contextlib.suppress(OSError):
                 s.close()
+
+
+def restart_api(stack: Stack) -> subprocess.Popen:
+    """Start a new uvicorn API on the stack's port (the old one must be gone), owned by the stack."""
+    from tests.worker.helpers import wait_for_port
+
+    port = int(stack.base_url.rsplit(":", 1)[1])
+    log = open(stack.logs / "api.log", "ab")  # noqa: SIM115  (closed with the process)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app"]
+        + ["--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+        env=stack.env,
+        cwd=REPO_ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    stack.processes.append(proc)
+    wait_for_port(port, 90, proc)
+    return proc
+
+
+def slow_multipart(scan: bytes, *, chunk: int = 256, pause_s: float = 0.05):
+    """(headers, body iterator) of a ``POST /reconstruct`` multipart body sent ``chunk`` bytes at a time."""
+    request = httpx.Request(
+        "POST", "http://127.0.0.1/reconstruct", files={"file": ("scan.ply", scan)}, data=SUBMIT_FIELDS
+    )
+    body = request.read()
+    headers = {"Content-Type": request.headers["Content-Type"]}
+
+    def chunks():
+        for start in range(0, len(body), chunk):
+            yield body[start : start + chunk]
+            time.sleep(pause_s)
+
+    return headers, chunks
