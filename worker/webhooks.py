@@ -44,6 +44,7 @@ def _is_public(address: str) -> bool:
         or ip.is_multicast
         or ip.is_reserved
         or ip.is_unspecified
+        or not ip.is_global  # also shared address space 100.64.0.0/10 (carrier-grade NAT), benchmarking, ...
     )
 
 
