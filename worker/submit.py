@@ -286,9 +286,9 @@ def submit_job(
     prepared = prepare(request, scan, reference, store, settings)
     _check_active(session, tenant, 1, settings)
     job = _insert(session, store, prepared, tenant, settings, None)
-    if idempotency_key:
-        jobs.save_idempotency(session, tenant, idempotency_key, digest, "job", job.id)
     try:
+        if idempotency_key:  # the flush inside meets the unique constraint when a concurrent request won
+            jobs.save_idempotency(session, tenant, idempotency_key, digest, "job", job.id)
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
         session.rollback()
@@ -330,8 +330,15 @@ def submit_batch(
     _check_active(session, tenant, len(items), settings)
     batch = jobs.create_batch(session, tenant, meta)
     created = [_insert(session, store, p, tenant, settings, batch.id) for p in prepared]
-    if idempotency_key:
-        jobs.save_idempotency(session, tenant, idempotency_key, digest, "batch", batch.id)
-    session.commit()
+    try:
+        if idempotency_key:
+            jobs.save_idempotency(session, tenant, idempotency_key, digest, "batch", batch.id)
+        session.commit()
+    except IntegrityError:  # a concurrent request with the same key won the race: answer with its batch
+        session.rollback()
+        for job in created:
+            store.delete_prefix(f"inputs/{job.id}")
+        record = jobs.check_idempotency(session, tenant, idempotency_key, digest)
+        return jobs.get_batch(session, tenant, record.resource_id), False
     send_all(session, send, [job.id for job in created])
     return batch, True
