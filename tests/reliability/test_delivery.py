@@ -80,3 +80,19 @@ def test_poison_job_fails_after_the_attempt_cap_without_looping(stack):
         healthy = submit(c, scan_bytes(400, seed=3))  # the workers still serve other jobs
         assert stack.wait(healthy.json()["id"], timeout=120, client=c)["status"] == "succeeded"
     print(f"poison job failed after {took:.1f} s")
+
+
+def test_cancel_during_run_ends_the_job_within_a_heartbeat(stack):
+    with stack.client() as c:
+        r = submit(c, scan_bytes(400, seed=4))
+        job_id = r.json()["id"]
+        stack.wait(job_id, statuses=("running",), timeout=120, client=c)
+        time.sleep(0.3)  # inside the stand-in's 2 s reconstruct stage
+        started = time.monotonic()
+        assert c.post(f"/jobs/{job_id}/cancel").status_code == 200
+        job = stack.wait(job_id, timeout=30, client=c)
+        took = time.monotonic() - started
+        assert job["status"] == "cancelled" and job["error"]["code"] == "cancelled", job
+        assert took < 3 + 2, took  # one lease period (3 s; the heartbeat beats every 1 s) plus slack
+        assert attempt_dirs(stack, job_id) == []
+    print(f"running job cancelled after {took:.2f} s")
