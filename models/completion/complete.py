@@ -83,11 +83,11 @@ class Completion:
 
 
 def resample_indices(n_points: int, n: int, points: np.ndarray, seed: int) -> np.ndarray:
-    """Indices of exactly ``n`` points: FPS when there are more, all plus random repeats when fewer
-    (as ``models.nets.methods.resample``, which training mirrors)."""
+    """Indices of exactly ``n`` points in farthest-point order (the network's seeds are the first
+    ``n_coarse``): FPS when there are more, all of them FPS-ordered plus random repeats when fewer."""
     if n_points > n:
         return farthest_point_sample(points, n, seed=seed)
-    idx = np.arange(n_points)
+    idx = farthest_point_sample(points, n_points, seed=seed)
     if n_points < n:
         idx = np.concatenate([idx, np.random.default_rng(seed).integers(n_points, size=n - n_points)])
     return idx

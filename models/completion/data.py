@@ -9,7 +9,8 @@ The partial is prepared as the pipeline prepares a scan: floor returns dropped (
 separates the object from the floor before reconstruction), ``clean`` with the default config
 (synthetic outliers mostly go there), normalisation, then farthest-point sampling to
 ``n_partial`` points (after a random pre-subsample to ``4 * n_partial`` to keep the cache build
-cheap on two cores; FPS of the pre-subsample covers the scan just as well).
+cheap on two cores; FPS of the pre-subsample covers the scan just as well). Points are stored in
+FPS order, because the network's displacement seeds are the first ``n_coarse`` points.
 
 A cache (``.npz``) holds for every pair: ``partial`` (P, n_partial, 3) float32 unit frame,
 ``part`` (P,) int64 index into ``complete`` (K, n_complete, 3) float32 and ``complete_normals``
@@ -64,6 +65,7 @@ def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarra
     if len(p) >= n:
         p = p[farthest_point_sample(p, n, seed=seed)]
     else:
+        p = p[farthest_point_sample(p, len(p), seed=seed)]  # FPS order: the seeds come first
         p = p[np.concatenate([np.arange(len(p)), rng.integers(len(p), size=n - len(p))])]
     return p.astype(np.float32), tf.center, float(tf.scale)
 

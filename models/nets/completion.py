@@ -1,11 +1,16 @@
 """The completion network (stage 1 of C2R3D): partial cloud -> coarse -> fine complete cloud.
 
-A light PCN-style design (Yuan et al., 2018), chosen because it trains on a 2-core CPU in under
-an hour (see models/weights/COMPLETION_CARD.md for the reasoning and the numbers):
+A light PCN-style design (Yuan et al., 2018) with displacement seeds, chosen because it trains on
+a 2-core CPU in under an hour (see models/weights/COMPLETION_CARD.md):
 
-1. **Encoder** (PointNet, two stages as in PCN): shared MLP 3 -> c1 -> c2, max-pool to a global
-   feature, concatenated back onto every point, shared MLP -> c3 -> latent, max-pool -> latent.
-2. **Coarse decoder**: MLP latent -> hidden -> hidden -> 3 * n_coarse points (the global shape).
+1. **Encoder** (PointNet, two stages as in PCN): shared MLP 3 -> c1 -> c2 per point, max-pool to
+   a global feature, concatenated back onto every point, shared MLP -> c3 -> latent, max-pool.
+2. **Coarse decoder (displacement seeds)**: the first ``n_coarse`` input points (the caller
+   passes the partial in farthest-point order, so they are an FPS subset) each get a shared MLP
+   over [their first-stage feature, the latent, their position] that predicts a displacement:
+   coarse = seeds + displacement. Unlike PCN's free MLP this starts (last layer near zero) from
+   the partial itself, so an undertrained network degrades to "no completion" instead of a blob,
+   and training only has to learn where to move seeds into the unseen parts.
 3. **Fine decoder** (folding): every coarse point is repeated ``fold`` times, each copy gets a
    2-D grid code, the latent (projected once per cloud) and its coarse position; a small shared
    MLP predicts an offset. fine = coarse repeated + offset, (B, n_coarse * fold, 3).
@@ -50,9 +55,9 @@ class CompletionConfig:
     latent: int = 256
     """global feature (latent code) size (PCN uses 1024; 256 keeps a CPU step cheap)"""
     hidden: int = 256
-    """width of the coarse decoder MLP"""
+    """width of the coarse (seed displacement) MLP"""
     n_coarse: int = 512
-    """coarse output points"""
+    """coarse output points = seeds (the first n_coarse input points; <= input_points)"""
     fold: int = 4
     """fine points per coarse point (a sqrt(fold) x sqrt(fold) grid); fine = n_coarse * fold"""
     fold_width: int = 64
@@ -78,7 +83,7 @@ def _shared_mlp(widths: list[int]) -> nn.Sequential:
 
 
 class CompletionNetwork(nn.Module):
-    """partial (B, N, 3) unit sphere -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3)) same frame."""
+    """partial (B, N, 3) unit sphere, FPS order -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3)) same frame."""
 
     def __init__(self, config: CompletionConfig = CompletionConfig()):
         super().__init__()
@@ -89,45 +94,52 @@ class CompletionNetwork(nn.Module):
         self.config = c
         self.first = _shared_mlp([3, c.c1, c.c2])
         self.second = _shared_mlp([2 * c.c2, c.c3, c.latent])
-        self.coarse = nn.Sequential(
-            nn.Linear(c.latent, c.hidden),
-            nn.ReLU(inplace=True),
-            nn.Linear(c.hidden, c.hidden),
-            nn.ReLU(inplace=True),
-            nn.Linear(c.hidden, 3 * c.n_coarse),
-        )
+        self.coarse = _shared_mlp([c.c2 + c.latent + 3, c.hidden, c.hidden // 2, 3])
         self.project = nn.Linear(c.latent, c.fold_width)
         self.folding = _shared_mlp([c.fold_width + 2 + 3, c.fold_width, c.fold_width, 3])
         lin = torch.linspace(-c.grid_scale, c.grid_scale, side)
         grid = torch.stack(torch.meshgrid(lin, lin, indexing="ij"), dim=-1).reshape(-1, 2)
         self.register_buffer("grid", grid, persistent=False)
+        # start from "no completion": seeds stay put, folds stay tight
+        for last in (self.coarse[-1], self.folding[-1]):
+            nn.init.normal_(last.weight, std=1e-3)
+            nn.init.zeros_(last.bias)
 
-    def encode(self, partial: Float[Tensor, "B N 3"]) -> Float[Tensor, "B L"]:
-        """The latent code (B, latent) of a batch of partial clouds."""
+    def encode(self, partial: Float[Tensor, "B N 3"]) -> tuple[Float[Tensor, "B C N"], Float[Tensor, "B L"]]:
+        """(first-stage point features (B, c2, N), latent code (B, latent)) of a batch of clouds."""
         if partial.ndim != 3 or partial.shape[-1] != 3:
             raise ValueError(f"partial must be (B, N, 3), got {tuple(partial.shape)}")
+        if partial.shape[1] < self.config.n_coarse:
+            raise ValueError(f"partial needs >= {self.config.n_coarse} points, got {partial.shape[1]}")
         x = partial.transpose(1, 2)  # (B, 3, N) for Conv1d
         f = self.first(x)
         g = f.max(dim=2, keepdim=True).values
-        f = self.second(torch.cat([f, g.expand_as(f)], dim=1))
-        return f.max(dim=2).values
+        h = self.second(torch.cat([f, g.expand_as(f)], dim=1))
+        return f, h.max(dim=2).values
 
-    def decode(self, latent: Float[Tensor, "B L"]) -> tuple[Float[Tensor, "B C 3"], Float[Tensor, "B F 3"]]:
-        """latent (B, L) -> coarse (B, n_coarse, 3), fine (B, n_coarse * fold, 3)."""
+    def decode(
+        self, partial: Float[Tensor, "B N 3"], features: Float[Tensor, "B C N"], latent: Float[Tensor, "B L"]
+    ) -> tuple[Float[Tensor, "B S 3"], Float[Tensor, "B F 3"]]:
+        """-> coarse (B, n_coarse, 3) = seeds + displacement, fine (B, n_coarse * fold, 3)."""
         c = self.config
         b = latent.shape[0]
-        coarse = self.coarse(latent).view(b, c.n_coarse, 3)
+        seeds = partial[:, : c.n_coarse]  # (B, S, 3), an FPS subset by the caller's ordering
+        code = latent[:, :, None].expand(-1, -1, c.n_coarse)
+        feat = torch.cat([features[:, :, : c.n_coarse], code, seeds.transpose(1, 2)], dim=1)
+        coarse = seeds + self.coarse(feat).transpose(1, 2)
         rep = coarse.repeat_interleave(c.fold, dim=1)  # (B, F, 3), each coarse point fold times
         grid = self.grid.repeat(c.n_coarse, 1)[None].expand(b, -1, -1)  # (B, F, 2)
-        code = self.project(latent)[:, None, :].expand(-1, rep.shape[1], -1)  # (B, F, W)
-        feat = torch.cat([code, grid, rep], dim=2).transpose(1, 2)  # (B, W + 5, F)
-        fine = rep + self.folding(feat).transpose(1, 2)
+        proj = self.project(latent)[:, None, :].expand(-1, rep.shape[1], -1)  # (B, F, W)
+        fold_in = torch.cat([proj, grid, rep], dim=2).transpose(1, 2)  # (B, W + 5, F)
+        fine = rep + self.folding(fold_in).transpose(1, 2)
         return coarse, fine
 
     def forward(
         self, partial: Float[Tensor, "B N 3"]
-    ) -> tuple[Float[Tensor, "B C 3"], Float[Tensor, "B F 3"]]:
-        return self.decode(self.encode(partial))
+    ) -> tuple[Float[Tensor, "B S 3"], Float[Tensor, "B F 3"]]:
+        """partial (B, N, 3) in farthest-point order -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3))."""
+        features, latent = self.encode(partial)
+        return self.decode(partial, features, latent)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -72,3 +72,31 @@ def test_completed_mesh_survives_the_pipelines_denormalisation():
     )
     local = Transform(center=np.zeros(3), scale=2.0).inverse_mesh(mesh, "mm")
     assert isinstance(local, CompletedMesh) and local.completed is unit and np.allclose(local.vertices, 0.5)
+
+
+def _weights_ready() -> bool:
+    from models.checkpoints import DEFAULT_CHECKPOINT_DIR
+    from models.nets.completion import COMPLETION_RECORD
+    from models.nets.methods import weights_ready
+
+    return weights_ready() and (DEFAULT_CHECKPOINT_DIR / COMPLETION_RECORD).is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _weights_ready(), reason="occupancy or completion weights not shipped yet")
+def test_pipeline_c2r3d_writes_completed_cloud_and_provenance():
+    from models.data.generate import part_of
+    from models.data.parts import make_part
+    from models.data.scanner import scan_mesh
+    from models.pipeline import ReconstructOptions, reconstruct
+
+    family, seed = part_of("test", 1)
+    mesh = make_part(family, seed)
+    scan = scan_mesh(mesh, "single-view", seed=7)
+    res = reconstruct(scan, ReconstructOptions(method="c2r3d", completion="on", resolution=64))
+    assert res.completed is not None and res.completed.normals is not None
+    assert res.completed.meta["observed"].any() and (~res.completed.meta["observed"]).any()
+    attrs = res.mesh.vertex_attributes
+    assert attrs["observed"].shape == (len(res.mesh.vertices),)
+    assert 0.0 < res.metrics["provenance"]["observed_surface_share"] < 1.0
+    assert res.metrics["completion"]["used"] is True

@@ -49,13 +49,28 @@ def test_completion_network_eval_is_deterministic():
     assert torch.equal(a, b)
 
 
-def test_completion_network_ignores_point_order():
+def test_completion_latent_ignores_point_order():
     torch.manual_seed(0)
     net = CompletionNetwork(SMALL).eval()
     x = _cloud(128)
     perm = torch.randperm(128)
     with torch.inference_mode():
-        assert torch.allclose(net(x)[1], net(x[:, perm])[1], atol=1e-5)
+        assert torch.allclose(net.encode(x)[1], net.encode(x[:, perm])[1], atol=1e-5)
+
+
+def test_untrained_completion_starts_from_the_partial_seeds():
+    torch.manual_seed(0)
+    net = CompletionNetwork(SMALL).eval()
+    x = _cloud(128)
+    with torch.inference_mode():
+        coarse, fine = net(x)
+    assert (coarse - x[:, :16]).abs().max() < 0.01
+    assert (fine - coarse.repeat_interleave(4, dim=1)).abs().max() < SMALL.grid_scale + 0.01
+
+
+def test_completion_network_rejects_too_few_points():
+    with pytest.raises(ValueError):
+        CompletionNetwork(SMALL)(torch.zeros(1, 8, 3))
 
 
 def test_completion_network_rejects_channels_first():
