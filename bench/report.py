@@ -669,23 +669,44 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
             out.append("")
     if service is not None:
         out += [f"## {service.title}", "", f"Baseline: {service.baseline}.", "", service.body, ""]
-    out += ["## The benches", "", bench_table(BENCHES, found), ""]
+    runs_path = results / "quick" / "runs.json"
+    quick_runs = json.loads(runs_path.read_text()) if runs_path.exists() else {}
+    out += ["## The benches", "", bench_table(BENCHES, found, quick_runs), ""]
     text = "\n".join(out).rstrip() + "\n"
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)
     return text
 
 
-def bench_table(benches: dict, found: list[Result]) -> str:
-    """One row per registered bench: what it measures, its quick settings, the result shown."""
+def bench_table(benches: dict, found: list[Result], quick_runs: dict | None = None) -> str:
+    """One row per registered bench: what it measures, its quick settings, the result shown, and
+    its last quick run (``bench/results/quick/runs.json``)."""
     by_name = {r.name: r for r in found}
-    lines = ["| bench | measures | quick mode | result shown |", "|---|---|---|---|"]
+    quick_runs = quick_runs or {}
+    lines = [
+        "| bench | measures | quick mode | result shown | last quick run |",
+        "|---|---|---|---|---|",
+    ]
     for name, b in benches.items():
         quick = "`" + " ".join(b.quick_args) + "`" if b.quick_args is not None else f"none: {b.skip_quick}"
         stem = Path(b.result).stem if b.result else ""
         r = by_name.get(stem)
         shown = f"{r.mode}, `{r.path.name}`" if r else ("docs/service.md" if not b.result else "not run yet")
-        lines.append(f"| `{name}` | {b.summary} | {quick} | {shown} |")
+        run = quick_runs.get(name, {})
+        last = ""
+        if run:
+            status = run["status"].split(":")[0]
+            secs = f", {run['wall_seconds']:.0f} s" if "wall_seconds" in run else ""
+            last = f"{status}{secs} ({run.get('utc', '')}, load {run.get('load_average', ['?'])[0]})"
+        lines.append(f"| `{name}` | {b.summary} | {quick} | {shown} | {last} |")
+    timed = [r for r in quick_runs.values() if "wall_seconds" in r]
+    if timed:
+        total = sum(r["wall_seconds"] for r in timed)
+        lines += [
+            "",
+            f"The last quick runs took {total:.0f} s in all ({len(timed)} benches run; the skipped ones "
+            "cost nothing). A bench marked failed says why in its own output, e.g. weights not shipped yet.",
+        ]
     return "\n".join(lines)
 
 
