@@ -50,6 +50,17 @@ ORDER = (
 OWN_FIGURES: dict[str, tuple[str, ...]] = {
     "reliability_chaos": ("reliability_kills.png", "reliability_broker.png"),
 }
+#: the methods issue 7 asks the quality bench to compare (the report names those not registered)
+ISSUE_METHODS = (
+    "c2r3d",
+    "c2r3d-nocomplete",
+    "c2r3d-no-dc",
+    "c2r3d-no-lsa",
+    "c2r3d-no-ba",
+    "poisson",
+    "ball-pivoting",
+    "alpha",
+)
 #: the paper's speed figure (issue 7): the number to beat, quoted with its card
 PAPER_SECONDS = "13.2 s per object on an RTX 4070 (the paper)"
 
@@ -294,6 +305,12 @@ def render_quality(r: Result, figures: Path) -> Section:
         "the share of input points within 1 % of the scan's diagonal of the mesh. Run "
         "`python -m bench.quality` for the whole split."
     )
+    absent = [m for m in ISSUE_METHODS if m not in cfg.get("methods", [])]
+    if absent:
+        intro += (
+            f" Not in this table because they are not registered methods at this commit: {', '.join(absent)} "
+            "(the paper's ablations need their own trained weights)."
+        )
     return Section(
         "Quality: every method on the same inputs",
         intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
