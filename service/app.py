@@ -107,6 +107,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     app.state.store = get_store(settings.resolved_artifact_root)
     app.state.sender = sender or _LazyCelerySender(settings)
     app.state.rate_limiter = RateLimiter(settings.rate_limit_per_minute)
+    app.state.bad_key_limiter = RateLimiter(settings.bad_keys_per_minute)
     registry = CollectorRegistry()
     registry.register(JobStoreCollector(settings))
     requests = Counter(

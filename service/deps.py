@@ -72,6 +72,8 @@ def get_tenant(request: Request, settings: SettingsDep, session: SessionDep) -> 
     if key is not None:
         tenant = tenants.tenant_for_key(session, key)
         if tenant is None:
+            # guessing keys: past the limit a client address gets 429 (Retry-After) instead of 401
+            request.app.state.bad_key_limiter.hit(request.client.host if request.client else "")
             raise Unauthorized("unknown or revoked API key")
         return tenant
     required = settings.api_keys_required

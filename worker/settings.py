@@ -74,6 +74,8 @@ class Settings(BaseSettings):
     """tenant of unauthenticated loopback requests"""
     rate_limit_per_minute: int = 120
     """submissions (POSTs) per tenant per minute, per API process"""
+    bad_keys_per_minute: int = 30
+    """unknown API keys one client address may present per minute, per API process; 429 beyond it"""
     max_active_jobs_per_tenant: int = 100
     """queued + running jobs a tenant may hold; 429 beyond it"""
 

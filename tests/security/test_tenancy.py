@@ -6,6 +6,7 @@ from __future__ import annotations
 import sqlite3
 import uuid
 
+import httpx
 import pytest
 
 from tests.reliability.harness import scan_bytes
@@ -159,3 +160,18 @@ async def test_near_miss_and_revoked_keys_are_refused(client, settings, keys):
     with session_scope(settings.resolved_database_url) as session:
         assert tenants.revoke_key(session, alpha[:10]) == 1
     assert (await client.get("/jobs", headers=bearer(alpha))).status_code == 401
+
+
+async def test_repeated_bad_keys_from_one_address_get_429(client, app, settings, keys):
+    alpha, _ = keys
+    codes = [
+        (await client.get("/jobs", headers=bearer(f"c2r3d_guess{i:04d}"))).status_code
+        for i in range(settings.bad_keys_per_minute + 3)
+    ]
+    assert codes == [401] * settings.bad_keys_per_minute + [429] * 3
+    limited = await client.get("/jobs", headers=bearer("c2r3d_guess-again"))
+    assert limited.json()["error"]["code"] == "rate_limited" and int(limited.headers["retry-after"]) > 0
+    assert (await client.get("/jobs", headers=bearer(alpha))).status_code == 200  # a real key still works
+    other = httpx.ASGITransport(app=app, client=("203.0.113.9", 5555))  # another address is not limited
+    async with httpx.AsyncClient(transport=other, base_url="http://testserver") as c:
+        assert (await c.get("/jobs", headers=bearer("c2r3d_guess"))).status_code == 401
