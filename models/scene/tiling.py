@@ -19,10 +19,13 @@ nothing (their weight is dropped from the sum); a point no tile covers is outsid
 Meshing. Each block is evaluated coarse-to-fine (two refinements from ``tile_cells / 4``, as
 ``models.meshing.extract_coarse_to_fine``), with a halo of ``HALO`` coarse cells so that the
 decision which fine points are evaluated exactly depends on the global coarse grid only:
-neighbouring blocks then hold bit-identical values on their shared face, marching cubes puts
-identical vertices there, and an exact weld joins the blocks without cracks. The lattice
-boundary is forced outside, so the surface is closed. Only blocks whose coarse grid straddles
-the level are refined.
+neighbouring blocks agree on which face points are exact. On top of that every shared face is
+copied from the block that computed it first (blocks are visited in lexicographic order, faces
+x, y, z), so the two sides hold bit-identical values even when a provider's rounding depends on
+its batch (torch matmuls do; a Hoppe field on a real Kinect scan did): marching cubes puts
+identical vertices there and an exact weld joins the blocks without cracks. Faces shared with a
+block that has no points near it are forced outside, and so is the lattice boundary, so the
+surface is closed. Only blocks whose coarse grid straddles the level are refined.
 
 Memory is bounded by a block's grid ((tile_cells + 4 HALO)^3 floats), the providers of three
 slabs of tiles across the longest axis (blocks are visited slab by slab; older providers are
@@ -271,8 +274,9 @@ class _Tiles:
 
 def _block_values(
     tiles: _Tiles, block: tuple[int, int, int], lattice_cells: np.ndarray
-) -> tuple[np.ndarray | None, int]:
-    """(tile_cells + 1)^3 values of a block (None when no surface is near) and the query count."""
+) -> tuple[np.ndarray, int]:
+    """(tile_cells + 1)^3 values of a block (trilinear from the coarse grid where no surface is
+    near) and the query count."""
     cfg, plan = tiles.config, tiles.plan
     b = cfg.tile_cells
     ratio = 2**LEVELS
@@ -294,8 +298,7 @@ def _block_values(
     grid = np.indices((rc + 1,) * 3).reshape(3, -1).T
     values = evaluate(grid, ratio).reshape((rc + 1,) * 3)
     queries = len(grid)
-    if not straddling_cells(values, level).any():
-        return None, queries
+    refine = bool(straddling_cells(values, level).any())
     exact = np.ones(values.shape, dtype=bool)
     cube = np.ones((3, 3, 3), dtype=bool)
     step = ratio
@@ -304,7 +307,7 @@ def _block_values(
         values = upsample_linear(values)
         known = np.zeros(values.shape, dtype=bool)
         known[::2, ::2, ::2] = exact
-        need = cell_points_mask(active) & ~known
+        need = (cell_points_mask(active) & ~known) if refine else np.zeros(values.shape, dtype=bool)
         step //= 2
         index = np.argwhere(need)
         if len(index):
@@ -342,21 +345,53 @@ def tiled_mesh(
     meshed = 0
     total = int(np.prod(blocks))
     done = 0
+    # a block far from every point cannot hold surface: it is never evaluated, and the faces its
+    # live neighbours share with it are forced outside so their surfaces close there
+    live = {
+        (a, b, c)
+        for a in range(blocks[0])
+        for b in range(blocks[1])
+        for c in range(blocks[2])
+        if len(tiles._points_near((a, b, c), tiles.margin))
+    }
+    outside = np.float32(config.level - 1.0)
+    upper_faces: dict[tuple[tuple[int, int, int], int], np.ndarray] = {}
+    cells = config.tile_cells
+
+    def face(axis: int, index: int) -> tuple:
+        sl = [slice(None)] * 3
+        sl[axis] = index
+        return tuple(sl)
+
     for i in range(blocks[axes[0]]):
         tiles.evict_before(i - 1, axes[0])
+        for key in [key for key in upper_faces if key[0][axes[0]] < i - 1]:
+            del upper_faces[key]
         for j in range(blocks[axes[1]]):
             for k in range(blocks[axes[2]]):
                 block = [0, 0, 0]
                 block[axes[0]], block[axes[1]], block[axes[2]] = i, j, k
                 block = tuple(block)
                 done += 1
-                # a block far from every point cannot hold surface: skip without building providers
-                near = tiles._points_near(block, tiles.margin)
-                if len(near) == 0:
+                if block not in live:
                     continue
                 values, q = _block_values(tiles, block, lattice_cells)
                 queries += q
-                if values is None or not ((values > config.level).any() and (values <= config.level).any()):
+                # shared faces hold one set of values by construction (copied from the block
+                # that computed them first), so no provider's batch-dependent rounding can open
+                # a crack between blocks; x, then y, then z keeps shared edges consistent too
+                for axis in range(3):
+                    lower = tuple(block[a] - (a == axis) for a in range(3))
+                    upper = tuple(block[a] + (a == axis) for a in range(3))
+                    if lower in live:
+                        values[face(axis, 0)] = upper_faces[(lower, axis)]
+                    elif block[axis] > 0:
+                        values[face(axis, 0)] = outside
+                    if block[axis] < blocks[axis] - 1 and upper not in live:
+                        values[face(axis, cells)] = outside
+                for axis in range(3):
+                    upper_faces[(block, axis)] = values[face(axis, cells)].copy()
+                if not ((values > config.level).any() and (values <= config.level).any()):
                     continue
                 v, f, _, _ = measure.marching_cubes(values, level=config.level)
                 if len(f) == 0:

@@ -23,7 +23,11 @@ def _object(i: int, mesh: Mesh) -> ObjectResult:
 
 def test_scene_glb_has_one_named_node_per_object_in_metres(tmp_path):
     path = tmp_path / "scene.glb"
-    write_scene_glb([("object_00", _box((0, 0, 0), (100, 50, 20))), ("object_01", _box((500, 0, 0), (10, 10, 10)))], path, {"source": "t"})
+    write_scene_glb(
+        [("object_00", _box((0, 0, 0), (100, 50, 20))), ("object_01", _box((500, 0, 0), (10, 10, 10)))],
+        path,
+        {"source": "t"},
+    )
     gltf = read_glb_json(path)
     assert [n["name"] for n in gltf["nodes"]] == ["object_00", "object_01"]
     assert gltf["scenes"][0]["nodes"] == [0, 1]

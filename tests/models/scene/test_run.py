@@ -36,13 +36,19 @@ def test_synthetic_scene_separates_every_part_and_drops_the_floor(three_part_sce
 
 
 def test_synthetic_scene_mode_all_meshes_overlap_their_parts(three_part_scene):
-    options = ReconstructOptions(method="implicit-hoppe", resolution=64, scene=SceneConfig(mode="all", clean=FLOOR))
+    options = ReconstructOptions(
+        method="implicit-hoppe", resolution=64, scene=SceneConfig(mode="all", clean=FLOOR)
+    )
     result = reconstruct(three_part_scene.scan.cloud, options)
     assert len(result.objects) == 3 and result.metrics["scene"]["cluster"]["objects"] == 3
     assert len(result.metrics["objects"]) == 3 and result.metrics["mesh"]["components"] >= 3
     for obj in result.objects:
         centre = np.asarray(obj.record.centroid)
-        k = int(np.argmin([np.linalg.norm(p.bounds.mean(axis=0)[:2] - centre[:2]) for p in three_part_scene.parts]))
+        k = int(
+            np.argmin(
+                [np.linalg.norm(p.bounds.mean(axis=0)[:2] - centre[:2]) for p in three_part_scene.parts]
+            )
+        )
         part = Mesh.from_trimesh(three_part_scene.parts[k], units="mm")
         m = compare_meshes(obj.mesh, part, n_samples=20000, iou_points=20000)
         assert m["iou"] > 0.45, (three_part_scene.families[k], m["iou"])
