@@ -1,0 +1,57 @@
+"""schemathesis against the service's own OpenAPI (issue table row 7, bounded): generated requests
+for every operation, in-process, no 5xx, and every answer's content type and body conform to the
+documented response schema. Undocumented status codes and the 405 Allow header are known findings
+(docs/reliability.md), so those two checks are not asserted here."""
+
+from __future__ import annotations
+
+import atexit
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis")
+from hypothesis import HealthCheck  # noqa: E402
+from hypothesis import settings as hypothesis_settings  # noqa: E402
+from schemathesis.checks import (  # noqa: E402
+    content_type_conformance,
+    not_a_server_error,
+    response_headers_conformance,
+    response_schema_conformance,
+)
+
+from service.app import create_app  # noqa: E402
+from worker.db import init_db  # noqa: E402
+from worker.settings import Settings  # noqa: E402
+
+EXAMPLES = 15
+"""generated requests per operation (bounded: the whole module runs in ~20 s)"""
+
+
+def _app():
+    """The app on a throw-away data directory (removed at exit); the sender drops the tasks."""
+    folder = Path(tempfile.mkdtemp(prefix="c2r3d-openapi-"))
+    atexit.register(shutil.rmtree, folder, True)
+    settings = Settings(data_dir=folder, max_upload_bytes=1024**2, rate_limit_per_minute=100_000)
+    init_db(settings.resolved_database_url)
+    return create_app(settings, sender=lambda job_id: None)
+
+
+schema = schemathesis.openapi.from_asgi("/openapi.json", _app())
+
+
+@schema.parametrize()
+@hypothesis_settings(
+    max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck)
+)
+def test_generated_requests_get_no_5xx_and_documented_bodies(case):
+    case.call_and_validate(
+        checks=[
+            not_a_server_error,
+            content_type_conformance,
+            response_schema_conformance,
+            response_headers_conformance,
+        ]
+    )
