@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from models.pipeline import DEFAULT_METHOD
 from worker.submit import OUTPUTS, JobRequest
 
 #: outputs written when the caller names none: small and fast (no LOD, no USD)
@@ -64,7 +65,9 @@ class ReconstructCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    method: str = Field("poisson", examples=["poisson"], description="a name from GET /methods")
+    method: str = Field(
+        DEFAULT_METHOD, examples=[DEFAULT_METHOD, "poisson"], description="a name from GET /methods"
+    )
     completion: Literal["auto", "on", "off"] = "auto"
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     outputs: list[str] = Field(

@@ -43,7 +43,10 @@ def scan_mm(part_mm) -> PointCloud:
 def result(scan_mm, part_mm):
     reference = Mesh(vertices=part_mm.vertices + OFFSET, faces=part_mm.faces.astype(np.int64), units="mm")
     # 20k metric samples put the unit-cube CD-L1 floor of sampling alone near 0.006
-    return reconstruct(scan_mm, ReconstructOptions(reference=reference, resolution=64, metric_points=20_000))
+    return reconstruct(
+        scan_mm,
+        ReconstructOptions(method="poisson", reference=reference, resolution=64, metric_points=20_000),
+    )
 
 
 def test_reconstruct_mesh_is_in_the_scan_units_and_true_frame(result, scan_mm):
@@ -159,10 +162,10 @@ def test_get_method_unknown_name_lists_the_valid_ones():
     assert {"poisson", "ball-pivoting", "alpha"} <= set(info.value.details["valid"])
 
 
-def test_available_methods_start_with_the_baselines_and_default_to_poisson():
+def test_available_methods_start_with_the_baselines_and_default_to_a_watertight_method():
     names = [m.name for m in available_methods()]
     assert names[:3] == ["poisson", "ball-pivoting", "alpha"]
-    assert DEFAULT_METHOD == "poisson" == ReconstructOptions().method
+    assert DEFAULT_METHOD == "implicit-hoppe" == ReconstructOptions().method and DEFAULT_METHOD in names
     assert get_method("poisson") is BASELINES["poisson"]
 
 

@@ -37,6 +37,8 @@ def part_run(samples_dir, tmp_path_factory):
         str(samples_dir / "4096_obj_06.pcd"),
         "-o",
         str(out / "part.glb"),
+        "--method",
+        "poisson",
         "--units",
         "mm",
         "--reference",
@@ -176,12 +178,12 @@ def test_evaluate_a_point_cloud_as_prediction_exits_2(samples_dir):
     _one_line_error(result, "unsupported_format")
 
 
-def test_methods_lists_the_baselines_and_marks_poisson_as_default():
+def test_methods_lists_the_baselines_and_marks_the_default():
     result = runner.invoke(app, ["methods"])
     assert result.exit_code == 0
     lines = {line.split()[0]: line for line in result.stdout.splitlines()}
     assert {"poisson", "ball-pivoting", "alpha"} <= set(lines)
-    assert "[default]" in lines["poisson"] and "[default]" not in lines["alpha"]
+    assert "[default]" in lines["implicit-hoppe"] and "[default]" not in lines["poisson"]
 
 
 def test_progress_bar_accepts_every_step_and_method_substages():
