@@ -12,7 +12,7 @@ output (2048 points) and (c) the merged completed cloud (observed + inferred, <=
 CD-L1 = 0.5 (mean d(a->b) + mean d(b->a)) and CD-L2 = mean d^2 + mean d^2 (x 10^4, as FMPNet and
 PCN report it; their clouds are normalised differently, so the numbers are not comparable to
 FMPNet's 15.96 on 3D-EPN). The coverage estimate is set against the true coverage (share of the
-complete surface within 0.02 of the scan, unit-sphere units) to choose ``auto_coverage``.
+complete surface within TRUE_COVERAGE_TAU = 0.05 of the 2048-point partial, unit-sphere units) to choose ``auto_coverage``.
 
 Reconstruction: for ``--reconstruct N`` test parts and each training preset, ``c2r3d``
 (completion on), ``c2r3d-nocomplete`` and ``poisson`` through ``models.pipeline.reconstruct``
@@ -35,6 +35,9 @@ from models.completion.complete import CompletionOptions, chamfer, complete, sur
 from models.completion.data import load_cache
 from models.nets.completion import load_completion
 
+#: unit-sphere distance within which a complete-surface sample counts as seen (about the spacing
+#: of a 2048-point FPS partial)
+TRUE_COVERAGE_TAU = 0.05
 PRESETS = ("single-view", "tripod-2-views", "noisy", "tripod-4-views", "clean")
 
 
@@ -61,7 +64,7 @@ def completion_rows(weights: Path, cache: Path, per_preset: int, options: Comple
                     "network": chamfer(out.predicted, gt),
                     "completed": chamfer(out.points, gt),
                     "coverage_estimate": out.coverage,
-                    "true_coverage": surface_coverage(gt, part, 0.02),
+                    "true_coverage": surface_coverage(gt, part, TRUE_COVERAGE_TAU),
                     "inferred_points": out.n_inferred,
                     "seconds": sec,
                 }

@@ -36,8 +36,6 @@ from models.nets.completion import CompletionNetwork, load_completion
 from models.structures import Mesh, PointCloud
 
 COMPLETION_MODES = ("auto", "on", "off")
-#: the occupancy method that meshes the (completed) cloud
-OCCUPANCY_METHOD = "c2r3d-nocomplete"
 
 #: merge and auto-coverage settings of the registered method
 DEFAULT_OPTIONS = CompletionOptions()
@@ -88,7 +86,7 @@ def reconstruct_two_stage(
     """cloud in the unit sphere -> ``CompletedMesh`` in the same frame (see module docstring)."""
     import time
 
-    from models.nets.methods import NETWORK_METHODS
+    from models.nets.methods import reconstruct_network
 
     if params.completion not in COMPLETION_MODES:
         raise InvalidInput(
@@ -123,7 +121,8 @@ def reconstruct_two_stage(
                 points=result.points, normals=result.normals, units=cloud.units, meta=cloud.meta
             )
         progress("completion", 1.0)
-    mesh = NETWORK_METHODS[OCCUPANCY_METHOD].run(stage_input, params, progress)
+    # the occupancy method (c2r3d-nocomplete) with the same checkpoint directory
+    mesh = reconstruct_network(stage_input, params, progress, checkpoint_dir=checkpoint_dir)
     scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
     mesh = annotate(mesh, cloud.points, scale=scale)
     return CompletedMesh(
