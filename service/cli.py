@@ -118,6 +118,7 @@ def _scene_options(
     remove_floor: bool,
     remove_walls: bool,
     up: str | None,
+    plane_threshold: float | None,
     max_range: float | None,
     radius_outliers: float | None,
     statistical_outliers: float | None,
@@ -151,6 +152,7 @@ def _scene_options(
         remove_floor=remove_floor,
         remove_walls=remove_walls,
         up=None if up_vector is None else tuple(up_vector),
+        plane_threshold=plane_threshold,
         radius=radius_outliers,
         statistical_std_ratio=statistical_outliers,
     )
@@ -251,6 +253,10 @@ def reconstruct(
         bool, typer.Option("--remove-walls", help="also drop large vertical planes")
     ] = False,
     up: Annotated[str | None, typer.Option(help="the scan's up vector X,Y,Z for floor detection")] = None,
+    plane_threshold: Annotated[
+        float | None,
+        typer.Option(help="floor/wall inlier distance in scan units (default 0.5 % of the diagonal)"),
+    ] = None,
     max_range: Annotated[
         float | None, typer.Option(help="drop points farther than this from the scanner")
     ] = None,
@@ -289,6 +295,7 @@ def reconstruct(
             remove_floor,
             remove_walls,
             up,
+            plane_threshold,
             max_range,
             radius_outliers,
             statistical_outliers,
