@@ -93,19 +93,24 @@ def test_reconstruct_writes_the_metrics_json_with_reference_metrics(part_run):
     assert metrics["outputs"] == [str(out / "part.glb"), str(out / "part.ply")]
 
 
-def test_reconstruct_quickstart_scan_reports_watertightness_honestly(samples_dir, tmp_path):
+def test_reconstruct_real_quickstart_scan_gives_a_watertight_glb_in_the_scan_frame(samples_dir, tmp_path):
+    """The README's quickstart: a real one-view Kinect scan (metres), the default method."""
     glb, report = tmp_path / "milk.glb", tmp_path / "milk.json"
     args = ["reconstruct", str(samples_dir / "milk.pcd"), "-o", str(glb), "--metrics", str(report)]
     result = runner.invoke(app, [*args, "--max-points", "3000", "--resolution", "64"])
     assert result.exit_code == 0, result.output
     metrics = json.loads(report.read_text())
     mesh = trimesh.load(glb, force="mesh", process=False)
-    # one view of a carton: whatever Poisson and its trimming give, the JSON says what the GLB is
-    assert metrics["mesh"]["watertight"] == mesh.is_watertight
+    # trimesh's own check, independent of the project's metrics, and the JSON agrees with it
+    assert mesh.is_watertight and mesh.volume > 0
+    assert metrics["mesh"]["watertight"] is True and metrics["method"] == "implicit-hoppe"
     lo, hi = _bbox(read_cloud(samples_dir / "milk.pcd").points)
     margin = 0.1 * float(np.linalg.norm(hi - lo))
-    assert (mesh.bounds[0] >= lo - margin).all() and (mesh.bounds[1] <= hi + margin).all()
+    # the sensor frame (metres) is kept: the mesh covers the scan, and does not balloon past it
+    # (one view: the closed surface may bulge a little where the scanner saw nothing)
+    assert (np.abs(mesh.bounds[0] - lo) <= margin).all() and (np.abs(mesh.bounds[1] - hi) <= margin).all()
     assert metrics["units"] == "m" and metrics["used_points"] == 3000
+    assert metrics["input_fidelity"]["share_within@1cm"] > 0.99
 
 
 def test_reconstruct_truncated_file_exits_2_with_one_line(tmp_path):
