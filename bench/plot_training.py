@@ -35,7 +35,7 @@ def main(run: Path = Path("runs/occ-light"), out: Path = Path("docs/training_los
     ax[0].grid(alpha=0.3)
     ax[1].plot([e["step"] for e in val], [e["iou"] for e in val], "o-")
     ax[1].set_xlabel("step")
-    ax[1].set_ylabel("validation IoU (6 val parts, partial scans)")
+    ax[1].set_ylabel("val IoU at level 0.5 (6 val parts, partial scans)")
     ax[1].grid(alpha=0.3)
     fig.suptitle(
         f"{run.name}: {train[-1]['step'] if train else 0} steps, {train[-1]['wall_s'] / 3600 if train else 0:.2f} h"
