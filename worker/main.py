@@ -10,7 +10,7 @@ import logging
 import threading
 
 from celery import Celery
-from celery.signals import worker_process_init
+from celery.signals import task_prerun, worker_process_init
 
 from worker import db, jobs
 from worker.celery_app import create_celery_app, task_sender
@@ -69,10 +69,24 @@ def _warm_registry() -> None:
         log.exception("warming the method registry failed")
 
 
+_warm_thread: threading.Thread | None = None
+"""this pool process's registry warm-up (started by ``_after_fork``)"""
+
+
 def _after_fork(**_kwargs) -> None:
+    global _warm_thread
     db.reset_after_fork()
     # worker_process_init must return quickly: import the registry in the background instead
-    threading.Thread(target=_warm_registry, name="c2r3d-warm", daemon=True).start()
+    _warm_thread = threading.Thread(target=_warm_registry, name="c2r3d-warm", daemon=True)
+    _warm_thread.start()
+
+
+def _await_warm(**_kwargs) -> None:
+    """``task_prerun``: a task starts after the warm-up, never beside it. A pool process whose first
+    task arrived while the imports were loading native libraries stopped before its first database
+    call, for good, in 2 of 6 runs of tests/reliability/test_api_restart.py on a loaded machine."""
+    if _warm_thread is not None:
+        _warm_thread.join(timeout=600)
 
 
 def run_worker(
@@ -89,6 +103,7 @@ def run_worker(
     settings.resolved_artifact_root.mkdir(parents=True, exist_ok=True)
     app = build_worker_app(settings, reconstruct)
     worker_process_init.connect(_after_fork, weak=False)
+    task_prerun.connect(_await_warm, weak=False)
     reaper = Reaper(settings, task_sender(app, settings))
     reaper.start()
     argv = [
