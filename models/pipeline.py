@@ -63,8 +63,9 @@ from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
 #: the method used when none is named: the Hoppe occupancy is watertight by construction (Poisson's
-#: density trimming opens partial scans) and had the best CD-L1 and IoU of the classical methods on
-#: the synthetic test split (docs/benchmarks.md); the network replaces it once it beats both there
+#: density trimming opens partial scans) and had the best CD-L1 and IoU on 4 of the 5 scanner presets
+#: of the synthetic test split (not on "noisy": docs/benchmarks.md); the network replaces it once it
+#: beats both there
 DEFAULT_METHOD = "implicit-hoppe"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
