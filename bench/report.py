@@ -406,14 +406,14 @@ def render_scale(r: Result, figures: Path) -> Section:
     ]
     # one line per network: the size nearest the paper's 3000 input points
     nearest: dict[str, dict] = {}
-    for r in learned:
-        key = abs(math.log(r["points"] / 3000))
-        if r["method"] not in nearest or key < abs(math.log(nearest[r["method"]]["points"] / 3000)):
-            nearest[r["method"]] = r
-    for r in nearest.values():
+    for row in learned:
+        key = abs(math.log(row["points"] / 3000))
+        if row["method"] not in nearest or key < abs(math.log(nearest[row["method"]]["points"] / 3000)):
+            nearest[row["method"]] = row
+    for row in nearest.values():
         intro += (
-            f"\n- {r['method']}, {r['points']:,} points: {r['total']:.1f} s end to end (reconstruct "
-            f"{r['reconstruct']:.1f} s) on this CPU, against the paper's 13.2 s on an RTX 4070: different "
+            f"\n- {row['method']}, {row['points']:,} points: {row['total']:.1f} s end to end (reconstruct "
+            f"{row['reconstruct']:.1f} s) on this CPU, against the paper's 13.2 s on an RTX 4070: different "
             "hardware, so not a ratio."
         )
     return Section(

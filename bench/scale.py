@@ -364,13 +364,17 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "scale") -> list[Pa
     if not ok:
         return []
     fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(13, 4.8))
-    for method in dict.fromkeys(r["method"] for r in ok):
+    # one colour per method, one line style per stage
+    for i, method in enumerate(dict.fromkeys(r["method"] for r in ok)):
+        colour = f"C{i}"
         mine = sorted((r for r in ok if r["method"] == method), key=lambda r: r["points"])
         xs = [r["points"] for r in mine]
         for series, style in zip(STAGE_SERIES, ("--", ":", "-.", "-"), strict=True):
             slope = result["slopes"].get(method, {}).get(series)
             label = f"{method} {series}" + (f" (slope {slope:.2f})" if slope is not None else "")
-            ax_t.loglog(xs, [max(r[series], 1e-4) for r in mine], style, marker="o", label=label)
+            ax_t.loglog(
+                xs, [max(r[series], 1e-4) for r in mine], style, color=colour, marker="o", label=label
+            )
         for key, style, what in (
             ("peak_rss_bytes", "-", "peak RSS"),
             ("peak_above_imports", "--", "peak - imports"),
@@ -385,6 +389,7 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "scale") -> list[Pa
                 xs,
                 [max(v, 1e-3) for v in values],
                 style,
+                color=colour,
                 marker="o",
                 label=f"{method} {what}" + (f" (slope {mslope:.2f})" if mslope is not None else ""),
             )

@@ -123,3 +123,48 @@ def test_build_prefers_a_full_result_over_a_quick_one(results: Path, tmp_path: P
     (results / "quality.json").write_text(json.dumps(full))
     text = report.build(results, tmp_path / "b.md", tmp_path / "figures")
     assert "`fff9999`" in text and "`abc1234`" not in text
+
+
+def _scale_row(method: str, n: int, seconds: float) -> dict:
+    return {
+        "points": n,
+        "method": method,
+        "threads": 2,
+        "status": "ok",
+        "load": 0.01,
+        "preprocess": 0.1,
+        "reconstruct": seconds,
+        "metrics": 0.1,
+        "total": seconds + 0.2,
+        "used_points": n,
+        "faces": 100,
+        "watertight": True,
+        "peak_rss_bytes": 600_000_000,
+        "rss_after_imports_bytes": 500_000_000,
+    }
+
+
+def test_build_scale_section_fits_slopes_and_quotes_the_paper_beside_the_network(tmp_path: Path):
+    from bench.scale import slopes
+
+    rows = [
+        _scale_row(m, n, s * n / 1000) for m, s in (("poisson", 0.5), ("c2r3d", 2.0)) for n in (1000, 10_000)
+    ]
+    payload = {
+        "machine": MACHINE,
+        "commit": "abc1234",
+        "load_average": [1.0, 1.0, 1.0],
+        "config": {"max_points": 200_000},
+        "input": "fixture",
+        "rows": rows,
+        "slopes": slopes(rows, 2),
+        "slope_threads": 2,
+        "thread_ratio": [],
+    }
+    folder = tmp_path / "results"
+    folder.mkdir()
+    (folder / "scale.json").write_text(json.dumps(payload))
+    text = report.build(folder, tmp_path / "b.md", tmp_path / "figures")
+    assert "fell back" not in text
+    assert "c2r3d, 1,000 points: 2.2 s end to end" in text and "13.2 s on an RTX 4070" in text
+    assert (tmp_path / "figures" / "scale_loglog.png").exists()
