@@ -94,77 +94,6 @@ def _write_json(data: dict, path: Path | None) -> None:
         path.write_text(text + "\n")
 
 
-def _floats(text: str | None, counts: tuple[int, ...], name: str) -> list[float] | None:
-    """'1,2,3' -> [1.0, 2.0, 3.0] with one of ``counts`` values; InvalidInput otherwise."""
-    if text is None:
-        return None
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) not in counts:
-        raise InvalidInput(
-            f"--{name} takes {' or '.join(map(str, counts))} comma-separated numbers, got {text!r}",
-            code="invalid_option",
-        )
-    return values
-
-
-def _scene_options(
-    crop: str | None,
-    crop_box: str | None,
-    roi: str | None,
-    mode: str,
-    remove_floor: bool,
-    remove_walls: bool,
-    up: str | None,
-    plane_threshold: float | None,
-    max_range: float | None,
-    radius_outliers: float | None,
-    statistical_outliers: float | None,
-    gap: float | None,
-    min_object_points: int,
-    min_object_size: float,
-    tiling: str,
-    detail: float | None,
-    tile_cells: int,
-) -> dict:
-    """The ReconstructOptions fields of the scene flags (crop, roi, scene, tiling)."""
-    from models.scene.cleanup import SceneCleanConfig
-    from models.scene.cluster import ClusterConfig
-    from models.scene.region import Ball, Box
-    from models.scene.run import SceneConfig
-    from models.scene.tiling import TilingConfig
-
-    if crop is not None and crop_box is not None:
-        raise InvalidInput("give --crop or --crop-box, not both", code="invalid_option")
-    box = None
-    corners = _floats(crop, (6,), "crop")
-    if corners is not None:
-        box = Box.from_corners(tuple(corners[:3]), tuple(corners[3:]))
-    oriented = _floats(crop_box, (6, 7, 9), "crop-box")
-    if oriented is not None:
-        box = Box.oriented(tuple(oriented[:3]), tuple(oriented[3:6]), *oriented[6:])
-    ball = _floats(roi, (4,), "roi")
-    up_vector = _floats(up, (3,), "up")
-    clean = SceneCleanConfig(
-        max_range=max_range,
-        remove_floor=remove_floor,
-        remove_walls=remove_walls,
-        up=None if up_vector is None else tuple(up_vector),
-        plane_threshold=plane_threshold,
-        radius=radius_outliers,
-        statistical_std_ratio=statistical_outliers,
-    )
-    cluster = ClusterConfig(gap=gap, min_object_points=min_object_points, min_object_size=min_object_size)
-    return {
-        "crop": box,
-        "roi": None if ball is None else Ball(tuple(ball[:3]), ball[3]),
-        "scene": SceneConfig(mode=mode, clean=clean, cluster=cluster),
-        "tiling": TilingConfig(mode=tiling, detail=detail, tile_cells=tile_cells),
-    }
-
-
 def _output_formats(out: Path, ply: bool, extra: str) -> list[str]:
     """The formats to write: OUT's own (from its suffix), PLY with --ply, then --format's list."""
     from models.export import EXPORTERS
@@ -284,27 +213,31 @@ def reconstruct(
     """Reconstruct a watertight mesh from a scan and write it (with metrics)."""
     from models.io import read_cloud, read_mesh
     from models.pipeline import reconstruct as run_pipeline
+    from models.scene.options import scene_options_from
 
     with user_errors():
         options_reference = read_mesh(reference) if reference is not None else None
-        scene_fields = _scene_options(
-            crop,
-            crop_box,
-            roi,
-            mode,
-            remove_floor,
-            remove_walls,
-            up,
-            plane_threshold,
-            max_range,
-            radius_outliers,
-            statistical_outliers,
-            gap,
-            min_object_points,
-            min_object_size,
-            tiling,
-            detail,
-            tile_cells,
+        # the shared mapping (models.scene.options), also what the service's worker calls
+        scene_fields = scene_options_from(
+            dict(
+                crop=crop,
+                crop_box=crop_box,
+                roi=roi,
+                mode=mode,
+                remove_floor=remove_floor,
+                remove_walls=remove_walls,
+                up=up,
+                plane_threshold=plane_threshold,
+                max_range=max_range,
+                radius_outliers=radius_outliers,
+                statistical_outliers=statistical_outliers,
+                gap=gap,
+                min_object_points=min_object_points,
+                min_object_size=min_object_size,
+                tiling=tiling,
+                detail=detail,
+                tile_cells=tile_cells,
+            )
         )
         # a region or scene stage must see the whole scan: the pipeline subsamples after them
         scene_first = (

@@ -7,8 +7,11 @@ from datetime import UTC, datetime
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic_core import PydanticCustomError
 
+from models.errors import InvalidInput
 from models.pipeline import DEFAULT_METHOD
+from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_numbers, scene_options_from
 from worker.submit import OUTPUTS, JobRequest
 
 #: outputs written when the caller names none: small and fast (no LOD, no USD)
@@ -53,6 +56,20 @@ def _split_outputs(value):
 def _empty_is_unset(value):
     """An empty form field (an HTML form's blank input) means "not given"."""
     return None if isinstance(value, str) and not value.strip() else value
+
+
+def _scene_vector(value, name: str):
+    """``"1,2,3"`` / ``[1, 2, 3]`` / ``["1,2,3"]`` -> ``[1.0, 2.0, 3.0]`` with the count the field
+    takes (``models.scene.options.VECTOR_COUNTS``); blank -> None."""
+    if isinstance(value, list) and len(value) == 1 and isinstance(value[0], str):
+        value = value[0]
+    try:
+        return parse_numbers(value, VECTOR_COUNTS[name], name)
+    except InvalidInput as exc:
+        raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
+
+
+_POSITIVE = dict(gt=0, allow_inf_nan=False)
 
 
 class ReconstructCreate(BaseModel):
@@ -107,6 +124,48 @@ class ReconstructCreate(BaseModel):
         default_factory=dict, examples=[{"asset_id": "PUMP-0042", "station": "S3"}]
     )
     upload_id: str | None = Field(None, description="a committed resumable upload instead of 'file'")
+    # scene options (docs/scene.md), mapped by models.scene.options.scene_options_from as the CLI's flags
+    crop: list[float] | None = Field(
+        None,
+        examples=["0,0,0,2,1,1.5"],
+        description="keep an axis-aligned box x0,y0,z0,x1,y1,z1 (scan frame, units)",
+    )
+    crop_box: list[float] | None = Field(
+        None,
+        examples=["4.2,1.0,1.1,1.5,0.8,1.2,30"],
+        description="keep an oriented box cx,cy,cz,hx,hy,hz[,yaw[,pitch,roll]] (half sizes, degrees); not with crop",
+    )
+    roi: list[float] | None = Field(None, examples=["1,2,0.5,0.8"], description="keep a ball x,y,z,r")
+    mode: Literal["single", "largest", "all"] = Field(
+        "single", description="single: one mesh; largest: the biggest object; all: one mesh per object"
+    )
+    remove_floor: bool = Field(False, description="drop the floor/table plane (RANSAC)")
+    remove_walls: bool = Field(False, description="also drop large vertical planes (needs remove_floor)")
+    up: list[float] | None = Field(None, examples=["0,0,1"], description="the scan's up vector x,y,z")
+    plane_threshold: float | None = Field(
+        None, **_POSITIVE, description="floor/wall inlier distance (scan units)"
+    )
+    max_range: float | None = Field(None, **_POSITIVE, description="drop points farther from the scanner")
+    radius_outliers: float | None = Field(
+        None, **_POSITIVE, description="drop points with < 4 neighbours within this radius"
+    )
+    statistical_outliers: float | None = Field(
+        None, **_POSITIVE, description="drop statistical outliers beyond mean + ratio std"
+    )
+    gap: float | None = Field(
+        None, **_POSITIVE, description="objects closer than this merge (scan units; auto)"
+    )
+    min_object_points: int = Field(200, ge=1, description="objects with fewer points are debris")
+    min_object_size: float = Field(
+        0.0, ge=0, allow_inf_nan=False, description="objects smaller than this (scan units) are debris"
+    )
+    tiling: Literal["auto", "on", "off"] = Field(
+        "auto", description="tiled reconstruction (occupancy methods)"
+    )
+    detail: float | None = Field(
+        None, **_POSITIVE, description="target cell size in scan units (tiles when needed)"
+    )
+    tile_cells: int = Field(64, ge=8, description="lattice cells per tile edge (a multiple of 4, >= 8)")
 
     @field_validator("outputs", mode="before")
     @classmethod
@@ -114,7 +173,31 @@ class ReconstructCreate(BaseModel):
         value = _split_outputs(value)
         return list(DEFAULT_OUTPUTS) if value is None else value
 
-    @field_validator("faces", "lod", "smooth", "center", mode="before")
+    @field_validator("crop", "crop_box", "roi", "up", mode="before")
+    @classmethod
+    def _vectors(cls, value, info):
+        return _scene_vector(value, info.field_name)
+
+    @field_validator(*SCENE_DEFAULTS)
+    @classmethod
+    def _scene_valid(cls, value, info):
+        # the shared mapping decides, on this field and the scene fields before it, so a conflict
+        # (crop with crop_box, remove_walls without remove_floor) is reported on the later field
+        given = {k: info.data.get(k) for k in SCENE_DEFAULTS if k in info.data}
+        try:
+            scene_options_from({**given, info.field_name: value})
+        except InvalidInput as exc:
+            raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
+        return value
+
+    @field_validator(
+        "faces",
+        "lod",
+        "smooth",
+        "center",
+        *(k for k in SCENE_DEFAULTS if k not in VECTOR_COUNTS),
+        mode="before",
+    )
     @classmethod
     def _blank_is_default(cls, value, info):
         value = _empty_is_unset(value)
@@ -147,9 +230,16 @@ class ReconstructCreate(BaseModel):
             options["units"] = self.units
         if self.max_points:
             options["max_points"] = self.max_points
+        # scene options: only those off their default, so plain jobs keep short rows
+        options.update(self.scene_options())
         return JobRequest(
             method=self.method, options=options, meta=self.metadata, callback_url=self.callback_url
         )
+
+    def scene_options(self) -> dict:
+        """The scene fields that differ from their defaults (``models.scene.options.SCENE_DEFAULTS``),
+        as stored on the job and given to ``scene_options_from`` by the worker."""
+        return {k: getattr(self, k) for k, default in SCENE_DEFAULTS.items() if getattr(self, k) != default}
 
 
 class JobRestart(BaseModel):

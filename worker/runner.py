@@ -31,6 +31,8 @@ from models.export import EXPORTERS, ExportOptions, export, media_type
 from models.io import read_cloud, read_mesh, write_cloud
 from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
+from models.scene.export import export_scene
+from models.scene.options import SCENE_DEFAULTS, scene_options_from
 from worker import jobs
 from worker.artifacts import ArtifactStore, attempt_prefix
 from worker.db import session_scope
@@ -229,9 +231,15 @@ class _Lease:
 
 
 def _options_for(job: jobs.Job, reference, settings: Settings):
-    """The job's stored options as ``models.pipeline.ReconstructOptions`` (unknown keys ignored)."""
+    """The job's stored options as ``models.pipeline.ReconstructOptions`` (unknown keys ignored).
+
+    The scene options (``crop``, ``roi``, ``mode``, ... as stored by ``service.schemas``) go
+    through ``models.scene.options.scene_options_from``, the CLI's own mapping, to ``crop``,
+    ``roi``, ``scene``, ``tiling``; a row without them gets the defaults.
+    """
     names = {f.name for f in dataclasses.fields(ReconstructOptions)}
-    values = {k: v for k, v in job.options.items() if k in names}
+    values = {k: v for k, v in job.options.items() if k in names and k not in SCENE_DEFAULTS}
+    values.update(scene_options_from(job.options))
     values["method"] = job.method
     if "device" in names:
         values["device"] = settings.device
@@ -265,6 +273,20 @@ def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scr
         files.update(exported.artifacts)
         export_report = exported.report
         timings["export"] = round(export_report["seconds"]["total"], 3)
+        objects = getattr(result, "objects", ()) or ()
+        if objects:
+            # mode=all: objects/NN/mesh.<ext> (+ LODs) per object and scene.glb, in the scan's frame
+            # (no centring, as the CLI); mesh.<ext> above stays the union of all objects
+            started = time.perf_counter()
+            scene = export_scene(
+                objects,
+                scratch / "scene",
+                dataclasses.replace(options, center=False),
+                {k: v for k, v in metadata.items() if k != "metrics"},
+            )
+            files.update(scene.artifacts)
+            export_report = {**export_report, "scene": scene.report}
+            timings["export_scene"] = round(time.perf_counter() - started, 3)
     completed = getattr(result, "completed", None)
     if "completed" in outputs and completed is not None:
         files["completed.ply"] = scratch / "completed.ply"

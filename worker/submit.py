@@ -64,7 +64,9 @@ class JobRequest:
 
     method: str
     options: dict = field(default_factory=dict)
-    """resolution, completion, outputs, units, seed"""
+    """resolution, completion, outputs, faces, lod, smooth, center, units, seed, max_points, and the
+    scene options off their defaults (keys of ``models.scene.options.SCENE_DEFAULTS``: crop, roi,
+    mode, ...; the worker maps them with ``scene_options_from``)"""
     meta: dict = field(default_factory=dict)
     callback_url: str | None = None
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import PurePosixPath
 
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import FileResponse
@@ -19,11 +20,25 @@ router = APIRouter(tags=["artifacts"])
 
 
 def artifact_of(job: jobs.Job, name: str) -> dict:
+    """The stored record of artifact ``name`` (``mesh.glb``, ``objects/00/mesh.glb``, ...).
+
+    The path-traversal guard: only a name the worker recorded on the row is served (an exact
+    key lookup, never a path built from the request), and a name with ``..``, a backslash or a
+    leading ``/`` is refused outright; the store's key check (``LocalArtifactStore._path``) stays
+    as the second line.
+    """
     if job.status != jobs.SUCCEEDED:
         raise JobNotReady(job.id, job.status)
-    if name not in job.artifacts:
+    parts = PurePosixPath(name).parts
+    unsafe = not parts or name.startswith("/") or "\\" in name or ".." in parts
+    if unsafe or name not in job.artifacts:
         raise ArtifactNotFound(job.id, name, list(job.artifacts))
     return job.artifacts[name]
+
+
+def download_name(name: str) -> str:
+    """The Content-Disposition file name: ``objects/00/mesh.glb`` -> ``objects_00_mesh.glb``."""
+    return name.replace("/", "_")
 
 
 def check_range(request: Request, response: FileResponse, size: int, name: str) -> None:
@@ -73,7 +88,7 @@ def file_response(request: Request, path, etag: str, media_type: str, filename: 
 
 
 @router.get(
-    "/jobs/{job_id}/artifacts/{name}",
+    "/jobs/{job_id}/artifacts/{name:path}",
     response_class=FileResponse,
     responses={
         200: {"content": {"model/gltf-binary": {}, "application/json": {}}},
@@ -86,8 +101,13 @@ def get_artifact(
     job_id: str, name: str, request: Request, session: SessionDep, store: StoreDep, tenant: TenantDep
 ) -> Response:
     """An artifact of a succeeded job: ``mesh.<ext>`` / ``mesh_lod<k>.<ext>`` for each requested
-    format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``."""
+    format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``;
+    with ``mode=all`` also ``objects/NN/mesh.<ext>`` (+ LODs) and ``scene.glb``."""
     artifact = artifact_of(jobs.get_job(session, tenant, job_id), name)
     return file_response(
-        request, store.local_path(artifact["key"]), f'"{artifact["sha256"]}"', artifact["media_type"], name
+        request,
+        store.local_path(artifact["key"]),
+        f'"{artifact["sha256"]}"',
+        artifact["media_type"],
+        download_name(name),
     )

@@ -117,6 +117,9 @@ async def reconstruct(
     Digital-twin outputs: ``-F outputs=glb,stl,usdz -F lod=true -F faces=50000`` writes
     ``mesh.glb``, ``mesh.stl``, ``mesh.usdz`` (at most 50 000 faces) and ``mesh_lod1.*`` (25 %),
     ``mesh_lod2.*`` (5 %); ``smooth=N`` Taubin iterations, ``center=true`` drops the scan frame.
+
+    Scenes (docs/scene.md): ``-F crop_box=4.2,1,1.1,1.5,0.8,1.2,30 -F mode=all -F remove_floor=true``
+    adds ``objects/NN/mesh.<ext>`` and ``scene.glb``; ``-F detail=0.002`` tiles a large part.
     """
     form = await parse_multipart(request, submission.incoming_dir(settings), max_files=2)
     try:
