@@ -6,13 +6,17 @@ reader never sees half a file. Each attempt of a job writes under its own prefix
 the job row's lease-guarded UPDATE that records the attempt's keys (``worker.jobs.finish_job``),
 one atomic step, so two deliveries of the same job never mix their outputs.
 
-``ArtifactStore`` is the interface; ``LocalArtifactStore`` (a directory) is the backend in use.
-An S3-compatible backend would implement the same methods.
+``ArtifactStore`` is the interface; ``LocalArtifactStore`` (a directory, the default) and
+``worker.artifacts_s3.S3ArtifactStore`` (an S3-compatible bucket, for workers on several machines)
+implement it; ``get_store`` picks one from the settings (``C2R3D_ARTIFACT_URL``).
+``publish``/``read_manifest`` copy a finished attempt to a final prefix with a manifest written
+last, for readers that do not go through the job row.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import uuid
@@ -23,6 +27,17 @@ from typing import BinaryIO, Protocol
 from models.errors import InvalidInput
 
 CHUNK = 1024 * 1024
+#: name of the object ``publish`` writes last under the final prefix
+MANIFEST = "_manifest.json"
+
+
+def check_key(key: str) -> PurePosixPath:
+    """A key as a relative POSIX path; ``InvalidInput`` ``invalid_key`` for an absolute, empty or
+    ``..`` key (the store's half of the path-traversal guard, for every backend)."""
+    rel = PurePosixPath(key)
+    if rel.is_absolute() or ".." in rel.parts or not rel.parts:
+        raise InvalidInput(f"invalid artifact key {key!r}", code="invalid_key")
+    return rel
 
 
 class ArtifactStore(Protocol):
@@ -40,9 +55,22 @@ class ArtifactStore(Protocol):
 
     def open(self, key: str) -> BinaryIO: ...
 
+    def stat(self, key: str) -> tuple[int, str]:
+        """(size, sha256) of the object; ``FileNotFoundError`` if absent."""
+
+    def iter_range(
+        self, key: str, start: int = 0, end: int | None = None, chunk: int = CHUNK
+    ) -> Iterator[bytes]:
+        """The bytes ``[start, end)`` of the object, streamed."""
+
     def delete_prefix(self, prefix: str) -> None: ...
 
     def list(self, prefix: str) -> list[str]: ...
+
+    def publish(self, source_prefix: str, dest_prefix: str) -> dict:
+        """Copy ``source_prefix``'s objects to ``dest_prefix``, manifest last; returns the manifest."""
+
+    def read_manifest(self, prefix: str) -> dict | None: ...
 
     def check(self) -> None:
         """Raise if the store cannot be written (readiness)."""
@@ -56,10 +84,7 @@ class LocalArtifactStore:
         self.root.mkdir(parents=True, exist_ok=True)
 
     def _path(self, key: str) -> Path:
-        rel = PurePosixPath(key)
-        if rel.is_absolute() or ".." in rel.parts or not rel.parts:
-            raise InvalidInput(f"invalid artifact key {key!r}", code="invalid_key")
-        return self.root.joinpath(*rel.parts)
+        return self.root.joinpath(*check_key(key).parts)
 
     def _tmp_for(self, path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -137,6 +162,45 @@ class LocalArtifactStore:
             if p.is_file() and not p.name.startswith(".")
         )
 
+    def stat(self, key: str) -> tuple[int, str]:
+        path = self._path(key)
+        if not path.is_file():
+            raise FileNotFoundError(key)
+        return file_digest(path)
+
+    def iter_range(
+        self, key: str, start: int = 0, end: int | None = None, chunk: int = CHUNK
+    ) -> Iterator[bytes]:
+        with open(self._path(key), "rb") as fh:
+            fh.seek(start)
+            left = None if end is None else end - start
+            while left is None or left > 0:
+                data = fh.read(chunk if left is None else min(chunk, left))
+                if not data:
+                    return
+                if left is not None:
+                    left -= len(data)
+                yield data
+
+    def publish(self, source_prefix: str, dest_prefix: str) -> dict:
+        """Copy (each file atomically) then write the manifest last; an already published set
+        is returned unchanged (first publisher wins)."""
+        existing = self.read_manifest(dest_prefix)
+        if existing is not None:
+            return existing
+        manifest = {}
+        for key in self.list(source_prefix):
+            name = key[len(source_prefix) + 1 :]
+            dest = f"{dest_prefix}/{name}"
+            size, sha = self.put_file(dest, self._path(key))
+            manifest[name] = {"key": dest, "size": size, "sha256": sha}
+        self.put_bytes(f"{dest_prefix}/{MANIFEST}", json.dumps(manifest, sort_keys=True).encode())
+        return manifest
+
+    def read_manifest(self, prefix: str) -> dict | None:
+        path = self._path(f"{prefix}/{MANIFEST}")
+        return json.loads(path.read_bytes()) if path.is_file() else None
+
     def check(self) -> None:
         key = f"_ready/{uuid.uuid4().hex}"
         self.put_bytes(key, b"ok")
@@ -180,6 +244,20 @@ def safe_name(filename: str | None, default: str) -> str:
     return name[:128] or default
 
 
-def get_store(root: Path) -> LocalArtifactStore:
-    """The store in use, from settings (``settings.resolved_artifact_root``)."""
-    return LocalArtifactStore(root)
+def get_store(root: Path, settings=None) -> ArtifactStore:
+    """The store in use: ``LocalArtifactStore(root)`` unless the settings (``settings`` or, when
+    None, the process's ``get_settings()``) name ``artifact_url=s3://bucket/prefix``; then an
+    ``S3ArtifactStore`` that keeps its download cache and upload staging under ``root``.
+    (Callers pass ``settings.resolved_artifact_root``; the settings fallback keeps that call.)"""
+    from worker.settings import get_settings
+
+    settings = settings if settings is not None else get_settings()
+    url = settings.artifact_url
+    if not url or not url.startswith("s3://"):
+        return LocalArtifactStore(root)
+    from worker.artifacts_s3 import S3ArtifactStore, parse_s3_url
+
+    bucket, prefix = parse_s3_url(url)
+    return S3ArtifactStore(
+        bucket, prefix, cache_dir=Path(root), endpoint_url=settings.s3_endpoint_url, region=settings.s3_region
+    )

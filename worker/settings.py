@@ -26,7 +26,13 @@ class Settings(BaseSettings):
     broker_url: str = "redis://127.0.0.1:6379/0"
     """Celery broker (Redis or RabbitMQ); ``c2r3d serve`` replaces it with its embedded broker"""
     artifact_root: Path | None = None
-    """local artifact store root; default ``<data_dir>/artifacts``"""
+    """local artifact store root; default ``<data_dir>/artifacts`` (with S3: its download cache and upload staging)"""
+    artifact_url: str | None = None
+    """``s3://bucket/prefix`` selects the S3-compatible store (``worker/artifacts_s3.py``); unset: local"""
+    s3_endpoint_url: str | None = None
+    """endpoint of a non-AWS S3 server (MinIO, Ceph RGW, ...); credentials from boto3's standard chain"""
+    s3_region: str | None = None
+    """S3 region (boto3's default when unset)"""
 
     staging_max_age_seconds: float = 3600.0
     """at API start, request-body staging files (``<data_dir>/incoming``) idle this long are deleted

@@ -6,7 +6,7 @@ import os
 from pathlib import PurePosixPath
 
 from fastapi import APIRouter, Request, Response
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, StreamingResponse
 from starlette.responses import MalformedRangeHeader
 from starlette.responses import RangeNotSatisfiable as StarletteRangeNotSatisfiable
 
@@ -14,6 +14,7 @@ from models.errors import InvalidInput
 from service.deps import SessionDep, StoreDep, TenantDep
 from service.routes.common import errors
 from worker import jobs
+from worker.artifacts import LocalArtifactStore
 from worker.errors import ArtifactNotFound, JobNotReady, RangeNotSatisfiable
 
 router = APIRouter(tags=["artifacts"])
@@ -87,6 +88,35 @@ def file_response(request: Request, path, etag: str, media_type: str, filename: 
     return response
 
 
+def stream_response(request: Request, store, key: str, etag: str, media_type: str, filename: str) -> Response:
+    """The same answers as ``file_response`` for a store without local files (S3): the object
+    streamed from the store, one ``Range`` -> 206 (one ranged GetObject). Several ranges are
+    answered with the whole object (200), which RFC 9110 allows."""
+    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+        return Response(status_code=304, headers={"ETag": etag})
+    size, _ = store.stat(key)
+    headers = {
+        "ETag": etag,
+        "Accept-Ranges": "bytes",
+        "Cache-Control": "private, max-age=86400",
+        "Content-Disposition": f'attachment; filename="{filename}"',
+    }
+    check_range(request, Response(headers={"ETag": etag}), size, filename)
+    http_range, if_range = request.headers.get("range"), request.headers.get("if-range")
+    ranges = []
+    if http_range is not None and (if_range is None or if_range == etag):
+        ranges = FileResponse._parse_range_header(http_range, size)
+    if len(ranges) == 1:
+        start, end = ranges[0]
+        headers.update(
+            {"Content-Range": f"bytes {start}-{end - 1}/{size}", "Content-Length": str(end - start)}
+        )
+        body = store.iter_range(key, start, end)
+        return StreamingResponse(body, status_code=206, media_type=media_type, headers=headers)
+    headers["Content-Length"] = str(size)
+    return StreamingResponse(store.iter_range(key), media_type=media_type, headers=headers)
+
+
 @router.get(
     "/jobs/{job_id}/artifacts/{name:path}",
     response_class=FileResponse,
@@ -104,6 +134,11 @@ def get_artifact(
     format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``;
     with ``mode=all`` also ``objects/NN/mesh.<ext>`` (+ LODs) and ``scene.glb``."""
     artifact = artifact_of(jobs.get_job(session, tenant, job_id), name)
+    if not isinstance(store, LocalArtifactStore):
+        etag = f'"{artifact["sha256"]}"'
+        return stream_response(
+            request, store, artifact["key"], etag, artifact["media_type"], download_name(name)
+        )
     return file_response(
         request,
         store.local_path(artifact["key"]),
