@@ -15,6 +15,8 @@ MAX_STEPS = 600
 
 
 @pytest.mark.slow
+# ~1 min on a quiet 2-core machine, 9 min when it is heavily shared: bounded, but not by the default
+@pytest.mark.timeout(1500)
 def test_overfit_single_part_reaches_iou_095():
     torch.manual_seed(0)
     torch.set_num_threads(2)
