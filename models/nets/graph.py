@@ -20,6 +20,7 @@ from torch import Tensor
 
 from models.nets.config import NetConfig
 from models.ops.knn import KnnIndex
+from models.preprocess.sampling import farthest_point_sample
 
 
 def farthest_point_indices(points: Float[np.ndarray, "N 3"], n: int) -> Int[np.ndarray, " n"]:
@@ -29,30 +30,10 @@ def farthest_point_indices(points: Float[np.ndarray, "N 3"], n: int) -> Int[np.n
     is invariant to a permutation of the input (the encoder's order invariance relies on it).
     """
     p = np.ascontiguousarray(points, dtype=np.float32)
-    total = len(p)
-    n = min(n, total)
-    out = np.empty(n, dtype=np.int64)
-    if n == 0:
-        return out
-    # one contiguous array per axis and in-place ufuncs: ~3x faster than ((p - c) ** 2).sum(1)
-    x, y, z = (np.ascontiguousarray(p[:, i]) for i in range(3))
-    best = np.full(total, np.inf, dtype=np.float32)
-    d = np.empty(total, dtype=np.float32)
-    t = np.empty(total, dtype=np.float32)
-    current = int(np.argmax(((p - p.mean(axis=0)) ** 2).sum(axis=1)))
-    for i in range(n):
-        out[i] = current
-        np.subtract(x, x[current], out=d)
-        np.multiply(d, d, out=d)
-        np.subtract(y, y[current], out=t)
-        np.multiply(t, t, out=t)
-        d += t
-        np.subtract(z, z[current], out=t)
-        np.multiply(t, t, out=t)
-        d += t
-        np.minimum(best, d, out=best)
-        current = int(np.argmax(best))
-    return out
+    if len(p) == 0:
+        return np.empty(0, dtype=np.int64)
+    start = int(np.argmax(((p - p.mean(axis=0)) ** 2).sum(axis=1)))
+    return farthest_point_sample(p, n, start=start)
 
 
 @dataclass(frozen=True)

@@ -8,12 +8,14 @@ from jaxtyping import Float, Int
 from models.errors import InvalidInput
 
 
-def farthest_point_sample(points: Float[np.ndarray, "N 3"], n: int, seed: int = 0) -> Int[np.ndarray, " n"]:
+def farthest_point_sample(
+    points: Float[np.ndarray, "N 3"], n: int, seed: int = 0, *, start: int | None = None
+) -> Int[np.ndarray, " n"]:
     """Indices of ``n`` points chosen greedily, each the farthest from those already chosen.
 
-    points: (N, 3). Returns (min(n, N),) int64 in selection order; the first index is drawn from
-    ``seed`` so results are deterministic. O(n * N) time with vectorised float32 updates
-    (N = 100k, n = 2048 takes well under a second on one core).
+    points: (N, 3). Returns (min(n, N),) int64 in selection order; the first index is ``start``
+    when given, else drawn from ``seed``, so results are deterministic. O(n * N) time with
+    vectorised float32 updates (N = 100k, n = 2048 takes well under a second on one core).
     """
     p = np.ascontiguousarray(points, dtype=np.float32)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -30,7 +32,7 @@ def farthest_point_sample(points: Float[np.ndarray, "N 3"], n: int, seed: int = 
     best = np.full(total, np.inf, dtype=np.float32)
     d = np.empty(total, dtype=np.float32)
     t = np.empty(total, dtype=np.float32)
-    current = int(np.random.default_rng(seed).integers(total))
+    current = int(np.random.default_rng(seed).integers(total)) if start is None else int(start)
     for i in range(n):
         out[i] = current
         np.subtract(x, x[current], out=d)
