@@ -122,6 +122,17 @@ def write_json(path: Path, payload: dict) -> Path:
     return path
 
 
+def publish(result: dict, args, plots, markdown) -> dict:
+    """The common end of a bench's ``main``: tag the mode, write the JSON, draw the plots, print
+    the markdown table. ``args`` carries ``quick``, ``out`` and ``figures``."""
+    result["mode"] = "quick" if args.quick else "full"
+    write_json(args.out, result)
+    plots(result, args.figures, args.out.stem)
+    print()
+    print(markdown(result))
+    return result
+
+
 def _jsonable(x):
     # numpy scalars and arrays appear in metric dicts
     if hasattr(x, "tolist"):

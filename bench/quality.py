@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.env import FIGURES, RESULTS, ROOT, pyplot, resolve_device, stamp, write_json
+from bench.env import FIGURES, RESULTS, ROOT, publish, pyplot, resolve_device, stamp
 from models.data.generate import part_of, scan_seed
 from models.data.scanner import SCANNER_PRESETS
 from models.errors import C2R3DError, WeightsUnavailable
@@ -476,12 +476,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.no_samples:
         config = replace(config, samples=False)
     result = evaluate(config)
-    result["mode"] = "quick" if args.quick else "full"
-    write_json(args.out, result)
-    plots(result, args.figures, args.out.stem)
-    print()
-    print(markdown(result))
-    return result
+    return publish(result, args, plots, markdown)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.env import FIGURES, RESULTS, pyplot, stamp, write_json
+from bench.env import FIGURES, RESULTS, publish, pyplot, stamp
 from bench.quality import Case, QualityConfig, _method_names, run_case, synthetic_cases
 from models.structures import PointCloud
 
@@ -274,12 +274,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.parts:
         config = replace(config, parts=tuple(int(x) for x in args.parts.split(",")))
     result = evaluate(config)
-    result["mode"] = "quick" if args.quick else "full"
-    write_json(args.out, result)
-    plots(result, args.figures, args.out.stem)
-    print()
-    print(markdown(result))
-    return result
+    return publish(result, args, plots, markdown)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.env import FIGURES, RESULTS, ROOT, pyplot, resolve_device, stamp, write_json
+from bench.env import FIGURES, RESULTS, ROOT, publish, pyplot, resolve_device, stamp
 
 OUT = RESULTS / "scale.json"
 PREPROCESS_STAGES = ("subsample", "validate", "clean", "normalise", "normals")
@@ -449,12 +449,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     if args.no_cap:
         config = replace(config, max_points=None)
     result = evaluate(config)
-    result["mode"] = "quick" if args.quick else "full"
-    write_json(args.out, result)
-    plots(result, args.figures, args.out.stem)
-    print()
-    print(markdown(result))
-    return result
+    return publish(result, args, plots, markdown)
 
 
 if __name__ == "__main__":
