@@ -97,6 +97,9 @@ class TrainConfig:
     """probability that an input is a partial virtual scan (else complete surface samples)"""
     max_wall_s: float = 0.0
     """stop (with a checkpoint) after this many seconds of this invocation; 0 = no limit"""
+    init_from: Path | None = None
+    """warm start: a state dict (e.g. ``models/weights/occupancy.pt``) loaded into a NEW run
+    (ignored when the run already has ``last.pt``); the optimiser and step start fresh"""
 
 
 # ------------------------------------------------------------------ helpers
@@ -222,6 +225,8 @@ def train(cfg: TrainConfig) -> dict:
         opt.load_state_dict(ck["optimizer"])
         step, best_iou, wall_before = ck["step"], ck["best_iou"], ck["wall_s"]
         _set_rng_state(ck["rng"])
+    elif cfg.init_from is not None:
+        net.load_state_dict(torch.load(cfg.init_from, map_location=cfg.device, weights_only=True))
     (run / "config.json").write_text(
         json.dumps(
             {"train": asdict(cfg), "net": net_cfg.to_dict(), "parameters": count_parameters(net)},
@@ -371,6 +376,7 @@ def _cli() -> None:
         device: str = defaults.device,
         partial_share: float = defaults.partial_share,
         max_wall_s: float = defaults.max_wall_s,
+        init_from: Path | None = None,
     ) -> None:
         """Train the C2R3D occupancy network; every option is a field of TrainConfig."""
         kw = dict(locals())
