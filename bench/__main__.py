@@ -145,10 +145,7 @@ BENCHES: dict[str, Bench] = {
         "scene_scale",
         "scene stages vs scan size, tiled reconstruction vs asset size, object separation",
         "scene_scale.json",
-        quick_args=None,
-        out_option=None,
-        skip_quick="it writes bench/results/scene_scale.json and its figure at fixed paths (no --out): "
-        "a quick run would replace the full numbers",
+        quick_args=("--quick", "--figures", str(QUICK_RESULTS)),
     ),
     "chaos": Bench(
         "chaos",
