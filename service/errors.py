@@ -9,6 +9,7 @@ contain no status codes except the 202 on submit.
 
 from __future__ import annotations
 
+import errno
 import logging
 
 from fastapi import FastAPI, Request
@@ -38,6 +39,22 @@ from worker.errors import (
 
 log = logging.getLogger(__name__)
 
+
+class RequestBodyTimeout(C2R3DError):
+    """The client stopped sending its request body, or sends it slower than the floor (slowloris)."""
+
+    code = "request_timeout"
+
+
+class InsufficientStorage(C2R3DError):
+    """The disk holding uploads is (nearly) full; the partial upload was removed."""
+
+    code = "insufficient_storage"
+
+
+#: errnos of a full disk or an exhausted quota: the request is refused 507, not failed 500
+DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
+
 STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     C2R3DError: 400,
     InvalidInput: 422,
@@ -55,7 +72,9 @@ STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     UploadStateConflict: 409,
     IdempotencyConflict: 409,
     UploadTooLarge: 413,
+    RequestBodyTimeout: 408,
     RateLimited: 429,
+    InsufficientStorage: 507,
     NotReady: 503,
     WeightsUnavailable: 503,
 }
@@ -76,6 +95,7 @@ CODE_BY_STATUS: dict[int, str] = {
     401: "unauthorized",
     403: "forbidden",
     404: "not_found",
+    408: "request_timeout",
     405: "method_not_allowed",
     406: "not_acceptable",
     413: "upload_too_large",
@@ -85,6 +105,7 @@ CODE_BY_STATUS: dict[int, str] = {
     429: "rate_limited",
     500: "internal_error",
     503: "not_ready",
+    507: "insufficient_storage",
 }
 
 
@@ -122,6 +143,8 @@ async def _domain(request: Request, exc: C2R3DError):
         headers = {"WWW-Authenticate": "Bearer"}
     if isinstance(exc, RangeNotSatisfiable):
         headers = {"Content-Range": f"bytes */{exc.size}"}
+    if isinstance(exc, RequestBodyTimeout):
+        headers = {"Connection": "close"}  # the rest of the body is never read: the connection must go
     return error_response(status_for(exc), exc.code, exc.message, exc.details, headers)
 
 
@@ -136,6 +159,8 @@ async def _http(request: Request, exc: StarletteHTTPException):
         return error_response(
             413, "upload_too_large", f"request body exceeds {limit} bytes", {"limit_bytes": limit}
         )
+    if request.scope.get("c2r3d.body_timeout"):  # the body timeout tripped inside a framework parser
+        return await _domain(request, request.scope["c2r3d.body_timeout"])
     code = CODE_BY_STATUS.get(exc.status_code, f"http_{exc.status_code}")
     message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
     return error_response(exc.status_code, code, message, headers=getattr(exc, "headers", None))
@@ -156,6 +181,13 @@ DATABASE_RETRY_AFTER_S = 5
 """Retry-After of ``database_unavailable`` (seconds)"""
 
 
+async def _os_error(request: Request, exc: OSError):
+    if exc.errno in DISK_FULL_ERRNOS:
+        log.warning("disk full on %s %s: %s", request.method, request.url.path, exc)
+        return await _domain(request, InsufficientStorage("the server's storage is full; retry later"))
+    return await _unexpected(request, exc)
+
+
 async def _unexpected(request: Request, exc: Exception):
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return error_response(500, "internal_error", "internal error; see the server log")
@@ -167,4 +199,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ValidationError, _validation)
     app.add_exception_handler(StarletteHTTPException, _http)
     app.add_exception_handler(OperationalError, _database)
+    app.add_exception_handler(OSError, _os_error)
     app.add_exception_handler(Exception, _unexpected)

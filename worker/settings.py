@@ -45,6 +45,14 @@ class Settings(BaseSettings):
     """largest file assembled by a resumable upload"""
     parse_check_max_bytes: int = 256 * 1024**2
     """inputs up to this size are fully parsed before the 202; larger ones only have their header checked"""
+    body_idle_timeout_seconds: float = 30.0
+    """a request body that sends nothing for this long is answered 408 and its connection closed"""
+    body_min_bytes_per_second: float = 1024.0
+    """a body slower than this on average, once it has streamed ``body_idle_timeout_seconds``, is answered
+    408 (a slowloris client trickling a byte every few seconds never trips the idle timeout)"""
+    min_free_disk_bytes: int = 256 * 1024**2
+    """uploads are refused with 507 when the disk under ``data_dir`` would keep less free (checked as bytes
+    arrive), leaving room for the job store and the workers' artifacts"""
 
     lease_seconds: float = 60.0
     """how long a worker's claim on a job lives without renewal"""
@@ -80,6 +88,10 @@ class Settings(BaseSettings):
     """tenant of unauthenticated loopback requests"""
     rate_limit_per_minute: int = 120
     """submissions (POSTs) per tenant per minute, per API process"""
+    poll_rate_per_second: float = 20.0
+    """job and batch reads (GET) per tenant per second, per API process, sustained; 429 beyond it"""
+    poll_burst: int = 200
+    """job and batch reads a tenant may make at once before ``poll_rate_per_second`` applies"""
     bad_keys_per_minute: int = 30
     """unknown API keys one client address may present per minute, per API process; 429 beyond it"""
     max_active_jobs_per_tenant: int = 100
@@ -89,6 +101,9 @@ class Settings(BaseSettings):
     """HMAC-SHA256 key of webhook signatures"""
     webhook_allow_private: bool = False
     """allow callbacks to loopback, private and link-local addresses"""
+    webhook_allowed_networks: list[str] = []
+    """CIDRs callbacks may reach even though they are not public (e.g. ``["127.0.0.2/32"]`` in tests, an
+    internal receiver's subnet); narrower than ``webhook_allow_private``"""
     webhook_max_attempts: int = 6
     """deliveries of one webhook before giving up"""
     webhook_backoff_seconds: float = 2.0
