@@ -23,6 +23,9 @@ class Settings(BaseSettings):
     """root of everything the service keeps on disk: SQLite DB, artifacts, uploads, embedded broker"""
     database_url: str | None = None
     """SQLAlchemy URL of the job store; default ``sqlite:///<data_dir>/jobs.sqlite3``"""
+    database_auto_migrate: bool = True
+    """at start-up the API and workers upgrade the job store's schema to the newest migration;
+    false: they refuse to start on an older schema (run ``c2r3d db upgrade`` first)"""
     broker_url: str = "redis://127.0.0.1:6379/0"
     """Celery broker (Redis or RabbitMQ); ``c2r3d serve`` replaces it with its embedded broker"""
     artifact_root: Path | None = None
