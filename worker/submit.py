@@ -195,7 +195,11 @@ def prepare(
     """Every check that can refuse a job, run before anything is stored."""
     check_method(request.method)
     if request.callback_url:
-        check_callback_url(request.callback_url, allow_private=settings.webhook_allow_private)
+        check_callback_url(
+            request.callback_url,
+            allow_private=settings.webhook_allow_private,
+            allowed_networks=settings.webhook_allowed_networks,
+        )
     unknown = set(request.options.get("outputs", [])) - set(OUTPUTS)
     if unknown:
         raise InvalidInput(
