@@ -3,9 +3,15 @@ never blocking the job (the runner only *sends* the webhook task).
 
 Signature: ``X-C2R3D-Signature: sha256=<hex HMAC-SHA256(secret, "<timestamp>.<body>")>`` with
 ``X-C2R3D-Timestamp: <unix seconds>``; the receiver recomputes it and rejects old timestamps.
-Callbacks to loopback, private, link-local, multicast or reserved addresses are refused unless
-``Settings.webhook_allow_private`` (a guard against server-side request forgery); the check runs
+Callbacks to loopback, private, link-local, carrier-grade NAT, multicast or reserved addresses are
+refused unless ``Settings.webhook_allow_private`` or the address is in
+``Settings.webhook_allowed_networks`` (a guard against server-side request forgery); the check runs
 at submission and again before every delivery (DNS may change in between).
+
+DNS rebinding: a delivery resolves the host once, checks every address it got, and connects to the
+first one itself (the URL's host replaced by the address, ``Host`` and TLS SNI/certificate check
+still the name), so a second resolution that answers an internal address is never made. Proxies
+from the environment are not used: a proxy would resolve the name again.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import ipaddress
 import json
 import socket
 import time
+from collections.abc import Callable, Iterable
 from urllib.parse import urlsplit
 
 import httpx
@@ -35,6 +42,16 @@ def verify(secret: str, timestamp: str, body: bytes, signature: str) -> bool:
     return hmac.compare_digest(sign(secret, timestamp, body), signature)
 
 
+Resolver = Callable[[str, int], list[str]]
+"""(host, port) -> its addresses, in the order to try them"""
+
+
+def resolve_host(host: str, port: int) -> list[str]:
+    """The system resolver's addresses of ``host`` (duplicates dropped, order kept)."""
+    infos = socket.getaddrinfo(host, port, proto=socket.IPPROTO_TCP)
+    return list(dict.fromkeys(info[4][0] for info in infos))
+
+
 def _is_public(address: str) -> bool:
     ip = ipaddress.ip_address(address)
     return not (
@@ -48,31 +65,63 @@ def _is_public(address: str) -> bool:
     )
 
 
-def check_callback_url(url: str, *, allow_private: bool) -> None:
-    """Raise InvalidInput(code="unsafe_callback_url") for a URL the service must not call."""
+def _is_allowed(address: str, allowed_networks: Iterable[str]) -> bool:
+    ip = ipaddress.ip_address(address)
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped:  # ::ffff:10.0.0.1 is 10.0.0.1
+        ip = ip.ipv4_mapped
+    return _is_public(address) or any(
+        ip in ipaddress.ip_network(net, strict=False) for net in allowed_networks
+    )
+
+
+def check_callback_url(
+    url: str,
+    *,
+    allow_private: bool,
+    allowed_networks: Iterable[str] = (),
+    resolve: Resolver = resolve_host,
+) -> list[str]:
+    """The addresses ``url``'s host resolves to, all checked; raises InvalidInput
+    (code="unsafe_callback_url") for a URL the service must not call. With ``allow_private`` nothing
+    is resolved (any address may be called) and the list is empty."""
     parts = urlsplit(url)
     if parts.scheme not in ("http", "https") or not parts.hostname:
         raise InvalidInput(f"callback_url must be an http(s) URL, got {url!r}", code="invalid_callback_url")
     if allow_private:
-        return
+        return []
     try:
-        infos = socket.getaddrinfo(parts.hostname, parts.port or 443, proto=socket.IPPROTO_TCP)
-    except socket.gaierror as exc:
+        addresses = resolve(parts.hostname, parts.port or (443 if parts.scheme == "https" else 80))
+    except (socket.gaierror, UnicodeError) as exc:
         raise InvalidInput(
             f"callback host {parts.hostname!r} does not resolve", code="invalid_callback_url"
         ) from exc
-    blocked = sorted({info[4][0] for info in infos if not _is_public(info[4][0])})
-    if blocked:
+    allowed = list(allowed_networks)
+    blocked = sorted({a for a in addresses if not _is_allowed(a, allowed)})
+    if blocked or not addresses:
         raise InvalidInput(
-            f"callback_url resolves to a non-public address {blocked[0]}",
+            f"callback_url resolves to a non-public address {blocked[0] if blocked else '(none)'}",
             code="unsafe_callback_url",
             details={"addresses": blocked},
         )
+    return addresses
 
 
-def deliver(url: str, payload: dict, *, secret: str, timeout: float, allow_private: bool) -> int:
-    """POST the payload once; returns the HTTP status; raises on network errors and unsafe targets."""
-    check_callback_url(url, allow_private=allow_private)
+def deliver(
+    url: str,
+    payload: dict,
+    *,
+    secret: str,
+    timeout: float,
+    allow_private: bool,
+    allowed_networks: Iterable[str] = (),
+    resolve: Resolver = resolve_host,
+) -> int:
+    """POST the payload once; returns the HTTP status; raises on network errors and unsafe targets.
+
+    The host is resolved once (``resolve``) and the connection goes to the checked address."""
+    addresses = check_callback_url(
+        url, allow_private=allow_private, allowed_networks=allowed_networks, resolve=resolve
+    )
     body = json.dumps(payload, sort_keys=True).encode()
     timestamp = str(int(time.time()))
     headers = {
@@ -81,9 +130,18 @@ def deliver(url: str, payload: dict, *, secret: str, timeout: float, allow_priva
         SIGNATURE_HEADER: sign(secret, timestamp, body),
         "User-Agent": "c2r3d-webhook/1",
     }
+    target, extensions = httpx.URL(url), {}
+    if addresses:  # pin: connect to the address just checked, never to a fresh resolution of the name
+        name = target.raw_host.decode("ascii")  # IDNA-encoded, as the Host header needs it
+        host = f"[{name}]" if ":" in name else name
+        headers["Host"] = host if target.port is None else f"{host}:{target.port}"
+        if target.scheme == "https":
+            extensions["sni_hostname"] = name  # TLS still sends and verifies the name, not the address
+        target = target.copy_with(host=addresses[0])
     # no redirects: a public URL must not bounce the request to an internal one
-    response = httpx.post(url, content=body, headers=headers, timeout=timeout, follow_redirects=False)
-    return response.status_code
+    with httpx.Client(timeout=timeout, follow_redirects=False, trust_env=False) as client:
+        request = client.build_request("POST", target, content=body, headers=headers, extensions=extensions)
+        return client.send(request).status_code
 
 
 class WebhookFailed(Exception):
@@ -131,6 +189,7 @@ def deliver_job_webhook(job_id: str, settings, attempt: int) -> str:
             secret=settings.webhook_secret,
             timeout=settings.webhook_timeout_seconds,
             allow_private=settings.webhook_allow_private,
+            allowed_networks=settings.webhook_allowed_networks,
         )
     except InvalidInput:
         with session_scope(url) as session:
