@@ -13,19 +13,20 @@ import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI, Request
 from prometheus_client import CollectorRegistry, Counter
 
-from service.deps import RateLimiter
+from service.deps import RateLimiter, TenantDep
 from service.errors import install_error_handlers
 from service.health import JobStoreCollector
 from service.routes import artifacts, batches, health, jobs, reconstruct, ui
 from service.submission import incoming_dir
-from service.uploads import BodyLimitMiddleware
+from service.uploads import BodyLimitMiddleware, FreeSpaceGuard
 from worker.artifacts import get_store
 from worker.db import init_db
 from worker.settings import Settings, get_settings
 from worker.submit import TaskSender
+from worker.tenants import ReadLimiter
 
 PART_PATH = re.compile(r"^/uploads/[^/]+/parts/\d+$")
 
@@ -52,6 +53,84 @@ def sweep_staging(folder: Path, max_age_seconds: float) -> int:
                 path.unlink()
                 removed += 1
     return removed
+
+
+def read_limited(request: Request, tenant: TenantDep) -> None:
+    """Counts a tenant's job and batch reads (polls) against its ``ReadLimiter`` bucket; 429 beyond it."""
+    if request.method == "GET":
+        request.app.state.read_limiter.take(tenant)
+
+
+POLLED_ROUTERS = (jobs.router, batches.router)
+"""routers whose GET calls are polls (job and batch state), limited by ``read_limited``"""
+
+_JOB_ID = {"job_id": "$response.body#/id"}
+OPENAPI_LINKS: dict[tuple[str, str, str], dict[str, tuple[str, str, dict]]] = {
+    ("/reconstruct", "post", "202"): {
+        "GetJob": ("/jobs/{job_id}", "get", _JOB_ID),
+        "CancelJob": ("/jobs/{job_id}/cancel", "post", _JOB_ID),
+        "DeleteJob": ("/jobs/{job_id}", "delete", _JOB_ID),
+        "GetMesh": ("/jobs/{job_id}/artifacts/{name}", "get", {**_JOB_ID, "name": "mesh.glb"}),
+    },
+    ("/jobs/{job_id}", "get", "200"): {
+        "CancelJob": ("/jobs/{job_id}/cancel", "post", _JOB_ID),
+        "RestartJob": ("/jobs/{job_id}/restart", "post", _JOB_ID),
+        "DeleteJob": ("/jobs/{job_id}", "delete", _JOB_ID),
+        "GetMetrics": ("/jobs/{job_id}/artifacts/{name}", "get", {**_JOB_ID, "name": "metrics.json"}),
+    },
+    ("/jobs/{job_id}/cancel", "post", "200"): {
+        "GetJob": ("/jobs/{job_id}", "get", _JOB_ID),
+        "RestartJob": ("/jobs/{job_id}/restart", "post", _JOB_ID),
+        "DeleteJob": ("/jobs/{job_id}", "delete", _JOB_ID),
+    },
+    ("/jobs/{job_id}/restart", "post", "202"): {
+        "GetJob": ("/jobs/{job_id}", "get", _JOB_ID),
+        "CancelJob": ("/jobs/{job_id}/cancel", "post", _JOB_ID),
+    },
+    ("/batches", "post", "202"): {
+        "GetBatch": ("/batches/{batch_id}", "get", {"batch_id": "$response.body#/id"}),
+        "GetFirstJob": ("/jobs/{job_id}", "get", {"job_id": "$response.body#/jobs/0/id"}),
+    },
+    ("/uploads", "post", "201"): {
+        "GetUpload": ("/uploads/{upload_id}", "get", {"upload_id": "$response.body#/id"}),
+        "CommitUpload": ("/uploads/{upload_id}/commit", "post", {"upload_id": "$response.body#/id"}),
+    },
+}
+"""OpenAPI links (response -> the calls its id feeds): how a client, and schemathesis' stateful
+tests, walk submit -> poll -> artifacts -> cancel / restart / delete"""
+
+
+WRITES_WITHOUT_BODY = {("/uploads/{upload_id}/commit", "post")}
+"""calls that write to disk without a request body (commit assembles the parts): they too may 507"""
+
+
+def document_extras(schema: dict) -> dict:
+    """Adds what the routes do not declare themselves: the links above; 429 on polled GETs; 400 (bad
+    JSON), 408 and 507 on calls with a request body (raised by the framework's body parsing and by the
+    body middleware, not by the route)."""
+    paths = schema["paths"]
+    operation_ids = {(p, m): op["operationId"] for p, ops in paths.items() for m, op in ops.items()}
+    for (path, method, status), links in OPENAPI_LINKS.items():
+        response = paths[path][method]["responses"][status]
+        response["links"] = {
+            name: {"operationId": operation_ids[(to_path, to_method)], "parameters": parameters}
+            for name, (to_path, to_method, parameters) in links.items()
+        }
+    error_ref = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}
+    polled = {route.path for router in POLLED_ROUTERS for route in router.routes}
+    for path, ops in paths.items():
+        for method, op in ops.items():
+            extra = [(429, "too many polls by this tenant")] if method == "get" and path in polled else []
+            body = op.get("requestBody", {}).get("content", {})
+            if "application/json" in body:
+                extra.append((400, "the body is not valid JSON"))
+            if body:
+                extra.append((408, "the body stalled or trickled"))
+            if body or (path, method) in WRITES_WITHOUT_BODY:
+                extra.append((507, "the server's storage is full"))
+            for status, description in extra:
+                op["responses"].setdefault(str(status), {"description": description, "content": error_ref})
+    return schema
 
 
 class _LazyCelerySender:
@@ -108,6 +187,8 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     app.state.sender = sender or _LazyCelerySender(settings)
     app.state.rate_limiter = RateLimiter(settings.rate_limit_per_minute)
     app.state.bad_key_limiter = RateLimiter(settings.bad_keys_per_minute)
+    app.state.read_limiter = ReadLimiter(settings.poll_rate_per_second, settings.poll_burst)
+    app.state.free_space_guard = FreeSpaceGuard(settings.min_free_disk_bytes)
     registry = CollectorRegistry()
     registry.register(JobStoreCollector(settings))
     requests = Counter(
@@ -116,13 +197,26 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     app.state.registry = registry
     install_error_handlers(app)
     for module in (reconstruct, jobs, batches, artifacts, health, ui):
-        app.include_router(module.router)
+        polled = module.router in POLLED_ROUTERS
+        app.include_router(module.router, dependencies=[Depends(read_limited)] if polled else [])
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            app.openapi_schema = document_extras(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi
 
     def limit_for(scope) -> int:
         return (
             settings.max_part_bytes if PART_PATH.match(scope.get("path", "")) else settings.max_upload_bytes
         )
 
-    app.add_middleware(BodyLimitMiddleware, limit_for=limit_for)
+    app.add_middleware(
+        BodyLimitMiddleware,
+        limit_for=limit_for,
+        idle_timeout_s=settings.body_idle_timeout_seconds,
+        min_bytes_per_second=settings.body_min_bytes_per_second,
+    )
     app.add_middleware(_RequestCounter, counter=requests)
     return app

@@ -6,12 +6,24 @@ never spooled to disk. ``parse_multipart`` streams ``multipart/form-data`` strai
 under ``<data_dir>/incoming`` (hashing as it goes) instead of FastAPI's ``UploadFile``, which
 spools the whole body before the handler runs. ``receive_raw`` does the same for a raw body
 (resumable-upload parts).
+
+The same middleware times bodies out (uvicorn has none, Kludex/uvicorn#157): a body that sends
+nothing for ``body_idle_timeout_seconds``, or averages less than ``body_min_bytes_per_second`` once
+it has streamed that long, is answered 408 and its connection closed, so a slowloris client cannot
+hold a connection and a staging file forever. ``FreeSpaceGuard`` refuses an upload with 507 when
+the disk would keep less than ``min_free_disk_bytes`` free, checked before the first byte (from
+``Content-Length``) and again as bytes arrive; a write failing with ENOSPC is the same 507.
 """
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
+import os
+import shutil
+import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +31,7 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
 from models.errors import InvalidInput
-from service.errors import error_response
+from service.errors import DISK_FULL_ERRNOS, InsufficientStorage, RequestBodyTimeout, error_response
 from worker.errors import UploadTooLarge
 from worker.submit import StagedFile
 
@@ -27,13 +39,66 @@ MAX_FIELD_BYTES = 64 * 1024
 """a non-file form field larger than this is refused (options and metadata are small)"""
 
 
-class BodyLimitMiddleware:
-    """Pure ASGI middleware: 413 before the body is on disk, whatever parses it later."""
+FREE_SPACE_CHECK_BYTES = 1024 * 1024
+"""an upload re-checks the free space after each this many bytes written (one statvfs per MiB)"""
 
-    def __init__(self, app, limit_for):
+
+class FreeSpaceGuard:
+    """Refuses writes that would leave less than ``floor_bytes`` free on the disk holding a path."""
+
+    def __init__(self, floor_bytes: int, free_bytes: Callable[[Path], int] | None = None):
+        self.floor_bytes = floor_bytes
+        self.free_bytes = free_bytes or (lambda path: shutil.disk_usage(path).free)
+        """(path) -> free bytes of its disk; a test passes a quota instead"""
+
+    def check(self, path: Path, incoming_bytes: int = 0) -> None:
+        free = self.free_bytes(path)
+        if free - incoming_bytes < self.floor_bytes:
+            raise InsufficientStorage(
+                "the server's storage is full; retry later",
+                details={"free_bytes": max(0, free), "needed_bytes": incoming_bytes},
+            )
+
+
+class _GuardedWriter:
+    """A staging file that re-checks the free space as it grows and turns ENOSPC into a 507."""
+
+    def __init__(self, handle, path: Path, guard: FreeSpaceGuard | None):
+        self.handle, self.path, self.guard = handle, path, guard
+        self._unchecked = 0
+
+    def write(self, chunk: bytes) -> None:
+        self._unchecked += len(chunk)
+        if self.guard is not None and self._unchecked >= FREE_SPACE_CHECK_BYTES:
+            self._unchecked = 0
+            self.guard.check(self.path.parent)
+        try:
+            self.handle.write(chunk)
+        except OSError as exc:
+            if exc.errno in DISK_FULL_ERRNOS:
+                raise InsufficientStorage("the server's storage is full; retry later") from exc
+            raise
+
+
+def _guard_of(request: Request) -> FreeSpaceGuard | None:
+    return getattr(request.app.state, "free_space_guard", None)
+
+
+def _check_declared_length(request: Request, folder: Path) -> None:
+    guard, declared = _guard_of(request), request.headers.get("content-length", "")
+    if guard is not None:
+        guard.check(folder, int(declared) if declared.isdigit() else 0)
+
+
+class BodyLimitMiddleware:
+    """Pure ASGI middleware: 413 before the body is on disk, 408 for a stalled or trickling body."""
+
+    def __init__(self, app, limit_for, idle_timeout_s: float = 30.0, min_bytes_per_second: float = 0.0):
         self.app = app
         self.limit_for = limit_for
         """(scope) -> byte limit of this request's body"""
+        self.idle_timeout_s = idle_timeout_s
+        self.min_bytes_per_second = min_bytes_per_second
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -50,15 +115,33 @@ class BodyLimitMiddleware:
             return await response(scope, receive, send)
         received = 0
         started = False
+        body_done = False
+        first_read: float | None = None
 
         async def counting_receive():
-            nonlocal received
-            message = await receive()
-            if message["type"] == "http.request":
-                received += len(message.get("body", b""))
-                if received > limit:
-                    scope["c2r3d.body_too_large"] = limit
-                    raise UploadTooLarge(limit)
+            nonlocal received, body_done, first_read
+            if body_done:  # after the body, receive() only waits for a disconnect: no timeout
+                return await receive()
+            first_read = first_read if first_read is not None else time.monotonic()
+            try:
+                async with asyncio.timeout(self.idle_timeout_s):
+                    message = await receive()
+            except TimeoutError:
+                raise self._timed_out(scope, received, "sent nothing for", self.idle_timeout_s) from None
+            if message["type"] != "http.request":
+                return message
+            received += len(message.get("body", b""))
+            body_done = not message.get("more_body", False)
+            if received > limit:
+                scope["c2r3d.body_too_large"] = limit
+                raise UploadTooLarge(limit)
+            elapsed = time.monotonic() - first_read
+            if (
+                not body_done
+                and elapsed > self.idle_timeout_s
+                and received < self.min_bytes_per_second * elapsed
+            ):
+                raise self._timed_out(scope, received, "averaged under", self.min_bytes_per_second)
             return message
 
         async def tracking_send(message):
@@ -74,6 +157,21 @@ class BodyLimitMiddleware:
                 raise
             response = error_response(413, exc.code, exc.message, exc.details)
             await response(scope, receive, send)
+        except RequestBodyTimeout as exc:
+            if started:
+                raise
+            response = error_response(408, exc.code, exc.message, exc.details, {"Connection": "close"})
+            await response(scope, receive, send)
+
+    @staticmethod
+    def _timed_out(scope, received: int, what: str, bound: float) -> RequestBodyTimeout:
+        unit = "s" if what == "sent nothing for" else " bytes/s"
+        exc = RequestBodyTimeout(
+            f"the request body {what} {bound:g}{unit}; send it faster or resume it in parts",
+            details={"received_bytes": received},
+        )
+        scope["c2r3d.body_timeout"] = exc  # read by the error handler when a framework parser wraps it
+        return exc
 
 
 @dataclass
@@ -99,6 +197,7 @@ class _Part:
         self.filename: str | None = None
         self.data = bytearray()
         self.handle = None
+        self.writer: _GuardedWriter | None = None
         self.path: Path | None = None
         self.digest = hashlib.sha256()
         self.size = 0
@@ -115,6 +214,8 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             details={"content_type": content_type},
         )
     incoming.mkdir(parents=True, exist_ok=True)
+    _check_declared_length(request, incoming)
+    guard = _guard_of(request)
     form = ParsedForm()
     state = {"part": None, "header_name": b"", "header_value": b"", "ended": False}
     opened: list[_Part] = []
@@ -142,6 +243,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             part.filename = options[b"filename"].decode("utf-8", "replace")
             part.path = incoming / f"{uuid.uuid4().hex}.part"
             part.handle = open(part.path, "wb")  # noqa: SIM115  (closed in on_part_end or on error)
+            part.writer = _GuardedWriter(part.handle, part.path, guard)
             opened.append(part)
 
     def on_part_data(data, start, end):
@@ -152,7 +254,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
                 raise InvalidInput(f"form field {part.name!r} is too large", code="field_too_large")
             part.data.extend(chunk)
         else:
-            part.handle.write(chunk)
+            part.writer.write(chunk)
             part.digest.update(chunk)
             part.size += len(chunk)
 
@@ -194,7 +296,12 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             if part.handle is not None and not part.handle.closed:
                 part.handle.close()
             part.path.unlink(missing_ok=True)
-        if isinstance(exc, (InvalidInput, UploadTooLarge)) or not isinstance(exc, Exception):
+        if (
+            isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+        ):  # e.g. closing flushed into a full disk
+            raise InsufficientStorage("the server's storage is full; retry later") from exc
+        typed = (InvalidInput, UploadTooLarge, RequestBodyTimeout, InsufficientStorage)
+        if isinstance(exc, typed) or not isinstance(exc, Exception):
             raise
         raise InvalidInput(f"malformed multipart body: {exc}", code="malformed_multipart") from exc
     return form
@@ -202,21 +309,23 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
 
 async def receive_raw(request: Request, target: Path) -> tuple[int, str]:
     """Stream a raw body into ``target`` (fsynced); returns (size, sha256)."""
-    import os
-
     target.parent.mkdir(parents=True, exist_ok=True)
+    _check_declared_length(request, target.parent)
     tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp")
     digest, size = hashlib.sha256(), 0
     try:
         with open(tmp, "wb") as fh:
+            writer = _GuardedWriter(fh, tmp, _guard_of(request))
             async for chunk in request.stream():
-                fh.write(chunk)
+                writer.write(chunk)
                 digest.update(chunk)
                 size += len(chunk)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
+            raise InsufficientStorage("the server's storage is full; retry later") from exc
         raise
     return size, digest.hexdigest()

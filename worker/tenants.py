@@ -4,13 +4,16 @@
 from __future__ import annotations
 
 import hashlib
+import math
 import secrets
+import threading
 import time
 
 from sqlalchemy import Float, Integer, String, func, select
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from worker.db import Base
+from worker.errors import RateLimited
 
 KEY_PREFIX = "c2r3d_"
 
@@ -58,3 +61,31 @@ def revoke_key(session: Session, hint: str) -> int:
         row.revoked_at = time.time()
     session.commit()
     return len(rows)
+
+
+class ReadLimiter:
+    """Token bucket per tenant (in this API process): ``burst`` reads at once, then ``per_second``.
+
+    Polls are cheap one-row reads but a storm of them (a client polling hundreds of jobs in a tight
+    loop) takes the API's threads and the job store's connections from every other tenant; a bucket
+    lets a client's occasional burst through and refuses only a sustained excess. Separate from the
+    submission limiter (``service.deps.RateLimiter``, a one-minute window of POSTs).
+    """
+
+    def __init__(self, per_second: float, burst: int):
+        self.per_second, self.burst = per_second, burst
+        self._buckets: dict[str, tuple[float, float]] = {}
+        """tenant -> (tokens left, monotonic time they were counted)"""
+        self._lock = threading.Lock()
+
+    def take(self, tenant: str) -> None:
+        """Spend one read of ``tenant``; raises RateLimited (with Retry-After) when none is left."""
+        now = time.monotonic()
+        with self._lock:
+            tokens, then = self._buckets.get(tenant, (float(self.burst), now))
+            tokens = min(float(self.burst), tokens + (now - then) * self.per_second)
+            if tokens < 1.0:
+                self._buckets[tenant] = (tokens, now)
+                retry = max(1, math.ceil((1.0 - tokens) / self.per_second))
+                raise RateLimited(f"more than {self.per_second:g} reads per second", retry_after=retry)
+            self._buckets[tenant] = (tokens - 1.0, now)
