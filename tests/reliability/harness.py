@@ -40,6 +40,8 @@ CHAOS_SETTINGS = dict(
     requeue_queued_after_seconds=15,
     max_attempts=3,
     rate_limit_per_minute=100_000,
+    poll_rate_per_second=100_000,
+    poll_burst=100_000,
     max_active_jobs_per_tenant=100_000,
 )
 
@@ -465,14 +467,14 @@ class TcpProxy:
                 s.close()
 
 
-def restart_api(stack: Stack) -> subprocess.Popen:
-    """Start a new uvicorn API on the stack's port (the old one must be gone), owned by the stack."""
+def restart_api(stack: Stack, factory: str = "service.app:create_app") -> subprocess.Popen:
+    """Start a new uvicorn API (``factory``) on the stack's port (the old one must be gone), owned by the stack."""
     from tests.worker.helpers import wait_for_port
 
     port = int(stack.base_url.rsplit(":", 1)[1])
     log = open(stack.logs / "api.log", "ab")  # noqa: SIM115  (closed with the process)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app"]
+        [sys.executable, "-m", "uvicorn", "--factory", factory]
         + ["--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
         env=stack.env,
         cwd=REPO_ROOT,
@@ -499,3 +501,89 @@ def slow_multipart(scan: bytes, *, chunk: int = 256, pause_s: float = 0.05):
             time.sleep(pause_s)
 
     return headers, chunks
+
+
+def tenant_keys(stack: Stack, *tenants_: str) -> list[str]:
+    """One new API key per tenant, written straight into the stack's job store (key-less access ends)."""
+    from worker import tenants
+    from worker.db import session_scope
+
+    with session_scope(stack.env["C2R3D_DATABASE_URL"]) as session:
+        return [tenants.create_key(session, name) for name in tenants_]
+
+
+class RawRequest:
+    """One HTTP/1.1 request over a raw socket, its body sent piece by piece when the test says so
+    (what httpx cannot do: stall, trickle, or keep sending after the server has answered)."""
+
+    def __init__(self, base_url: str, method: str, path: str, headers: dict[str, str], timeout: float = 30):
+        import socket
+        from urllib.parse import urlsplit
+
+        url = urlsplit(base_url)
+        self.sock = socket.create_connection((url.hostname, url.port), timeout=timeout)
+        head = "".join(f"{k}: {v}\r\n" for k, v in {"Host": url.netloc, **headers}.items())
+        self.sock.sendall(f"{method} {path} HTTP/1.1\r\n{head}\r\n".encode())
+        self.sent = 0
+
+    def send(self, data: bytes) -> bool:
+        """Send body bytes; False when the server has stopped reading (reset or closed)."""
+        try:
+            self.sock.sendall(data)
+        except OSError:  # BrokenPipe, ConnectionReset: it answered and closed
+            return False
+        self.sent += len(data)
+        return True
+
+    def send_chunk(self, data: bytes) -> bool:
+        """One chunk of a ``Transfer-Encoding: chunked`` body (empty ``data``: the last chunk)."""
+        return self.send(f"{len(data):x}\r\n".encode() + data + b"\r\n")
+
+    def answered(self, wait_s: float = 0.0) -> bool:
+        import select
+
+        return bool(select.select([self.sock], [], [], wait_s)[0])
+
+    def response(self) -> tuple[int, dict[str, str], bytes]:
+        """(status, lower-cased headers, body) of a response with a Content-Length."""
+        data = b""
+        while b"\r\n\r\n" not in data:
+            piece = self.sock.recv(65536)
+            if not piece:
+                break
+            data += piece
+        head, _, body = data.partition(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        headers = dict(
+            (k.strip().lower(), v.strip()) for k, _, v in (line.partition(":") for line in lines[1:])
+        )
+        length = int(headers.get("content-length", len(body)))
+        while len(body) < length:
+            piece = self.sock.recv(65536)
+            if not piece:
+                break
+            body += piece
+        return int(lines[0].split()[1]), headers, body
+
+    def closed_by_server(self, wait_s: float) -> bool:
+        """True when the server closes the connection within ``wait_s`` (recv sees EOF or a reset)."""
+        self.sock.settimeout(wait_s)
+        try:
+            while True:
+                if not self.sock.recv(65536):
+                    return True
+        except TimeoutError:
+            return False
+        except OSError:
+            return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def multipart_head(filename: str = "scan.ply", field: str = "file", boundary: str = "B") -> bytes:
+    """The opening of a one-file ``multipart/form-data`` body (boundary ``B``)."""
+    return (
+        f'--{boundary}\r\nContent-Disposition: form-data; name="{field}"; filename="{filename}"\r\n'
+        "Content-Type: application/octet-stream\r\n\r\n"
+    ).encode()
