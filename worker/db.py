@@ -1,13 +1,23 @@
-"""Database engine and sessions for the job store (SQLite by default, PostgreSQL in production)."""
+"""Database engine, sessions and schema migrations of the job store (SQLite by default,
+PostgreSQL in production).
+
+The schema is owned by Alembic (``worker/migrations``): ``upgrade`` brings a database to the
+newest revision, ``init_db`` does that at start-up (``Settings.database_auto_migrate``) or
+refuses an out-of-date schema. A database made by ``create_all`` before migrations existed (the
+tables, no ``alembic_version``) is stamped at the baseline revision, then upgraded. Concurrent
+start-ups serialise on a lock: PostgreSQL's transaction-scoped advisory lock (DDL is
+transactional there), a file lock beside a SQLite file.
+"""
 
 from __future__ import annotations
 
+import fcntl
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event, make_url
+from sqlalchemy import Connection, Engine, create_engine, event, inspect, make_url, text
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 
@@ -65,14 +75,94 @@ def _session_factory(url: str) -> sessionmaker[Session]:
     return sessionmaker(bind=get_engine(url), expire_on_commit=False)
 
 
-def init_db(url: str) -> None:
-    """Create the tables that do not exist yet (idempotent)."""
+MIGRATIONS = Path(__file__).with_name("migrations")
+#: the revision whose schema equals what ``create_all`` built before migrations existed
+BASELINE = "0001"
+#: key of the PostgreSQL advisory lock held while migrating (any constant shared by every process)
+MIGRATION_LOCK_KEY = 0x63327233
+
+
+class SchemaOutdated(RuntimeError):
+    """The database is behind the code's migrations and auto-migration is off."""
+
+
+def _alembic_config(connection: Connection | None = None):
+    from alembic.config import Config
+
+    config = Config()
+    config.set_main_option("script_location", str(MIGRATIONS))
+    config.attributes["connection"] = connection
+    return config
+
+
+def head_revision() -> str:
+    from alembic.script import ScriptDirectory
+
+    return ScriptDirectory.from_config(_alembic_config()).get_current_head()
+
+
+def current_revision(url: str) -> str | None:
+    """The database's revision; None for an empty or pre-migration database."""
+    from alembic.runtime.migration import MigrationContext
+
+    with get_engine(url).connect() as connection:
+        return MigrationContext.configure(connection).get_current_revision()
+
+
+@contextmanager
+def _file_lock(url: str) -> Iterator[None]:
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "sqlite" or not parsed.database or parsed.database == ":memory:":
+        yield
+        return
+    path = Path(parsed.database)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(f".{path.name}.migrate.lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def upgrade(url: str, revision: str = "head") -> str | None:
+    """Migrate the database to ``revision`` (stamping a pre-migration database at ``BASELINE``
+    first); returns the revision it is at afterwards. Safe to run from many processes at once."""
+    from alembic import command
+    from alembic.runtime.migration import MigrationContext
+
     from worker import jobs, tenants  # noqa: F401  (registers the tables on Base.metadata)
 
-    parsed = make_url(url)
-    if parsed.get_backend_name() == "sqlite" and parsed.database and parsed.database != ":memory:":
-        Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
-    Base.metadata.create_all(get_engine(url))
+    engine = get_engine(url)
+    with _file_lock(url), engine.begin() as connection:
+        if connection.dialect.name == "postgresql":
+            connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY})
+        config = _alembic_config(connection)
+        if MigrationContext.configure(connection).get_current_revision() is None and inspect(
+            connection
+        ).has_table("c2r3d_jobs"):
+            command.stamp(config, BASELINE)
+        command.upgrade(config, revision)
+        return MigrationContext.configure(connection).get_current_revision()
+
+
+def init_db(url: str, *, auto_migrate: bool | None = None) -> None:
+    """Make the job store usable at start-up: upgrade its schema to the newest migration, or (with
+    ``auto_migrate`` false; None: ``Settings.database_auto_migrate`` of this process) raise
+    ``SchemaOutdated`` unless it is already there."""
+    if auto_migrate is None:
+        from worker.settings import get_settings
+
+        auto_migrate = get_settings().database_auto_migrate
+    if auto_migrate:
+        upgrade(url)
+        return
+    current, head = current_revision(url), head_revision()
+    if current != head:
+        raise SchemaOutdated(
+            f"the job store's schema is at revision {current or 'none'}, the code needs {head}: "
+            "run `c2r3d db upgrade` (or set C2R3D_DATABASE_AUTO_MIGRATE=true)"
+        )
 
 
 @contextmanager

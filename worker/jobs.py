@@ -93,6 +93,9 @@ class Job(Base):
     metrics: Mapped[dict] = mapped_column(JSON, default=dict)
     artifacts: Mapped[dict] = mapped_column(JSON, default=dict)
     """name -> {"key", "size", "sha256", "media_type"} of the published attempt"""
+    checkpoints: Mapped[dict] = mapped_column(JSON, default=dict, server_default="{}")
+    """stage -> {"fingerprint", "objects": {name: {"key", "size", "sha256"}}, "data"} of the stages
+    this run has completed (``worker.stages``): a retried attempt resumes after them; cleared by restart"""
     webhook_status: Mapped[str | None] = mapped_column(String(16), default=None)
     webhook_attempts: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
@@ -297,6 +300,7 @@ def restart_job(session: Session, tenant: str, job_id: str, options: dict | None
         timings={},
         metrics={},
         artifacts={},
+        checkpoints={},
         started_at=None,
         finished_at=None,
         enqueued_at=None,
@@ -369,6 +373,19 @@ def renew_lease(
     return bool(flag)
 
 
+def record_checkpoints(session: Session, job_id: str, owner: str, checkpoints: dict) -> None:
+    """Record the stages this run has completed (``worker.stages``), only under ``owner``'s live
+    lease; LeaseLost otherwise (a stale attempt never records its outputs)."""
+    result = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
+        .values(checkpoints=checkpoints, updated_at=time.time())
+    )
+    session.commit()
+    if result.rowcount != 1:
+        raise LeaseLost(f"job {job_id} is no longer leased by {owner}")
+
+
 def finish_job(session: Session, job_id: str, owner: str, status: str, **values) -> None:
     """Move RUNNING -> ``status`` if ``owner`` still holds the lease: the one atomic publish step."""
     if status not in TRANSITIONS[RUNNING] or status == QUEUED:
@@ -378,7 +395,13 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
         .values(
-            status=status, lease_owner=None, lease_expires_at=None, finished_at=now, updated_at=now, **values
+            status=status,
+            lease_owner=None,
+            lease_expires_at=None,
+            finished_at=now,
+            updated_at=now,
+            checkpoints={},  # the run is over: its stage outputs are deleted, nothing will resume
+            **values,
         )
     )
     session.commit()

@@ -22,7 +22,7 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
@@ -33,13 +33,12 @@ from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
 from models.scene.export import export_scene
 from models.scene.options import SCENE_DEFAULTS, scene_options_from
-from worker import jobs
-from worker.artifacts import ArtifactStore, attempt_prefix
+from worker import jobs, stages
+from worker.artifacts import ArtifactStore, attempt_prefix, job_prefix
 from worker.db import session_scope
 from worker.errors import JobCancelled, LeaseLost
 from worker.preview import render_preview
 from worker.settings import Settings
-from worker.stages import cloud_key, load_cloud, save_cloud, stages_prefix
 
 log = logging.getLogger(__name__)
 
@@ -252,7 +251,7 @@ def _options_for(job: jobs.Job, reference, settings: Settings):
 
 def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scratch: Path) -> dict:
     """Export the mesh (``models.export.export`` into ``scratch``), add completed/preview/metrics,
-    and store every file under the attempt's ``prefix``."""
+    and store every file under ``prefix`` (the attempt's ``write`` stage)."""
     outputs = set(job.options.get("outputs") or DEFAULT_OUTPUTS)
     metrics = jsonable(getattr(result, "metrics", {}) or {})
     timings = jsonable(getattr(result, "timings", {}) or {})
@@ -325,6 +324,79 @@ def _finish(url: str, job_id: str, owner: str, status: str, **values) -> bool:
         return False
 
 
+def published_prefix(job_id: str, write_prefix: str) -> str:
+    """``jobs/<id>/published/<n>-<owner>``: where the attempt whose ``write`` stage is reused is
+    published (the same place for every attempt of the run that reuses it, so ``publish``'s
+    first-publisher-wins makes a repeated publish a no-op)."""
+    return f"{job_prefix(job_id)}/published/{PurePosixPath(write_prefix).parent.name}"
+
+
+class _Stages:
+    """The worker's stages of one attempt (``worker.stages``): reuse a verified checkpoint of an
+    earlier attempt, or run the stage, keep its output and record it under the lease."""
+
+    def __init__(self, job: jobs.Job, owner: str, store: ArtifactStore, settings: Settings, attempt: str):
+        self.job, self.owner, self.store, self.settings, self.attempt = job, owner, store, settings, attempt
+        self.records: dict = dict(job.checkpoints or {})
+        self.resumed: list[str] = []
+        self.recorded = False
+
+    def reuse(self, stage: str, fp: str) -> dict | None:
+        record = stages.verified(self.store, self.records.get(stage), fp)
+        if record is None:
+            self.records.pop(stage, None)  # stale or damaged: later stages cannot build on it either
+            for later in stages.STAGES[stages.STAGES.index(stage) + 1 :]:
+                self.records.pop(later, None)
+        else:  # this stage and the ones it was built from are skipped
+            skipped = stages.STAGES[: stages.STAGES.index(stage) + 1]
+            self.resumed = [s for s in stages.STAGES if s in skipped or s in self.resumed]
+        return record
+
+    def record(self, stage: str, record: dict) -> None:
+        self.records[stage] = record
+        with session_scope(self.settings.resolved_database_url) as session:
+            jobs.record_checkpoints(session, self.job.id, self.owner, self.records)
+        self.recorded = True
+
+    def keep(self, stage: str, name: str, data: bytes, fp: str, extra: dict | None = None) -> None:
+        key = f"{stages.stage_prefix(self.attempt, stage)}/{name}"
+        self.record(stage, stages.checkpoint(fp, {name: stages.save(self.store, key, data)}, extra))
+
+    def path_of(self, record: dict, name: str) -> Path:
+        return self.store.local_path(record["objects"][name]["key"])
+
+
+def _load(job: jobs.Job, run: _Stages, settings: Settings, store: ArtifactStore, fp: str):
+    record = run.reuse("load", fp)
+    if record is not None:
+        return stages.decode_cloud(run.path_of(record, "cloud.npz"))
+    started = time.perf_counter()
+    cloud = read_cloud(
+        store.local_path(job.input_key),
+        format=job.input_format,
+        max_points=settings.max_points,
+        units=job.options.get("units"),
+    )
+    if time.perf_counter() - started >= settings.stage_cache_min_seconds:
+        run.keep("load", "cloud.npz", stages.encode_cloud(cloud), fp)
+    return cloud
+
+
+def _publish(job_id: str, store: ArtifactStore, write: dict) -> dict:
+    """Copy the ``write`` stage's files to the published prefix (manifest last) and return the
+    row's artifact records, pointing at the published copies; the copies are checked against
+    the digests the ``write`` stage recorded."""
+    source = write["data"]["prefix"]
+    manifest = store.publish(source, published_prefix(job_id, source))
+    artifacts = {}
+    for name, produced in write["data"]["artifacts"].items():
+        copy = manifest.get(name)
+        if copy is None or (copy["size"], copy["sha256"]) != (produced["size"], produced["sha256"]):
+            raise RuntimeError(f"published {name!r} differs from the attempt's file (another publisher?)")
+        artifacts[name] = {**produced, "key": copy["key"]}
+    return artifacts
+
+
 def run_job(
     job_id: str,
     *,
@@ -334,7 +406,11 @@ def run_job(
     send_webhook: Callable[[str], None] | None = None,
     owner: str | None = None,
 ) -> str | None:
-    """Execute one delivery of ``job_id``; returns the terminal status it recorded, or None if it did nothing."""
+    """Execute one delivery of ``job_id``; returns the terminal status it recorded, or None if it did nothing.
+
+    Stages (``worker.stages``): load -> reconstruct -> write -> publish; a stage an earlier
+    attempt of this run completed (recorded on the row, outputs verified) is not run again.
+    """
     owner = owner or uuid.uuid4().hex
     url = settings.resolved_database_url
     with session_scope(url) as session:
@@ -343,6 +419,7 @@ def run_job(
         log.info("job %s: not claimable (done, cancelled, leased elsewhere or gone); skipping", job_id)
         return None
     prefix = attempt_prefix(job_id, job.attempts, owner)
+    run = _Stages(job, owner, store, settings, prefix)
     lease = _Lease(job_id, owner, settings)
     lease.start()
     scratch = Path(tempfile.mkdtemp(prefix=f"c2r3d-{job_id[:8]}-", dir=_scratch_root(settings)))
@@ -350,29 +427,42 @@ def run_job(
     started = time.perf_counter()
     try:
         lease("load", 0.0)
-        # a retry resumes after the load: the parsed cloud of a slow parse is kept for the next attempt
-        source = f"{job.input_sha256}:{job.options.get('units')}:{settings.max_points}"
-        cloud = load_cloud(store, cloud_key(job_id), source)
-        if cloud is None:
-            parse_started = time.perf_counter()
-            cloud = read_cloud(
-                store.local_path(job.input_key),
-                format=job.input_format,
-                max_points=settings.max_points,
-                units=job.options.get("units"),
-            )
-            if time.perf_counter() - parse_started >= settings.stage_cache_min_seconds:
-                save_cloud(store, cloud_key(job_id), cloud, source)
-        reference = None
-        if job.reference_key:
-            reference = read_mesh(store.local_path(job.reference_key), format=job.reference_format)
-        lease("load", 1.0)
-        result = reconstruct(cloud, _options_for(job, reference, settings), lease)
+        load_fp = stages.fingerprint(
+            "load", job.input_key, job.input_sha256, job.options.get("units"), settings.max_points
+        )
+        reconstruct_fp = stages.fingerprint(
+            "reconstruct", load_fp, job.method, job.options, job.reference_key, settings.device
+        )
+        write_fp = stages.fingerprint("write", reconstruct_fp)
+        write = run.reuse("write", write_fp)
+        if write is None:
+            done = run.reuse("reconstruct", reconstruct_fp)
+            if done is not None:
+                result = stages.decode_result(run.path_of(done, "result.npz"))
+                lease("metrics", 1.0)
+            else:
+                cloud = _load(job, run, settings, store, load_fp)
+                reference = None
+                if job.reference_key:
+                    reference = read_mesh(store.local_path(job.reference_key), format=job.reference_format)
+                lease("load", 1.0)
+                reconstruct_started = time.perf_counter()
+                result = reconstruct(cloud, _options_for(job, reference, settings), lease)
+                lease.check()
+                if time.perf_counter() - reconstruct_started >= settings.stage_cache_min_seconds:
+                    run.keep("reconstruct", "result.npz", stages.encode_result(result), reconstruct_fp)
+            lease("write", 0.0)
+            write_prefix = stages.stage_prefix(prefix, "write")
+            outputs = _write_outputs(job, result, store, write_prefix, scratch)
+            lease.check()
+            write = stages.checkpoint(write_fp, outputs["artifacts"], {"prefix": write_prefix, **outputs})
+            run.record("write", write)
+        lease("write", 0.5)
+        artifacts = _publish(job_id, store, write)
         lease.check()
-        lease("write", 0.0)
-        outputs = _write_outputs(job, result, store, prefix, scratch)
-        lease.check()
-        timings = {**outputs["timings"], "job_total": round(time.perf_counter() - started, 3)}
+        timings = {**write["data"]["timings"], "job_total": round(time.perf_counter() - started, 3)}
+        if run.resumed:
+            timings["resumed_stages"] = run.resumed
         status = jobs.SUCCEEDED
         ok = _finish(
             url,
@@ -381,8 +471,8 @@ def run_job(
             status,
             stage="done",
             progress=1.0,
-            artifacts=outputs["artifacts"],
-            metrics=outputs["metrics"],
+            artifacts=artifacts,
+            metrics=write["data"]["metrics"],
             timings=timings,
         )
     except JobCancelled:
@@ -428,17 +518,30 @@ def run_job(
         lease.stop()
         shutil.rmtree(scratch, ignore_errors=True)
     if not ok:
-        store.delete_prefix(prefix)
+        if not run.recorded:  # nothing of this attempt is on the row: nobody will reuse its files
+            store.delete_prefix(prefix)
         return None
-    store.delete_prefix(stages_prefix(job_id))  # the job is finished: no attempt will resume
-    if status != jobs.SUCCEEDED:
-        store.delete_prefix(prefix)
+    _clean_up(
+        job_id,
+        store,
+        keep=published_prefix(job_id, write["data"]["prefix"]) if status == jobs.SUCCEEDED else None,
+    )
     if job.callback_url and send_webhook is not None:
         try:
             send_webhook(job_id)
         except Exception:  # a webhook never decides a job's fate
             log.exception("job %s: could not queue its webhook", job_id)
     return status
+
+
+def _clean_up(job_id: str, store: ArtifactStore, keep: str | None) -> None:
+    """After the job's terminal state is recorded: every attempt's files and every published set
+    but ``keep`` (earlier runs' artifacts, no longer on the row) are deleted."""
+    store.delete_prefix(f"{job_prefix(job_id)}/attempts")
+    published = f"{job_prefix(job_id)}/published/"
+    for name in {key[len(published) :].split("/", 1)[0] for key in store.list(published.rstrip("/"))}:
+        if f"{published}{name}" != keep:
+            store.delete_prefix(f"{published}{name}")
 
 
 def _scratch_root(settings: Settings) -> Path:

@@ -1,58 +1,195 @@
-"""Stage outputs kept between attempts, so a retried job resumes instead of starting over.
+"""Stage checkpoints: what a run of a job has completed, kept so that a retried attempt resumes.
 
-The pipeline (``models.pipeline.reconstruct``) is one call, so the only stage boundary the worker
-owns is the load: the parsed cloud is saved as ``jobs/<id>/stages/cloud.npz`` after the first
-attempt reads it, and a later attempt (after a killed worker or an expired lease) loads that
-instead of parsing a multi-GB E57/LAZ again. Only parses slower than
-``Settings.stage_cache_min_seconds`` are kept (a small file is cheaper to parse again than to
-store twice). The file is written atomically and tagged with ``source`` (input SHA-256 + read
-options), so a restart with other read options never reuses it; it is deleted when the job ends.
+The worker runs a job in three stages (``STAGES``), each ending in a durable output:
+
+- ``load``: the parsed scan, ``<attempt>/load/cloud.npz``;
+- ``reconstruct``: ``models.pipeline.reconstruct``'s whole result (mesh, completed cloud,
+  objects, metrics, timings), ``<attempt>/reconstruct/result.npz``;
+- ``write``: the exported artifacts (meshes, LODs, preview, metrics.json) under
+  ``<attempt>/write/``, the prefix that ``ArtifactStore.publish`` then copies to
+  ``jobs/<id>/published/<attempt>/`` with its manifest last.
+
+(The pipeline itself is one call into ``models/``, so its inner stages -- clean, normals, the
+method -- are one worker stage.) A completed stage is recorded on the job row
+(``Job.checkpoints``, written only under the attempt's live lease by ``jobs.record_checkpoints``)
+as ``{"fingerprint", "objects": {name: {"key", "size", "sha256"}}, "data"}``. A later attempt
+of the same run (after a killed worker or an expired lease) reuses a stage only when its
+fingerprint (a digest of everything the stage's output depends on) matches and every object is
+still in the store with its recorded size and SHA-256 (``verified``); otherwise it runs the stage
+again. Each attempt writes under its own prefix, so a stale attempt never overwrites what a live
+one reuses. ``load`` and ``reconstruct`` outputs are kept only when the stage took at least
+``Settings.stage_cache_min_seconds`` (a quick stage is cheaper to redo than to store).
+Checkpoints are cleared, and ``attempts/`` deleted, when the job ends; a restart starts afresh.
+
+Arrays are stored as ``.npz`` without pickles (``allow_pickle=False``) and everything else as
+JSON in the same file, so a checkpoint read back from a shared bucket can never run code.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 
 import numpy as np
 
-from models.structures import PointCloud
+from models.pipeline import ReconstructionResult
+from models.scene.cluster import SceneObject
+from models.scene.run import ObjectResult
+from models.structures import Mesh, PointCloud
 from worker.artifacts import ArtifactStore
 
-ARRAYS = ("points", "normals", "colors", "intensity", "offset", "scanner_positions", "scan_index")
+#: the worker's stages, in order
+STAGES = ("load", "reconstruct", "write")
+
+CLOUD_ARRAYS = ("points", "normals", "colors", "intensity", "offset", "scanner_positions", "scan_index")
 
 
-def stages_prefix(job_id: str) -> str:
-    return f"jobs/{job_id}/stages"
+def fingerprint(*parts) -> str:
+    """A digest of what a stage's output depends on (JSON-able parts)."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def cloud_key(job_id: str) -> str:
-    return f"{stages_prefix(job_id)}/cloud.npz"
+def stage_prefix(attempt: str, stage: str) -> str:
+    """``jobs/<id>/attempts/<n>-<owner>/<stage>``: where one attempt keeps one stage's output."""
+    return f"{attempt}/{stage}"
 
 
-def save_cloud(store: ArtifactStore, key: str, cloud: PointCloud, source: str) -> None:
-    arrays = {name: getattr(cloud, name) for name in ARRAYS if getattr(cloud, name) is not None}
-    header = {
-        "units": cloud.units,
-        "source_format": cloud.source_format,
-        "meta": cloud.meta,
-        "source": source,
+def checkpoint(fingerprint: str, objects: dict[str, dict], data: dict | None = None) -> dict:
+    """A completed stage's record for ``Job.checkpoints``."""
+    return {
+        "fingerprint": fingerprint,
+        "objects": {
+            name: {"key": o["key"], "size": o["size"], "sha256": o["sha256"]} for name, o in objects.items()
+        },
+        "data": data or {},
     }
-    buffer = io.BytesIO()
-    np.savez(buffer, header=np.frombuffer(json.dumps(header, default=str).encode(), dtype=np.uint8), **arrays)
-    store.put_bytes(key, buffer.getvalue())
 
 
-def load_cloud(store: ArtifactStore, key: str, source: str) -> PointCloud | None:
-    """The saved cloud, or None when there is none (or it belongs to another input)."""
-    if not store.exists(key):
+def verified(store: ArtifactStore, record: dict | None, fingerprint: str) -> dict | None:
+    """``record`` if it belongs to ``fingerprint`` and every object it names is intact in the
+    store (same size and SHA-256), else None: the stage must run again."""
+    if not record or record.get("fingerprint") != fingerprint:
         return None
-    with np.load(store.local_path(key), allow_pickle=False) as data:
-        header = json.loads(data["header"].tobytes())
-        if header.get("source") != source:
+    for entry in record.get("objects", {}).values():
+        try:
+            size, sha = store.stat(entry["key"])
+        except FileNotFoundError:
             return None
-        arrays = {name: data[name] for name in ARRAYS if name in data.files}
-    fields = {f.name for f in dataclasses.fields(PointCloud)}
-    extra = {k: header[k] for k in ("units", "source_format", "meta") if k in fields}
-    return PointCloud(**arrays, **extra)
+        if size != entry["size"] or sha != entry["sha256"]:
+            return None
+    return record
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+def _header(arrays: dict, header: dict) -> bytes:
+    buffer = io.BytesIO()
+    encoded = json.dumps(header, default=_json_default, allow_nan=True).encode()
+    np.savez(buffer, header=np.frombuffer(encoded, dtype=np.uint8), **arrays)
+    return buffer.getvalue()
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+def _cloud_parts(cloud: PointCloud, prefix: str) -> tuple[dict, dict]:
+    arrays = {
+        f"{prefix}{name}": getattr(cloud, name) for name in CLOUD_ARRAYS if getattr(cloud, name) is not None
+    }
+    return arrays, {"units": cloud.units, "source_format": cloud.source_format, "meta": cloud.meta}
+
+
+def _cloud_from(data, prefix: str, header: dict) -> PointCloud:
+    arrays = {name: data[f"{prefix}{name}"] for name in CLOUD_ARRAYS if f"{prefix}{name}" in data.files}
+    return PointCloud(
+        **arrays, units=header["units"], source_format=header["source_format"], meta=header["meta"]
+    )
+
+
+def _mesh_parts(mesh: Mesh, prefix: str) -> tuple[dict, dict]:
+    arrays = {f"{prefix}vertices": mesh.vertices, f"{prefix}faces": mesh.faces}
+    if mesh.vertex_normals is not None:
+        arrays[f"{prefix}vertex_normals"] = mesh.vertex_normals
+    names = sorted(mesh.vertex_attributes)
+    arrays.update({f"{prefix}attr{i}": np.asarray(mesh.vertex_attributes[n]) for i, n in enumerate(names)})
+    return arrays, {"units": mesh.units, "attributes": names}
+
+
+def _mesh_from(data, prefix: str, header: dict) -> Mesh:
+    normals = data[f"{prefix}vertex_normals"] if f"{prefix}vertex_normals" in data.files else None
+    return Mesh(
+        vertices=data[f"{prefix}vertices"],
+        faces=data[f"{prefix}faces"],
+        vertex_normals=normals,
+        vertex_attributes={n: data[f"{prefix}attr{i}"] for i, n in enumerate(header["attributes"])},
+        units=header["units"],
+    )
+
+
+def encode_cloud(cloud: PointCloud) -> bytes:
+    arrays, header = _cloud_parts(cloud, "")
+    return _header(arrays, header)
+
+
+def decode_cloud(path) -> PointCloud:
+    with np.load(path, allow_pickle=False) as data:
+        return _cloud_from(data, "", json.loads(data["header"].tobytes()))
+
+
+def encode_result(result: ReconstructionResult) -> bytes:
+    """``ReconstructionResult`` -> one ``.npz`` (arrays + a JSON header), no pickles."""
+    arrays, mesh_header = _mesh_parts(result.mesh, "mesh.")
+    header: dict = {
+        "mesh": mesh_header,
+        "metrics": result.metrics,
+        "timings": result.timings,
+        "completed": None,
+        "objects": [],
+    }
+    if result.completed is not None:
+        cloud_arrays, header["completed"] = _cloud_parts(result.completed, "completed.")
+        arrays.update(cloud_arrays)
+    for i, obj in enumerate(result.objects or ()):
+        obj_arrays, obj_mesh = _mesh_parts(obj.mesh, f"object{i}.")
+        arrays.update(obj_arrays)
+        header["objects"].append(
+            {"record": dataclasses.asdict(obj.record), "mesh": obj_mesh, "metrics": obj.metrics}
+        )
+    return _header(arrays, header)
+
+
+def decode_result(path) -> ReconstructionResult:
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(data["header"].tobytes())
+        completed = header["completed"]
+        objects = tuple(
+            ObjectResult(
+                record=SceneObject(
+                    **{k: tuple(v) if isinstance(v, list) else v for k, v in item["record"].items()}
+                ),
+                mesh=_mesh_from(data, f"object{i}.", item["mesh"]),
+                metrics=item["metrics"],
+            )
+            for i, item in enumerate(header["objects"])
+        )
+        return ReconstructionResult(
+            mesh=_mesh_from(data, "mesh.", header["mesh"]),
+            metrics=header["metrics"],
+            completed=None if completed is None else _cloud_from(data, "completed.", completed),
+            timings=header["timings"],
+            objects=objects,
+        )
+
+
+def save(store: ArtifactStore, key: str, data: bytes) -> dict:
+    """Store one checkpoint object; returns its ``{"key", "size", "sha256"}``."""
+    size, sha = store.put_bytes(key, data)
+    return {"key": key, "size": size, "sha256": sha}

@@ -159,29 +159,3 @@ def test_run_job_heartbeat_keeps_the_lease_through_a_long_gil_holding_stage(sett
 
     assert run_job(job_id, settings=short, store=store, reconstruct=reconstruct) == jobs.SUCCEEDED
     assert row(settings, job_id).attempts == 1
-
-
-def test_run_job_retry_resumes_from_the_saved_parse(settings, store, job_id):
-    from worker.stages import cloud_key
-
-    keep = settings.model_copy(update={"stage_cache_min_seconds": 0.0})
-    seen = []
-
-    def dies_after_load(cloud, options, progress):
-        seen.append(len(cloud))
-        raise SystemExit("worker killed")  # not an Exception: nothing is recorded, like a SIGKILL
-
-    with pytest.raises(SystemExit):
-        run_job(job_id, settings=keep, store=store, reconstruct=dies_after_load)
-    assert store.exists(cloud_key(job_id))
-    store.put_bytes("inputs/j/scan.ply", b"garbage: the retry must not parse the input again")
-    with session_scope(settings.resolved_database_url) as s:  # the lease expired
-        s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(lease_expires_at=time.time() - 1))
-
-    def record(cloud, options, progress):
-        seen.append(len(cloud))
-        return standin_reconstruct(cloud, options, progress)
-
-    assert run_job(job_id, settings=keep, store=store, reconstruct=record) == jobs.SUCCEEDED
-    assert seen == [500, 500] and row(settings, job_id).attempts == 2
-    assert not store.exists(cloud_key(job_id))  # removed once the job ended

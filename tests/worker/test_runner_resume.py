@@ -1,0 +1,197 @@
+"""A retried attempt resumes after the last stage an earlier attempt completed (worker.stages):
+the completed stages are not run again, their outputs are verified before reuse, and the result
+is the same as an uninterrupted run's."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from sqlalchemy import update
+
+from tests.worker.helpers import standin_reconstruct, write_scan
+from worker import jobs, runner, stages
+from worker.db import session_scope
+from worker.runner import run_job
+
+
+class WorkerKilled(BaseException):
+    """Not an Exception: nothing is recorded on the row, as when the worker is SIGKILLed."""
+
+
+@pytest.fixture
+def keep(settings):
+    """Every stage's output kept, however fast (the default skips stages under 5 s)."""
+    return settings.model_copy(update={"stage_cache_min_seconds": 0.0})
+
+
+@pytest.fixture
+def job_id(settings, store, tmp_path):
+    store.put_file("inputs/j/scan.ply", write_scan(tmp_path / "scan.ply", n=400))
+    with session_scope(settings.resolved_database_url) as s:
+        return jobs.create_job(
+            s,
+            tenant="acme",
+            method="poisson",
+            input_key="inputs/j/scan.ply",
+            input_format="ply",
+            input_sha256="x" * 64,
+            options={"outputs": ["glb", "stl", "metrics", "preview"]},
+            max_attempts=3,
+        ).id
+
+
+def row(settings, job_id):
+    with session_scope(settings.resolved_database_url) as s:
+        return jobs.get_job(s, None, job_id)
+
+
+def expire_lease(settings, job_id):
+    with session_scope(settings.resolved_database_url) as s:
+        s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(lease_expires_at=time.time() - 1))
+
+
+class Calls:
+    """Counts each stage's work and kills the worker once, right after stage ``after``."""
+
+    def __init__(self, monkeypatch, store, after: str | None):
+        self.counts = {"parse": 0, "reconstruct": 0, "export": 0, "publish": 0}
+        self.after = after
+        parse, export, publish = runner.read_cloud, runner.export, store.publish
+
+        def counted_parse(*args, **kwargs):
+            self.counts["parse"] += 1
+            return parse(*args, **kwargs)
+
+        def counted_export(*args, **kwargs):
+            self.counts["export"] += 1
+            self._maybe_die("reconstruct")
+            return export(*args, **kwargs)
+
+        def counted_publish(*args, **kwargs):
+            self.counts["publish"] += 1
+            self._maybe_die("write")
+            return publish(*args, **kwargs)
+
+        monkeypatch.setattr(runner, "read_cloud", counted_parse)
+        monkeypatch.setattr(runner, "export", counted_export)
+        monkeypatch.setattr(store, "publish", counted_publish)
+
+    def _maybe_die(self, stage: str) -> None:
+        if self.after == stage:
+            self.after = None
+            raise WorkerKilled(f"killed after stage {stage}")
+
+    def reconstruct(self, cloud, options, progress):
+        self.counts["reconstruct"] += 1
+        self._maybe_die("load")
+        return standin_reconstruct(cloud, options, progress)
+
+
+def artifact_digests(job) -> dict:
+    # metrics.json holds this run's timings; its metrics are compared separately
+    return {name: a["sha256"] for name, a in job.artifacts.items() if name != "metrics.json"}
+
+
+@pytest.mark.parametrize("after", stages.STAGES)
+def test_retry_after_a_kill_skips_the_completed_stages_with_the_same_result(
+    after, keep, store, job_id, monkeypatch
+):
+    calls = Calls(monkeypatch, store, after)
+    with pytest.raises(WorkerKilled):
+        run_job(job_id, settings=keep, store=store, reconstruct=calls.reconstruct)
+    recorded = row(keep, job_id).checkpoints
+    done = stages.STAGES[: stages.STAGES.index(after) + 1]
+    assert set(recorded) == set(done)  # every completed stage is on the row, none after it
+    expire_lease(keep, job_id)
+
+    assert run_job(job_id, settings=keep, store=store, reconstruct=calls.reconstruct) == jobs.SUCCEEDED
+    resumed = row(keep, job_id)
+    assert calls.counts == {
+        "parse": 1,  # the load stage always completed before the kill
+        # each kill happens inside the first call of the stage after ``after``, which runs again
+        "reconstruct": 2 if after == "load" else 1,
+        "export": 2 if after == "reconstruct" else 1,
+        "publish": 2 if after == "write" else 1,
+    }
+    assert resumed.attempts == 2 and resumed.timings["resumed_stages"] == list(done)
+    assert resumed.checkpoints == {} and store.list(f"jobs/{job_id}/attempts") == []
+
+    # the same job run from scratch (restart clears the checkpoints) gives the same files
+    with session_scope(keep.resolved_database_url) as s:
+        jobs.restart_job(s, "acme", job_id)
+    assert run_job(job_id, settings=keep, store=store, reconstruct=standin_reconstruct) == jobs.SUCCEEDED
+    fresh = row(keep, job_id)
+    assert "resumed_stages" not in fresh.timings
+    assert artifact_digests(fresh) == artifact_digests(resumed) and fresh.metrics == resumed.metrics
+    # only the published set on the row is left in the store
+    (published,) = {a["key"].rsplit("/", 1)[0] for a in fresh.artifacts.values()}
+    assert published.startswith(f"jobs/{job_id}/published/")
+    assert all(k.startswith(published + "/") for k in store.list(f"jobs/{job_id}"))
+
+
+def test_a_damaged_checkpoint_is_not_reused(keep, store, job_id, monkeypatch):
+    calls = Calls(monkeypatch, store, "reconstruct")
+    with pytest.raises(WorkerKilled):
+        run_job(job_id, settings=keep, store=store, reconstruct=calls.reconstruct)
+    saved = row(keep, job_id).checkpoints["reconstruct"]["objects"]["result.npz"]["key"]
+    store.put_bytes(saved, b"not the result any more")  # same key, other bytes: the digest differs
+    expire_lease(keep, job_id)
+
+    assert run_job(job_id, settings=keep, store=store, reconstruct=calls.reconstruct) == jobs.SUCCEEDED
+    assert (calls.counts["parse"], calls.counts["reconstruct"]) == (1, 2)  # load reused, reconstruct redone
+    assert row(keep, job_id).timings["resumed_stages"] == ["load"]
+
+
+def test_a_checkpoint_of_other_options_is_not_reused(keep, store, job_id, monkeypatch):
+    calls = Calls(monkeypatch, store, "load")
+    with pytest.raises(WorkerKilled):
+        run_job(job_id, settings=keep, store=store, reconstruct=calls.reconstruct)
+    more_points = keep.model_copy(update={"max_points": keep.max_points - 1})  # the parse depends on it
+    expire_lease(keep, job_id)
+
+    assert run_job(job_id, settings=more_points, store=store, reconstruct=calls.reconstruct) == jobs.SUCCEEDED
+    assert calls.counts["parse"] == 2 and "resumed_stages" not in row(keep, job_id).timings
+
+
+def test_fast_stages_are_not_kept_by_default(settings, store, job_id, monkeypatch):
+    calls = Calls(monkeypatch, store, "load")
+    with pytest.raises(WorkerKilled):
+        run_job(job_id, settings=settings, store=store, reconstruct=calls.reconstruct)
+    assert row(settings, job_id).checkpoints == {}  # a 400-point parse is cheaper to redo than to store
+
+
+def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed_cloud():
+    import numpy as np
+
+    from models.pipeline import ReconstructionResult
+    from models.scene.cluster import SceneObject
+    from models.scene.run import ObjectResult
+    from models.structures import Mesh, PointCloud
+
+    mesh = Mesh(
+        vertices=np.random.default_rng(0).normal(size=(4, 3)),
+        faces=np.array([[0, 1, 2], [0, 2, 3]]),
+        vertex_attributes={"distance_to_scan": np.arange(4, dtype=np.float32)},
+        units="mm",
+    )
+    record = SceneObject(0, "object_00", 4, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
+    result = ReconstructionResult(
+        mesh=mesh,
+        metrics={"mesh": {"watertight": False}, "nan": float("nan")},
+        completed=PointCloud(points=np.ones((5, 3), dtype=np.float32), units="mm", meta={"k": 1}),
+        timings={"total": 1.5},
+        objects=(ObjectResult(record=record, mesh=mesh, metrics={"faces": 2}),),
+    )
+    import tempfile
+
+    with tempfile.NamedTemporaryFile(suffix=".npz") as fh:
+        fh.write(stages.encode_result(result))
+        fh.flush()
+        back = stages.decode_result(fh.name)
+    assert np.array_equal(back.mesh.vertices, mesh.vertices) and back.mesh.vertices.dtype == np.float64
+    assert np.array_equal(back.mesh.faces, mesh.faces) and back.mesh.units == "mm"
+    assert np.array_equal(back.mesh.vertex_attributes["distance_to_scan"], np.arange(4))
+    assert back.completed.meta == {"k": 1} and back.completed.points.shape == (5, 3)
+    assert back.objects[0].record == record and back.objects[0].metrics == {"faces": 2}
+    assert back.timings == {"total": 1.5} and np.isnan(back.metrics["nan"])
