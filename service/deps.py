@@ -15,7 +15,7 @@ from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
 from worker import tenants
-from worker.artifacts import LocalArtifactStore
+from worker.artifacts import ArtifactStore
 from worker.db import session_scope
 from worker.errors import RateLimited, Unauthorized
 from worker.settings import Settings
@@ -39,11 +39,11 @@ def get_session(settings: SettingsDep) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def get_store(request: Request) -> LocalArtifactStore:
+def get_store(request: Request) -> ArtifactStore:
     return request.app.state.store
 
 
-StoreDep = Annotated[LocalArtifactStore, Depends(get_store)]
+StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 
 
 def get_sender(request: Request) -> TaskSender:

@@ -9,7 +9,7 @@ from models.errors import InvalidInput
 from service.schemas import BatchCreate, ReconstructCreate
 from service.uploads import ParsedForm
 from worker import jobs, submit
-from worker.artifacts import LocalArtifactStore
+from worker.artifacts import ArtifactStore
 from worker.settings import Settings
 from worker.uploads import staged_from_upload
 
@@ -41,7 +41,7 @@ def job_from_form(
     form: ParsedForm,
     *,
     session: Session,
-    store: LocalArtifactStore,
+    store: ArtifactStore,
     send: submit.TaskSender,
     settings: Settings,
     tenant: str,
@@ -71,7 +71,7 @@ def batch_from_form(
     form: ParsedForm,
     *,
     session: Session,
-    store: LocalArtifactStore,
+    store: ArtifactStore,
     send: submit.TaskSender,
     settings: Settings,
     tenant: str,
@@ -102,7 +102,7 @@ def batch_from_manifest(
     body: BatchCreate,
     *,
     session: Session,
-    store: LocalArtifactStore,
+    store: ArtifactStore,
     send: submit.TaskSender,
     settings: Settings,
     tenant: str,

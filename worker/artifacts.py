@@ -2,15 +2,17 @@
 
 Keys are relative POSIX paths (``inputs/<job>/scan.ply``, ``jobs/<job>/attempts/<n>-<owner>/mesh.glb``).
 Every write goes to a temporary name in the same directory, is fsynced and then renamed, so a
-reader never sees half a file. Each attempt of a job writes under its own prefix; publishing is
-the job row's lease-guarded UPDATE that records the attempt's keys (``worker.jobs.finish_job``),
-one atomic step, so two deliveries of the same job never mix their outputs.
+reader never sees half a file. Each attempt of a job writes under its own prefix
+(``attempt_prefix``); the runner then ``publish``es the finished attempt to
+``jobs/<job>/published/<attempt>/`` (every file copied, ``_manifest.json`` written last) and the
+job row's lease-guarded UPDATE (``worker.jobs.finish_job``) records the published keys, one
+atomic step, so two deliveries of the same job never mix their outputs.
 
 ``ArtifactStore`` is the interface; ``LocalArtifactStore`` (a directory, the default) and
 ``worker.artifacts_s3.S3ArtifactStore`` (an S3-compatible bucket, for workers on several machines)
 implement it; ``get_store`` picks one from the settings (``C2R3D_ARTIFACT_URL``).
-``publish``/``read_manifest`` copy a finished attempt to a final prefix with a manifest written
-last, for readers that do not go through the job row.
+``read_manifest`` gives the published set to readers that do not go through the job row (a
+bucket consumer lists ``jobs/<job>/published/*/_manifest.json``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import shutil
 import uuid
 from collections.abc import Iterable, Iterator
 from pathlib import Path, PurePosixPath
-from typing import BinaryIO, Protocol
+from typing import BinaryIO, Protocol, runtime_checkable
 
 from models.errors import InvalidInput
 
@@ -40,7 +42,11 @@ def check_key(key: str) -> PurePosixPath:
     return rel
 
 
+@runtime_checkable
 class ArtifactStore(Protocol):
+    """What the API and the workers need of a store; ``LocalArtifactStore`` and
+    ``worker.artifacts_s3.S3ArtifactStore`` satisfy it (checked by tests/worker/test_artifacts.py)."""
+
     def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
         """Store ``source`` under ``key`` atomically; returns (size, sha256)."""
 

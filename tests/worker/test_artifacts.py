@@ -48,3 +48,27 @@ def test_safe_name_keeps_extension_and_strips_paths():
     assert safe_name("../../etc/passwd", "x") == "passwd"
     assert safe_name("C:\\scans\\hall 3.e57", "x") == "hall_3.e57"
     assert safe_name("", "scan") == "scan"
+
+
+def test_both_backends_implement_the_artifact_store_protocol_with_its_signatures(tmp_path):
+    import inspect
+
+    from worker.artifacts import ArtifactStore
+    from worker.artifacts_s3 import S3ArtifactStore
+
+    members = [
+        name
+        for name, value in vars(ArtifactStore).items()
+        if inspect.isfunction(value) and not name.startswith("_")
+    ]
+    assert {"put_file", "stat", "iter_range", "publish", "read_manifest", "delete_prefix"} <= set(members)
+    for backend in (LocalArtifactStore, S3ArtifactStore):
+        for name in members:
+            wanted = inspect.signature(getattr(ArtifactStore, name))
+            got = inspect.signature(getattr(backend, name))
+            assert list(got.parameters) == list(wanted.parameters), (backend.__name__, name)
+            assert [p.default for p in got.parameters.values()] == [
+                p.default for p in wanted.parameters.values()
+            ], (backend.__name__, name)
+    assert isinstance(LocalArtifactStore(tmp_path), ArtifactStore)
+    assert isinstance(S3ArtifactStore("b", cache_dir=tmp_path, client=object()), ArtifactStore)

@@ -167,3 +167,64 @@ async def test_app_downloads_artifact_with_range_from_s3(store, tmp_path):
             assert store.list(job_prefix(job["id"])) == [] and store.list(f"inputs/{job['id']}") == []
     finally:
         dispose_all()
+
+
+def test_run_job_on_s3_resumes_after_a_kill_and_publishes_with_the_manifest_last(
+    store, tmp_path, monkeypatch
+):
+    import time
+
+    from sqlalchemy import update
+
+    from worker import jobs, runner
+    from worker.artifacts import MANIFEST
+    from worker.db import dispose_all, init_db, session_scope
+
+    settings = Settings(data_dir=tmp_path / "data", stage_cache_min_seconds=0.0)
+    init_db(settings.resolved_database_url)
+    store.put_file("inputs/j/scan.ply", write_scan(tmp_path / "scan.ply", n=300))
+    with session_scope(settings.resolved_database_url) as s:
+        job_id = jobs.create_job(
+            s, tenant="t", method="poisson", input_key="inputs/j/scan.ply", input_format="ply", max_attempts=2
+        ).id
+    calls, export = [], runner.export
+
+    class Killed(BaseException):
+        pass
+
+    def export_once_then_die(*args, **kwargs):  # the worker dies in the write stage, once
+        calls.append("export")
+        if len(calls) == 1:
+            raise Killed
+        return export(*args, **kwargs)
+
+    pipeline = []
+
+    def reconstruct(cloud, options, progress):
+        pipeline.append(len(cloud))
+        return standin_reconstruct(cloud, options, progress)
+
+    monkeypatch.setattr(runner, "export", export_once_then_die)
+    try:
+        with pytest.raises(Killed):
+            runner.run_job(job_id, settings=settings, store=store, reconstruct=reconstruct)
+        saved = [k for k in store.list(f"jobs/{job_id}/attempts") if k.endswith("result.npz")]
+        assert len(saved) == 1  # the reconstruct stage's output is in the bucket
+        with session_scope(settings.resolved_database_url) as s:
+            s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(lease_expires_at=time.time() - 1))
+        assert runner.run_job(job_id, settings=settings, store=store, reconstruct=reconstruct) == "succeeded"
+        with session_scope(settings.resolved_database_url) as s:
+            job = jobs.get_job(s, None, job_id)
+        assert pipeline == [300] and job.timings["resumed_stages"] == ["load", "reconstruct"]
+        (published,) = {a["key"].rsplit("/", 1)[0] for a in job.artifacts.values()}
+        manifest = store.read_manifest(published)
+        assert {n: (m["key"], m["sha256"]) for n, m in manifest.items()} == {
+            n: (a["key"], a["sha256"]) for n, a in job.artifacts.items()
+        }
+        # the attempts are gone: what is left is the published set and its manifest
+        expected = sorted([*(m["key"] for m in manifest.values()), f"{published}/{MANIFEST}"])
+        assert store.list(f"jobs/{job_id}") == expected
+        body = store.open(job.artifacts["mesh.glb"]["key"]).read()
+        assert hashlib.sha256(body).hexdigest() == job.artifacts["mesh.glb"]["sha256"]
+    finally:
+        dispose_all()
