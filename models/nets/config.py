@@ -40,6 +40,11 @@ class NetConfig:
     """ablation: no local self-attention"""
     no_ba: bool = False
     """ablation: no boundary-aware modulation (alpha and u_h removed)"""
+    global_context: bool = False
+    """fuse a global max-pooled feature into every encoded point (the paper's "global max
+    pooling ... encodes both global context and local detail", section 3.2.1); without it
+    each latent sees only a few neighbourhood hops and cannot tell inside from outside far
+    from the surface. False only for weights trained before it existed."""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.sample_ratios):
@@ -75,7 +80,7 @@ class NetConfig:
 
 NET_PRESETS: dict[str, NetConfig] = {
     # Table 2 of the paper: 3000 points, full-resolution blocks, k=64, 4 heads
-    "paper": NetConfig(),
+    "paper": NetConfig(global_context=True),
     # same structure, a CPU budget: narrower, last two blocks at N/4, k=32, 2 heads
     "light": NetConfig(
         stem_width=16,
@@ -84,6 +89,7 @@ NET_PRESETS: dict[str, NetConfig] = {
         decoder_k=32,
         heads=2,
         input_points=2048,
+        global_context=True,
     ),
     # for unit tests: tiny and fast
     "tiny": NetConfig(
@@ -95,6 +101,7 @@ NET_PRESETS: dict[str, NetConfig] = {
         decoder_k=8,
         heads=2,
         input_points=256,
+        global_context=True,
     ),
 }
 

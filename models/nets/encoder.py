@@ -210,6 +210,12 @@ class FKAConvLSADCEncoder(nn.Module):
         self.blocks = nn.ModuleList(
             ResidualBlock(widths[i], widths[i + 1], config) for i in range(len(config.widths))
         )
+        c = config.latent_dim
+        self.global_fuse = nn.Linear(2 * c, c) if config.global_context else None
+        if self.global_fuse is not None:
+            # zero-initialised residual: a warm start from weights without it starts unchanged
+            nn.init.zeros_(self.global_fuse.weight)
+            nn.init.zeros_(self.global_fuse.bias)
 
     def forward(self, points: Float[Tensor, "B N 3"], graph: EncoderGraph) -> Encoded:
         if points.ndim != 3 or points.shape[-1] != 3:
@@ -225,6 +231,9 @@ class FKAConvLSADCEncoder(nn.Module):
         pos = points
         for block, level in zip(self.blocks, graph.levels[1:]):
             x, pos = block(x, pos, level.support, level.conv_neighbours, level.self_neighbours)
+        if self.global_fuse is not None:
+            g = x.amax(dim=1, keepdim=True).expand_as(x)  # (B, M, C), order-invariant
+            x = x + self.global_fuse(torch.cat([x, g], dim=-1))
         return Encoded(pos, x)
 
 

@@ -226,7 +226,13 @@ def train(cfg: TrainConfig) -> dict:
         step, best_iou, wall_before = ck["step"], ck["best_iou"], ck["wall_s"]
         _set_rng_state(ck["rng"])
     elif cfg.init_from is not None:
-        net.load_state_dict(torch.load(cfg.init_from, map_location=cfg.device, weights_only=True))
+        state = torch.load(cfg.init_from, map_location=cfg.device, weights_only=True)
+        missing, unexpected = net.load_state_dict(state, strict=False)
+        # only modules that are new since those weights (zero-initialised) may be missing
+        if unexpected or any(not k.startswith("encoder.global_fuse.") for k in missing):
+            raise ValueError(
+                f"{cfg.init_from} does not fit {cfg.config}: missing {missing}, unexpected {unexpected}"
+            )
     (run / "config.json").write_text(
         json.dumps(
             {"train": asdict(cfg), "net": net_cfg.to_dict(), "parameters": count_parameters(net)},
