@@ -48,17 +48,24 @@ class PairConfig:
     """scans with fewer points after cleaning are skipped"""
 
 
-def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """points_mm: (N, 3) a scan without floor returns -> ((n, 3) float32 unit frame, centre (3,), scale).
-
-    Mirrors the pipeline: ``clean`` then ``normalize_unit_sphere``, then FPS to ``n`` points
-    (repeats when the scan has fewer, as ``models.nets.methods.resample`` does).
-    """
+def prepare_observed(points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """points_mm: (N, 3) a scan without floor returns -> ((M, 3) float32 every cleaned point in the
+    unit frame, centre (3,), scale), as the pipeline hands a scan to the method: ``clean`` with the
+    default config, then ``normalize_unit_sphere``."""
     from models.structures import PointCloud
 
     cloud, _ = clean(PointCloud(points=np.asarray(points_mm, dtype=np.float32), units="mm"), CleanConfig())
     unit, tf = normalize_unit_sphere(cloud)
-    p = unit.points
+    return unit.points.astype(np.float32), tf.center, float(tf.scale)
+
+
+def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """points_mm: (N, 3) a scan without floor returns -> ((n, 3) float32 unit frame, centre (3,), scale).
+
+    Mirrors the pipeline: ``prepare_observed`` (clean, normalise), then FPS to ``n`` points
+    (repeats when the scan has fewer, as ``models.nets.methods.resample`` does).
+    """
+    p, center, scale = prepare_observed(points_mm)
     rng = np.random.default_rng(seed)
     if len(p) > 4 * n:
         p = p[rng.choice(len(p), 4 * n, replace=False)]
@@ -67,7 +74,7 @@ def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarra
     else:
         p = p[farthest_point_sample(p, len(p), seed=seed)]  # FPS order: the seeds come first
         p = p[np.concatenate([np.arange(len(p)), rng.integers(len(p), size=n - len(p))])]
-    return p.astype(np.float32), tf.center, float(tf.scale)
+    return p.astype(np.float32), center, scale
 
 
 def pair_from_mesh(mesh, preset: str, seed: int, n_partial: int = 2048, n_complete: int = 8192):

@@ -3,11 +3,13 @@
 ``reconstruct_two_stage`` receives the pipeline's cleaned cloud in the unit sphere and
 
 1. ``completion="off"``: skips stage 1; ``"on"``: always runs it; ``"auto"``: runs the network,
-   and uses its output only when the coverage estimate (share of the predicted complete surface
-   within the scan's spacing of an observed point, ``models.completion.complete``) is below
-   ``CompletionOptions.auto_coverage``, i.e. when the scan misses a real part of the surface;
-2. feeds the completed cloud (observed points + inferred points, <= 3000) or the scan itself to
-   the occupancy method ``c2r3d-nocomplete`` of ``models.nets.methods``;
+   and uses its output only when ``use_completion`` says so: the coverage estimate (share of the
+   predicted complete surface within the scan's spacing of an observed point,
+   ``models.completion.complete``) is below ``CompletionOptions.auto_coverage``, i.e. the scan
+   misses a real part of the surface, and the noise estimate is below ``auto_noise``;
+2. feeds the completed cloud (observed points after the outlier filter + inferred points, <= 3000
+   for ``c2r3d``, an adaptive count for ``c2r3d-adaptive``) or the scan itself to the occupancy
+   method ``c2r3d-nocomplete`` of ``models.nets.methods``;
 3. annotates every mesh vertex with ``distance_to_scan`` (scan units) and ``observed``
    (``models.completion.provenance``), measured against the full observed scan.
 
@@ -27,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR
-from models.completion.complete import CompletionOptions, complete
+from models.completion.complete import CompletionOptions, complete, use_completion
 from models.completion.outputs import completion_outputs
 from models.completion.provenance import annotate
 from models.errors import InvalidInput
@@ -37,8 +39,10 @@ from models.structures import Mesh, PointCloud
 
 COMPLETION_MODES = ("auto", "on", "off")
 
-#: merge and auto-coverage settings of the registered method
+#: merge and auto settings of the registered method ``c2r3d`` (3000 points at most)
 DEFAULT_OPTIONS = CompletionOptions()
+#: ``c2r3d-adaptive``: the same, with the output count following the part (``density="adaptive"``)
+ADAPTIVE_OPTIONS = CompletionOptions(density="adaptive")
 
 _CACHE: dict[tuple[str, str], tuple[CompletionNetwork, dict]] = {}
 _LOCK = threading.Lock()
@@ -67,7 +71,8 @@ class CompletedMesh(Mesh):
 
     completed: the completed cloud in the method's (unit-sphere) frame, normals set and
     ``meta["observed"]`` (N,) bool, or None when completion did not run or was skipped;
-    completion: {"mode", "ran", "used", "coverage_estimate", "auto_coverage", "observed_points",
+    completion: {"mode", "ran", "used", "coverage_estimate", "auto_coverage", "noise_estimate",
+    "auto_noise", "density", "target_points", "passes", "outliers_removed", "observed_points",
     "inferred_points", "seconds"}.
     """
 
@@ -98,6 +103,8 @@ def reconstruct_two_stage(
         "ran": False,
         "used": False,
         "auto_coverage": options.auto_coverage,
+        "auto_noise": options.auto_noise,
+        "density": options.density,
     }
     completed: PointCloud | None = None
     stage_input = cloud
@@ -106,11 +113,15 @@ def reconstruct_two_stage(
         progress("completion", 0.0)
         model, _ = get_completion_network(params.device, checkpoint_dir)
         result = complete(model, cloud.points, options, seed=params.seed, device=params.device)
-        use = params.completion == "on" or result.coverage < options.auto_coverage
+        use = params.completion == "on" or use_completion(result, options)
         info.update(
             ran=True,
             used=bool(use),
             coverage_estimate=result.coverage,
+            noise_estimate=result.noise,
+            target_points=result.target,
+            passes=result.passes,
+            outliers_removed=result.outliers,
             observed_points=result.n_observed,
             inferred_points=result.n_inferred,
             seconds=time.perf_counter() - t0,
@@ -136,12 +147,27 @@ def reconstruct_two_stage(
     )
 
 
+def reconstruct_two_stage_adaptive(
+    cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, **kwargs
+) -> CompletedMesh:
+    """``c2r3d`` with ``ADAPTIVE_OPTIONS``: the completed cloud's size follows the part."""
+    return reconstruct_two_stage(cloud, params, progress, **{"options": ADAPTIVE_OPTIONS, **kwargs})
+
+
 COMPLETION_METHODS: dict[str, MethodSpec] = {
     "c2r3d": MethodSpec(
         name="c2r3d",
         run=reconstruct_two_stage,
         description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "
         "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
+        needs_normals=False,
+        learned=True,
+    ),
+    "c2r3d-adaptive": MethodSpec(
+        name="c2r3d-adaptive",
+        run=reconstruct_two_stage_adaptive,
+        description="c2r3d with adaptive completion density: the completed cloud has as many points as "
+        "the part's estimated area needs at the scan's own spacing (2048-8192) instead of at most 3000",
         needs_normals=False,
         learned=True,
     ),
@@ -154,4 +180,5 @@ __all__ = [
     "completion_outputs",
     "get_completion_network",
     "reconstruct_two_stage",
+    "reconstruct_two_stage_adaptive",
 ]
