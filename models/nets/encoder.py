@@ -212,10 +212,10 @@ class FKAConvLSADCEncoder(nn.Module):
         )
         c = config.latent_dim
         self.global_fuse = nn.Linear(2 * c, c) if config.global_context else None
-        if self.global_fuse is not None:
-            # zero-initialised residual: a warm start from weights without it starts unchanged
-            nn.init.zeros_(self.global_fuse.weight)
-            nn.init.zeros_(self.global_fuse.bias)
+        # ReZero gate, 0 at init: a warm start from weights without the global branch starts
+        # unchanged, and Adam's first steps cannot blow the latents up (a zero-initialised
+        # Linear alone moved them by ~lr x |features| x 2C per step and undid the warm start)
+        self.global_gate = nn.Parameter(torch.zeros(())) if config.global_context else None
 
     def forward(self, points: Float[Tensor, "B N 3"], graph: EncoderGraph) -> Encoded:
         if points.ndim != 3 or points.shape[-1] != 3:
@@ -233,7 +233,7 @@ class FKAConvLSADCEncoder(nn.Module):
             x, pos = block(x, pos, level.support, level.conv_neighbours, level.self_neighbours)
         if self.global_fuse is not None:
             g = x.amax(dim=1, keepdim=True).expand_as(x)  # (B, M, C), order-invariant
-            x = x + self.global_fuse(torch.cat([x, g], dim=-1))
+            x = x + self.global_gate * self.global_fuse(torch.cat([x, g], dim=-1))
         return Encoded(pos, x)
 
 

@@ -229,7 +229,7 @@ def train(cfg: TrainConfig) -> dict:
         state = torch.load(cfg.init_from, map_location=cfg.device, weights_only=True)
         missing, unexpected = net.load_state_dict(state, strict=False)
         # only modules that are new since those weights (zero-initialised) may be missing
-        if unexpected or any(not k.startswith("encoder.global_fuse.") for k in missing):
+        if unexpected or any(not k.startswith("encoder.global_") for k in missing):
             raise ValueError(
                 f"{cfg.init_from} does not fit {cfg.config}: missing {missing}, unexpected {unexpected}"
             )
