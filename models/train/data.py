@@ -96,6 +96,10 @@ class SampleConfig:
     """random rotation (uniform on SO(3))"""
     mirror: bool = True
     """random mirror along each axis with probability 1/2"""
+    completion_share: float = 0.0
+    """probability that a partial-scan input is replaced by stage 1's output (the shipped
+    completion network, ``models.completion``), so the occupancy network is fine-tuned on what
+    the two-stage method feeds it (the paper feeds FMPNet's output straight in)"""
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -139,6 +143,8 @@ def make_sample(part: TrainPart, net: NetConfig, cfg: SampleConfig, rng: np.rand
     use_scan = part.scans and rng.random() < cfg.partial_share
     cloud = part.scans[int(rng.integers(len(part.scans)))] if use_scan else part.surface
     cloud = np.asarray(cloud, dtype=np.float64)
+    if use_scan and cfg.completion_share > 0 and rng.random() < cfg.completion_share:
+        cloud = completed_cloud(cloud, seed=int(rng.integers(1 << 31)))
     # x_aug = (x - c) @ A * s with A a rotation times a mirror; normalise by the input cloud
     a = random_rotation(rng) if cfg.rotate else np.eye(3)
     if cfg.mirror:
@@ -186,6 +192,21 @@ def make_sample(part: TrainPart, net: NetConfig, cfg: SampleConfig, rng: np.rand
     graph, enc = build_encoder_graph(pts, net)
     qi = query_neighbours(enc, q, net.decoder_k)
     return Sample(pts, graph, q, qi, labels)
+
+
+def completed_cloud(partial: np.ndarray, seed: int) -> np.ndarray:
+    """(n, 3) float64 partial scan in the part's frame -> (m, 3) float64 stage-1 completion in
+    the same frame, exactly as the method ``c2r3d`` completes at inference (unit sphere of the
+    scan, the registered completion options, observed points kept), minus the auto skip."""
+    from models.completion.complete import complete
+    from models.completion.method import DEFAULT_OPTIONS, get_completion_network
+
+    model, _ = get_completion_network("cpu")
+    c = partial.mean(axis=0)
+    radius = float(np.linalg.norm(partial - c, axis=1).max()) or 1.0
+    unit = ((partial - c) / radius).astype(np.float32)
+    done = complete(model, unit, DEFAULT_OPTIONS, seed=seed)
+    return done.points.astype(np.float64) * radius + c
 
 
 def with_query_pool(

@@ -97,6 +97,9 @@ class TrainConfig:
     """probability that an input is a partial virtual scan (else complete surface samples)"""
     max_wall_s: float = 0.0
     """stop (with a checkpoint) after this many seconds of this invocation; 0 = no limit"""
+    completion_share: float = 0.0
+    """probability that a partial-scan input is replaced by the completion network's output
+    (fine-tuning on stage 1's output; ``SampleConfig.completion_share``); validation is unchanged"""
     init_from: Path | None = None
     """warm start: a state dict (e.g. ``models/weights/occupancy.pt``) loaded into a NEW run
     (ignored when the run already has ``last.pt``); the optimiser and step start fresh"""
@@ -180,7 +183,14 @@ def build_val_batches(cfg: TrainConfig, net_cfg: NetConfig, sample_cfg: SampleCo
     else:
         loaders = part_loaders(VAL_SOURCES[cfg.source], seeds, cfg.val_dir)
     loaders = loaders[: cfg.val_parts]
-    vcfg = replace(sample_cfg, queries=cfg.val_queries, near_share=0.0, partial_share=1.0, input_noise=0.0)
+    vcfg = replace(
+        sample_cfg,
+        queries=cfg.val_queries,
+        near_share=0.0,
+        partial_share=1.0,
+        input_noise=0.0,
+        completion_share=0.0,
+    )
     rng = np.random.default_rng(12345)
     return [collate([make_sample(load(), net_cfg, vcfg, rng)]) for load in loaders]
 
@@ -213,7 +223,10 @@ def train(cfg: TrainConfig) -> dict:
     if cfg.input_points:
         net_cfg = replace(net_cfg, input_points=cfg.input_points)
     sample_cfg = SampleConfig(
-        input_points=net_cfg.input_points, queries=cfg.queries, partial_share=cfg.partial_share
+        input_points=net_cfg.input_points,
+        queries=cfg.queries,
+        partial_share=cfg.partial_share,
+        completion_share=cfg.completion_share,
     )
     net = OccupancyNetwork(net_cfg).to(cfg.device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -382,6 +395,7 @@ def _cli() -> None:
         device: str = defaults.device,
         partial_share: float = defaults.partial_share,
         max_wall_s: float = defaults.max_wall_s,
+        completion_share: float = defaults.completion_share,
         init_from: Path | None = None,
     ) -> None:
         """Train the C2R3D occupancy network; every option is a field of TrainConfig."""

@@ -10,6 +10,7 @@ from models.train.data import (
     SampleConfig,
     TrainPart,
     collate,
+    completed_cloud,
     inside_mesh,
     make_sample,
     part_loaders,
@@ -87,3 +88,38 @@ def test_part_loaders_unknown_source():
 def test_sample_config_is_frozen():
     with pytest.raises(AttributeError):
         replace(SampleConfig(), queries=3).queries = 4
+
+
+def test_completed_cloud_covers_more_of_the_part_in_the_scans_own_frame():
+    from scipy.spatial import cKDTree
+
+    from models.completion.data import pair_from_mesh
+    from models.data.generate import part_of
+    from models.data.parts import make_part
+
+    gains = []
+    for i in range(3):
+        family, seed = part_of("test", i)
+        partial, complete = pair_from_mesh(make_part(family, seed), "single-view", seed=seed, n_complete=4096)
+        # a scanner's frame: millimetres, far from the origin; the completion must come back there
+        offset = np.array([1500.0, -300.0, 20.0])
+        scan, truth = partial * 250.0 + offset, complete * 250.0 + offset
+        completed = completed_cloud(scan.astype(np.float64), seed=0)
+        assert completed.shape[1] == 3 and np.isfinite(completed).all()
+        tau = 0.05 * float(np.ptp(truth, axis=0).max())
+        covered = [float((cKDTree(c).query(truth)[0] < tau).mean()) for c in (scan, completed)]
+        gains.append(covered[1] - covered[0])
+    assert np.mean(gains) > 0.05, gains
+
+
+def test_make_sample_with_completion_share_feeds_the_completed_cloud():
+    part = primitive_part(3)
+    net = get_net_config("tiny")
+    only_scans = replace(part, surface=part.surface, scans=[part.scans[0]])
+    base = SampleConfig(
+        input_points=net.input_points, queries=64, partial_share=1.0, rotate=False, mirror=False
+    )
+    plain = make_sample(only_scans, net, base, np.random.default_rng(0))
+    fed = make_sample(only_scans, net, replace(base, completion_share=1.0), np.random.default_rng(0))
+    assert fed.points.shape == plain.points.shape
+    assert not np.allclose(fed.points, plain.points)
