@@ -1,7 +1,9 @@
 """schemathesis against the service's own OpenAPI (issue table row 7, bounded): generated requests
-for every operation, in-process, no 5xx, and every answer's content type and body conform to the
-documented response schema. Undocumented status codes and the 405 Allow header are known findings
-(docs/reliability.md), so those two checks are not asserted here."""
+for every operation, in-process, as the local tenant (before, the client was refused 401 on every
+authenticated route, so only the 401 answer was fuzzed); no 5xx, only documented status codes, and
+every answer's content type, body and headers as documented. The 405 Allow header is a known
+finding (docs/reliability.md), so that check is not asserted. The stateful walk through the OpenAPI
+links is ``test_openapi_stateful.py``."""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from schemathesis.checks import (  # noqa: E402
     not_a_server_error,
     response_headers_conformance,
     response_schema_conformance,
+    status_code_conformance,
 )
 
 from service.app import create_app  # noqa: E402
@@ -34,7 +37,13 @@ def _app():
     """The app on a throw-away data directory (removed at exit); the sender drops the tasks."""
     folder = Path(tempfile.mkdtemp(prefix="c2r3d-openapi-"))
     atexit.register(shutil.rmtree, folder, True)
-    settings = Settings(data_dir=folder, max_upload_bytes=1024**2, rate_limit_per_minute=100_000)
+    settings = Settings(
+        data_dir=folder,
+        max_upload_bytes=1024**2,
+        rate_limit_per_minute=100_000,
+        poll_rate_per_second=100_000,
+        api_keys_required=False,  # schemathesis' client is not on loopback: without this every answer is 401
+    )
     init_db(settings.resolved_database_url)
     return create_app(settings, sender=lambda job_id: None)
 
@@ -50,6 +59,7 @@ def test_generated_requests_get_no_5xx_and_documented_bodies(case):
     case.call_and_validate(
         checks=[
             not_a_server_error,
+            status_code_conformance,
             content_type_conformance,
             response_schema_conformance,
             response_headers_conformance,
