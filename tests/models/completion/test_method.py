@@ -100,3 +100,20 @@ def test_pipeline_c2r3d_writes_completed_cloud_and_provenance():
     assert attrs["observed"].shape == (len(res.mesh.vertices),)
     assert 0.0 < res.metrics["provenance"]["observed_surface_share"] < 1.0
     assert res.metrics["completion"]["used"] is True
+
+
+def test_c2r3d_adaptive_is_registered_with_adaptive_density():
+    from models.completion.method import ADAPTIVE_OPTIONS, DEFAULT_OPTIONS
+    from models.pipeline import get_method
+
+    spec = get_method("c2r3d-adaptive")
+    assert spec is COMPLETION_METHODS["c2r3d-adaptive"] and spec.learned
+    assert ADAPTIVE_OPTIONS.density == "adaptive" and DEFAULT_OPTIONS.density == "fixed"
+    assert ADAPTIVE_OPTIONS.max_output > DEFAULT_OPTIONS.n_output
+
+
+def test_c2r3d_adaptive_without_completion_weights_raises(tmp_path):
+    from models.completion.method import reconstruct_two_stage_adaptive
+
+    with pytest.raises(WeightsUnavailable):
+        reconstruct_two_stage_adaptive(_cloud(), MethodParams(completion="on"), checkpoint_dir=tmp_path)

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR
-from models.completion.complete import chamfer, complete
+from models.completion.complete import CompletionOptions, chamfer, complete
 from models.completion.data import pair_from_mesh
 from models.data.generate import part_of
 from models.data.parts import make_part
@@ -50,3 +50,29 @@ def test_random_completion_weights_do_not_reduce_chamfer(pairs):
     torch.manual_seed(0)
     completed, partial = _mean_cd(CompletionNetwork().eval(), pairs)
     assert not completed < 0.9 * partial, (completed, partial)
+
+
+@pytest.fixture(scope="module")
+def noisy_pairs():
+    out = []
+    for i in range(4):
+        family, seed = part_of("test", i)
+        out.append(pair_from_mesh(make_part(family, seed), "noisy", seed=seed * 10 + 2, n_complete=4096))
+    return out
+
+
+def test_outlier_filter_makes_shipped_completion_beat_noisy_partial_scans(noisy_pairs):
+    # FPS keeps every outlier that survives ``clean``; without the filter they become seeds and the
+    # completion was worse than the noisy scan itself (docs/completion.md)
+    model, _ = load_completion(DEFAULT_CHECKPOINT_DIR)
+    filtered, partial = _mean_cd(model, noisy_pairs)
+    unfiltered = float(
+        np.mean(
+            [
+                chamfer(complete(model, p, CompletionOptions(outlier_factor=None)).points, gt)["cd_l1"]
+                for p, gt in noisy_pairs
+            ]
+        )
+    )
+    assert filtered < 0.9 * unfiltered, (filtered, unfiltered)
+    assert filtered < partial, (filtered, partial)
