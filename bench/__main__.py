@@ -145,7 +145,7 @@ BENCHES: dict[str, Bench] = {
         "scene_scale",
         "scene stages vs scan size, tiled reconstruction vs asset size, object separation",
         "scene_scale.json",
-        quick_args=("--quick", "--figures", str(QUICK_RESULTS)),
+        quick_args=("--quick", "--figures", "bench/results/quick"),  # figures beside the quick JSON
     ),
     "chaos": Bench(
         "chaos",
