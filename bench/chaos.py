@@ -10,8 +10,15 @@ first followed by a replacement worker). Phase ``broker``: the same stack on a p
 ``redis-server`` (no persistence) that is SIGKILLed, restarted, SIGTERMed and restarted while
 jobs are submitted. Then every accepted job is audited (tests/reliability/harness.py: ``audit``).
 
+Phase ``abuse`` (the long versions of the row-11 tests, on an API with the default limits): one
+tenant polls from ``--poll-threads`` threads for ``--poll-seconds`` while another polls twice a
+second (answers and the calm tenant's latency, against the same calm polling without the storm);
+then ``--slow-clients`` raw-socket clients trickle bodies at once (the first stalls, the others send
+a byte every second) and the time to each one's 408 and the API's ``/healthz`` latency meanwhile are
+measured.
+
 Writes bench/results/reliability_chaos.json, docs/figures/reliability_kills.png,
-docs/figures/reliability_broker.png and the table between the ``bench:reliability`` markers of
+docs/figures/reliability_broker.png and the tables between the ``bench:reliability`` markers of
 docs/reliability.md.
 """
 
@@ -20,8 +27,10 @@ from __future__ import annotations
 import json
 import signal
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Annotated
@@ -36,9 +45,15 @@ from tests.reliability.harness import (  # noqa: E402
     KILL_KINDS,
     ChaosReport,
     PrivateRedis,
+    RawRequest,
     chaos_stack,
+    multipart_head,
     run_chaos,
+    scan_bytes,
+    submit,
+    tenant_keys,
 )
+from tests.worker.stack import scale_out_stack  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results" / "reliability_chaos.json"
 FIGURES = ROOT / "docs" / "figures"
@@ -97,6 +112,154 @@ def broker_phase(jobs: int, clients: int) -> ChaosReport:
                     raise
         finally:
             broker.stop()
+
+
+ABUSE_BODY_IDLE_S = 5.0
+"""``body_idle_timeout_seconds`` of the abuse phase (default 30 s; shorter keeps the run short, the
+minimum rate stays the default 1024 B/s)"""
+
+
+def _calm_polls(client, job_id: str, until: float) -> list[float]:
+    """Latencies of polls twice a second until ``until`` (all must be 200)."""
+    out = []
+    while time.monotonic() < until:
+        t0 = time.monotonic()
+        r = client.get(f"/jobs/{job_id}")
+        if r.status_code != 200:
+            raise RuntimeError(f"calm tenant answered {r.status_code}: {r.text[:200]}")
+        out.append(time.monotonic() - t0)
+        time.sleep(0.5)
+    return out
+
+
+def abuse_phase(poll_threads: int, poll_seconds: float, slow_clients: int) -> dict:
+    """Poll storm and slowloris against one API with the default poll and body limits."""
+    from worker.settings import Settings
+
+    defaults = Settings()
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        scale_out_stack(Path(tmp), workers=0, body_idle_timeout_seconds=ABUSE_BODY_IDLE_S) as s,
+    ):
+        storm_key, calm_key = tenant_keys(s, "storm", "calm")
+        storm_client = s.client(headers={"X-API-Key": storm_key})
+        calm_client = s.client(headers={"X-API-Key": calm_key})
+        scan = scan_bytes(400)
+        storm_job = submit(storm_client, scan).json()["id"]
+        calm_job = submit(calm_client, scan).json()["id"]
+        baseline = _calm_polls(calm_client, calm_job, time.monotonic() + poll_seconds)
+
+        answers: dict[int, int] = {}
+        lock = threading.Lock()
+        stop = time.monotonic() + poll_seconds
+
+        def stormer() -> None:
+            with s.client(headers={"X-API-Key": storm_key}) as c:
+                while time.monotonic() < stop:
+                    code = c.get(f"/jobs/{storm_job}").status_code
+                    with lock:
+                        answers[code] = answers.get(code, 0) + 1
+
+        threads = [threading.Thread(target=stormer) for _ in range(poll_threads)]
+        started = time.monotonic()
+        for t in threads:
+            t.start()
+        during = _calm_polls(calm_client, calm_job, stop)
+        for t in threads:
+            t.join()
+        storm_s = time.monotonic() - started
+
+        # slowloris: every client opens a body; the first then stalls, the others trickle 1 byte/s
+        reqs = [
+            RawRequest(
+                s.base_url,
+                "POST",
+                "/reconstruct",
+                {
+                    "Content-Type": "multipart/form-data; boundary=B",
+                    "Content-Length": "1000000",
+                    "X-API-Key": storm_key,  # a keyless body is answered 401 before it is read
+                },
+            )
+            for _ in range(slow_clients)
+        ]
+        cut_after: list[float | None] = [None] * slow_clients
+        t0 = time.monotonic()
+        for req in reqs:
+            req.send(multipart_head())
+        health = []
+        while any(c is None for c in cut_after) and time.monotonic() - t0 < 10 * ABUSE_BODY_IDLE_S:
+            round_end = time.monotonic() + 1.0
+            for i, req in enumerate(reqs):
+                if cut_after[i] is None and i > 0:
+                    req.send(b"x")
+            h0 = time.monotonic()
+            s.client().get("/healthz").raise_for_status()
+            health.append(time.monotonic() - h0)
+            while time.monotonic() < round_end:  # watch for answers to within ~20 ms until the next byte
+                for i, req in enumerate(reqs):
+                    if cut_after[i] is None and req.answered(0.02 / len(reqs)):
+                        status, _, _ = req.response()
+                        cut_after[i] = round(time.monotonic() - t0, 2) if status == 408 else -status
+        closed = sum(req.closed_by_server(5) for req in reqs)
+        for req in reqs:
+            req.close()
+        incoming = Path(s.data_dir) / "incoming"
+        leftovers = len(list(incoming.iterdir())) if incoming.is_dir() else 0
+
+    cut = [c for c in cut_after if c is not None and c >= 0]
+    return {
+        "poll_rate_per_second": defaults.poll_rate_per_second,
+        "poll_burst": defaults.poll_burst,
+        "poll_threads": poll_threads,
+        "storm_s": round(storm_s, 1),
+        "storm_answers": {str(k): v for k, v in sorted(answers.items())},
+        "storm_admitted_per_s": round(answers.get(200, 0) / storm_s, 1),
+        "calm_p50_ms_without_storm": round(1000 * statistics.median(baseline), 1),
+        "calm_p95_ms_without_storm": round(1000 * percentile(baseline, 0.95), 1),
+        "calm_p50_ms_during_storm": round(1000 * statistics.median(during), 1),
+        "calm_p95_ms_during_storm": round(1000 * percentile(during, 0.95), 1),
+        "body_idle_timeout_s": ABUSE_BODY_IDLE_S,
+        "body_min_bytes_per_second": defaults.body_min_bytes_per_second,
+        "slow_clients": slow_clients,
+        "slow_cut_408": len(cut),
+        "slow_not_cut": sum(c is None for c in cut_after),
+        "slow_other_status": [-c for c in cut_after if c is not None and c < 0],
+        "stalled_cut_after_s": cut_after[0],
+        "trickling_cut_after_s": [min(cut[1:], default=None), max(cut[1:], default=None)],
+        "slow_connections_closed": closed,
+        "slow_staging_leftovers": leftovers,
+        "healthz_p50_ms_during_slowloris": round(1000 * statistics.median(health), 1) if health else None,
+        "healthz_max_ms_during_slowloris": round(1000 * max(health), 1) if health else None,
+    }
+
+
+def abuse_table(a: dict) -> str:
+    answers = ", ".join(f"{n} x {code}" for code, n in a["storm_answers"].items())
+    trickle = a["trickling_cut_after_s"]
+    return "\n".join(
+        [
+            "| abuse | load | answers | the others meanwhile |",
+            "|---|---|---|---|",
+            f"| poll storm (limit {a['poll_rate_per_second']:g}/s, burst {a['poll_burst']}) | "
+            f"{a['poll_threads']} threads of one tenant for {a['storm_s']} s | {answers} "
+            f"({a['storm_admitted_per_s']} admitted/s) | other tenant polling 2/s: all 200, p50 / p95 "
+            f"{a['calm_p50_ms_during_storm']} / {a['calm_p95_ms_during_storm']} ms (without the storm "
+            f"{a['calm_p50_ms_without_storm']} / {a['calm_p95_ms_without_storm']} ms) |",
+            f"| slowloris (idle {a['body_idle_timeout_s']:g} s, floor {a['body_min_bytes_per_second']:g} B/s) | "
+            f"{a['slow_clients']} bodies at once: 1 stalled, {a['slow_clients'] - 1} trickling 1 B/s | "
+            f"{a['slow_cut_408']} x 408 (stalled after {a['stalled_cut_after_s']} s, trickling after "
+            f"{trickle[0]}-{trickle[1]} s), {a['slow_not_cut']} not cut, {a['slow_connections_closed']} "
+            f"connections closed by the server, {a['slow_staging_leftovers']} staging files left | "
+            f"`/healthz` p50 {a['healthz_p50_ms_during_slowloris']} ms, max "
+            f"{a['healthz_max_ms_during_slowloris']} ms |",
+        ]
+    )
+
+
+def commit() -> str:
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    return out.stdout.strip() or "?"
 
 
 def plot(report: ChaosReport, path: Path, title: str, events: list[tuple[float, str]]) -> None:
@@ -166,8 +329,8 @@ def table(kills: dict, broker: dict, command: str) -> str:
     kinds = ", ".join(f"{n}x {k}" for k, n in sorted(_count(k for _, k in kills["kills"]).items()))
     return "\n".join(
         [
-            f"Machine: {machine()} (shared with a training run and other engineers' work while measured). "
-            f"Command: `{command}`; stand-in task {TASK_SECONDS} s; lease 3 s, reaper every 1 s, "
+            f"Machine: {machine()} (shared with a training run and other engineers' work while measured), "
+            f"commit {commit()}. Command: `{command}`; stand-in task {TASK_SECONDS} s; lease 3 s, reaper every 1 s, "
             "lost-message re-send after 15 s, 3 attempts.",
             "",
             "| phase | jobs / clients / workers | disruptions | accepted | submit 5xx | lost | duplicate sets "
@@ -199,6 +362,9 @@ def main(
     kills: Annotated[int, typer.Option(help="worker kills, cycling the four kinds")] = 10,
     kill_every: Annotated[float, typer.Option(help="seconds between kills")] = 10.0,
     broker_jobs: Annotated[int, typer.Option(help="jobs in the broker phase")] = 120,
+    poll_threads: Annotated[int, typer.Option(help="threads of the polling tenant in the abuse phase")] = 16,
+    poll_seconds: Annotated[float, typer.Option(help="seconds of the poll storm")] = 10.0,
+    slow_clients: Annotated[int, typer.Option(help="slowloris clients at once in the abuse phase")] = 20,
     write: Annotated[bool, typer.Option(help="write results, figures and docs")] = True,
 ) -> None:
     command = " ".join(["python bench/chaos.py", *sys.argv[1:]])
@@ -207,14 +373,19 @@ def main(
     print(json.dumps(summary(k), indent=1))
     b = broker_phase(broker_jobs, clients)
     print(json.dumps(summary(b), indent=1))
+    a = abuse_phase(poll_threads, poll_seconds, slow_clients)
+    print(json.dumps(a, indent=1))
     results = {
         "machine": machine(),
+        "commit": commit(),
         "command": command,
         "wall_s": round(time.monotonic() - started, 1),
         "kills": summary(k),
         "broker": summary(b),
+        "abuse": a,
     }
-    print(table(results["kills"], results["broker"], command))
+    tables = table(results["kills"], results["broker"], command) + "\n\n" + abuse_table(a)
+    print(tables)
     if write:
         RESULTS.parent.mkdir(parents=True, exist_ok=True)
         RESULTS.write_text(json.dumps(results, indent=1))
@@ -227,7 +398,7 @@ def main(
         plot(
             b, FIGURES / "reliability_broker.png", f"{broker_jobs} jobs, broker killed and restarted", b.kills
         )
-        write_doc(table(results["kills"], results["broker"], command))
+        write_doc(tables)
 
 
 if __name__ == "__main__":
