@@ -1,5 +1,6 @@
-"""The job store becomes unreachable (issue table row 11, "DB locked -> 503"): a TCP proxy in front
-of PostgreSQL is closed and reopened under a real app; every answer is the JSON error shape."""
+"""The job store becomes unreachable or locked (issue table row 11, "DB locked -> 503"): a TCP proxy
+in front of PostgreSQL is closed and reopened under a real app; a SQLite store's write lock is held
+by another connection past its busy timeout. Every answer is the JSON error shape."""
 
 from __future__ import annotations
 
@@ -70,3 +71,46 @@ async def scenario(settings: Settings, proxy: TcpProxy, tmp_path) -> None:
         assert r.status_code == 200 and r.json()["status"] == "queued", r.text
         ready = await c.get("/readyz")
         assert ready.json().get("checks", {}).get("database", {}).get("ok") is True, ready.text
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_a_locked_sqlite_store_answers_503_after_its_busy_timeout_and_reads_go_on(tmp_path):
+    """Another process holds SQLite's write lock (``BEGIN IMMEDIATE``) past the store's 30 s busy
+    timeout: a write answers 503 ``database_unavailable`` with Retry-After, reads keep working (WAL),
+    and once the lock is gone the same write succeeds."""
+    import sqlite3
+
+    settings = Settings(data_dir=tmp_path, broker_url=f"redis://{REDIS_HOST}:{REDIS_PORT}/{redis_test_db()}")
+    init_db(settings.resolved_database_url)
+    try:
+        asyncio.run(locked_scenario(settings, sqlite3))
+    finally:
+        dispose_all()
+
+
+async def locked_scenario(settings: Settings, sqlite3) -> None:
+    app = create_app(settings, sender=lambda job_id: None)
+    transport = httpx.ASGITransport(app=app, client=("127.0.0.1", 5555))
+    async with httpx.AsyncClient(transport=transport, base_url="http://testserver", timeout=120) as c:
+        r = await c.post(
+            "/reconstruct", files={"file": ("scan.ply", scan_bytes(400))}, data={"method": "poisson"}
+        )
+        assert r.status_code == 202, r.text
+        job_id = r.json()["id"]
+        holder = sqlite3.connect(settings.data_dir / "jobs.sqlite3", isolation_level=None)
+        try:
+            holder.execute("BEGIN IMMEDIATE")  # the write lock, held by "another process"
+            read = await c.get(f"/jobs/{job_id}")
+            assert read.status_code == 200, read.text  # WAL: readers are not blocked by the writer
+            t0 = time.monotonic()
+            r = await c.post(f"/jobs/{job_id}/cancel")
+            waited = time.monotonic() - t0
+            assert r.status_code == 503, r.text
+            assert r.json()["error"]["code"] == "database_unavailable" and int(r.headers["retry-after"]) > 0
+            assert 25 < waited < 90, waited  # the 30 s busy timeout, then a typed answer, not a hang
+        finally:
+            holder.execute("ROLLBACK")
+            holder.close()
+        r = await c.post(f"/jobs/{job_id}/cancel")
+        assert r.status_code == 200 and r.json()["status"] == "cancelled", r.text
