@@ -31,6 +31,7 @@ markdown tables of docs/completion.md.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -38,10 +39,11 @@ import numpy as np
 
 from bench.env import FIGURES, RESULTS, machine_line, publish, pyplot, stamp
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR
-from models.completion.complete import CompletionOptions, chamfer, complete, surface_coverage
+from models.completion.complete import CompletionOptions, chamfer, complete, outlier_mask, surface_coverage
 from models.completion.data import prepare_observed
 from models.completion.method import ADAPTIVE_OPTIONS, DEFAULT_OPTIONS
 from models.nets.completion import load_completion
+from models.ops.knn import knn
 
 #: unit-sphere distance within which a complete-surface sample counts as seen
 TRUE_COVERAGE_TAU = 0.05
@@ -76,11 +78,36 @@ def scans(shards: list[Path], per_preset: int):
                 yield shard, part, preset, j, scan
 
 
+def true_outliers(scan, observed: np.ndarray, center: np.ndarray, scale: float) -> np.ndarray:
+    """(M,) bool: which cleaned, normalised points are the scanner's synthetic outliers (matched by
+    their exact mm coordinates: ``clean`` keeps points unchanged, it only drops rows)."""
+    bad = scan.points[scan.is_outlier & ~scan.is_floor].astype(np.float64)
+    if not len(bad):
+        return np.zeros(len(observed), dtype=bool)
+    back = np.asarray(observed, dtype=np.float64) / scale + center
+    d = knn(back.astype(np.float32), bad.astype(np.float32), 1).dists[:, 0]
+    return d < 1e-3  # mm; scan points are float32 mm, the round trip through the unit frame is exact to ~1e-5
+
+
+def outlier_check(observed: np.ndarray, is_outlier: np.ndarray, gt: np.ndarray) -> dict:
+    """The filter of ``complete`` against the scanner's ground truth: outliers ``clean`` left, those
+    the filter leaves, inliers it drops, and how far the left ones are from the true surface."""
+    keep = outlier_mask(observed, DEFAULT_OPTIONS.outlier_k, DEFAULT_OPTIONS.outlier_factor)
+    left = observed[is_outlier & keep]
+    return {
+        "true_outliers_after_clean": int(is_outlier.sum()),
+        "true_outliers_after_filter": int(len(left)),
+        "inliers_dropped_by_filter": int((~is_outlier & ~keep).sum()),
+        "left_outlier_distance_max": float(knn(left, gt, 1).dists[:, 0].max()) if len(left) else 0.0,
+    }
+
+
 def completion_rows(weights: Path, shards: list[Path], per_preset: int) -> list[dict]:
     model, _ = load_completion(weights)
     rows = []
     for shard, part, preset, j, scan in scans(shards, per_preset):
         observed, center, scale = prepare_observed(scan.points[~scan.is_floor])
+        is_outlier = true_outliers(scan, observed, center, scale)
         pick = np.random.default_rng(int(part.seed)).choice(
             len(part.surface_points), N_COMPLETE, replace=False
         )
@@ -94,6 +121,7 @@ def completion_rows(weights: Path, shards: list[Path], per_preset: int) -> list[
             "partial": chamfer(observed, gt),
             "true_coverage": surface_coverage(gt, observed, TRUE_COVERAGE_TAU),
         }
+        row.update(outlier_check(observed, is_outlier, gt))
         for name, options in VARIANTS.items():
             t0 = time.perf_counter()
             out = complete(model, observed, options, seed=0)
@@ -140,8 +168,28 @@ def summarise_completion(rows: list[dict]) -> list[dict]:
         row["noise est. min"] = round(float(np.min([x["fixed"]["noise_estimate"] for x in r])), 3)
         row["noise est. max"] = round(float(np.max([x["fixed"]["noise_estimate"] for x in r])), 3)
         row["outliers removed"] = round(mean("fixed", "outliers_removed"), 1)
+        for key in ("true_outliers_after_clean", "true_outliers_after_filter", "inliers_dropped_by_filter"):
+            row[key.replace("_", " ")] = round(float(np.mean([x[key] for x in r])), 1)
+        row["left outlier dist max"] = round(float(np.max([x["left_outlier_distance_max"] for x in r])), 3)
         out.append(row)
     return out
+
+
+def split_completion(summary: list[dict]) -> dict[str, list[dict]]:
+    """The per-preset summary as three tables narrow enough for docs/benchmarks.md: Chamfer
+    (``completion_per_preset``), the estimates behind ``auto`` (``completion_estimates``) and the
+    outlier filter against the ground truth (``outlier_filter``)."""
+
+    def pick(row: dict, test) -> dict:
+        return {"preset": row["preset"], **{k: v for k, v in row.items() if k != "preset" and test(k)}}
+
+    return {
+        "completion_per_preset": [pick(r, lambda k: k == "scans" or k.startswith("cd_")) for r in summary],
+        "completion_estimates": [
+            pick(r, lambda k: k.startswith(("better", "coverage", "true coverage", "noise"))) for r in summary
+        ],
+        "outlier_filter": [pick(r, lambda k: "outlier" in k or "inliers" in k) for r in summary],
+    }
 
 
 def summarise_density(rows: list[dict]) -> list[dict]:
@@ -269,6 +317,14 @@ def markdown(result: dict) -> str:
         "",
         md_table(result["completion_per_preset"]),
         "",
+        "Estimates behind completion=auto:",
+        "",
+        md_table(result["completion_estimates"]),
+        "",
+        "Outlier filter against the scanner's ground truth:",
+        "",
+        md_table(result["outlier_filter"]),
+        "",
         "Fixed vs adaptive density:",
         "",
         md_table(result["density"]),
@@ -318,7 +374,10 @@ def main(argv: list[str] | None = None) -> dict:
     shards = sorted(a.shards.glob("*.npz"))[: a.limit]
     if not shards:
         raise SystemExit(f"no test shards in {a.shards}: python -m models.data.generate --split test")
-    result = {**stamp(), "command": "python -m bench.completion " + " ".join(argv or [])}
+    result = {
+        **stamp(),
+        "command": " ".join(["python -m bench.completion", *(sys.argv[1:] if argv is None else argv)]),
+    }
     t0 = time.perf_counter()
     rows = completion_rows(a.weights, shards, a.pairs_per_preset)
     recon = reconstruction_rows(shards[: a.reconstruct], a.resolution) if a.reconstruct else []
@@ -339,7 +398,7 @@ def main(argv: list[str] | None = None) -> dict:
             "load_average_after": str(stamp()["load_average"]),
             "wall_seconds": round(time.perf_counter() - t0, 1),
         },
-        completion_per_preset=summarise_completion(rows),
+        **split_completion(summarise_completion(rows)),
         density=summarise_density(rows),
         reconstruction_per_preset=summarise_reconstruction(recon),
         details={"completion": rows, "reconstruction": recon},

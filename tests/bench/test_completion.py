@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from bench import completion, report
 
 MACHINE = {"cpu": "Fixture CPU 9000", "cores": 2, "gpu": None, "python": "3.11"}
@@ -31,6 +33,10 @@ def _completion_row(preset: str, partial: float, fixed: float) -> dict:
         "preset": preset,
         "scan": 0,
         "observed_points": 9000,
+        "true_outliers_after_clean": 10,
+        "true_outliers_after_filter": 4,
+        "inliers_dropped_by_filter": 1,
+        "left_outlier_distance_max": 0.03,
         "partial": {"cd_l1": partial, "cd_l2": partial**2},
         "network": {"cd_l1": 0.05, "cd_l2": 0.0025},
         "true_coverage": 0.6,
@@ -98,7 +104,7 @@ def test_report_shows_the_per_preset_tables_but_not_the_per_scan_details(tmp_pat
         "convention": "unit sphere",
         "baseline": "the partial scan itself",
         "config": {"parts": 1},
-        "completion_per_preset": completion.summarise_completion(rows),
+        **completion.split_completion(completion.summarise_completion(rows)),
         "density": completion.summarise_density(rows),
         "reconstruction_per_preset": completion.summarise_reconstruction(
             [_recon_row("clean", "c2r3d", "on", 0.03)]
@@ -111,10 +117,31 @@ def test_report_shows_the_per_preset_tables_but_not_the_per_scan_details(tmp_pat
     text = report.build(results, tmp_path / "benchmarks.md", tmp_path / "figures")
     section = text[text.index("## completion") :]
     assert "Fixture CPU 9000" in section and "`abc1234`" in section
-    assert "**completion_per_preset**" in section and "**density**" in section
+    assert (
+        "**completion_per_preset**" in section
+        and "**density**" in section
+        and "**outlier_filter**" in section
+    )
+    # every table fits the report's 14-column limit (the generic renderer drops the columns past it)
+    tables = [v for v in result.values() if isinstance(v, list) and isinstance(v[0], dict)]
+    assert len(tables) == 5 and all(len(t[0]) <= 14 for t in tables)
     assert "| tripod-4-views |" in section and "cd_l1 adaptive" in section
     assert "test_000000_plate.npz" not in section  # per-scan rows stay in the JSON
     md = completion.markdown(result)
     assert (
         "Fixed vs adaptive density" in md and "Reconstruction per preset" in md and "Fixture CPU 9000" in md
     )
+
+
+def test_outlier_check_counts_left_outliers_and_dropped_inliers():
+    rng = np.random.default_rng(0)
+    surface = rng.uniform(0, 1, size=(2000, 2))
+    surface = np.column_stack([surface, np.zeros(2000)]).astype(np.float32)
+    far = rng.uniform(2, 3, size=(10, 3)).astype(np.float32)
+    near = np.array([[0.5, 0.5, 0.002]], np.float32)  # an outlier on the surface: not separable
+    observed = np.concatenate([surface, far, near])
+    is_outlier = np.r_[np.zeros(2000, bool), np.ones(11, bool)]
+    out = completion.outlier_check(observed, is_outlier, surface)
+    assert out["true_outliers_after_clean"] == 11
+    assert out["true_outliers_after_filter"] == 1 and out["left_outlier_distance_max"] < 0.01
+    assert out["inliers_dropped_by_filter"] < 20
