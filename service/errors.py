@@ -18,6 +18,7 @@ from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from models.errors import C2R3DError, InvalidInput, ReconstructionFailed, UnknownComponent, WeightsUnavailable
 from worker.errors import (
@@ -163,7 +164,30 @@ async def _http(request: Request, exc: StarletteHTTPException):
         return await _domain(request, request.scope["c2r3d.body_timeout"])
     code = CODE_BY_STATUS.get(exc.status_code, f"http_{exc.status_code}")
     message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
-    return error_response(exc.status_code, code, message, headers=getattr(exc, "headers", None))
+    headers = getattr(exc, "headers", None)
+    if exc.status_code == 405:  # Starlette's Allow names only the first route of the path
+        headers = {**(headers or {}), "Allow": ", ".join(_methods_of_path(request))}
+    return error_response(exc.status_code, code, message, headers=headers)
+
+
+def _methods_of_path(request: Request) -> list[str]:
+    """Every method some route serves on this path (RFC 9110: a 405's Allow lists them all)."""
+    methods: set[str] = set()
+    for route in _leaf_routes(request.app.router.routes):
+        match, _ = route.matches(request.scope)
+        if match != Match.NONE and getattr(route, "methods", None):
+            methods |= set(route.methods)
+    return sorted(methods)
+
+
+def _leaf_routes(routes):
+    # FastAPI >= 0.16x keeps an included router as one entry whose routes are its original router's
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        if inner is not None:
+            yield from _leaf_routes(inner.routes)
+        else:
+            yield route
 
 
 async def _database(request: Request, exc: Exception):

@@ -65,3 +65,13 @@ def test_generated_requests_get_no_5xx_and_documented_bodies(case):
             response_headers_conformance,
         ]
     )
+
+
+def test_a_405_allow_header_lists_every_method_of_the_path():
+    """``/jobs/{id}`` has a GET and a DELETE route; Starlette alone answered ``Allow: GET`` (ST205)."""
+    from starlette.testclient import TestClient
+
+    with TestClient(_app()) as client:
+        r = client.request("PUT", "/jobs/00000000000000000000000000000000")
+    assert r.status_code == 405 and r.json()["error"]["code"] == "method_not_allowed"
+    assert r.headers["allow"] == "DELETE, GET", r.headers
