@@ -6,7 +6,7 @@
    behaviour before the filter), ``fixed`` (the filter, at most 3000 points: ``c2r3d``) and
    ``adaptive`` (the filter, a count that follows the part: ``c2r3d-adaptive``);
 2. **reconstruction** (``--reconstruct N`` test parts, every preset): ``c2r3d`` with completion
-   on and auto, ``c2r3d-adaptive`` (on), ``c2r3d-nocomplete`` (the occupancy network alone on the
+   on, ``c2r3d-adaptive`` (on), ``c2r3d-nocomplete`` (the occupancy network alone on the
    partial scan) and ``poisson`` through ``models.pipeline.reconstruct`` against the ground-truth
    mesh: CD-L1, F-score@1 %, normal consistency, IoU (unit cube of the reference), seconds per
    stage.
@@ -39,7 +39,14 @@ import numpy as np
 
 from bench.env import FIGURES, RESULTS, machine_line, publish, pyplot, stamp
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR
-from models.completion.complete import CompletionOptions, chamfer, complete, outlier_mask, surface_coverage
+from models.completion.complete import (
+    CompletionOptions,
+    chamfer,
+    complete,
+    outlier_mask,
+    surface_coverage,
+    use_completion,
+)
 from models.completion.data import prepare_observed
 from models.completion.method import ADAPTIVE_OPTIONS, DEFAULT_OPTIONS
 from models.nets.completion import load_completion
@@ -57,9 +64,10 @@ VARIANTS: dict[str, CompletionOptions] = {
     "adaptive": ADAPTIVE_OPTIONS,
 }
 #: (method, completion mode) of the reconstruction comparison
+#: (``completion=auto`` is not rerun here: its decision, ``use_completion``, is recorded for every
+#: scan of the completion table, and when it says "use" the mesh is the one of ``on``)
 RECONSTRUCTIONS = (
     ("c2r3d", "on"),
-    ("c2r3d", "auto"),
     ("c2r3d-adaptive", "on"),
     ("c2r3d-nocomplete", "off"),
     ("poisson", "off"),
@@ -128,6 +136,7 @@ def completion_rows(weights: Path, shards: list[Path], per_preset: int) -> list[
             seconds = time.perf_counter() - t0
             if name == "fixed":
                 row["network"] = chamfer(out.predicted, gt)
+                row["auto_uses_completion"] = use_completion(out, options)
             row[name] = {
                 **chamfer(out.points, gt),
                 "points": len(out.points),
@@ -162,6 +171,7 @@ def summarise_completion(rows: list[dict]) -> list[dict]:
             row[f"better {key}"] = round(
                 float(np.mean([x[key]["cd_l1"] < x["partial"]["cd_l1"] for x in r])), 2
             )
+        row["auto uses completion"] = f"{sum(x['auto_uses_completion'] for x in r)}/{len(r)}"
         row["coverage est."] = round(mean("fixed", "coverage_estimate"), 2)
         row["true coverage"] = round(float(np.mean([x["true_coverage"] for x in r])), 2)
         row["noise est."] = round(mean("fixed", "noise_estimate"), 3)
@@ -186,7 +196,8 @@ def split_completion(summary: list[dict]) -> dict[str, list[dict]]:
     return {
         "completion_per_preset": [pick(r, lambda k: k == "scans" or k.startswith("cd_")) for r in summary],
         "completion_estimates": [
-            pick(r, lambda k: k.startswith(("better", "coverage", "true coverage", "noise"))) for r in summary
+            pick(r, lambda k: k.startswith(("better", "auto", "coverage", "true coverage", "noise")))
+            for r in summary
         ],
         "outlier_filter": [pick(r, lambda k: "outlier" in k or "inliers" in k) for r in summary],
     }

@@ -40,6 +40,7 @@ def _completion_row(preset: str, partial: float, fixed: float) -> dict:
         "partial": {"cd_l1": partial, "cd_l2": partial**2},
         "network": {"cd_l1": 0.05, "cd_l2": 0.0025},
         "true_coverage": 0.6,
+        "auto_uses_completion": True,
         "unfiltered": _variant(0.06, 3000),
         "fixed": _variant(fixed, 3000),
         "adaptive": _variant(fixed * 0.8, 7000),
