@@ -111,10 +111,14 @@ def document_extras(schema: dict) -> dict:
     paths = schema["paths"]
     operation_ids = {(p, m): op["operationId"] for p, ops in paths.items() for m, op in ops.items()}
     for (path, method, status), links in OPENAPI_LINKS.items():
-        response = paths[path][method]["responses"][status]
+        # a renamed route drops its links rather than breaking /openapi.json (the link test catches it)
+        response = paths.get(path, {}).get(method, {}).get("responses", {}).get(status)
+        if response is None:
+            continue
         response["links"] = {
             name: {"operationId": operation_ids[(to_path, to_method)], "parameters": parameters}
             for name, (to_path, to_method, parameters) in links.items()
+            if (to_path, to_method) in operation_ids
         }
     error_ref = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}
     polled = {route.path for router in POLLED_ROUTERS for route in router.routes}

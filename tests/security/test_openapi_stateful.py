@@ -120,6 +120,7 @@ def test_stateful_walks_through_the_links_get_no_5xx_and_documented_answers():
 def test_every_declared_link_names_an_existing_operation():
     spec = APP.openapi()  # as served (schemathesis adds inferred links to its own copy)
     ids = {op["operationId"] for ops in spec["paths"].values() for op in ops.values()}
-    for path, method, status in OPENAPI_LINKS:
-        links = spec["paths"][path][method]["responses"][status]["links"]
-        assert links and all(link["operationId"] in ids for link in links.values()), (path, links)
+    for (path, method, status), declared in OPENAPI_LINKS.items():
+        links = spec["paths"][path][method]["responses"][status].get("links", {})
+        assert set(links) == set(declared), (path, method, status, sorted(links))  # none dropped
+        assert all(link["operationId"] in ids for link in links.values()), (path, links)
