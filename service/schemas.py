@@ -6,7 +6,8 @@ import json
 from datetime import UTC, datetime
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from models.errors import InvalidInput
@@ -242,7 +243,7 @@ class ReconstructCreate(BaseModel):
         return {k: getattr(self, k) for k, default in SCENE_DEFAULTS.items() if getattr(self, k) != default}
 
 
-class JobRestart(BaseModel):
+class _JobRestartOptions(BaseModel):
     """Body of ``POST /jobs/{id}/restart``: options to change (all optional)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -262,13 +263,42 @@ class JobRestart(BaseModel):
     def _outputs(cls, value):
         return _split_outputs(value)
 
+    @field_validator(*(k for k in VECTOR_COUNTS if k in SCENE_DEFAULTS), mode="before", check_fields=False)
+    @classmethod
+    def _vectors(cls, value, info):
+        return _scene_vector(value, info.field_name)
+
     def options(self) -> dict:
-        """The options to change: every field given, except that only ``faces`` may be set to null
-        (back to full resolution); the other nulls mean "keep"."""
+        """The options to change: every field given; null means "keep", except for an option whose
+        /reconstruct default is unset (``faces``, ``crop``, ``roi``, ``units``, ...), where an
+        explicit null sets it back to unset."""
         changed = self.model_dump(exclude_none=True)
-        if "faces" in self.model_fields_set:
-            changed["faces"] = self.faces
+        for name in self.model_fields_set:
+            if getattr(self, name) is None and RESTART_UNSETTABLE.get(name, False):
+                changed[name] = None
         return changed
+
+
+def _optional(name: str):
+    """``ReconstructCreate``'s field ``name`` as an optional restart field (same type, bounds, docs)."""
+    info = ReconstructCreate.model_fields[name]
+    return info.annotation | None, FieldInfo.merge_field_infos(info, default=None, default_factory=None)
+
+
+#: the scene options (docs/scene.md) and read options, as on /reconstruct; the whole set is
+#: validated again with the job's other options by ``ReconstructCreate`` (``service.submission``)
+JobRestart = create_model(
+    "JobRestart",
+    __base__=_JobRestartOptions,
+    __doc__=_JobRestartOptions.__doc__,
+    **{name: _optional(name) for name in ("units", "max_points", *SCENE_DEFAULTS)},
+)
+
+#: restart fields an explicit null resets to /reconstruct's unset default
+RESTART_UNSETTABLE = {
+    name: name in ReconstructCreate.model_fields and ReconstructCreate.model_fields[name].default is None
+    for name in JobRestart.model_fields
+}
 
 
 class JobError(BaseModel):
