@@ -1,5 +1,5 @@
-"""Service commands of the ``c2r3d`` CLI: ``serve``, ``worker``, ``keys create``, ``submit``,
-``submit-batch``. ``service/cli.py`` calls ``register(app)``; heavy imports happen inside commands.
+"""Service commands of the ``c2r3d`` CLI: ``serve``, ``worker``, ``keys create``, ``db upgrade``,
+``db current``, ``submit``, ``submit-batch``. ``service/cli.py`` calls ``register(app)``; heavy imports happen inside commands.
 """
 
 from __future__ import annotations
@@ -86,6 +86,37 @@ def keys_create(
         typer.echo(tenants.create_key(session, tenant))
 
 
+db_app = typer.Typer(help="The job store's schema (Alembic migrations).", no_args_is_help=True)
+
+
+@db_app.command("upgrade")
+def db_upgrade(
+    revision: Annotated[str, typer.Argument(help="target revision")] = "head",
+    data_dir: Annotated[Path | None, typer.Option()] = None,
+    db: Annotated[str | None, typer.Option(help="SQLAlchemy URL (default: C2R3D_DATABASE_URL)")] = None,
+) -> None:
+    """Migrate the job store to REVISION (default: the newest); safe to run while others start."""
+    from worker.db import upgrade
+
+    settings = _settings(data_dir, None, db)
+    typer.echo(f"job store at revision {upgrade(settings.resolved_database_url, revision)}")
+
+
+@db_app.command("current")
+def db_current(
+    data_dir: Annotated[Path | None, typer.Option()] = None,
+    db: Annotated[str | None, typer.Option()] = None,
+) -> None:
+    """Print the job store's revision and the newest one; exit 1 when it is behind."""
+    from worker.db import current_revision, head_revision
+
+    settings = _settings(data_dir, None, db)
+    current, head = current_revision(settings.resolved_database_url), head_revision()
+    typer.echo(f"current {current or 'none'}, newest {head}")
+    if current != head:
+        raise typer.Exit(1)
+
+
 def _client(server: str, key: str | None):
     import httpx
 
@@ -118,34 +149,96 @@ def _wait(client, job_id: str, poll: float) -> dict:
             time.sleep(poll)
 
 
+#: artifacts a job submitted with --format also writes beside its meshes
+NON_MESH_OUTPUTS = ("metrics", "preview")
+
+
+def _export_fields(formats: str | None, faces: int | None, lod: bool) -> dict[str, str]:
+    """``--format/--faces/--lod`` as the API's form fields (``outputs`` = the formats + metrics and
+    preview); an unknown format exits 2 before anything is uploaded."""
+    from models.export import EXPORTERS
+
+    fields: dict[str, str] = {}
+    if formats:
+        names = list(dict.fromkeys(f.strip().lower() for f in formats.split(",") if f.strip()))
+        unknown = sorted(set(names) - set(EXPORTERS))
+        if unknown or not names:
+            typer.echo(
+                f"c2r3d: error: [invalid_option] unknown formats {unknown or formats!r}; "
+                f"valid: {','.join(sorted(EXPORTERS))}",
+                err=True,
+            )
+            raise typer.Exit(2)
+        fields["outputs"] = ",".join([*names, *NON_MESH_OUTPUTS])
+    if faces is not None:
+        fields["faces"] = str(faces)
+    if lod:
+        fields["lod"] = "true"
+    return fields
+
+
+def _main_mesh(job: dict, fields: dict[str, str]) -> str:
+    """The artifact ``--wait`` downloads: the first ``--format`` asked for (``mesh.glb`` without one)."""
+    from worker.submit import OUTPUTS
+
+    first = fields.get("outputs", "glb").split(",")[0]
+    return OUTPUTS.get(first, "mesh.glb")
+
+
+FormatOption = Annotated[
+    str | None,
+    typer.Option(
+        "--format", help="mesh formats, comma-separated: glb,ply,obj,stl,usdz,usd (default: glb,ply)"
+    ),
+]
+FacesOption = Annotated[int | None, typer.Option(help="face budget of mesh.<ext> (decimation)")]
+LodOption = Annotated[bool, typer.Option("--lod", help="also write levels of detail (25 %, 5 %)")]
+
+
 def submit(
     scan: Annotated[Path, typer.Argument(exists=True, dir_okay=False)],
     server: Annotated[str, typer.Option(help="base URL of the service")] = "http://127.0.0.1:8000",
     method: Annotated[str | None, typer.Option()] = None,
     resolution: Annotated[int | None, typer.Option()] = None,
+    formats: FormatOption = None,
+    faces: FacesOption = None,
+    lod: LodOption = False,
     key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY", help="API key")] = None,
-    wait: Annotated[bool, typer.Option(help="poll until the job ends, then download mesh.glb")] = False,
-    out: Annotated[Path | None, typer.Option(help="where --wait puts mesh.glb")] = None,
+    wait: Annotated[bool, typer.Option(help="poll until the job ends, then download its mesh")] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="where --wait puts the mesh (default: SCAN with the mesh's suffix)")
+    ] = None,
 ) -> None:
     """Send SCAN to a C2R3D server; print the job (and with --wait, download its mesh)."""
     fields = {k: str(v) for k, v in {"method": method, "resolution": resolution}.items() if v is not None}
+    fields.update(_export_fields(formats, faces, lod))
     with _client(server, key) as client, open(scan, "rb") as fh:
         job = _check(client.post("/reconstruct", files={"file": (scan.name, fh)}, data=fields))
         if wait:
             job = _wait(client, job["id"], poll=0.5)
             if job["status"] == "succeeded":
-                target = out or scan.with_suffix(".glb")
-                target.write_bytes(client.get(f"/jobs/{job['id']}/artifacts/mesh.glb").content)
+                name = _main_mesh(job, fields)
+                target = out or scan.with_suffix(Path(name).suffix)
+                target.write_bytes(_check_bytes(client.get(f"/jobs/{job['id']}/artifacts/{name}")))
                 typer.echo(f"wrote {target}", err=True)
     typer.echo(json.dumps(job, indent=2))
     if job["status"] in ("failed", "cancelled"):
         raise typer.Exit(1)
 
 
+def _check_bytes(response) -> bytes:
+    if response.status_code >= 400:
+        _check(response)
+    return response.content
+
+
 def submit_batch(
     directory: Annotated[Path, typer.Argument(exists=True, file_okay=False)],
     server: Annotated[str, typer.Option()] = "http://127.0.0.1:8000",
     method: Annotated[str | None, typer.Option()] = None,
+    formats: FormatOption = None,
+    faces: FacesOption = None,
+    lod: LodOption = False,
     pattern: Annotated[str, typer.Option(help="glob of the scans in DIRECTORY")] = "*.*",
     key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY")] = None,
 ) -> None:
@@ -154,11 +247,13 @@ def submit_batch(
     if not scans:
         typer.echo(f"c2r3d: error: no files match {pattern} in {directory}", err=True)
         raise typer.Exit(2)
+    fields = {"method": method} if method else {}
+    fields.update(_export_fields(formats, faces, lod))
     handles = [open(p, "rb") for p in scans]  # noqa: SIM115  (closed below)
     try:
         with _client(server, key) as client:
             files = [("files", (p.name, fh)) for p, fh in zip(scans, handles)]
-            batch = _check(client.post("/batches", files=files, data={"method": method} if method else {}))
+            batch = _check(client.post("/batches", files=files, data=fields))
     finally:
         for fh in handles:
             fh.close()
@@ -172,3 +267,4 @@ def register(app: typer.Typer) -> None:
     app.command()(submit)
     app.command("submit-batch")(submit_batch)
     app.add_typer(keys_app, name="keys")
+    app.add_typer(db_app, name="db")

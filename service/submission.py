@@ -6,7 +6,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
-from service.schemas import BatchCreate, ReconstructCreate
+from service.schemas import BatchCreate, JobRestart, ReconstructCreate
 from service.uploads import ParsedForm
 from worker import jobs, submit
 from worker.artifacts import ArtifactStore
@@ -124,6 +124,24 @@ def batch_from_manifest(
         idempotency_key=idempotency_key,
     )
     return batch
+
+
+def restart_from_body(
+    job_id: str, body: JobRestart | None, *, session: Session, settings: Settings, tenant: str
+) -> jobs.Job:
+    """``POST /jobs/{id}/restart``: the job's stored options with the body's changes, validated as
+    a new ``/reconstruct`` would be (``ReconstructCreate``: types, bounds, scene conflicts such as
+    crop with crop_box; then method, outputs and the pre-flight estimate), then re-queued."""
+    job = jobs.get_job(session, tenant, job_id)
+    changes = body.options() if body else {}
+    stored = {k: v for k, v in job.options.items() if k in ReconstructCreate.model_fields}
+    values = {**stored, "method": job.method, **changes}
+    for name, value in changes.items():
+        if value is None:  # back to /reconstruct's default
+            values.pop(name)
+    request = ReconstructCreate.model_validate(values).to_request()
+    submit.check_restart(job, request, settings)
+    return jobs.restart_job(session, tenant, job.id, request.options, replace=True, method=request.method)
 
 
 def incoming_dir(settings: Settings):

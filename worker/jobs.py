@@ -275,19 +275,29 @@ def request_cancel(session: Session, tenant: str, job_id: str) -> Job:
     raise JobStateConflict(job.id, job.status, "cancel")
 
 
-def restart_job(session: Session, tenant: str, job_id: str, options: dict | None = None) -> Job:
-    """Re-run a finished job (optionally with changed options); attempts start again from zero."""
+def restart_job(
+    session: Session,
+    tenant: str,
+    job_id: str,
+    options: dict | None = None,
+    *,
+    replace: bool = False,
+    method: str | None = None,
+) -> Job:
+    """Re-run a finished job (optionally with changed options: merged into the stored ones, or
+    with ``replace`` the job's whole new option set; ``method`` or ``options["method"]`` changes
+    the method); attempts start again from zero."""
     job = get_job(session, tenant, job_id)
     if job.status not in TERMINAL:  # RUNNING -> QUEUED belongs to the reaper alone
         raise JobStateConflict(job.id, job.status, "restart")
-    merged = {**job.options, **(options or {})}
+    merged = dict(options or {}) if replace else {**job.options, **(options or {})}
     return _transition(
         session,
         job,
         QUEUED,
         "restart",
         options=merged,
-        method=merged.get("method", job.method),
+        method=method or merged.get("method", job.method),
         stage="queued",
         progress=0.0,
         attempts=0,

@@ -12,10 +12,12 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -85,9 +87,35 @@ class Estimate:
 
     memory_bytes: int
     seconds: float
+    kept_points: int | None = None
+    """points the reconstruction works on (after the crop/roi and the worker's cap); None when
+    the input was not parsed and no region bounds it"""
+    tiles: dict | None = None
+    """the tile plan (``models.scene.tiling.TilePlan.to_dict``) when the job is tiled"""
+    basis: str = "points and resolution"
+    """what the estimate was made from (parsed points, a region's extent, or the size alone)"""
 
     def as_dict(self) -> dict:
-        return {"memory_bytes": self.memory_bytes, "seconds": round(self.seconds, 1)}
+        out: dict = {
+            "memory_bytes": self.memory_bytes,
+            "seconds": round(self.seconds, 1),
+            "basis": self.basis,
+        }
+        if self.kept_points is not None:
+            out["kept_points"] = self.kept_points
+        if self.tiles is not None:
+            out["tiles"] = {
+                k: self.tiles[k]
+                for k in (
+                    "blocks",
+                    "tiles",
+                    "occupied_tiles",
+                    "expected_queries",
+                    "estimated_seconds",
+                    "cell",
+                )
+            }
+        return out
 
 
 def request_hash(parts: dict) -> str:
@@ -131,29 +159,180 @@ def inspect_reference(path: Path, filename: str) -> str:
     return fmt
 
 
-def estimate_job(points: int, resolution: int, settings: Settings) -> Estimate:
-    """A deliberately conservative model (assumed, not fitted; see docs/service.md):
+#: the assumed cost model (not fitted; docs/service.md): a process, bytes and microseconds per
+#: point, per dense grid cell (untiled), per refined block node and per output face (tiled)
+PROCESS_BYTES = 512 * 1024**2
+BYTES_PER_POINT = 400
+BYTES_PER_CELL = 12
+BYTES_PER_BLOCK_NODE = 40
+BYTES_PER_FACE = 120
+BYTES_PER_PROVIDER = 16 * 1024**2
+FACES_PER_TILE_FACE = 4
+"""output faces per tile_cells^2 of an occupied tile (a surface crossing it, with folds)"""
+BASE_SECONDS = 20.0
+SECONDS_PER_POINT = 4e-5
+SECONDS_PER_CELL = 2e-7
 
-    memory = 0.5 GB process + 400 B per point (cloud, kd-tree, normals, copies)
-             + 12 B per grid cell (float32 occupancy, marching-cubes workspace)
-    seconds = 20 s + 40 us per point + 0.2 us per grid cell
+
+def _region_points(cloud, crop, roi) -> tuple[object, int]:
+    from models.scene.region import apply_region
+
+    kept, report = apply_region(cloud, crop, roi)  # InvalidInput(empty_region) when nothing is left
+    return kept, int(report["kept_points"])
+
+
+def _region_extent(crop, roi) -> tuple[np.ndarray, np.ndarray] | None:
+    """Axis-aligned bounds of the crop and roi (their intersection when both are given)."""
+    bounds = []
+    if crop is not None:
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        world = np.asarray(crop.center) + (corners * np.asarray(crop.half_size)) @ np.asarray(crop.rotation).T
+        bounds.append((world.min(axis=0), world.max(axis=0)))
+    if roi is not None:
+        c = np.asarray(roi.center)
+        bounds.append((c - roi.radius, c + roi.radius))
+    if not bounds:
+        return None
+    lo = np.max([b[0] for b in bounds], axis=0)
+    hi = np.min([b[1] for b in bounds], axis=0)
+    return lo, np.maximum(hi, lo)
+
+
+def estimate_job(
+    points: int,
+    resolution: int,
+    settings: Settings,
+    *,
+    method: str | None = None,
+    options: dict | None = None,
+    cloud=None,
+) -> Estimate:
+    """A deliberately conservative model (assumed, not fitted; see docs/service.md).
+
+    Untiled: memory = 0.5 GB process + 400 B per point (cloud, kd-tree, normals, copies)
+    + 12 B per grid cell (float32 occupancy, marching-cubes workspace); seconds = 20 s + 40 us per
+    point + 0.2 us per grid cell.
+
+    The scene options in ``options`` change it: a crop/roi counts only the points inside it (exact
+    when ``cloud``, the parsed input, is given; otherwise at most every point, inside the region's
+    extent), and a job the pipeline would tile (``models.scene.tiling``: ``tiling=on``, or
+    ``auto`` with a ``detail`` finer than one pass) replaces the dense grid by the tile plan's
+    bounded working set: one block's nodes, three slabs of tile providers, and the output mesh
+    (4 faces per tile_cells^2 of every occupied tile); its seconds are the plan's (the provider's
+    measured build time and query rate, ``models.scene.providers``).
     """
-    points = min(points, settings.max_points)
-    cells = resolution**3
-    memory = int(512 * 1024**2 + 400 * points + 12 * cells)
-    seconds = 20.0 + 4e-5 * points + 2e-7 * cells
-    return Estimate(memory_bytes=memory, seconds=seconds)
+    from models.scene.options import scene_options_from
+    from models.scene.providers import BUILD_SECONDS, OCCUPANCY_PROVIDERS, QUERIES_PER_SECOND
+    from models.scene.tiling import plan_extent, plan_tiles
+
+    scene = scene_options_from(options or {})
+    crop, roi, tiling = scene["crop"], scene["roi"], scene["tiling"]
+    kept = min(points, settings.max_points)
+    known: np.ndarray | None = None  # the points the reconstruction sees, when parsed
+    extent = None
+    basis = "points and resolution"
+    if cloud is not None:
+        if crop is not None or roi is not None:
+            cloud, kept = _region_points(cloud, crop, roi)
+            basis = "parsed points inside the crop/roi"
+        known = np.asarray(cloud.points)
+    elif crop is not None or roi is not None:
+        extent = _region_extent(crop, roi)
+        basis = "the crop/roi extent (input not parsed: every point assumed inside)"
+    kept = min(kept, settings.max_points)
+
+    plan = None
+    if method in OCCUPANCY_PROVIDERS and tiling.mode != "off" and (known is not None or extent is not None):
+        rate = {
+            "queries_per_second": QUERIES_PER_SECOND.get(method),
+            "build_seconds": BUILD_SECONDS.get(method, 0.0),
+        }
+        if known is not None:
+            plan = plan_tiles(known, resolution, tiling, **rate)
+        else:
+            plan = plan_extent(extent[0], extent[1], resolution, tiling, **rate)
+        if plan.tiles > tiling.max_tiles:
+            # the worker would refuse the same plan (models.scene.providers.run_maybe_tiled)
+            raise InvalidInput(
+                f"tiling would need {plan.tiles} tiles (limit {tiling.max_tiles}): coarsen the detail",
+                code="too_large",
+                details={"plan": plan.to_dict()},
+            )
+        if plan.tiled and plan.occupied_tiles == 0:
+            # every tile would be dropped for holding too few points: the worker would fail late
+            raise InvalidInput(
+                f"no {plan.cell * tiling.tile_cells:.4g}-unit tile would hold {tiling.min_tile_points} points: "
+                "the detail is finer than the scan's point spacing (coarsen the detail or the resolution)",
+                code="invalid_option",
+                details={"field": "detail", "plan": plan.to_dict()},
+            )
+        if not plan.tiled:
+            plan = None
+    elif method in OCCUPANCY_PROVIDERS and tiling.mode == "on":
+        basis = "points and resolution (tiled, extent unknown until the worker reads the scan)"
+
+    base = PROCESS_BYTES + BYTES_PER_POINT * kept
+    if plan is None:
+        cells = resolution**3
+        memory = int(base + BYTES_PER_CELL * cells)
+        seconds = BASE_SECONDS + SECONDS_PER_POINT * kept + SECONDS_PER_CELL * cells
+        return Estimate(memory_bytes=memory, seconds=seconds, kept_points=kept, basis=basis)
+    b = tiling.tile_cells
+    block_nodes = (b + 4 * 2 * 2 + 1) ** 3  # a haloed block at full resolution (HALO 2, 4x refinement)
+    slab = math.ceil(plan.occupied_tiles / max(plan.blocks))
+    faces = plan.occupied_tiles * FACES_PER_TILE_FACE * b * b
+    memory = int(
+        base + BYTES_PER_BLOCK_NODE * block_nodes + 3 * slab * BYTES_PER_PROVIDER + BYTES_PER_FACE * faces
+    )
+    tile_seconds = (
+        plan.estimated_seconds if plan.estimated_seconds is not None else SECONDS_PER_CELL * plan.max_queries
+    )
+    seconds = BASE_SECONDS + SECONDS_PER_POINT * kept + tile_seconds
+    return Estimate(memory_bytes=memory, seconds=seconds, kept_points=kept, tiles=plan.to_dict(), basis=basis)
 
 
-def preflight(points: int, resolution: int, settings: Settings) -> Estimate:
-    """Refuse a job that cannot fit a worker, instead of letting it die out of memory."""
-    estimate = estimate_job(points, resolution, settings)
+def _read_for_preflight(path: Path, input_format: str | None, settings: Settings):
+    from models.io import read_cloud
+
+    return read_cloud(path, format=input_format, max_points=settings.max_points)
+
+
+def preflight(
+    points: int,
+    resolution: int,
+    settings: Settings,
+    *,
+    method: str | None = None,
+    options: dict | None = None,
+    scan: Path | None = None,
+    input_format: str | None = None,
+) -> Estimate:
+    """Refuse a job that cannot fit a worker, instead of letting it die out of memory.
+
+    With scene options (crop, roi, tiling) and a parsed input (``scan``, read again here only
+    then), the estimate counts the region's points and uses the tile plan: a job too big for one
+    pass can fit thanks to tiling, a crop that keeps nothing is ``InvalidInput(empty_region)``
+    and a plan over ``max_tiles`` is ``InvalidInput(too_large)``, all before anything is stored.
+    """
+    from models.scene.options import SCENE_DEFAULTS
+
+    values = options or {}
+    scene_set = any(values.get(k) is not None for k in ("crop", "crop_box", "roi", "detail")) or values.get(
+        "tiling"
+    ) not in (None, SCENE_DEFAULTS["tiling"])
+    cloud = _read_for_preflight(scan, input_format, settings) if (scene_set and scan is not None) else None
+    estimate = estimate_job(points, resolution, settings, method=method, options=values, cloud=cloud)
     limits = {"memory_bytes": settings.worker_memory_bytes, "seconds": settings.task_time_limit}
     if estimate.memory_bytes > limits["memory_bytes"] or estimate.seconds > limits["seconds"]:
+        advice = (
+            "coarsen the detail or crop the scan"
+            if estimate.tiles is not None
+            else "lower the resolution or max_points, crop the scan, or tile it (tiling=on with implicit-hoppe "
+            "or c2r3d-nocomplete)"
+        )
         raise ExceedsCapacity(
             f"the job needs about {estimate.memory_bytes / 1024**3:.1f} GiB and {estimate.seconds:.0f} s; "
-            f"a worker has {limits['memory_bytes'] / 1024**3:.1f} GiB and {limits['seconds']} s "
-            "(lower the resolution or max_points, or split the scan)",
+            f"a worker has {limits['memory_bytes'] / 1024**3:.1f} GiB and {limits['seconds']} s ({advice})",
             details={"estimate": estimate.as_dict(), "limits": limits},
         )
     return estimate
@@ -163,6 +342,19 @@ def check_method(name: str) -> None:
     from models.pipeline import get_method
 
     get_method(name)
+
+
+def check_restart(job: jobs.Job, request: JobRequest, settings: Settings) -> None:
+    """The checks of ``prepare`` that a restart's new options can fail: the method, the outputs
+    and the pre-flight estimate (with the points counted when the job was submitted)."""
+    check_method(request.method)
+    unknown = set(request.options.get("outputs", [])) - set(OUTPUTS)
+    if unknown:
+        raise InvalidInput(
+            f"unknown outputs {sorted(unknown)}; valid: {sorted(OUTPUTS)}", code="invalid_option"
+        )
+    points = int((job.estimate or {}).get("points") or max(1, job.input_bytes // 16))
+    preflight(points, int(request.options.get("resolution", 128)), settings)
 
 
 def _check_active(session: Session, tenant: str, new: int, settings: Settings) -> None:
@@ -208,7 +400,15 @@ def prepare(
     info = inspect_input(_local(store, scan), scan.filename, scan.size, settings)
     ref_format = inspect_reference(_local(store, reference), reference.filename) if reference else None
     resolution = int(request.options.get("resolution", 128))
-    estimate = preflight(info.points, resolution, settings)
+    estimate = preflight(
+        info.points,
+        resolution,
+        settings,
+        method=request.method,
+        options=request.options,
+        scan=_local(store, scan) if info.parsed else None,
+        input_format=info.format,
+    )
     return _Prepared(request, scan, info, reference, ref_format, estimate)
 
 

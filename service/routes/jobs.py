@@ -7,7 +7,8 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from service.deps import SenderDep, SessionDep, StoreDep, SubmitterDep, TenantDep
+from service import submission
+from service.deps import SenderDep, SessionDep, SettingsDep, StoreDep, SubmitterDep, TenantDep
 from service.routes.common import errors
 from service.schemas import JobList, JobPublic, JobRestart, Status
 from worker import jobs, submit
@@ -69,13 +70,18 @@ def cancel_job(job_id: str, session: SessionDep, tenant: TenantDep) -> JobPublic
     "/jobs/{job_id}/restart", status_code=202, response_model=JobPublic, responses=errors(401, 404, 409, 422)
 )
 async def restart_job(
-    job_id: str, session: SessionDep, send: SenderDep, tenant: SubmitterDep, body: JobRestart | None = None
+    job_id: str,
+    session: SessionDep,
+    settings: SettingsDep,
+    send: SenderDep,
+    tenant: SubmitterDep,
+    body: JobRestart | None = None,
 ) -> JobPublic:
-    """Run a finished, failed or cancelled job again, optionally with changed options."""
-    options = body.options() if body else {}
-    if "method" in options:
-        submit.check_method(options["method"])
-    job = jobs.restart_job(session, tenant, job_id, options)
+    """Run a finished, failed or cancelled job again, optionally with changed options (any of
+    /reconstruct's, scene options included, validated as /reconstruct validates them)."""
+    job = await run_in_threadpool(
+        submission.restart_from_body, job_id, body, session=session, settings=settings, tenant=tenant
+    )
     await run_in_threadpool(submit.send_all, session, send, [job.id])
     return JobPublic.from_row(job)
 

@@ -87,3 +87,58 @@ def test_keys_create_then_submit_without_key_fails_with_the_error_code(server, t
         cli, ["submit", str(scan), "--server", url, "--key", created.stdout.strip()]
     )
     assert accepted.exit_code == 0, accepted.output
+
+
+def test_db_upgrade_migrates_and_db_current_reports_the_revision(tmp_path):
+    from worker.db import head_revision
+
+    url = f"sqlite:///{tmp_path / 'fresh.sqlite3'}"
+    behind = CliRunner().invoke(cli, ["db", "current", "--db", url])
+    assert behind.exit_code == 1 and f"current none, newest {head_revision()}" in behind.stdout
+    upgraded = CliRunner().invoke(cli, ["db", "upgrade", "--db", url])
+    assert upgraded.exit_code == 0 and f"at revision {head_revision()}" in upgraded.stdout
+    current = CliRunner().invoke(cli, ["db", "current", "--db", url])
+    assert current.exit_code == 0 and f"current {head_revision()}" in current.stdout
+    dispose_all()
+
+
+def test_submit_format_faces_lod_become_the_jobs_export_options(server, tmp_path):
+    url, _ = server
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    out = tmp_path / "m.stl"
+    result = CliRunner().invoke(
+        cli,
+        ["submit", str(scan), "--server", url, "--format", "stl,glb", "--faces", "12", "--lod", "--wait"]
+        + ["--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    job = json.loads(result.stdout)
+    assert job["status"] == "succeeded"
+    assert job["options"]["outputs"] == ["stl", "glb", "metrics", "preview"]
+    assert job["options"]["faces"] == 12 and job["options"]["lod"] is True
+    names = {a["name"] for a in job["artifacts"]}
+    assert {"mesh.stl", "mesh.glb", "mesh_lod1.stl", "mesh_lod1.glb", "metrics.json", "preview.png"} <= names
+    assert len(trimesh.load(out, force="mesh").faces) == 12  # --wait fetched the first --format
+
+
+def test_submit_unknown_format_exits_2_before_uploading(server, tmp_path):
+    url, settings = server
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    result = CliRunner().invoke(cli, ["submit", str(scan), "--server", url, "--format", "glb,step"])
+    assert result.exit_code == 2 and "unknown formats ['step']" in result.output
+    assert not list((settings.data_dir / "artifacts").glob("inputs/*"))
+
+
+def test_submit_batch_passes_the_export_options_to_every_job(server, tmp_path):
+    url, _ = server
+    folder = tmp_path / "scans"
+    folder.mkdir()
+    for i in range(2):
+        write_scan(folder / f"s{i}.ply", n=300, seed=i)
+    result = CliRunner().invoke(
+        cli, ["submit-batch", str(folder), "--server", url, "--format", "obj", "--faces", "10"]
+    )
+    assert result.exit_code == 0, result.output
+    batch = json.loads(result.stdout)
+    assert [j["options"]["outputs"] for j in batch["jobs"]] == [["obj", "metrics", "preview"]] * 2
+    assert {j["options"]["faces"] for j in batch["jobs"]} == {10}

@@ -84,6 +84,33 @@ async def test_restart_failed_job_with_new_options(client, sender, scan_bytes):
     assert (await client.get(f"/jobs/{job['id']}")).json()["status"] == "succeeded"
 
 
+async def test_restart_changes_scene_options_validated_as_reconstruct(client, sender, scan_bytes, settings):
+    job = await submit(client, scan_bytes, crop="-100,-100,-100,100,100,100", remove_floor="true")
+    sender.run(job["id"])
+    url = f"/jobs/{job['id']}/restart"
+    # the same rules as POST /reconstruct, on the stored options merged with the changes
+    assert_error(await client.post(url, json={"crop_box": "0,0,0,1,1,1"}), 422)  # crop and crop_box
+    assert_error(await client.post(url, json={"remove_walls": True, "remove_floor": False}), 422)
+    assert_error(await client.post(url, json={"roi": "1,2"}), 422)
+    assert_error(await client.post(url, json={"mode": "some"}), 422)
+    settings.worker_memory_bytes = 600 * 1024**2  # the pre-flight estimate runs on the new options too
+    assert_error(await client.post(url, json={"resolution": 512}), 422, "exceeds_worker_capacity")
+    settings.worker_memory_bytes = 8 * 1024**3
+    assert (await client.get(f"/jobs/{job['id']}")).json()["status"] == "succeeded"  # untouched
+
+    r = await client.post(url, json={"crop": None, "roi": [0, 0, 0, 80], "mode": "largest", "detail": 0.5})
+    assert r.status_code == 202, r.text
+    options = r.json()["options"]
+    assert "crop" not in options and options["roi"] == [0.0, 0.0, 0.0, 80.0]
+    assert (options["mode"], options["detail"], options["remove_floor"]) == ("largest", 0.5, True)
+    sender.run(job["id"])
+    assert (await client.get(f"/jobs/{job['id']}")).json()["status"] == "succeeded"
+    # back to the defaults: a scene option at its default is not stored, as on /reconstruct
+    r = await client.post(url, json={"roi": None, "mode": "single", "remove_floor": False, "detail": None})
+    assert r.status_code == 202, r.text
+    assert not {"roi", "mode", "remove_floor", "detail"} & set(r.json()["options"])
+
+
 async def test_delete_job_removes_row_and_files(client, sender, scan_bytes, settings):
     job = await submit(client, scan_bytes)
     sender.run(job["id"])
