@@ -81,7 +81,8 @@ class Settings(BaseSettings):
     worker_memory_bytes: int = 8 * 1024**3
     """memory a worker may use for one job; the pre-flight estimate refuses jobs above it"""
     stage_cache_min_seconds: float = 5.0
-    """a scan whose parse took longer is kept parsed, so a retried attempt skips the parse"""
+    """a load (parse) or reconstruct stage that took longer keeps its output, so a retried attempt
+    skips it (``worker/stages.py``); quicker stages are redone"""
     max_points: int = 5_000_000
     """points read from a scan (the reader subsamples beyond it)"""
 
