@@ -11,6 +11,7 @@ when a learned method is tiled).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -37,15 +38,30 @@ def _network(params: MethodParams) -> OccupancyProvider:
     return provider
 
 
+def _network_level(params: MethodParams) -> float:
+    from models.nets.methods import get_networks, iso_level
+
+    return iso_level(get_networks(params.device))
+
+
 #: method name -> (params -> occupancy provider)
 OCCUPANCY_PROVIDERS: dict[str, Callable[[MethodParams], OccupancyProvider]] = {
     "implicit-hoppe": _hoppe,
     "c2r3d-nocomplete": _network,
 }
 
-#: measured occupancy queries per second per provider (bench/scene_scale.py, 2-core Xeon under
-#: load), for the pre-flight time estimate; None where not measured
-QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 60_000.0, "c2r3d-nocomplete": None}
+#: method name -> (params -> the occupancy level its surface sits at). The network's weights carry
+#: a calibrated level (0.45 for the shipped ones, where 0.5 gives no surface at all: tiling it at
+#: 0.5 failed with "no tile produced a surface"); methods not listed use ``TilingConfig.level``
+OCCUPANCY_LEVELS: dict[str, Callable[[MethodParams], float]] = {"c2r3d-nocomplete": _network_level}
+
+#: measured occupancy queries per second and seconds to build one tile's provider, per method
+#: (``python -m bench.scene_provider_rate``, bench/results/scene_provider_rate.json: 2-core Xeon,
+#: a training run beside it, load average 9), for the pre-flight time estimate; None where not
+#: measured. The network's tile costs an encoding (FPS to 2 048 points, graph, encoder) and its
+#: queries go through the decoder: ~45x slower per query than the Hoppe field on this machine
+QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 70_000.0, "c2r3d-nocomplete": 1_500.0}
+BUILD_SECONDS: dict[str, float] = {"implicit-hoppe": 0.07, "c2r3d-nocomplete": 3.9}
 
 
 def get_provider(name: str, params: MethodParams) -> OccupancyProvider:
@@ -82,6 +98,7 @@ def run_maybe_tiled(
         tiling,
         units_per_scan_unit=scale,
         queries_per_second=QUERIES_PER_SECOND.get(method.name),
+        build_seconds=BUILD_SECONDS.get(method.name, 0.0),
     )
     if plan.tiled and plan.tiles > tiling.max_tiles:
         raise InvalidInput(
@@ -91,8 +108,11 @@ def run_maybe_tiled(
         )
     if not plan.tiled:
         return None, {"tiled": False, "reason": plan.reason, "plan": plan.to_dict()}
+    if method.name in OCCUPANCY_LEVELS:
+        tiling = replace(tiling, level=OCCUPANCY_LEVELS[method.name](params))
     mesh, report = tiled_mesh(unit, get_provider(method.name, params), plan, tiling, progress)
     report["tiled"] = True
+    report["level"] = tiling.level
     report["reason"] = plan.reason
     report["cell_scan_units"] = plan.cell / scale
     return mesh, report

@@ -116,25 +116,32 @@ class TilePlan:
     """tiles holding at least ``min_tile_points`` points"""
     max_queries: int
     """upper bound on occupancy queries (every occupied tile's block dense, times its overlaps)"""
+    expected_queries: int
+    """queries of a surface through every occupied block: the coarse haloed grid plus
+    ``FINE_QUERIES_PER_FACE`` x tile_cells^2 refined near the surface"""
     estimated_seconds: float | None
-    """max_queries / the provider's measured rate; None when no rate is known"""
+    """occupied tiles x the provider's build seconds + expected_queries / its measured rate;
+    None when no rate is known"""
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def plan_tiles(
-    points: np.ndarray,
+#: refined queries per tile_cells^2 of an occupied block (bench/results/scene_scale.json, the
+#: rods: 23-28 measured at tile_cells 32, rounded up)
+FINE_QUERIES_PER_FACE = 30
+
+
+def _plan(
+    lo: np.ndarray,
+    hi: np.ndarray,
     resolution: int,
     config: TilingConfig,
-    *,
-    units_per_scan_unit: float = 1.0,
-    queries_per_second: float | None = None,
+    occupied_of: Callable[[np.ndarray, tuple[int, int, int]], int],
+    units_per_scan_unit: float,
+    queries_per_second: float | None,
+    build_seconds: float,
 ) -> TilePlan:
-    """Decide whether and how ``points`` (N, 3) are tiled. ``units_per_scan_unit`` converts the
-    config's lengths (scan units) into the points' frame (the pipeline's unit-sphere scale)."""
-    lo = points.min(axis=0).astype(np.float64)
-    hi = points.max(axis=0).astype(np.float64)
     longest = float((hi - lo).max())
     untiled_cell = longest * 1.1 / resolution
     cell = untiled_cell if config.detail is None else config.detail * units_per_scan_unit
@@ -153,16 +160,15 @@ def plan_tiles(
     b = config.tile_cells
     pad = 3 * cell  # room for the surface to close inside the lattice
     origin = lo - pad
-    cells = np.ceil((hi - lo + 2 * pad) / cell).astype(np.int64)
+    cells = np.ceil((hi - lo + 2 * pad) / cell)
     blocks = tuple(int(x) for x in np.maximum(1, np.ceil(cells / b)))
-    tiles = int(np.prod(blocks))
-    keys = np.minimum(np.floor((points - origin) / (cell * b)).astype(np.int64), np.array(blocks) - 1)
-    lin = (keys[:, 0] * blocks[1] + keys[:, 1]) * blocks[2] + keys[:, 2]
-    counts = np.bincount(lin, minlength=tiles)
-    occupied = int((counts >= config.min_tile_points).sum())
+    tiles = math.prod(blocks)
+    occupied = occupied_of(origin, blocks) if tiles <= config.max_tiles else tiles
     overlap_factor = (1 + 2 * config.overlap) ** 3
     max_queries = int(occupied * (b + 1) ** 3 * overlap_factor)
-    seconds = None if not queries_per_second else max_queries / queries_per_second
+    coarse = (b // 2**LEVELS + 2 * HALO + 1) ** 3
+    expected = int(occupied * (coarse + FINE_QUERIES_PER_FACE * b * b))
+    seconds = None if not queries_per_second else occupied * build_seconds + expected / queries_per_second
     return TilePlan(
         tiled=tiled,
         reason=reason,
@@ -170,9 +176,64 @@ def plan_tiles(
         origin=tuple(origin.tolist()),
         blocks=blocks,
         tiles=tiles,
-        occupied_tiles=occupied,
+        occupied_tiles=int(occupied),
         max_queries=max_queries,
+        expected_queries=expected,
         estimated_seconds=seconds,
+    )
+
+
+def plan_tiles(
+    points: np.ndarray,
+    resolution: int,
+    config: TilingConfig,
+    *,
+    units_per_scan_unit: float = 1.0,
+    queries_per_second: float | None = None,
+    build_seconds: float = 0.0,
+) -> TilePlan:
+    """Decide whether and how ``points`` (N, 3) are tiled. ``units_per_scan_unit`` converts the
+    config's lengths (scan units) into the points' frame (the pipeline's unit-sphere scale);
+    ``queries_per_second`` and ``build_seconds`` (per tile) are the provider's measured speed.
+    A plan over ``config.max_tiles`` does not count occupied tiles (it is refused anyway)."""
+
+    def occupied_of(origin: np.ndarray, blocks: tuple[int, int, int]) -> int:
+        width = plan_cell * config.tile_cells
+        keys = np.minimum(np.floor((points - origin) / width).astype(np.int64), np.array(blocks) - 1)
+        lin = (keys[:, 0] * blocks[1] + keys[:, 1]) * blocks[2] + keys[:, 2]
+        counts = np.bincount(lin, minlength=math.prod(blocks))
+        return int((counts >= config.min_tile_points).sum())
+
+    lo = points.min(axis=0).astype(np.float64)
+    hi = points.max(axis=0).astype(np.float64)
+    longest = float((hi - lo).max())
+    plan_cell = longest * 1.1 / resolution if config.detail is None else config.detail * units_per_scan_unit
+    return _plan(
+        lo, hi, resolution, config, occupied_of, units_per_scan_unit, queries_per_second, build_seconds
+    )
+
+
+def plan_extent(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    resolution: int,
+    config: TilingConfig,
+    *,
+    queries_per_second: float | None = None,
+    build_seconds: float = 0.0,
+) -> TilePlan:
+    """The plan of an object known only by its bounding box (scan units), e.g. a crop of a scan
+    too large to parse before the job is accepted: every tile counts as occupied (an upper bound)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    return _plan(
+        lo,
+        hi,
+        resolution,
+        config,
+        lambda origin, blocks: math.prod(blocks),
+        1.0,
+        queries_per_second,
+        build_seconds,
     )
 
 

@@ -134,3 +134,24 @@ def test_tiled_memory_is_bounded_by_the_tile_as_the_part_grows():
     assert work_long < 1.5 * work_short
     # and the whole run costs a bounded multiple of its output, not of the part's volume
     assert long["peak"] < 30 * long["output"] + 8e6
+
+
+def test_plan_extent_counts_every_tile_and_a_huge_plan_is_not_counted_tile_by_tile():
+    from models.scene.tiling import plan_extent
+
+    cfg = TilingConfig(detail=2.0, tile_cells=32)
+    box = plan_extent(np.zeros(3), np.array([3000.0, 500.0, 500.0]), 128, cfg)
+    assert box.tiled and box.occupied_tiles == box.tiles >= 47 * 8 * 8
+    assert 0 < box.expected_queries < box.max_queries
+    # 0.001 mm on a 1 m rod would be ~10^14 tiles: planned (and refusable) without a count per tile
+    huge = plan_tiles(_rod(1000.0, 2.0).points, 128, TilingConfig(detail=0.001))
+    assert huge.tiles > cfg.max_tiles and huge.occupied_tiles == huge.tiles
+
+
+def test_plan_seconds_use_the_build_time_and_the_query_rate():
+    pts = _rod(600.0, 5.0).points
+    plan = plan_tiles(
+        pts, 64, TilingConfig(detail=2.0, tile_cells=32), queries_per_second=1e4, build_seconds=2.0
+    )
+    assert plan.estimated_seconds == pytest.approx(plan.occupied_tiles * 2.0 + plan.expected_queries / 1e4)
+    assert plan_tiles(pts, 64, TilingConfig(detail=2.0)).estimated_seconds is None
