@@ -140,6 +140,91 @@ def test_preflight_refuses_a_job_that_cannot_fit(settings):
     assert submit.preflight(points=1000, resolution=64, settings=settings).memory_bytes < 1024**3
 
 
+def test_preflight_without_scene_options_keeps_the_points_and_resolution_model(settings):
+    plain = submit.preflight(points=1000, resolution=64, settings=settings)
+    assert plain == submit.estimate_job(1000, 64, settings)
+    assert plain.tiles is None and plain.kept_points == 1000
+
+
+def _submit(settings, store, tmp_path, options, method="implicit-hoppe", n=20_000, name="scan.ply"):
+    scan = staged(write_scan(tmp_path / name, n=n))  # a sphere r = 50 mm
+    with session_scope(settings.resolved_database_url) as s:
+        return submit.submit_job(
+            s,
+            store,
+            lambda _: None,
+            settings,
+            tenant="acme",
+            request=submit.JobRequest(method=method, options=options),
+            scan=scan,
+        )[0]
+
+
+def test_submit_job_refused_for_one_pass_is_accepted_when_tiled(settings, store, tmp_path):
+    # 1024^3 cells in one pass is ~13 GB: more than the worker's 8 GiB
+    with pytest.raises(ExceedsCapacity):
+        _submit(settings, store, tmp_path, {"resolution": 1024, "tiling": "off"})
+    # the same job in 64-cell tiles holds one block, three slabs of providers and the mesh
+    job = _submit(
+        settings, store, tmp_path, {"resolution": 1024, "tiling": "on"}, n=200_000, name="again.ply"
+    )
+    tiles = job.estimate["tiles"]
+    assert tiles["tiles"] > 1 and 0 < tiles["occupied_tiles"] < tiles["tiles"]  # the sphere's shell
+    assert job.estimate["memory_bytes"] < settings.worker_memory_bytes
+    assert job.estimate["kept_points"] == 200_000
+
+
+def test_preflight_refuses_tiles_finer_than_the_point_spacing(settings, store, tmp_path):
+    # 300 points on a 100 mm ball: no 32 mm tile holds the 64 points a tile needs
+    with pytest.raises(InvalidInput) as err:
+        _submit(settings, store, tmp_path, {"tiling": "on", "detail": 0.5}, n=300)
+    assert err.value.code == "invalid_option" and err.value.details["field"] == "detail"
+
+
+def test_preflight_counts_only_the_points_inside_the_crop(settings, store, tmp_path):
+    half = _submit(settings, store, tmp_path, {"crop": [0, -60, -60, 60, 60, 60]})  # the x > 0 half
+    assert 9_000 < half.estimate["kept_points"] < 11_000
+    assert half.estimate["basis"] == "parsed points inside the crop/roi"
+    ball = _submit(settings, store, tmp_path, {"roi": [50, 0, 0, 20]}, name="ball.ply")
+    assert ball.estimate["kept_points"] < 2_000
+
+
+def test_preflight_refuses_a_crop_that_keeps_no_point_before_storing(settings, store, tmp_path):
+    with pytest.raises(InvalidInput) as err:
+        _submit(settings, store, tmp_path, {"crop": [1000, 1000, 1000, 1100, 1100, 1100]})
+    assert err.value.code == "empty_region"
+    with session_scope(settings.resolved_database_url) as s:
+        assert jobs.active_jobs(s, "acme") == 0
+    assert not [f for f in store.root.rglob("*") if f.is_file()]  # nothing stored
+
+
+def test_preflight_refuses_a_tile_plan_over_the_tile_limit(settings, store, tmp_path):
+    with pytest.raises(InvalidInput) as err:
+        _submit(settings, store, tmp_path, {"tiling": "on", "detail": 0.01})  # 0.01 mm on a 100 mm ball
+    assert err.value.code == "too_large" and err.value.details["plan"]["tiles"] > 20_000
+
+
+def test_preflight_refuses_a_tiled_job_slower_than_the_task_limit(settings, store, tmp_path):
+    quick = settings.model_copy(update={"task_time_limit": 60})
+    with pytest.raises(ExceedsCapacity) as err:
+        _submit(quick, store, tmp_path, {"tiling": "on", "detail": 0.25, "tile_cells": 32}, n=200_000)
+    estimate = err.value.details["estimate"]
+    assert estimate["seconds"] > 60 and estimate["tiles"]["occupied_tiles"] > 100
+    assert "coarsen the detail" in str(err.value)
+
+
+def test_estimate_of_an_unparsed_scan_uses_the_crop_extent(settings):
+    # a 50 M point scan is not parsed before the 202: the crop's box bounds the tile plan
+    options = {"crop": [0, 0, 0, 3000, 500, 500], "detail": 2.0}
+    estimate = submit.estimate_job(50_000_000, 128, settings, method="implicit-hoppe", options=options)
+    assert estimate.tiles is not None and estimate.tiles["blocks"][0] >= 3000 / 2.0 / 64
+    assert estimate.kept_points == settings.max_points  # every point assumed inside, capped
+    assert estimate.basis.startswith("the crop/roi extent")
+    # a method without an occupancy field is never tiled: the dense model stays
+    poisson = submit.estimate_job(50_000_000, 128, settings, method="poisson", options=options)
+    assert poisson.tiles is None
+
+
 def test_submit_job_active_cap_answers_rate_limited(settings, store, tmp_path):
     capped = settings.model_copy(update={"max_active_jobs_per_tenant": 1})
     with session_scope(settings.resolved_database_url) as s:
