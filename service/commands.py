@@ -1,11 +1,13 @@
 """Service commands of the ``c2r3d`` CLI: ``serve``, ``worker``, ``keys create``, ``db upgrade``,
-``db current``, ``submit``, ``submit-batch``. ``service/cli.py`` calls ``register(app)``; heavy imports happen inside commands.
+``db current``, ``submit``, ``submit-batch`` (the clients draw an upload bar, and with ``--wait`` a
+job or batch progress bar, on stderr; stdout stays the JSON of the job or batch). ``service/cli.py`` calls ``register(app)``; heavy imports happen inside commands.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -136,6 +138,38 @@ def _check(response) -> dict:
     return response.json() if response.content else {}
 
 
+class _ReadProgress:
+    """A file that advances an upload bar as httpx reads it (everything else is the file's own)."""
+
+    def __init__(self, fh, advance):
+        self._fh, self._advance = fh, advance
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._fh.read(size)
+        self._advance(len(data))
+        return data
+
+    def __getattr__(self, name):
+        return getattr(self._fh, name)
+
+
+@contextmanager
+def _upload_bar(paths: list[Path]):
+    """An upload progress bar (bytes sent, rate) on stderr; yields ``wrap(file) -> file``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TransferSpeedColumn
+
+    total = sum(p.stat().st_size for p in paths)
+    columns = (TextColumn("upload"), BarColumn(), DownloadColumn(), TransferSpeedColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("upload", total=total)
+
+        def wrap(fh):
+            return _ReadProgress(fh, lambda n: bar.advance(task, n))
+
+        yield wrap
+
+
 def _wait(client, job_id: str, poll: float) -> dict:
     from rich.progress import Progress
 
@@ -177,7 +211,7 @@ def _export_fields(formats: str | None, faces: int | None, lod: bool) -> dict[st
     return fields
 
 
-def _main_mesh(job: dict, fields: dict[str, str]) -> str:
+def _main_mesh(fields: dict[str, str]) -> str:
     """The artifact ``--wait`` downloads: the first ``--format`` asked for (``mesh.glb`` without one)."""
     from worker.submit import OUTPUTS
 
@@ -213,11 +247,12 @@ def submit(
     fields = {k: str(v) for k, v in {"method": method, "resolution": resolution}.items() if v is not None}
     fields.update(_export_fields(formats, faces, lod))
     with _client(server, key) as client, open(scan, "rb") as fh:
-        job = _check(client.post("/reconstruct", files={"file": (scan.name, fh)}, data=fields))
+        with _upload_bar([scan]) as wrap:
+            job = _check(client.post("/reconstruct", files={"file": (scan.name, wrap(fh))}, data=fields))
         if wait:
             job = _wait(client, job["id"], poll=0.5)
             if job["status"] == "succeeded":
-                name = _main_mesh(job, fields)
+                name = _main_mesh(fields)
                 target = out or scan.with_suffix(Path(name).suffix)
                 target.write_bytes(_check_bytes(client.get(f"/jobs/{job['id']}/artifacts/{name}")))
                 typer.echo(f"wrote {target}", err=True)
@@ -232,6 +267,23 @@ def _check_bytes(response) -> bytes:
     return response.content
 
 
+def _wait_batch(client, batch_id: str, poll: float) -> dict:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("batch", total=None)
+        while True:
+            batch = _check(client.get(f"/batches/{batch_id}"))
+            done = sum(batch["counts"].get(state, 0) for state in TERMINAL)
+            running = batch["counts"].get("running", 0)
+            bar.update(task, total=batch["total"], completed=done, description=f"{running} running")
+            if done >= batch["total"]:
+                return batch
+            time.sleep(poll)
+
+
 def submit_batch(
     directory: Annotated[Path, typer.Argument(exists=True, file_okay=False)],
     server: Annotated[str, typer.Option()] = "http://127.0.0.1:8000",
@@ -241,8 +293,12 @@ def submit_batch(
     lod: LodOption = False,
     pattern: Annotated[str, typer.Option(help="glob of the scans in DIRECTORY")] = "*.*",
     key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY")] = None,
+    wait: Annotated[bool, typer.Option(help="poll until every job ends (progress bar)")] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="with --wait: download each job's mesh into this folder")
+    ] = None,
 ) -> None:
-    """Send every scan in DIRECTORY as one batch; print the batch."""
+    """Send every scan in DIRECTORY as one batch; print the batch (exit 1 if a job failed)."""
     scans = sorted(p for p in directory.glob(pattern) if p.is_file())
     if not scans:
         typer.echo(f"c2r3d: error: no files match {pattern} in {directory}", err=True)
@@ -252,12 +308,27 @@ def submit_batch(
     handles = [open(p, "rb") for p in scans]  # noqa: SIM115  (closed below)
     try:
         with _client(server, key) as client:
-            files = [("files", (p.name, fh)) for p, fh in zip(scans, handles)]
-            batch = _check(client.post("/batches", files=files, data=fields))
+            with _upload_bar(scans) as wrap:
+                files = [("files", (p.name, wrap(fh))) for p, fh in zip(scans, handles)]
+                batch = _check(client.post("/batches", files=files, data=fields))
+            if wait:
+                batch = _wait_batch(client, batch["id"], poll=0.5)
+                if out is not None:
+                    out.mkdir(parents=True, exist_ok=True)
+                    name = _main_mesh(fields)
+                    for job in batch["jobs"]:
+                        if job["status"] == "succeeded":
+                            target = out / (Path(job["input"]["filename"]).stem + Path(name).suffix)
+                            target.write_bytes(
+                                _check_bytes(client.get(f"/jobs/{job['id']}/artifacts/{name}"))
+                            )
+                            typer.echo(f"wrote {target}", err=True)
     finally:
         for fh in handles:
             fh.close()
     typer.echo(json.dumps(batch, indent=2))
+    if wait and any(job["status"] in ("failed", "cancelled") for job in batch["jobs"]):
+        raise typer.Exit(1)
 
 
 def register(app: typer.Typer) -> None:

@@ -142,3 +142,36 @@ def test_submit_batch_passes_the_export_options_to_every_job(server, tmp_path):
     batch = json.loads(result.stdout)
     assert [j["options"]["outputs"] for j in batch["jobs"]] == [["obj", "metrics", "preview"]] * 2
     assert {j["options"]["faces"] for j in batch["jobs"]} == {10}
+
+
+def test_submit_batch_wait_downloads_every_mesh_and_exits_0(server, tmp_path):
+    url, _ = server
+    folder = tmp_path / "scans"
+    folder.mkdir()
+    for i in range(2):
+        write_scan(folder / f"s{i}.ply", n=300, seed=i)
+    out = tmp_path / "meshes"
+    result = CliRunner().invoke(
+        cli, ["submit-batch", str(folder), "--server", url, "--format", "stl", "--wait", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    batch = json.loads(result.stdout)
+    assert batch["counts"]["succeeded"] == 2
+    assert sorted(p.name for p in out.iterdir()) == ["s0.stl", "s1.stl"]
+    assert len(trimesh.load(out / "s0.stl", force="mesh").faces) == 12
+
+
+def test_upload_progress_counts_every_byte_httpx_sends(tmp_path):
+    import httpx
+
+    from service.commands import _ReadProgress
+
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    sent = []
+    with open(scan, "rb") as fh:
+        request = httpx.Request(
+            "POST", "http://x/reconstruct", files={"file": ("part.ply", _ReadProgress(fh, sent.append))}
+        )
+        body = request.read()
+    assert sum(sent) == scan.stat().st_size and scan.read_bytes() in body
+    assert int(request.headers["content-length"]) == len(body)
