@@ -62,7 +62,7 @@ MARK_START, MARK_END = "<!-- bench:reliability -->", "<!-- /bench:reliability --
 TASK_SECONDS = 0.3
 
 
-def kills_phase(jobs: int, clients: int, kills: int, kill_every: float) -> ChaosReport:
+def kills_phase(jobs: int, clients: int, kills: int, kill_every: float, settle_timeout: float) -> ChaosReport:
     plan = [KILL_KINDS[i % len(KILL_KINDS)] for i in range(kills)]
     with (
         tempfile.TemporaryDirectory() as tmp,
@@ -70,14 +70,19 @@ def kills_phase(jobs: int, clients: int, kills: int, kill_every: float) -> Chaos
     ):
         try:
             return run_chaos(
-                s, jobs=jobs, clients=clients, kills=plan, kill_every_s=kill_every, settle_timeout_s=300
+                s,
+                jobs=jobs,
+                clients=clients,
+                kills=plan,
+                kill_every_s=kill_every,
+                settle_timeout_s=settle_timeout,
             )
         except BaseException:
             print(s.log_tail())
             raise
 
 
-def broker_phase(jobs: int, clients: int) -> ChaosReport:
+def broker_phase(jobs: int, clients: int, settle_timeout: float) -> ChaosReport:
     """Submit ``jobs`` while the broker is SIGKILLed (down 5 s), restarted, SIGTERMed and restarted."""
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "redis").mkdir()
@@ -104,7 +109,7 @@ def broker_phase(jobs: int, clients: int) -> ChaosReport:
                         clients=clients,
                         kills=[],
                         kill_every_s=0,
-                        settle_timeout_s=300,
+                        settle_timeout_s=settle_timeout,
                         disrupt=restarts,
                     )
                 except BaseException:
@@ -316,7 +321,7 @@ def summary(report: ChaosReport) -> dict:
     }
 
 
-def table(kills: dict, broker: dict, command: str) -> str:
+def table(kills: dict, broker: dict, command: str, measured_at: str) -> str:
     def row(name: str, r: dict, disruptions: str) -> str:
         settle = r["settle_after_last_kill_s"]
         return (
@@ -330,7 +335,7 @@ def table(kills: dict, broker: dict, command: str) -> str:
     return "\n".join(
         [
             f"Machine: {machine()} (shared with a training run and other engineers' work while measured), "
-            f"commit {commit()}. Command: `{command}`; stand-in task {TASK_SECONDS} s; lease 3 s, reaper every 1 s, "
+            f"commit {measured_at}. Command: `{command}`; stand-in task {TASK_SECONDS} s; lease 3 s, reaper every 1 s, "
             "lost-message re-send after 15 s, 3 attempts.",
             "",
             "| phase | jobs / clients / workers | disruptions | accepted | submit 5xx | lost | duplicate sets "
@@ -365,26 +370,33 @@ def main(
     poll_threads: Annotated[int, typer.Option(help="threads of the polling tenant in the abuse phase")] = 16,
     poll_seconds: Annotated[float, typer.Option(help="seconds of the poll storm")] = 10.0,
     slow_clients: Annotated[int, typer.Option(help="slowloris clients at once in the abuse phase")] = 20,
+    settle_timeout: Annotated[
+        float,
+        typer.Option(
+            help="seconds after the last submission and disruption before unsettled jobs count as lost"
+        ),
+    ] = 600.0,
     write: Annotated[bool, typer.Option(help="write results, figures and docs")] = True,
 ) -> None:
     command = " ".join(["python bench/chaos.py", *sys.argv[1:]])
+    measured_at = commit()  # the code under test is the one loaded now, whatever is committed meanwhile
     started = time.monotonic()
-    k = kills_phase(jobs, clients, kills, kill_every)
+    k = kills_phase(jobs, clients, kills, kill_every, settle_timeout)
     print(json.dumps(summary(k), indent=1))
-    b = broker_phase(broker_jobs, clients)
+    b = broker_phase(broker_jobs, clients, settle_timeout)
     print(json.dumps(summary(b), indent=1))
     a = abuse_phase(poll_threads, poll_seconds, slow_clients)
     print(json.dumps(a, indent=1))
     results = {
         "machine": machine(),
-        "commit": commit(),
+        "commit": measured_at,
         "command": command,
         "wall_s": round(time.monotonic() - started, 1),
         "kills": summary(k),
         "broker": summary(b),
         "abuse": a,
     }
-    tables = table(results["kills"], results["broker"], command) + "\n\n" + abuse_table(a)
+    tables = table(results["kills"], results["broker"], command, measured_at) + "\n\n" + abuse_table(a)
     print(tables)
     if write:
         RESULTS.parent.mkdir(parents=True, exist_ok=True)
