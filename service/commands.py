@@ -229,6 +229,57 @@ FacesOption = Annotated[int | None, typer.Option(help="face budget of mesh.<ext>
 LodOption = Annotated[bool, typer.Option("--lod", help="also write levels of detail (25 %, 5 %)")]
 
 
+#: tries of one part of a resumable upload before the client gives up (the upload can be resumed)
+PART_TRIES = 5
+
+
+def _resumable_upload(client, scan: Path, part_bytes: int, upload_id: str | None) -> str:
+    """Send SCAN by the resumable upload (create -> parts -> commit) and return its upload id; a
+    part whose connection drops is sent again (up to ``PART_TRIES`` times, with backoff), and
+    ``upload_id`` resumes an earlier upload of the same file after the parts it already holds."""
+    import httpx
+
+    size = scan.stat().st_size
+    if upload_id:
+        upload = _check(client.get(f"/uploads/{upload_id}"))
+        if upload["size"] != size:
+            typer.echo(
+                f"c2r3d: error: upload {upload_id} is {upload['size']} bytes, {scan} is {size}", err=True
+            )
+            raise typer.Exit(2)
+    else:
+        upload = _check(client.post("/uploads", json={"filename": scan.name, "size": size}))
+        typer.echo(f"upload {upload['id']} (resume with --upload-id {upload['id']})", err=True)
+    if upload["status"] == "committed":
+        return upload["id"]
+    part = min(part_bytes, upload["part_size_limit"])
+    stored = set(upload["parts"])
+    with _upload_bar([scan]) as wrap, open(scan, "rb") as fh:
+        counted = wrap(fh)
+        for number, offset in enumerate(range(0, size, part), start=1):
+            if number in stored:
+                fh.seek(offset + part)
+                counted._advance(min(part, size - offset))
+                continue
+            fh.seek(offset)
+            data = counted.read(part)
+            for attempt in range(1, PART_TRIES + 1):
+                try:
+                    _check(client.put(f"/uploads/{upload['id']}/parts/{number}", content=data))
+                    break
+                except httpx.TransportError as exc:
+                    if attempt == PART_TRIES:
+                        typer.echo(
+                            f"c2r3d: error: part {number} failed {PART_TRIES} times ({exc}); "
+                            f"resume with --upload-id {upload['id']}",
+                            err=True,
+                        )
+                        raise typer.Exit(2) from None
+                    time.sleep(min(2.0**attempt * 0.25, 10.0))
+    _check(client.post(f"/uploads/{upload['id']}/commit"))
+    return upload["id"]
+
+
 def submit(
     scan: Annotated[Path, typer.Argument(exists=True, dir_okay=False)],
     server: Annotated[str, typer.Option(help="base URL of the service")] = "http://127.0.0.1:8000",
@@ -242,13 +293,28 @@ def submit(
     out: Annotated[
         Path | None, typer.Option(help="where --wait puts the mesh (default: SCAN with the mesh's suffix)")
     ] = None,
+    resumable_above: Annotated[
+        int, typer.Option(help="files larger than this many bytes go by the resumable upload")
+    ] = 256 * 1024**2,
+    part_bytes: Annotated[int, typer.Option(help="part size of the resumable upload")] = 64 * 1024**2,
+    upload_id: Annotated[
+        str | None, typer.Option(help="resume this earlier resumable upload of SCAN")
+    ] = None,
 ) -> None:
-    """Send SCAN to a C2R3D server; print the job (and with --wait, download its mesh)."""
+    """Send SCAN to a C2R3D server; print the job (and with --wait, download its mesh).
+
+    A large SCAN (``--resumable-above``) goes by the resumable upload, part by part, so a dropped
+    connection re-sends one part, not the file; ``--upload-id`` resumes after a crash."""
     fields = {k: str(v) for k, v in {"method": method, "resolution": resolution}.items() if v is not None}
     fields.update(_export_fields(formats, faces, lod))
-    with _client(server, key) as client, open(scan, "rb") as fh:
-        with _upload_bar([scan]) as wrap:
-            job = _check(client.post("/reconstruct", files={"file": (scan.name, wrap(fh))}, data=fields))
+    with _client(server, key) as client:
+        if upload_id or scan.stat().st_size > resumable_above:
+            fields["upload_id"] = _resumable_upload(client, scan, part_bytes, upload_id)
+            # form fields only, still multipart: a (None, value) part is a plain field in httpx
+            job = _check(client.post("/reconstruct", files={k: (None, v) for k, v in fields.items()}))
+        else:
+            with _upload_bar([scan]) as wrap, open(scan, "rb") as fh:
+                job = _check(client.post("/reconstruct", files={"file": (scan.name, wrap(fh))}, data=fields))
         if wait:
             job = _wait(client, job["id"], poll=0.5)
             if job["status"] == "succeeded":

@@ -3,6 +3,7 @@ the test's sender with a stand-in reconstruction, so no broker is needed)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import threading
 import time
@@ -175,3 +176,49 @@ def test_upload_progress_counts_every_byte_httpx_sends(tmp_path):
         body = request.read()
     assert sum(sent) == scan.stat().st_size and scan.read_bytes() in body
     assert int(request.headers["content-length"]) == len(body)
+
+
+def test_submit_large_scan_goes_by_resumable_upload_and_survives_a_dropped_part(
+    server, tmp_path, monkeypatch
+):
+    import httpx
+
+    url, settings = server
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    put, dropped = httpx.Client.put, []
+
+    def drop_part_2_once(self, path, **kwargs):
+        if path.endswith("/parts/2") and not dropped:
+            dropped.append(path)
+            raise httpx.RemoteProtocolError("connection dropped mid-part")
+        return put(self, path, **kwargs)
+
+    monkeypatch.setattr(httpx.Client, "put", drop_part_2_once)
+    size = scan.stat().st_size
+    result = CliRunner().invoke(
+        cli,
+        ["submit", str(scan), "--server", url, "--resumable-above", "1000", "--part-bytes", "1024", "--wait"]
+        + ["--out", str(tmp_path / "m.glb")],
+    )
+    assert result.exit_code == 0, result.output
+    assert dropped and "upload " in result.stderr
+    job = json.loads(result.stdout)
+    assert job["status"] == "succeeded" and job["input"]["bytes"] == size
+    assert job["input"]["sha256"] == hashlib.sha256(scan.read_bytes()).hexdigest()
+    assert len(trimesh.load(tmp_path / "m.glb", force="mesh").faces) == 12
+
+
+def test_submit_resumes_an_earlier_upload_after_its_stored_parts(server, tmp_path):
+    import httpx
+
+    url, _ = server
+    scan = write_scan(tmp_path / "part.ply", n=300)
+    data = scan.read_bytes()
+    with httpx.Client(base_url=url) as client:  # a client that died after part 1
+        upload = client.post("/uploads", json={"filename": "part.ply", "size": len(data)}).json()
+        assert client.put(f"/uploads/{upload['id']}/parts/1", content=data[:1024]).status_code == 200
+    result = CliRunner().invoke(
+        cli, ["submit", str(scan), "--server", url, "--upload-id", upload["id"], "--part-bytes", "1024"]
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["input"]["bytes"] == len(data)
