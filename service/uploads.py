@@ -127,7 +127,8 @@ class BodyLimitMiddleware:
                 async with asyncio.timeout(self.idle_timeout_s):
                     message = await receive()
             except TimeoutError:
-                raise self._timed_out(scope, received, "sent nothing for", self.idle_timeout_s) from None
+                reason = f"sent nothing for {self.idle_timeout_s:g} s"
+                raise self._timed_out(scope, received, reason) from None
             if message["type"] != "http.request":
                 return message
             received += len(message.get("body", b""))
@@ -141,7 +142,8 @@ class BodyLimitMiddleware:
                 and elapsed > self.idle_timeout_s
                 and received < self.min_bytes_per_second * elapsed
             ):
-                raise self._timed_out(scope, received, "averaged under", self.min_bytes_per_second)
+                reason = f"averaged under {self.min_bytes_per_second:g} bytes/s"
+                raise self._timed_out(scope, received, reason)
             return message
 
         async def tracking_send(message):
@@ -164,10 +166,9 @@ class BodyLimitMiddleware:
             await response(scope, receive, send)
 
     @staticmethod
-    def _timed_out(scope, received: int, what: str, bound: float) -> RequestBodyTimeout:
-        unit = "s" if what == "sent nothing for" else " bytes/s"
+    def _timed_out(scope, received: int, reason: str) -> RequestBodyTimeout:
         exc = RequestBodyTimeout(
-            f"the request body {what} {bound:g}{unit}; send it faster or resume it in parts",
+            f"the request body {reason}; send it faster or resume it in parts",
             details={"received_bytes": received},
         )
         scope["c2r3d.body_timeout"] = exc  # read by the error handler when a framework parser wraps it
