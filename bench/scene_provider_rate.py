@@ -4,9 +4,10 @@ occupancy queries per second, for every method in ``models.scene.providers.OCCUP
     nice -n 10 python -m bench.scene_provider_rate            # writes bench/results/scene_provider_rate.json
 
 One tile = 20 000 points of a 40 mm bar segment with true normals, put into the unit sphere as
-``models.scene.tiling`` does; the provider is built ``--repeats`` times (median seconds) and
-queried with ``--queries`` points in batches of 4 096 (the size of a refined block's calls).
-``models.scene.providers.QUERIES_PER_SECOND`` and ``BUILD_SECONDS`` quote these numbers: the
+``models.scene.tiling`` does; the provider is built once for its imports and weights, then
+``--repeats`` times more, kept alive (median seconds; resident-memory growth per provider =
+``provider_bytes``) and queried with ``--queries`` points in batches of 4 096 (the size of a refined block's calls).
+``models.scene.providers.QUERIES_PER_SECOND``, ``BUILD_SECONDS`` and ``PROVIDER_BYTES`` quote these numbers: the
 machine is shared (2 cores, a training run beside it), so the load average is recorded too.
 """
 
@@ -38,17 +39,26 @@ def tile_cloud(n: int = 20_000):
     return unit
 
 
+def _rss() -> int:
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmRSS:"))
+
+
 def measure(name: str, queries: int, repeats: int) -> dict:
     from models.methods import MethodParams
     from models.scene.providers import get_provider
 
     cloud = tile_cloud()
     factory = get_provider(name, MethodParams(resolution=64))
-    builds, occupancy = [], None
+    factory(cloud)(np.zeros((8, 3), dtype=np.float32))  # first-use imports and weights, not counted
+    builds, kept = [], []
+    rss = _rss()
     for _ in range(repeats):
         t = time.perf_counter()
-        occupancy = factory(cloud)
+        kept.append(factory(cloud))  # kept alive, as a slab of tiles keeps its providers
         builds.append(time.perf_counter() - t)
+    provider_bytes = max(_rss() - rss, 0) / repeats
+    occupancy = kept[-1]
     q = np.random.default_rng(0).uniform(-1, 1, (queries, 3)).astype(np.float32)
     t = time.perf_counter()
     for s in range(0, queries, 4096):
@@ -57,6 +67,7 @@ def measure(name: str, queries: int, repeats: int) -> dict:
     return {
         "method": name,
         "build_seconds": float(np.median(builds)),
+        "provider_bytes": int(provider_bytes),
         "queries": queries,
         "query_seconds": seconds,
         "queries_per_second": queries / seconds,
@@ -68,7 +79,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--queries", type=int, default=100_000)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=4)
     parser.add_argument("--out", type=Path, default=RESULTS / "scene_provider_rate.json")
     args = parser.parse_args(argv)
     started = stamp()

@@ -166,7 +166,10 @@ BYTES_PER_POINT = 400
 BYTES_PER_CELL = 12
 BYTES_PER_BLOCK_NODE = 40
 BYTES_PER_FACE = 120
-BYTES_PER_PROVIDER = 16 * 1024**2
+BYTES_PER_TILE_POINT = 64
+"""a tile provider's copy of its points and context (points, normals, kd-tree), per point"""
+TILE_CONTEXT = 8
+"""a tile sees its core's points times this (support and context: twice the core per axis)"""
 FACES_PER_TILE_FACE = 4
 """output faces per tile_cells^2 of an occupied tile (a surface crossing it, with folds)"""
 BASE_SECONDS = 20.0
@@ -217,12 +220,13 @@ def estimate_job(
     when ``cloud``, the parsed input, is given; otherwise at most every point, inside the region's
     extent), and a job the pipeline would tile (``models.scene.tiling``: ``tiling=on``, or
     ``auto`` with a ``detail`` finer than one pass) replaces the dense grid by the tile plan's
-    bounded working set: one block's nodes, three slabs of tile providers, and the output mesh
-    (4 faces per tile_cells^2 of every occupied tile); its seconds are the plan's (the provider's
+    bounded working set: one block's nodes, three slabs of tile providers (each its measured bytes
+    plus its points and context), and the output mesh (4 faces per tile_cells^2 of every occupied
+    tile); its seconds are the plan's (the provider's
     measured build time and query rate, ``models.scene.providers``).
     """
     from models.scene.options import scene_options_from
-    from models.scene.providers import BUILD_SECONDS, OCCUPANCY_PROVIDERS, QUERIES_PER_SECOND
+    from models.scene.providers import BUILD_SECONDS, OCCUPANCY_PROVIDERS, PROVIDER_BYTES, QUERIES_PER_SECOND
     from models.scene.tiling import plan_extent, plan_tiles
 
     scene = scene_options_from(options or {})
@@ -280,9 +284,11 @@ def estimate_job(
     b = tiling.tile_cells
     block_nodes = (b + 4 * 2 * 2 + 1) ** 3  # a haloed block at full resolution (HALO 2, 4x refinement)
     slab = math.ceil(plan.occupied_tiles / max(plan.blocks))
+    tile_points = TILE_CONTEXT * kept / plan.occupied_tiles
+    provider_bytes = PROVIDER_BYTES.get(method, 0) + BYTES_PER_TILE_POINT * tile_points
     faces = plan.occupied_tiles * FACES_PER_TILE_FACE * b * b
     memory = int(
-        base + BYTES_PER_BLOCK_NODE * block_nodes + 3 * slab * BYTES_PER_PROVIDER + BYTES_PER_FACE * faces
+        base + BYTES_PER_BLOCK_NODE * block_nodes + 3 * slab * provider_bytes + BYTES_PER_FACE * faces
     )
     tile_seconds = (
         plan.estimated_seconds if plan.estimated_seconds is not None else SECONDS_PER_CELL * plan.max_queries

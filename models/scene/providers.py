@@ -55,13 +55,16 @@ OCCUPANCY_PROVIDERS: dict[str, Callable[[MethodParams], OccupancyProvider]] = {
 #: 0.5 failed with "no tile produced a surface"); methods not listed use ``TilingConfig.level``
 OCCUPANCY_LEVELS: dict[str, Callable[[MethodParams], float]] = {"c2r3d-nocomplete": _network_level}
 
-#: measured occupancy queries per second and seconds to build one tile's provider, per method
-#: (``python -m bench.scene_provider_rate``, bench/results/scene_provider_rate.json: 2-core Xeon,
-#: a training run beside it, load average 9), for the pre-flight time estimate; None where not
-#: measured. The network's tile costs an encoding (FPS to 2 048 points, graph, encoder) and its
-#: queries go through the decoder: ~45x slower per query than the Hoppe field on this machine
-QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 70_000.0, "c2r3d-nocomplete": 1_500.0}
-BUILD_SECONDS: dict[str, float] = {"implicit-hoppe": 0.07, "c2r3d-nocomplete": 3.9}
+#: measured occupancy queries per second, seconds to build one tile's provider and resident bytes
+#: a built provider holds, per method (``python -m bench.scene_provider_rate``,
+#: bench/results/scene_provider_rate.json: 2-core Xeon, a training run and other tests beside it),
+#: for the pre-flight estimate. Two runs at load 8-9 differed twofold (Hoppe 70k and 30k queries/s,
+#: network 1 500 and 850 queries/s, 3.9 and 15.6 s a tile): the slower run is quoted, so the
+#: pre-flight errs towards refusing. The network's tile costs an encoding (FPS to 2 048 points,
+#: graph, encoder); each of its queries goes through the decoder, ~35x slower than the Hoppe field.
+QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 30_000.0, "c2r3d-nocomplete": 850.0}
+BUILD_SECONDS: dict[str, float] = {"implicit-hoppe": 0.2, "c2r3d-nocomplete": 15.6}
+PROVIDER_BYTES: dict[str, int] = {"implicit-hoppe": 1024, "c2r3d-nocomplete": 2 * 1024**2}
 
 
 def get_provider(name: str, params: MethodParams) -> OccupancyProvider:

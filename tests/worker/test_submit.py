@@ -161,16 +161,16 @@ def _submit(settings, store, tmp_path, options, method="implicit-hoppe", n=20_00
 
 
 def test_submit_job_refused_for_one_pass_is_accepted_when_tiled(settings, store, tmp_path):
-    # 1024^3 cells in one pass is ~13 GB: more than the worker's 8 GiB
-    with pytest.raises(ExceedsCapacity):
-        _submit(settings, store, tmp_path, {"resolution": 1024, "tiling": "off"})
+    # a 1.5 GiB worker: 512^3 cells in one pass (~2 GiB with the points) does not fit
+    small = settings.model_copy(update={"worker_memory_bytes": 3 * 1024**3 // 2})
+    with pytest.raises(ExceedsCapacity) as err:
+        _submit(small, store, tmp_path, {"resolution": 512, "tiling": "off"}, n=200_000)
+    assert "tile it" in str(err.value)
     # the same job in 64-cell tiles holds one block, three slabs of providers and the mesh
-    job = _submit(
-        settings, store, tmp_path, {"resolution": 1024, "tiling": "on"}, n=200_000, name="again.ply"
-    )
+    job = _submit(small, store, tmp_path, {"resolution": 512, "tiling": "on"}, n=200_000, name="again.ply")
     tiles = job.estimate["tiles"]
     assert tiles["tiles"] > 1 and 0 < tiles["occupied_tiles"] < tiles["tiles"]  # the sphere's shell
-    assert job.estimate["memory_bytes"] < settings.worker_memory_bytes
+    assert job.estimate["memory_bytes"] < small.worker_memory_bytes
     assert job.estimate["kept_points"] == 200_000
 
 
