@@ -1,4 +1,5 @@
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,6 +97,32 @@ def test_pcl_tabletop_finds_the_mug(samples_dir):
     assert [o.record.name for o in result.objects] == ["object_00"]
     size = np.asarray(result.objects[0].record.size)
     assert np.all((size > 0.05) & (size < 0.2))  # a mug, in metres
+
+
+#: the second PCL tabletop frame (milk carton, bleach bottle and smaller things on a table),
+#: from the shared data set beside the repository (not shipped in samples/)
+MILK_FRAME = (
+    Path(__file__).resolve().parents[3].parent
+    / "shared/data/pointclouds/pcl/milk_cartoon_all_small_clorox.pcd"
+)
+
+
+@pytest.mark.skipif(not MILK_FRAME.exists(), reason="the shared PCL data set is not beside the repository")
+def test_pcl_tabletop_with_several_objects_gives_one_mesh_each():
+    cloud = read_cloud(MILK_FRAME)
+    clean = SceneCleanConfig(remove_floor=True, max_range=1.5)
+    options = ReconstructOptions(
+        method="ball-pivoting",
+        scene=SceneConfig(mode="all", clean=clean, cluster=ClusterConfig(min_object_size=0.03)),
+    )
+    result = reconstruct(cloud, options)
+    # measured: 4 objects, 6-25 cm (the carton, the bottle, a box and a small item), table removed
+    assert 3 <= len(result.objects) <= 6
+    for obj in result.objects:
+        size = np.asarray(obj.record.size)
+        assert size.max() < 0.35 and size.max() > 0.03  # table-top objects in metres, not the table
+        assert len(obj.mesh.faces) > 0
+    assert result.metrics["scene"]["clean"]["planes"][0]["kind"] == "floor"
 
 
 def test_autzen_tile_crop_and_mode_all_stay_georeferenced(samples_dir):
