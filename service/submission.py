@@ -127,7 +127,13 @@ def batch_from_manifest(
 
 
 def restart_from_body(
-    job_id: str, body: JobRestart | None, *, session: Session, settings: Settings, tenant: str
+    job_id: str,
+    body: JobRestart | None,
+    *,
+    session: Session,
+    store: ArtifactStore,
+    settings: Settings,
+    tenant: str,
 ) -> jobs.Job:
     """``POST /jobs/{id}/restart``: the job's stored options with the body's changes, validated as
     a new ``/reconstruct`` would be (``ReconstructCreate``: types, bounds, scene conflicts such as
@@ -140,7 +146,7 @@ def restart_from_body(
         if value is None:  # back to /reconstruct's default
             values.pop(name)
     request = ReconstructCreate.model_validate(values).to_request()
-    submit.check_restart(job, request, settings)
+    submit.check_restart(job, request, store, settings)
     return jobs.restart_job(session, tenant, job.id, request.options, replace=True, method=request.method)
 
 

@@ -350,17 +350,26 @@ def check_method(name: str) -> None:
     get_method(name)
 
 
-def check_restart(job: jobs.Job, request: JobRequest, settings: Settings) -> None:
+def check_restart(job: jobs.Job, request: JobRequest, store: ArtifactStore, settings: Settings) -> None:
     """The checks of ``prepare`` that a restart's new options can fail: the method, the outputs
-    and the pre-flight estimate (with the points counted when the job was submitted)."""
+    and the pre-flight estimate, made as at submission (the points counted then, and the stored
+    input read again for a region or tiling when it was parsed then)."""
     check_method(request.method)
     unknown = set(request.options.get("outputs", [])) - set(OUTPUTS)
     if unknown:
         raise InvalidInput(
             f"unknown outputs {sorted(unknown)}; valid: {sorted(OUTPUTS)}", code="invalid_option"
         )
-    points = int((job.estimate or {}).get("points") or max(1, job.input_bytes // 16))
-    preflight(points, int(request.options.get("resolution", 128)), settings)
+    estimate = job.estimate or {}
+    preflight(
+        int(estimate.get("points") or max(1, job.input_bytes // 16)),
+        int(request.options.get("resolution", 128)),
+        settings,
+        method=request.method,
+        options=request.options,
+        scan=store.local_path(job.input_key) if estimate.get("parsed") else None,
+        input_format=job.input_format,
+    )
 
 
 def _check_active(session: Session, tenant: str, new: int, settings: Settings) -> None:

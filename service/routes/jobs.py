@@ -72,6 +72,7 @@ def cancel_job(job_id: str, session: SessionDep, tenant: TenantDep) -> JobPublic
 async def restart_job(
     job_id: str,
     session: SessionDep,
+    store: StoreDep,
     settings: SettingsDep,
     send: SenderDep,
     tenant: SubmitterDep,
@@ -80,7 +81,13 @@ async def restart_job(
     """Run a finished, failed or cancelled job again, optionally with changed options (any of
     /reconstruct's, scene options included, validated as /reconstruct validates them)."""
     job = await run_in_threadpool(
-        submission.restart_from_body, job_id, body, session=session, settings=settings, tenant=tenant
+        submission.restart_from_body,
+        job_id,
+        body,
+        session=session,
+        store=store,
+        settings=settings,
+        tenant=tenant,
     )
     await run_in_threadpool(submit.send_all, session, send, [job.id])
     return JobPublic.from_row(job)

@@ -96,13 +96,16 @@ async def test_restart_changes_scene_options_validated_as_reconstruct(client, se
     settings.worker_memory_bytes = 600 * 1024**2  # the pre-flight estimate runs on the new options too
     assert_error(await client.post(url, json={"resolution": 512}), 422, "exceeds_worker_capacity")
     settings.worker_memory_bytes = 8 * 1024**3
+    # a region that keeps none of the stored scan, found by reading it again as at submission
+    far = {"crop": None, "roi": "1000,1000,1000,1"}
+    assert_error(await client.post(url, json=far), 422, "empty_region")
     assert (await client.get(f"/jobs/{job['id']}")).json()["status"] == "succeeded"  # untouched
 
-    r = await client.post(url, json={"crop": None, "roi": [0, 0, 0, 80], "mode": "largest", "detail": 0.5})
+    r = await client.post(url, json={"crop": None, "roi": [0, 0, 0, 80], "mode": "largest", "detail": 5.0})
     assert r.status_code == 202, r.text
     options = r.json()["options"]
     assert "crop" not in options and options["roi"] == [0.0, 0.0, 0.0, 80.0]
-    assert (options["mode"], options["detail"], options["remove_floor"]) == ("largest", 0.5, True)
+    assert (options["mode"], options["detail"], options["remove_floor"]) == ("largest", 5.0, True)
     sender.run(job["id"])
     assert (await client.get(f"/jobs/{job['id']}")).json()["status"] == "succeeded"
     # back to the defaults: a scene option at its default is not stored, as on /reconstruct
