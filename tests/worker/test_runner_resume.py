@@ -159,39 +159,3 @@ def test_fast_stages_are_not_kept_by_default(settings, store, job_id, monkeypatc
     with pytest.raises(WorkerKilled):
         run_job(job_id, settings=settings, store=store, reconstruct=calls.reconstruct)
     assert row(settings, job_id).checkpoints == {}  # a 400-point parse is cheaper to redo than to store
-
-
-def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed_cloud():
-    import numpy as np
-
-    from models.pipeline import ReconstructionResult
-    from models.scene.cluster import SceneObject
-    from models.scene.run import ObjectResult
-    from models.structures import Mesh, PointCloud
-
-    mesh = Mesh(
-        vertices=np.random.default_rng(0).normal(size=(4, 3)),
-        faces=np.array([[0, 1, 2], [0, 2, 3]]),
-        vertex_attributes={"distance_to_scan": np.arange(4, dtype=np.float32)},
-        units="mm",
-    )
-    record = SceneObject(0, "object_00", 4, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
-    result = ReconstructionResult(
-        mesh=mesh,
-        metrics={"mesh": {"watertight": False}, "nan": float("nan")},
-        completed=PointCloud(points=np.ones((5, 3), dtype=np.float32), units="mm", meta={"k": 1}),
-        timings={"total": 1.5},
-        objects=(ObjectResult(record=record, mesh=mesh, metrics={"faces": 2}),),
-    )
-    import tempfile
-
-    with tempfile.NamedTemporaryFile(suffix=".npz") as fh:
-        fh.write(stages.encode_result(result))
-        fh.flush()
-        back = stages.decode_result(fh.name)
-    assert np.array_equal(back.mesh.vertices, mesh.vertices) and back.mesh.vertices.dtype == np.float64
-    assert np.array_equal(back.mesh.faces, mesh.faces) and back.mesh.units == "mm"
-    assert np.array_equal(back.mesh.vertex_attributes["distance_to_scan"], np.arange(4))
-    assert back.completed.meta == {"k": 1} and back.completed.points.shape == (5, 3)
-    assert back.objects[0].record == record and back.objects[0].metrics == {"faces": 2}
-    assert back.timings == {"total": 1.5} and np.isnan(back.metrics["nan"])

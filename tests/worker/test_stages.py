@@ -1,0 +1,64 @@
+"""worker.stages: checkpoint records are reused only when their fingerprint matches and their
+objects are intact; the pipeline's result survives the .npz round trip without pickles."""
+
+from __future__ import annotations
+
+import tempfile
+
+import numpy as np
+import pytest
+
+from worker import stages
+from worker.artifacts import LocalArtifactStore
+
+
+def test_verified_needs_the_fingerprint_and_intact_objects(tmp_path):
+    store = LocalArtifactStore(tmp_path)
+    entry = stages.save(store, "jobs/j/attempts/001-a/load/cloud.npz", b"saved bytes")
+    record = stages.checkpoint("fp", {"cloud.npz": entry})
+    assert stages.verified(store, record, "fp") == record
+    assert stages.verified(store, record, "other options") is None
+    assert stages.verified(store, None, "fp") is None
+    store.put_bytes(entry["key"], b"saved bytez")  # same size, other bytes
+    assert stages.verified(store, record, "fp") is None
+    store.delete_prefix(entry["key"])
+    assert stages.verified(store, record, "fp") is None
+
+
+def test_a_checkpoint_file_never_unpickles(tmp_path):
+    path = tmp_path / "evil.npz"
+    np.savez(path, header=np.frombuffer(b"{}", dtype=np.uint8), points=np.array([object()], dtype=object))
+    with pytest.raises(ValueError, match="pickle"):
+        stages.decode_cloud(path)
+
+
+def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed_cloud():
+    from models.pipeline import ReconstructionResult
+    from models.scene.cluster import SceneObject
+    from models.scene.run import ObjectResult
+    from models.structures import Mesh, PointCloud
+
+    mesh = Mesh(
+        vertices=np.random.default_rng(0).normal(size=(4, 3)),
+        faces=np.array([[0, 1, 2], [0, 2, 3]]),
+        vertex_attributes={"distance_to_scan": np.arange(4, dtype=np.float32)},
+        units="mm",
+    )
+    record = SceneObject(0, "object_00", 4, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.5, 0.5, 0.5))
+    result = ReconstructionResult(
+        mesh=mesh,
+        metrics={"mesh": {"watertight": False}, "nan": float("nan")},
+        completed=PointCloud(points=np.ones((5, 3), dtype=np.float32), units="mm", meta={"k": 1}),
+        timings={"total": 1.5},
+        objects=(ObjectResult(record=record, mesh=mesh, metrics={"faces": 2}),),
+    )
+    with tempfile.NamedTemporaryFile(suffix=".npz") as fh:
+        fh.write(stages.encode_result(result))
+        fh.flush()
+        back = stages.decode_result(fh.name)
+    assert np.array_equal(back.mesh.vertices, mesh.vertices) and back.mesh.vertices.dtype == np.float64
+    assert np.array_equal(back.mesh.faces, mesh.faces) and back.mesh.units == "mm"
+    assert np.array_equal(back.mesh.vertex_attributes["distance_to_scan"], np.arange(4))
+    assert back.completed.meta == {"k": 1} and back.completed.points.shape == (5, 3)
+    assert back.objects[0].record == record and back.objects[0].metrics == {"faces": 2}
+    assert back.timings == {"total": 1.5} and np.isnan(back.metrics["nan"])
