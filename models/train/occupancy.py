@@ -285,6 +285,8 @@ def train(cfg: TrainConfig) -> dict:
             "parts": len(loaders),
             "val_parts": len(val_batches),
             "val_build_s": time.time() - t_val,
+            # each resumed phase may change lr, steps or inputs: the log keeps every phase's settings
+            "config": json.loads(json.dumps(asdict(cfg), default=str)),
         }
     )
 
