@@ -84,7 +84,12 @@ class Settings(BaseSettings):
     """a load (parse) or reconstruct stage that took longer keeps its output, so a retried attempt
     skips it (``worker/stages.py``); quicker stages are redone"""
     max_points: int = 5_000_000
-    """points read from a scan (the reader subsamples beyond it)"""
+    """points read from a scan (the reader subsamples beyond it); with a crop/roi, the points kept
+    inside the region (after ``region_read_max_points``)"""
+    region_read_max_points: int = 50_000_000
+    """points read from a scan whose job sets a crop/roi, before the region is applied (the reader
+    subsamples beyond it, buffering at most about 4x this many rows while it does): a crop sees the
+    scan's own density up to this size, as the CLI's does, and the load's memory stays bounded"""
 
     api_keys_required: bool | None = None
     """None: keys needed unless the client is on loopback and no key exists; True/False forces it"""
