@@ -12,6 +12,7 @@
    stage.
 
     python -m bench.completion [--limit 32] [--pairs-per-preset 1] [--reconstruct 4] [--resolution 64]
+    python -m bench completion --quick    # 4 parts, no meshes, into bench/results/quick/
 
 Inputs: for each test shard (``data/test``, first ``--limit``) and preset, the first
 ``--pairs-per-preset`` scans, floor returns dropped (the scene stage separates the object from
@@ -369,7 +370,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", type=Path, default=DEFAULT_CHECKPOINT_DIR)
     ap.add_argument("--shards", type=Path, default=Path("data/test"))
-    ap.add_argument("--limit", type=int, default=32, help="test parts")
+    ap.add_argument("--limit", type=int, default=None, help="test parts (default 32; 4 in a quick run)")
     ap.add_argument("--pairs-per-preset", type=int, default=1, help="scans per part and preset")
     ap.add_argument("--reconstruct", type=int, default=0, help="test parts for the reconstruction comparison")
     ap.add_argument("--resolution", type=int, default=64)
@@ -382,7 +383,9 @@ def main(argv: list[str] | None = None) -> dict:
     import torch
 
     torch.set_num_threads(1)  # the machine is shared; rows of one run stay comparable
-    shards = sorted(a.shards.glob("*.npz"))[: a.limit]
+    # ``python -m bench completion --quick`` passes no --limit: a quick run is 4 parts
+    limit = a.limit if a.limit is not None else (4 if a.quick else 32)
+    shards = sorted(a.shards.glob("*.npz"))[:limit]
     if not shards:
         raise SystemExit(f"no test shards in {a.shards}: python -m models.data.generate --split test")
     result = {

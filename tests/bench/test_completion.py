@@ -146,3 +146,23 @@ def test_outlier_check_counts_left_outliers_and_dropped_inliers():
     assert out["true_outliers_after_clean"] == 11
     assert out["true_outliers_after_filter"] == 1 and out["left_outlier_distance_max"] < 0.01
     assert out["inliers_dropped_by_filter"] < 20
+
+
+def test_a_quick_run_is_four_parts_without_meshes(tmp_path: Path, monkeypatch):
+    seen = {}
+
+    def fake_rows(weights, shards, per_preset):
+        seen["shards"] = len(shards)
+        return [_completion_row("clean", 0.03, 0.02)]
+
+    shards = tmp_path / "shards"
+    shards.mkdir()
+    for i in range(6):
+        (shards / f"test_{i:06d}_plate.npz").write_bytes(b"")
+    monkeypatch.setattr(completion, "completion_rows", fake_rows)
+    out = tmp_path / "quick" / "completion.json"
+    args = ["--shards", str(shards), "--pairs-per-preset", "8", "--reconstruct", "0", "--out", str(out)]
+    result = completion.main([*args, "--figures", str(tmp_path / "fig")])
+    assert seen["shards"] == 4 and result["mode"] == "quick" and result["reconstruction_per_preset"] == []
+    assert json.loads(out.read_text())["config"]["parts"] == 4
+    assert (tmp_path / "fig" / "completion_presets.png").exists()
