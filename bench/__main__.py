@@ -139,7 +139,7 @@ BENCHES: dict[str, Bench] = {
         "completion",
         "stage 1: completion Chamfer per preset; two-stage vs one-stage reconstruction (network engineer's)",
         "completion.json",
-        quick_args=("--pairs-per-preset", "8", "--reconstruct", "0"),
+        quick_args=("--quick", "--limit", "2", "--pairs-per-preset", "1", "--reconstruct", "0"),
     ),
     "scene_scale": Bench(
         "scene_scale",
