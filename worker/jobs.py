@@ -424,7 +424,8 @@ class ReapReport:
     requeued: list[str]
     """expired leases with attempts left, back to QUEUED (their task must be sent again)"""
     failed: list[str]
-    """expired leases now terminal: FAILED (``attempts_exhausted``), or CANCELLED if cancel was asked"""
+    """expired leases now terminal: FAILED (``attempts_exhausted``), or CANCELLED if cancel was asked
+    (their checkpoints cleared: nothing resumes a finished run)"""
     resend: list[str]
     """jobs QUEUED for too long after their task was sent (a lost message); send again"""
 
@@ -446,6 +447,7 @@ def reap(session: Session, *, requeue_queued_after: float) -> ReapReport:
                 finished_at=now,
                 updated_at=now,
                 error_message="cancelled while running; the worker stopped before finishing",
+                checkpoints={},  # the run is over: nothing will resume from its stages
             )
             target = failed
         elif job.attempts >= job.max_attempts:
@@ -459,6 +461,7 @@ def reap(session: Session, *, requeue_queued_after: float) -> ReapReport:
                 updated_at=now,
                 error_message=f"the worker's lease expired on each of {job.attempts} attempts "
                 "(worker killed, out of memory, or the task hangs)",
+                checkpoints={},
             )
             target = failed
         else:

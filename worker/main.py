@@ -13,8 +13,9 @@ from celery import Celery
 from celery.signals import task_prerun, worker_process_init
 
 from worker import db, jobs
+from worker.artifacts import ArtifactStore, get_store
 from worker.celery_app import create_celery_app, task_sender
-from worker.runner import ReconstructFn
+from worker.runner import ReconstructFn, remove_abandoned_attempts
 from worker.settings import Settings
 from worker.submit import TaskSender
 from worker.tasks import register_tasks
@@ -22,8 +23,11 @@ from worker.tasks import register_tasks
 log = logging.getLogger(__name__)
 
 
-def reap_once(settings: Settings, send: TaskSender) -> jobs.ReapReport:
-    """One reaper pass: expire dead leases, then re-send the tasks of jobs that need one."""
+def reap_once(settings: Settings, send: TaskSender, store: ArtifactStore | None = None) -> jobs.ReapReport:
+    """One reaper pass: expire dead leases, then re-send the tasks of jobs that need one, and
+    delete the files of the attempts whose lease it took (``remove_abandoned_attempts``: a requeued
+    job keeps those its checkpoints name, for the next attempt to resume from; an ended one keeps
+    none). ``store``: the artifact store (default: the settings')."""
     with db.session_scope(settings.resolved_database_url) as session:
         report = jobs.reap(session, requeue_queued_after=settings.requeue_queued_after_seconds)
         for job_id in report.requeued + report.resend:
@@ -33,6 +37,10 @@ def reap_once(settings: Settings, send: TaskSender) -> jobs.ReapReport:
                 log.exception("reaper: could not send job %s", job_id)
                 continue
             jobs.mark_enqueued(session, job_id)
+    if report.requeued or report.failed:
+        store = store if store is not None else get_store(settings.resolved_artifact_root, settings)
+        for job_id in report.requeued + report.failed:
+            remove_abandoned_attempts(job_id, store, settings)
     if report.requeued or report.failed or report.resend:
         log.warning(
             "reaper: requeued %s, ended %s, re-sent %s", report.requeued, report.failed, report.resend
@@ -44,12 +52,13 @@ class Reaper(threading.Thread):
     def __init__(self, settings: Settings, send: TaskSender):
         super().__init__(name="c2r3d-reaper", daemon=True)
         self.settings, self.send = settings, send
+        self.store = get_store(settings.resolved_artifact_root, settings)
         self.stopped = threading.Event()
 
     def run(self) -> None:
         while not self.stopped.wait(self.settings.reaper_interval_seconds):
             try:
-                reap_once(self.settings, self.send)
+                reap_once(self.settings, self.send, self.store)
             except Exception:  # a database hiccup must not kill the reaper
                 log.exception("reaper pass failed")
 

@@ -33,6 +33,7 @@ from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
 from models.scene.export import export_scene
 from models.scene.options import SCENE_DEFAULTS, scene_options_from
+from models.scene.region import apply_region
 from worker import jobs, stages
 from worker.artifacts import ArtifactStore, attempt_prefix, job_prefix
 from worker.db import session_scope
@@ -339,7 +340,6 @@ class _Stages:
         self.job, self.owner, self.store, self.settings, self.attempt = job, owner, store, settings, attempt
         self.records: dict = dict(job.checkpoints or {})
         self.resumed: list[str] = []
-        self.recorded = False
 
     def reuse(self, stage: str, fp: str) -> dict | None:
         record = stages.verified(self.store, self.records.get(stage), fp)
@@ -356,7 +356,6 @@ class _Stages:
         self.records[stage] = record
         with session_scope(self.settings.resolved_database_url) as session:
             jobs.record_checkpoints(session, self.job.id, self.owner, self.records)
-        self.recorded = True
 
     def keep(self, stage: str, name: str, data: bytes, fp: str, extra: dict | None = None) -> None:
         key = f"{stages.stage_prefix(self.attempt, stage)}/{name}"
@@ -367,19 +366,52 @@ class _Stages:
 
 
 def _load(job: jobs.Job, run: _Stages, settings: Settings, store: ArtifactStore, fp: str):
+    """The ``load`` stage: the scan as the reconstruction will see it.
+
+    With a crop/roi the region is applied here, right after reading and before the point cap, as
+    the CLI does: the reader keeps up to ``region_read_max_points`` (the whole scan, for most), the
+    region is cut from those, and only then are the points inside capped at ``max_points``. A crop
+    of a dense scan so keeps the scan's density, while what later stages (and the checkpoint) hold
+    is bounded by ``max_points``. Without a region the reader caps at ``max_points`` itself.
+    """
     record = run.reuse("load", fp)
     if record is not None:
         return stages.decode_cloud(run.path_of(record, "cloud.npz"))
     started = time.perf_counter()
+    scene = scene_options_from(job.options)
+    crop, roi = scene["crop"], scene["roi"]
+    region = crop is not None or roi is not None
+    seed = int(job.options.get("seed") or 0)
     cloud = read_cloud(
         store.local_path(job.input_key),
         format=job.input_format,
-        max_points=settings.max_points,
+        max_points=max(settings.region_read_max_points, settings.max_points)
+        if region
+        else settings.max_points,
         units=job.options.get("units"),
+        seed=seed,
     )
+    if region:
+        cloud = _region_then_cap(cloud, crop, roi, settings.max_points, seed)
     if time.perf_counter() - started >= settings.stage_cache_min_seconds:
         run.keep("load", "cloud.npz", stages.encode_cloud(cloud), fp)
     return cloud
+
+
+def _region_then_cap(cloud, crop, roi, cap: int, seed: int):
+    """The points of ``cloud`` inside ``crop``/``roi`` (``InvalidInput(empty_region)`` if none),
+    at most ``cap`` of them (a seeded uniform choice, as the pipeline subsamples); ``meta["worker_region"]``
+    says how many were read, inside and kept."""
+    read = {
+        "rows_read": cloud.meta.get("rows_read"),
+        "read_subsampled_from": cloud.meta.get("subsampled_from"),
+    }
+    cloud, report = apply_region(cloud, crop, roi)
+    inside = int(report["kept_points"])
+    if inside > cap:
+        cloud = cloud.select(np.sort(np.random.default_rng(seed).choice(inside, cap, replace=False)))
+    counts = {**read, "points_read": report["input_points"], "inside": inside, "kept": len(cloud)}
+    return dataclasses.replace(cloud, meta={**cloud.meta, "worker_region": counts})
 
 
 def _publish(job_id: str, store: ArtifactStore, write: dict) -> dict:
@@ -428,7 +460,14 @@ def run_job(
     try:
         lease("load", 0.0)
         load_fp = stages.fingerprint(
-            "load", job.input_key, job.input_sha256, job.options.get("units"), settings.max_points
+            "load",
+            job.input_key,
+            job.input_sha256,
+            job.options.get("units"),
+            job.options.get("seed"),
+            settings.max_points,
+            settings.region_read_max_points,
+            {k: job.options.get(k) for k in ("crop", "crop_box", "roi")},
         )
         reconstruct_fp = stages.fingerprint(
             "reconstruct", load_fp, job.method, job.options, job.reference_key, settings.device
@@ -449,6 +488,9 @@ def run_job(
                 reconstruct_started = time.perf_counter()
                 result = reconstruct(cloud, _options_for(job, reference, settings), lease)
                 lease.check()
+                if "worker_region" in cloud.meta and isinstance(getattr(result, "metrics", None), dict):
+                    # the pipeline's own region report counts what it was given, the region already
+                    result.metrics["worker_region"] = cloud.meta["worker_region"]
                 if time.perf_counter() - reconstruct_started >= settings.stage_cache_min_seconds:
                     run.keep("reconstruct", "result.npz", stages.encode_result(result), reconstruct_fp)
             lease("write", 0.0)
@@ -517,13 +559,13 @@ def run_job(
     finally:
         lease.stop()
         shutil.rmtree(scratch, ignore_errors=True)
-    if not ok:
-        if not run.recorded:  # nothing of this attempt is on the row: nobody will reuse its files
-            store.delete_prefix(prefix)
+    if not ok:  # this attempt lost its lease for good: its files go unless the row's checkpoints use them
+        remove_abandoned_attempts(job_id, store, settings)
         return None
     _clean_up(
         job_id,
         store,
+        settings,
         keep=published_prefix(job_id, write["data"]["prefix"]) if status == jobs.SUCCEEDED else None,
     )
     if job.callback_url and send_webhook is not None:
@@ -534,10 +576,38 @@ def run_job(
     return status
 
 
-def _clean_up(job_id: str, store: ArtifactStore, keep: str | None) -> None:
-    """After the job's terminal state is recorded: every attempt's files and every published set
-    but ``keep`` (earlier runs' artifacts, no longer on the row) are deleted."""
-    store.delete_prefix(f"{job_prefix(job_id)}/attempts")
+def remove_abandoned_attempts(job_id: str, store: ArtifactStore, settings: Settings) -> list[str]:
+    """Delete the attempt directories of ``job_id`` that no attempt can use any more
+    (``stages.attempts_in_use``: neither the live lease holder's nor named by the row's
+    checkpoints; all of them once the job has ended or is gone); returns the deleted prefixes.
+
+    The store is listed before the row is read: a directory in the listing belongs to an attempt
+    that claimed the job before the read, so the read names it if it still holds the lease (an
+    attempt claiming after the read has no directory in the listing). Never raises: what a failed
+    pass leaves, the next one (the job's end, the next reaper pass) takes."""
+    try:
+        present = {stages.attempt_of(key) for key in store.list(f"{job_prefix(job_id)}/attempts")}
+        if not present:
+            return []
+        with session_scope(settings.resolved_database_url) as session:
+            job = jobs.find_job(session, job_id)
+            in_use = set() if job is None else stages.attempts_in_use(job)
+        abandoned = sorted(present - in_use)
+        for prefix in abandoned:
+            store.delete_prefix(prefix)
+    except Exception:
+        log.exception("job %s: could not remove its abandoned attempts", job_id)
+        return []
+    if abandoned:
+        log.info("job %s: removed abandoned attempts %s", job_id, abandoned)
+    return abandoned
+
+
+def _clean_up(job_id: str, store: ArtifactStore, settings: Settings, keep: str | None) -> None:
+    """After the job's terminal state is recorded: every attempt's files (those of a run a restart
+    began meanwhile excepted) and every published set but ``keep`` (earlier runs' artifacts, no
+    longer on the row) are deleted."""
+    remove_abandoned_attempts(job_id, store, settings)
     published = f"{job_prefix(job_id)}/published/"
     for name in {key[len(published) :].split("/", 1)[0] for key in store.list(published.rstrip("/"))}:
         if f"{published}{name}" != keep:

@@ -19,7 +19,9 @@ still in the store with its recorded size and SHA-256 (``verified``); otherwise 
 again. Each attempt writes under its own prefix, so a stale attempt never overwrites what a live
 one reuses. ``load`` and ``reconstruct`` outputs are kept only when the stage took at least
 ``Settings.stage_cache_min_seconds`` (a quick stage is cheaper to redo than to store).
-Checkpoints are cleared, and ``attempts/`` deleted, when the job ends; a restart starts afresh.
+Checkpoints are cleared when the job ends (``finish_job``, or the reaper failing it); a restart
+starts afresh. An attempt's directory is deleted once no attempt can use it (``attempts_in_use``):
+when the job ends, when its attempt ends without the lease, and when the reaper takes its lease.
 
 Arrays are stored as ``.npz`` without pickles (``allow_pickle=False``) and everything else as
 JSON in the same file, so a checkpoint read back from a shared bucket can never run code.
@@ -38,7 +40,8 @@ from models.pipeline import ReconstructionResult
 from models.scene.cluster import SceneObject
 from models.scene.run import ObjectResult
 from models.structures import Mesh, PointCloud
-from worker.artifacts import ArtifactStore
+from worker import jobs
+from worker.artifacts import ArtifactStore, attempt_prefix
 
 #: the worker's stages, in order
 STAGES = ("load", "reconstruct", "write")
@@ -54,6 +57,26 @@ def fingerprint(*parts) -> str:
 def stage_prefix(attempt: str, stage: str) -> str:
     """``jobs/<id>/attempts/<n>-<owner>/<stage>``: where one attempt keeps one stage's output."""
     return f"{attempt}/{stage}"
+
+
+def attempt_of(key: str) -> str:
+    """``jobs/<id>/attempts/<n>-<owner>/<stage>/<name>`` -> ``jobs/<id>/attempts/<n>-<owner>``."""
+    return "/".join(key.split("/")[:4])
+
+
+def attempts_in_use(job: jobs.Job) -> set[str]:
+    """The attempt directories of ``job`` (its row as just read) whose files a run may still use:
+    those its recorded checkpoints point into, and the lease holder's own while the job runs. Every
+    other attempt has lost its lease for good (a lease never goes back to an owner that lost it,
+    and only the lease holder records checkpoints), so its files are garbage."""
+    used = {
+        attempt_of(entry["key"])
+        for record in (job.checkpoints or {}).values()
+        for entry in record.get("objects", {}).values()
+    }
+    if job.status == jobs.RUNNING and job.lease_owner:
+        used.add(attempt_prefix(job.id, job.attempts, job.lease_owner))
+    return used
 
 
 def checkpoint(fingerprint: str, objects: dict[str, dict], data: dict | None = None) -> dict:

@@ -159,3 +159,38 @@ def test_fast_stages_are_not_kept_by_default(settings, store, job_id, monkeypatc
     with pytest.raises(WorkerKilled):
         run_job(job_id, settings=settings, store=store, reconstruct=calls.reconstruct)
     assert row(settings, job_id).checkpoints == {}  # a 400-point parse is cheaper to redo than to store
+
+
+def test_an_attempt_whose_job_the_reaper_ended_leaves_no_files(keep, store, job_id):
+    """The attempt recorded its load stage, then the reaper failed the job (its lease expired while
+    it computed): what it wrote before and after the reaper's pass is deleted when it ends."""
+    from worker.main import reap_once
+
+    def reconstruct(cloud, options, progress):
+        with session_scope(keep.resolved_database_url) as s:
+            s.execute(update(jobs.Job).where(jobs.Job.id == job_id).values(max_attempts=1))
+        expire_lease(keep, job_id)
+        assert reap_once(keep, [].append, store).failed == [job_id]
+        assert store.list(f"jobs/{job_id}/attempts") == []  # the reaper took the recorded load stage
+        return standin_reconstruct(cloud, options, progress)  # its result.npz is written after that
+
+    assert run_job(job_id, settings=keep, store=store, reconstruct=reconstruct) is None
+    job = row(keep, job_id)
+    assert (job.status, job.error_code, job.checkpoints) == (jobs.FAILED, "attempts_exhausted", {})
+    assert store.list(f"jobs/{job_id}") == []
+
+
+def test_a_lost_attempt_keeps_the_stages_the_row_names_for_the_next_attempt(keep, store, job_id):
+    def reconstruct(cloud, options, progress):
+        expire_lease(keep, job_id)
+        with session_scope(keep.resolved_database_url) as s:  # another worker re-claims the job
+            assert jobs.claim_job(s, job_id, "next-worker", 60) is not None
+        return standin_reconstruct(cloud, options, progress)
+
+    assert run_job(job_id, settings=keep, store=store, reconstruct=reconstruct) is None
+    job = row(keep, job_id)
+    load = job.checkpoints["load"]["objects"]["cloud.npz"]["key"]
+    assert job.lease_owner == "next-worker" and stages.verified(
+        store, job.checkpoints["load"], job.checkpoints["load"]["fingerprint"]
+    )
+    assert {stages.attempt_of(k) for k in store.list(f"jobs/{job_id}/attempts")} == {stages.attempt_of(load)}

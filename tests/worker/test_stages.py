@@ -8,8 +8,8 @@ import tempfile
 import numpy as np
 import pytest
 
-from worker import stages
-from worker.artifacts import LocalArtifactStore
+from worker import jobs, stages
+from worker.artifacts import LocalArtifactStore, attempt_prefix
 
 
 def test_verified_needs_the_fingerprint_and_intact_objects(tmp_path):
@@ -62,3 +62,21 @@ def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed
     assert back.completed.meta == {"k": 1} and back.completed.points.shape == (5, 3)
     assert back.objects[0].record == record and back.objects[0].metrics == {"faces": 2}
     assert back.timings == {"total": 1.5} and np.isnan(back.metrics["nan"])
+
+
+def test_attempts_in_use_are_the_checkpointed_ones_and_the_live_lease_holders():
+    old, stale = attempt_prefix("j", 1, "first-owner"), attempt_prefix("j", 2, "second-owner")
+    live = attempt_prefix("j", 3, "third-owner")
+    records = {
+        "load": stages.checkpoint(
+            "fp", {"cloud.npz": {"key": f"{old}/load/cloud.npz", "size": 1, "sha256": "0"}}
+        )
+    }
+    running = jobs.Job(
+        id="j", status=jobs.RUNNING, attempts=3, lease_owner="third-owner", checkpoints=records
+    )
+    assert stages.attempts_in_use(running) == {old, live}  # the second attempt lost its lease: garbage
+    requeued = jobs.Job(id="j", status=jobs.QUEUED, attempts=3, lease_owner=None, checkpoints=records)
+    assert stages.attempts_in_use(requeued) == {old}
+    ended = jobs.Job(id="j", status=jobs.FAILED, attempts=3, lease_owner=None, checkpoints={})
+    assert stages.attempts_in_use(ended) == set() and stale not in stages.attempts_in_use(running)
