@@ -3,6 +3,7 @@ API process reports the same cluster-wide numbers)."""
 
 from __future__ import annotations
 
+import functools
 import time
 
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, SummaryMetricFamily
@@ -10,7 +11,7 @@ from sqlalchemy import select, text
 
 from worker import jobs
 from worker.artifacts import LocalArtifactStore
-from worker.db import session_scope
+from worker.db import MIGRATIONS, SchemaOutdated, current_revision, session_scope
 from worker.settings import Settings
 
 RECENT_JOBS = 1000
@@ -21,6 +22,31 @@ def check_database(settings: Settings) -> str:
     with session_scope(settings.resolved_database_url) as session:
         session.execute(text("SELECT 1"))
     return "ok"
+
+
+@functools.cache
+def _known_revisions() -> tuple[str, frozenset[str]]:
+    """This code's migration head and every revision it knows (read once: they ship with the code)."""
+    from alembic.script import ScriptDirectory
+
+    script = ScriptDirectory(str(MIGRATIONS))
+    return script.get_current_head(), frozenset(r.revision for r in script.walk_revisions())
+
+
+def check_schema(settings: Settings) -> str:
+    """The job store's Alembic revision against this code's head; ``SchemaOutdated`` when it is
+    behind (or unversioned). A revision this code does not know is newer code's migration (a
+    rolling upgrade): ready, since migrations only add what older code ignores, but said so."""
+    head, known = _known_revisions()
+    current = current_revision(settings.resolved_database_url)
+    if current == head:
+        return f"at {head} (head)"
+    if current is None or current in known:
+        raise SchemaOutdated(
+            f"the schema is at {current or 'no revision'}, this code needs {head}: run `c2r3d db upgrade` "
+            "(or start with C2R3D_DATABASE_AUTO_MIGRATE=true)"
+        )
+    return f"at {current}, newer than this code's head {head}"
 
 
 def check_broker(settings: Settings) -> str:
@@ -53,6 +79,7 @@ def check_weights(settings: Settings) -> str:
 def readiness(settings: Settings, store: LocalArtifactStore) -> dict[str, tuple[bool, str]]:
     checks = {
         "database": lambda: check_database(settings),
+        "schema": lambda: check_schema(settings),
         "broker": lambda: check_broker(settings),
         "storage": lambda: check_storage(store),
         "weights": lambda: check_weights(settings),

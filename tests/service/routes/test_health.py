@@ -1,9 +1,12 @@
 from __future__ import annotations
 
 import pytest
+from sqlalchemy import text
 
+from service.health import check_schema
 from tests.service.conftest import assert_error
 from tests.worker.helpers import write_scan
+from worker import db
 
 pytestmark = pytest.mark.anyio
 
@@ -23,7 +26,34 @@ async def test_readyz_ready_with_the_machines_redis(app, client, settings):
     app.state.settings = settings.model_copy(update={"broker_url": "redis://127.0.0.1:6379/9"})
     r = await client.get("/readyz")
     assert r.status_code == 200, r.text
-    assert set(r.json()["checks"]) == {"database", "broker", "storage", "weights"}
+    assert set(r.json()["checks"]) == {"database", "schema", "broker", "storage", "weights"}
+    assert r.json()["checks"]["schema"] == {"ok": True, "detail": f"at {db.head_revision()} (head)"}
+
+
+async def test_readyz_reports_a_schema_behind_the_code_as_503(app, client, settings, tmp_path):
+    behind = settings.model_copy(update={"database_url": f"sqlite:///{tmp_path / 'old.sqlite3'}"})
+    db.upgrade(behind.resolved_database_url, "0001")  # a job store no worker has migrated yet
+    app.state.settings = behind
+    err = assert_error(await client.get("/readyz"), 503, "not_ready")
+    detail = err["details"]["checks"]["schema"]
+    assert "at 0001" in detail and f"needs {db.head_revision()}" in detail and "c2r3d db upgrade" in detail
+    assert "database" not in err["details"]["checks"]  # reachable: only its schema is behind
+
+    db.upgrade(behind.resolved_database_url)
+    assert check_schema(behind) == f"at {db.head_revision()} (head)"
+
+
+def test_a_schema_newer_than_the_code_is_ready_and_says_so(settings):
+    # what a rolling upgrade leaves: newer workers migrated the store before this API was replaced
+    with db.get_engine(settings.resolved_database_url).begin() as connection:
+        connection.execute(text("UPDATE alembic_version SET version_num = '9999'"))
+    assert check_schema(settings) == f"at 9999, newer than this code's head {db.head_revision()}"
+
+
+def test_an_unversioned_job_store_is_not_ready(settings, tmp_path):
+    empty = settings.model_copy(update={"database_url": f"sqlite:///{tmp_path / 'empty.sqlite3'}"})
+    with pytest.raises(db.SchemaOutdated, match="no revision"):
+        check_schema(empty)
 
 
 async def test_metrics_exposes_jobs_by_state_and_stage_seconds(client, sender, tmp_path):
