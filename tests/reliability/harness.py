@@ -174,11 +174,11 @@ class ChaosReport:
     """accepted jobs missing from the store or not terminal at the end"""
     stuck_running: int = 0
     published_sets: dict[str, int] = field(default_factory=dict)
-    """attempt folders holding a full artifact set per succeeded job -> count of such jobs"""
+    """published sets holding a full artifact set, per succeeded job -> count of such jobs"""
     duplicate_sets: int = 0
     """succeeded jobs with more than one full artifact set on disk"""
     orphan_attempt_dirs: int = 0
-    """attempt folders other than the published one (left by killed attempts)"""
+    """attempt folders left after the job ended, and published sets the row does not point at"""
     attempts: dict[int, int] = field(default_factory=dict)
     """attempts -> number of jobs"""
     error_codes: dict[str, int] = field(default_factory=dict)
@@ -316,19 +316,22 @@ def audit(stack: Stack, client: httpx.Client, ids: list[str], report: ChaosRepor
             report.lost += 1
         if job["error"]:
             codes[job["error"]["code"]] += 1
-        attempt_dirs = sorted((root / job_id / "attempts").glob("*")) if (root / job_id).exists() else []
-        full = [d for d in attempt_dirs if (d / "mesh.glb").is_file() and (d / "metrics.json").is_file()]
+        # attempts write under jobs/<id>/attempts/ (scratch, removed when the job ends) and publish
+        # a copy to jobs/<id>/published/<n>-<owner>/ (manifest last; the row points at it)
+        attempt_dirs = sorted((root / job_id / "attempts").glob("*"))
+        published_dirs = sorted((root / job_id / "published").glob("*"))
+        full = [d for d in published_dirs if (d / "mesh.glb").is_file() and (d / "metrics.json").is_file()]
         if job["status"] == "succeeded":
             sets[len(full)] += 1
             report.duplicate_sets += len(full) > 1
-            published = {a["key"].rsplit("/", 1)[0] for a in job_artifacts(stack, job_id)}
-            report.orphan_attempt_dirs += sum(
+            on_row = {a["key"].rsplit("/", 1)[0] for a in job_artifacts(stack, job_id)}
+            report.orphan_attempt_dirs += len(attempt_dirs) + sum(
                 1
-                for d in attempt_dirs
-                if d.relative_to(stack.data_dir / "artifacts").as_posix() not in published
+                for d in published_dirs
+                if d.relative_to(stack.data_dir / "artifacts").as_posix() not in on_row
             )
         else:
-            report.orphan_attempt_dirs += len(attempt_dirs)
+            report.orphan_attempt_dirs += len(attempt_dirs) + len(published_dirs)
     report.statuses = dict(statuses)
     report.stuck_running = statuses.get("running", 0)
     report.attempts = dict(sorted(attempts.items()))
