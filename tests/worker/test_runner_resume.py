@@ -194,3 +194,17 @@ def test_a_lost_attempt_keeps_the_stages_the_row_names_for_the_next_attempt(keep
         store, job.checkpoints["load"], job.checkpoints["load"]["fingerprint"]
     )
     assert {stages.attempt_of(k) for k in store.list(f"jobs/{job_id}/attempts")} == {stages.attempt_of(load)}
+
+
+def test_the_clean_up_of_an_ended_run_spares_the_run_a_restart_began(settings, store, job_id):
+    assert run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct) == jobs.SUCCEEDED
+    ended_run = f"jobs/{job_id}/attempts/001-finished-run"
+    store.put_bytes(f"{ended_run}/write/mesh.glb", b"left by the ended run")
+    with session_scope(settings.resolved_database_url) as s:
+        jobs.restart_job(s, "acme", job_id)
+        restarted = jobs.claim_job(s, job_id, "restarted-run", 60)
+    live = runner.attempt_prefix(job_id, restarted.attempts, "restarted-run")
+    store.put_bytes(f"{live}/load/cloud.npz", b"being written")
+
+    assert runner.remove_abandoned_attempts(job_id, store, settings) == [ended_run]
+    assert {stages.attempt_of(k) for k in store.list(f"jobs/{job_id}/attempts")} == {live}
