@@ -64,7 +64,11 @@ class Settings(BaseSettings):
     reaper_interval_seconds: float = 15.0
     """how often each worker process looks for expired leases"""
     requeue_queued_after_seconds: float = 600.0
-    """a job still queued this long after its task was sent gets its task sent again"""
+    """a job still queued this long after its task was sent gets its task sent again (the window
+    doubles with each re-send, up to 8x; ``worker.jobs.resend_window``)"""
+    reaper_max_resends_per_pass: int = 100
+    """queued jobs one reaper pass re-sends at most (oldest first), so a large backlog does not
+    flood the broker with duplicates"""
     task_time_limit: int = 3600
     """hard Celery time limit of one reconstruction (seconds)"""
     visibility_timeout: int = 4000
