@@ -20,7 +20,19 @@ import time
 import uuid
 from dataclasses import dataclass
 
-from sqlalchemy import JSON, Boolean, Float, Integer, String, Text, UniqueConstraint, func, select, update
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    Float,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+    case,
+    func,
+    select,
+    update,
+)
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from worker.db import Base
@@ -100,6 +112,10 @@ class Job(Base):
     webhook_attempts: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[float] = mapped_column(Float, default=time.time)
     enqueued_at: Mapped[float | None] = mapped_column(Float, default=None)
+    """when the job's task was last handed to the broker (None: never, or the last send failed)"""
+    resends: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    """the reaper's lost-message re-sends since the task was last sent by the API or a requeue: each
+    doubles the wait before the next (``resend_window``)"""
     started_at: Mapped[float | None] = mapped_column(Float, default=None)
     finished_at: Mapped[float | None] = mapped_column(Float, default=None)
     updated_at: Mapped[float] = mapped_column(Float, default=time.time)
@@ -231,8 +247,15 @@ def create_job(session: Session, **fields) -> Job:
 
 
 def mark_enqueued(session: Session, job_id: str) -> None:
-    """Record that the task was handed to the broker (the reaper re-sends stale ones)."""
-    session.execute(update(Job).where(Job.id == job_id).values(enqueued_at=time.time()))
+    """Record that the task was handed to the broker by a fresh send (submit, restart, a requeue of
+    an expired lease): the reaper's re-send back-off starts over."""
+    session.execute(update(Job).where(Job.id == job_id).values(enqueued_at=time.time(), resends=0))
+
+
+def mark_send_failed(session: Session, job_id: str) -> None:
+    """The reaper's re-send of ``job_id`` did not reach the broker: forget the send it claimed in
+    ``reap``, so the next pass tries again instead of waiting out the window."""
+    session.execute(update(Job).where(Job.id == job_id, Job.status == QUEUED).values(enqueued_at=None))
 
 
 def _transition(session: Session, job: Job, target: str, action: str, **values) -> Job:
@@ -422,16 +445,36 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
 @dataclass(frozen=True)
 class ReapReport:
     requeued: list[str]
-    """expired leases with attempts left, back to QUEUED (their task must be sent again)"""
+    """expired leases with attempts left, back to QUEUED and marked sent (their task must be sent again)"""
     failed: list[str]
     """expired leases now terminal: FAILED (``attempts_exhausted``), or CANCELLED if cancel was asked
     (their checkpoints cleared: nothing resumes a finished run)"""
     resend: list[str]
-    """jobs QUEUED for too long after their task was sent (a lost message); send again"""
+    """jobs QUEUED longer than their re-send window after their task was last sent (perhaps a lost
+    message), oldest first, at most ``max_resends`` of them; already marked sent: send again"""
 
 
-def reap(session: Session, *, requeue_queued_after: float) -> ReapReport:
-    """Recover jobs whose worker died: the reaper's one step, safe to run in many processes at once."""
+#: a job's re-send window doubles with each re-send up to this many times (8x the base window): a job
+#: merely waiting in a long queue gets a few duplicates, not one per window, and a lost one still
+#: waits at most 8x the base window for its next re-send
+RESEND_MAX_DOUBLINGS = 3
+
+
+def resend_window(base: float):
+    """SQL expression: how long a QUEUED job waits after its last send before the reaper re-sends
+    it, ``base * 2**min(resends, RESEND_MAX_DOUBLINGS)`` (a CASE, portable to SQLite and PostgreSQL)."""
+    whens = [(Job.resends == n, base * 2**n) for n in range(RESEND_MAX_DOUBLINGS)]
+    return case(*whens, else_=base * 2**RESEND_MAX_DOUBLINGS)
+
+
+def reap(session: Session, *, requeue_queued_after: float, max_resends: int | None = None) -> ReapReport:
+    """Recover jobs whose worker died: the reaper's one step, safe to run in many processes at once.
+
+    A QUEUED job is re-sent once ``resend_window(requeue_queued_after)`` has passed since its last
+    send (a never-sent one, ``requeue_queued_after`` after it was created), at most ``max_resends``
+    per pass (None: all), oldest send first so a capped pass never starves a lost message. Each
+    re-send is claimed by a guarded UPDATE (last send time -> now, ``resends`` + 1) before it is
+    reported, so two reapers never send the same job in the same window."""
     now = time.time()
     expired = list(session.scalars(select(Job).where(Job.status == RUNNING, Job.lease_expires_at < now)))
     requeued, failed = [], []
@@ -465,16 +508,35 @@ def reap(session: Session, *, requeue_queued_after: float) -> ReapReport:
             )
             target = failed
         else:
+            # marked sent now (the caller sends it): the lost-message SELECT below must not pick
+            # it up again in this same pass, and its re-send back-off starts over
             values = dict(
-                status=QUEUED, stage="queued", lease_owner=None, lease_expires_at=None, updated_at=now
+                status=QUEUED,
+                stage="queued",
+                lease_owner=None,
+                lease_expires_at=None,
+                updated_at=now,
+                enqueued_at=now,
+                resends=0,
             )
             target = requeued
         if session.execute(update(Job).where(*guard).values(**values)).rowcount == 1:
             target.append(job.id)
-    cutoff = now - requeue_queued_after
-    never_sent = Job.enqueued_at.is_(None) & (Job.created_at < cutoff)
-    stale = select(Job.id).where(Job.status == QUEUED, (Job.enqueued_at < cutoff) | never_sent)
-    resend = list(session.scalars(stale))
+    never_sent = Job.enqueued_at.is_(None) & (Job.created_at < now - requeue_queued_after)
+    due = (Job.enqueued_at + resend_window(requeue_queued_after) < now) | never_sent
+    stale = (
+        select(Job.id, Job.enqueued_at)
+        .where(Job.status == QUEUED, due)
+        .order_by(func.coalesce(Job.enqueued_at, Job.created_at), Job.seq)
+        .limit(max_resends)
+    )
+    resend = []
+    for job_id, last_sent in session.execute(stale).all():
+        # another reaper may have re-sent it since the SELECT: only one of them wins this UPDATE
+        unchanged = Job.enqueued_at.is_(None) if last_sent is None else Job.enqueued_at == last_sent
+        claim = update(Job).where(Job.id == job_id, Job.status == QUEUED, unchanged)
+        if session.execute(claim.values(enqueued_at=now, resends=Job.resends + 1)).rowcount == 1:
+            resend.append(job_id)
     session.commit()
     return ReapReport(requeued=requeued, failed=failed, resend=resend)
 

@@ -29,14 +29,19 @@ def reap_once(settings: Settings, send: TaskSender, store: ArtifactStore | None 
     job keeps those its checkpoints name, for the next attempt to resume from; an ended one keeps
     none). ``store``: the artifact store (default: the settings')."""
     with db.session_scope(settings.resolved_database_url) as session:
-        report = jobs.reap(session, requeue_queued_after=settings.requeue_queued_after_seconds)
+        report = jobs.reap(
+            session,
+            requeue_queued_after=settings.requeue_queued_after_seconds,
+            max_resends=settings.reaper_max_resends_per_pass,
+        )
+        # reap has already marked these sent (and counted the re-sends): a failed send is unmarked
+        # so the next pass tries again instead of waiting out the window
         for job_id in report.requeued + report.resend:
             try:
                 send(job_id)
             except Exception:
                 log.exception("reaper: could not send job %s", job_id)
-                continue
-            jobs.mark_enqueued(session, job_id)
+                jobs.mark_send_failed(session, job_id)
     if report.requeued or report.failed:
         store = store if store is not None else get_store(settings.resolved_artifact_root, settings)
         for job_id in report.requeued + report.failed:

@@ -39,9 +39,9 @@ def test_migrations_build_exactly_the_models_schema(empty_url):
 
 
 def test_the_comparison_sees_a_schema_that_differs_from_the_models(empty_url):
-    db.upgrade(empty_url, "0001")  # the baseline lacks Job.checkpoints
+    db.upgrade(empty_url, "0001")  # the baseline lacks Job.checkpoints (0002) and Job.resends (0003)
     differences = schema_differences(empty_url)
-    assert [(d[0], d[3].name) for d in differences if d[0] == "add_column"] == [("add_column", "checkpoints")]
+    assert sorted(d[3].name for d in differences if d[0] == "add_column") == ["checkpoints", "resends"]
 
 
 def test_a_create_all_database_from_before_migrations_is_adopted_with_its_rows(empty_url):
