@@ -100,6 +100,49 @@ def precheck_header(buffer) -> None:
             raise InvalidInput(f"LAS: {n_evlrs} EVLRs cannot fit in the file", code="header_mismatch")
 
 
+#: point format -> layers of a LASzip v3 (layered) chunk besides one per extra byte:
+#: 9 for the core point14 fields, then RGB, NIR, wave packet
+_LAYERS = {6: 9, 7: 10, 8: 11, 9: 10, 10: 12}
+
+
+def check_layered_chunks(source: Source, header) -> None:
+    """Check every LAZ 1.4 (point format 6-10) chunk's layer sizes against the chunk's size.
+
+    lazrs allocates and zero-fills each layer at the size the chunk claims before it reads it,
+    so one corrupt u32 costs up to 4 GiB and 10+ s before "failed to fill whole buffer" (found
+    by fuzzing: a 33 kB COPC file took 13 s and 2.6 GB). A layered chunk is the raw first
+    point, a u32 point count, one u32 size per layer, then the layers.
+    """
+    layers = _LAYERS.get(int(header.point_format.id))
+    if layers is None:
+        return
+    import lazrs
+
+    layers += int(header.point_format.num_extra_bytes)
+    laszip = next((v for v in header.vlrs if getattr(v, "record_id", None) == 22204), None)
+    if laszip is None:
+        raise InvalidInput("LAZ: the LASzip VLR is missing", code="corrupt_file")
+    stream = source.stream()
+    start = int(header.offset_to_point_data)
+    stream.seek(start)
+    try:
+        table = lazrs.read_chunk_table(stream, lazrs.LazVlr(laszip.record_data))
+    except BaseException as exc:
+        if _is_fatal(exc):
+            raise
+        raise _crash(exc) from exc
+    buffer, raw = source.buffer, int(header.point_format.size)
+    position = start + 8  # after the chunk table's offset
+    for _, byte_count in table:
+        fixed = raw + 4 + 4 * layers
+        if byte_count < fixed or position + byte_count > len(buffer):
+            raise InvalidInput("LAZ: a chunk runs past the end of the file", code="truncated_file")
+        sizes = np.frombuffer(buffer, "<u4", layers, position + raw + 4)
+        if int(sizes.sum(dtype=np.uint64)) > byte_count - fixed:
+            raise InvalidInput("LAZ: a chunk's layer sizes exceed the chunk", code="corrupt_file")
+        position += byte_count
+
+
 def _integer_recentring(header, scales, offsets, recentre):
     """(centre (3,) int32, scales float32, residual float32) for the fast path, or (None, None, None).
 
@@ -192,6 +235,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 raise InvalidInput(
                     f"LAZ: {count} points cannot be in {source.size} bytes", code="header_mismatch"
                 )
+            check_layered_chunks(source, header)
             try:
                 for chunk in reader.chunk_iterator(LAZ_CHUNK):
                     add(chunk.array)
