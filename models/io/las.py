@@ -100,6 +100,28 @@ def precheck_header(buffer) -> None:
             raise InvalidInput(f"LAS: {n_evlrs} EVLRs cannot fit in the file", code="header_mismatch")
 
 
+def check_chunk_table_header(source: Source, header) -> None:
+    """Check the LAZ chunk table's chunk count against the file size before lazrs reads it.
+
+    lazrs allocates the table at the count it finds and aborts the whole process (a Rust
+    allocation failure, not an exception) when that fails (found by fuzzing: a corrupt count
+    asked for 34 GB). The table's offset is the int64 at the start of the point data, or, when
+    that is -1 (a streaming writer), the file's last 8 bytes, as LASzip reads it.
+    """
+    buffer, start = source.buffer, int(header.offset_to_point_data)
+    if start + 8 > len(buffer):
+        raise InvalidInput("LAZ: the file ends before the chunk table offset", code="truncated_file")
+    (table,) = struct.unpack_from("<q", buffer, start)
+    if table == -1 and len(buffer) >= start + 16:
+        (table,) = struct.unpack_from("<q", buffer, len(buffer) - 8)
+    if not start + 8 <= table <= len(buffer) - 8:
+        raise InvalidInput(f"LAZ: the chunk table offset {table} is outside the file", code="corrupt_file")
+    _version, chunks = struct.unpack_from("<II", buffer, table)
+    # every chunk holds at least its raw first point
+    if chunks * int(header.point_format.size) > table - start:
+        raise InvalidInput(f"LAZ: {chunks} chunks cannot fit before the chunk table", code="header_mismatch")
+
+
 #: point format -> layers of a LASzip v3 (layered) chunk besides one per extra byte:
 #: 9 for the core point14 fields, then RGB, NIR, wave packet
 _LAYERS = {6: 9, 7: 10, 8: 11, 9: 10, 10: 12}
@@ -235,6 +257,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 raise InvalidInput(
                     f"LAZ: {count} points cannot be in {source.size} bytes", code="header_mismatch"
                 )
+            check_chunk_table_header(source, header)
             check_layered_chunks(source, header)
             try:
                 for chunk in reader.chunk_iterator(LAZ_CHUNK):
