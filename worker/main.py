@@ -10,7 +10,7 @@ import logging
 import threading
 
 from celery import Celery
-from celery.signals import task_prerun, worker_process_init
+from celery.signals import worker_process_init
 
 from worker import db, jobs
 from worker.artifacts import ArtifactStore, get_store
@@ -78,29 +78,13 @@ def _warm_registry() -> None:
     from models.pipeline import available_methods
 
     try:
-        available_methods()  # imports the method modules (torch for the networks) once per process
+        available_methods()  # imports the method modules (torch for the networks)
     except Exception:  # a broken method module shows up on the job that uses it, with its error code
         log.exception("warming the method registry failed")
 
 
-_warm_thread: threading.Thread | None = None
-"""this pool process's registry warm-up (started by ``_after_fork``)"""
-
-
 def _after_fork(**_kwargs) -> None:
-    global _warm_thread
     db.reset_after_fork()
-    # worker_process_init must return quickly: import the registry in the background instead
-    _warm_thread = threading.Thread(target=_warm_registry, name="c2r3d-warm", daemon=True)
-    _warm_thread.start()
-
-
-def _await_warm(**_kwargs) -> None:
-    """``task_prerun``: a task starts after the warm-up, never beside it. A pool process whose first
-    task arrived while the imports were loading native libraries stopped before its first database
-    call, for good, in 2 of 6 runs of tests/reliability/test_api_restart.py on a loaded machine."""
-    if _warm_thread is not None:
-        _warm_thread.join(timeout=600)
 
 
 def run_worker(
@@ -116,8 +100,13 @@ def run_worker(
     db.init_db(settings.resolved_database_url)
     settings.resolved_artifact_root.mkdir(parents=True, exist_ok=True)
     app = build_worker_app(settings, reconstruct)
+    # Import the method registry here, once, before the reaper thread starts and before the pool
+    # forks: children inherit the loaded modules and never import native libraries themselves.
+    # Importing in each child (a warm-up thread, then the task waiting for it) hung a child on its
+    # first task for minutes in the chaos bench: a fork taken while another thread of the parent
+    # held a lock leaves that lock held for good in the child.
+    _warm_registry()
     worker_process_init.connect(_after_fork, weak=False)
-    task_prerun.connect(_await_warm, weak=False)
     reaper = Reaper(settings, task_sender(app, settings))
     reaper.start()
     argv = [
