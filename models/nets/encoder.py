@@ -212,10 +212,11 @@ class FKAConvLSADCEncoder(nn.Module):
         )
         c = config.latent_dim
         self.global_fuse = nn.Linear(2 * c, c) if config.global_context else None
-        # ReZero gate, 0 at init: a warm start from weights without the global branch starts
-        # unchanged, and Adam's first steps cannot blow the latents up (a zero-initialised
-        # Linear alone moved them by ~lr x |features| x 2C per step and undid the warm start)
-        self.global_gate = nn.Parameter(torch.zeros(())) if config.global_context else None
+        # ReZero gate, 1e-3 at init (not 0, so gradients reach the branch from the first step): a
+        # warm start from weights without the global branch starts almost unchanged, and Adam's
+        # first steps cannot blow the latents up (a zero-initialised Linear alone moved them by
+        # ~lr x |features| x 2C per step and undid the warm start)
+        self.global_gate = nn.Parameter(torch.tensor(1e-3)) if config.global_context else None
 
     def forward(self, points: Float[Tensor, "B N 3"], graph: EncoderGraph) -> Encoded:
         if points.ndim != 3 or points.shape[-1] != 3:
