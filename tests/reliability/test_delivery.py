@@ -43,6 +43,22 @@ def attempt_dirs(stack, job_id: str) -> list[str]:
     return sorted(p.name for p in root.iterdir()) if root.exists() else []
 
 
+def settled_attempts(stack, job_id: str, timeout: float = 15.0) -> list[str]:
+    """``attempt_dirs`` once they are gone, or what is left after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while (left := attempt_dirs(stack, job_id)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
+
+
+def settled_published(stack, job_id: str, timeout: float = 15.0) -> list[str]:
+    """``published_sets`` once they are gone, or what is left after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while (left := published_sets(stack, job_id)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
+
+
 def published_sets(stack, job_id: str) -> list[str]:
     """The job's published artifact sets (``jobs/<id>/published/<n>-<owner>``, since 8c8430b)."""
     root = stack.data_dir / "artifacts" / "jobs" / job_id / "published"
@@ -59,7 +75,9 @@ def test_duplicate_delivery_records_one_result(stack):
         send(job_id)
         job = stack.wait(job_id, timeout=120, client=c)
         assert job["status"] == "succeeded" and job["attempts"] == 1, job
-        assert len(published_sets(stack, job_id)) == 1 and attempt_dirs(stack, job_id) == []
+        # the worker cleans the attempt folders right AFTER it records the result: wait, bounded
+        assert settled_attempts(stack, job_id) == []
+        assert len(published_sets(stack, job_id)) == 1
         first = c.get(f"/jobs/{job_id}/artifacts/mesh.glb")
         send(job_id)  # a late duplicate after the result is recorded
         time.sleep(4)
@@ -67,7 +85,7 @@ def test_duplicate_delivery_records_one_result(stack):
         assert again["status"] == "succeeded" and again["attempts"] == 1
         assert again["finished_at"] == job["finished_at"]
         assert c.get(f"/jobs/{job_id}/artifacts/mesh.glb").headers["etag"] == first.headers["etag"]
-        assert len(published_sets(stack, job_id)) == 1 and attempt_dirs(stack, job_id) == []
+        assert len(published_sets(stack, job_id)) == 1 and settled_attempts(stack, job_id) == []
 
 
 def test_poison_job_fails_after_the_attempt_cap_without_looping(stack):
@@ -83,7 +101,7 @@ def test_poison_job_fails_after_the_attempt_cap_without_looping(stack):
         time.sleep(3 * (3 + 1))  # three more lease + reaper periods: nothing may pick it up again
         later = c.get(f"/jobs/{job_id}").json()
         assert (later["status"], later["attempts"], later["finished_at"]) == ("failed", 3, job["finished_at"])
-        assert attempt_dirs(stack, job_id) == [] and published_sets(stack, job_id) == []
+        assert settled_attempts(stack, job_id) == [] and settled_published(stack, job_id) == []
         healthy = submit(c, scan_bytes(400, seed=3))  # the workers still serve other jobs
         assert stack.wait(healthy.json()["id"], timeout=120, client=c)["status"] == "succeeded"
     print(f"poison job failed after {took:.1f} s")
@@ -101,5 +119,5 @@ def test_cancel_during_run_ends_the_job_within_a_heartbeat(stack):
         took = time.monotonic() - started
         assert job["status"] == "cancelled" and job["error"]["code"] == "cancelled", job
         assert took < 3 + 2, took  # one lease period (3 s; the heartbeat beats every 1 s) plus slack
-        assert attempt_dirs(stack, job_id) == [] and published_sets(stack, job_id) == []
+        assert settled_attempts(stack, job_id) == [] and settled_published(stack, job_id) == []
     print(f"running job cancelled after {took:.2f} s")
