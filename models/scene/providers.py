@@ -51,7 +51,7 @@ OCCUPANCY_PROVIDERS: dict[str, Callable[[MethodParams], OccupancyProvider]] = {
 }
 
 #: method name -> (params -> the occupancy level its surface sits at). The network's weights carry
-#: a calibrated level (0.45 for the shipped ones, where 0.5 gives no surface at all: tiling it at
+#: a calibrated level (0.40 for the shipped ones; the step-1050 weights had no surface at all at 0.5: tiling them at
 #: 0.5 failed with "no tile produced a surface"); methods not listed use ``TilingConfig.level``
 OCCUPANCY_LEVELS: dict[str, Callable[[MethodParams], float]] = {"c2r3d-nocomplete": _network_level}
 
