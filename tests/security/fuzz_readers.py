@@ -6,7 +6,7 @@ for formats without a sample. The contract checked is the one ``models.io`` docu
 ``InvalidInput`` leaves ``read_cloud`` / ``read_mesh``. Anything else, ``BaseException``
 subclasses included (lazrs raises ``pyo3_runtime.PanicException``, which is not an
 ``Exception``), is a crash: the input is saved under ``--artifacts`` and the harness exits
-non-zero. libFuzzer's own ``-timeout`` and ``-rss_limit_mb`` turn a slow or huge input into a
+non-zero. libFuzzer's ``-timeout`` and the per-input peak-RSS check (VmHWM, 2 GiB) turn a slow or huge input into a
 failure too.
 
 Each harness runs in its own process, because ``atheris.Fuzz()`` never returns (libFuzzer
@@ -192,6 +192,23 @@ class InjectedPanic(BaseException):
     """Stands in for ``pyo3_runtime.PanicException`` when the harness checks itself."""
 
 
+def reset_peak_rss() -> None:
+    """Reset this process's VmHWM (Linux >= 4.0: ``5`` to /proc/self/clear_refs); no-op elsewhere."""
+    with contextlib.suppress(OSError):
+        Path("/proc/self/clear_refs").write_text("5")
+
+
+def peak_rss_mb() -> float:
+    """VmHWM of this process in MB since the last ``reset_peak_rss`` (0.0 where /proc is absent)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
 def fuzz_main(
     fmt: str, seconds: int, runs: int, corpus: Path, artifacts: Path, stats: Path, inject_panic: bool
 ) -> None:
@@ -219,6 +236,7 @@ def fuzz_main(
     last_write = [0.0]
 
     def one_input(data: bytes) -> None:
+        reset_peak_rss()
         try:
             counts[read_once(fmt, data)] += 1
         except EscapedError:
@@ -226,6 +244,12 @@ def fuzz_main(
             crash.write_bytes(data)
             print(f"CRASHING INPUT SAVED: {crash}", file=sys.stderr, flush=True)
             raise
+        peak = peak_rss_mb()
+        if peak > RSS_LIMIT_MB:
+            crash = artifacts / f"{fmt}-oom-{hashlib.sha1(data).hexdigest()}"
+            crash.write_bytes(data)
+            print(f"INPUT OVER {RSS_LIMIT_MB} MB ({peak:.0f} MB) SAVED: {crash}", file=sys.stderr, flush=True)
+            raise MemoryError(f"{fmt}: one input took {peak:.0f} MB")
         now = time.monotonic()
         if now - last_write[0] > STATS_EVERY_S:
             last_write[0] = now
@@ -237,7 +261,10 @@ def fuzz_main(
         f"-max_total_time={seconds}",
         f"-runs={runs}",
         f"-timeout={INPUT_TIMEOUT_S}",
-        f"-rss_limit_mb={RSS_LIMIT_MB}",
+        # libFuzzer's own RSS limit reads getrusage's maxrss, which Linux carries across exec from
+        # the parent: under a long pytest run every harness started "over" 2 GB before any input.
+        # The per-input peak (VmHWM, reset before each input) is checked in one_input instead.
+        "-rss_limit_mb=0",
         f"-max_len={max(max_len, 4096)}",
         f"-artifact_prefix={artifacts}/{fmt}-",
         "-print_final_stats=1",
