@@ -1,5 +1,5 @@
-"""Parser fuzzing through the API (issue table row 5, seeded-mutation version; atheris and
-hypothesis are not installed here): every real sample, mutated deterministically (byte flips,
+"""Parser fuzzing through the API (issue table row 5, the route-level half; the coverage-guided
+atheris harnesses of every reader are in ``test_fuzz_readers.py``): every real sample, mutated deterministically (byte flips,
 truncations, spliced header bytes, zeroed and repeated blocks), is posted to ``/reconstruct``.
 Only typed 4xx answers in the JSON error shape (or a 202 for a file that still parses) may come back."""
 
