@@ -40,6 +40,11 @@ class NetConfig:
     """ablation: no local self-attention"""
     no_ba: bool = False
     """ablation: no boundary-aware modulation (alpha and u_h removed)"""
+    offset_scale: float = 1.0
+    """the decoder multiplies the query offsets ``q - p`` by this before its first layer. In the
+    unit sphere those offsets are ~0.01-0.3 while the latent features are O(1), so at 1.0 the
+    first layer barely sees where the query lies relative to its neighbours until its offset
+    weights have grown by an order of magnitude. 1.0 only for weights trained before it existed."""
     global_context: bool = False
     """fuse a global max-pooled feature into every encoded point (the paper's "global max
     pooling ... encodes both global context and local detail", section 3.2.1); without it
@@ -78,9 +83,13 @@ class NetConfig:
         return cls(**d)
 
 
+#: decoder offset scale of the presets: brings the offsets of near-surface queries to unit
+#: spread (measured on training batches, docs/training.md "Offset scale")
+OFFSET_SCALE = 10.0
+
 NET_PRESETS: dict[str, NetConfig] = {
     # Table 2 of the paper: 3000 points, full-resolution blocks, k=64, 4 heads
-    "paper": NetConfig(global_context=True),
+    "paper": NetConfig(global_context=True, offset_scale=OFFSET_SCALE),
     # same structure, a CPU budget: narrower, last two blocks at N/4, k=32, 2 heads
     "light": NetConfig(
         stem_width=16,
@@ -90,6 +99,7 @@ NET_PRESETS: dict[str, NetConfig] = {
         heads=2,
         input_points=2048,
         global_context=True,
+        offset_scale=OFFSET_SCALE,
     ),
     # for unit tests: tiny and fast
     "tiny": NetConfig(
@@ -102,6 +112,7 @@ NET_PRESETS: dict[str, NetConfig] = {
         heads=2,
         input_points=256,
         global_context=True,
+        offset_scale=OFFSET_SCALE,
     ),
 }
 

@@ -1,7 +1,8 @@
 """Boundary-aware multi-head interpolation decoder (paper section 3.2.2, Figure 4).
 
 For a query q and its k nearest encoded points p_k (indices computed outside the net):
-``z = MLP([z_p, q - p])`` (three shared 1x1 layers, ReLU); per head h,
+``z = MLP([z_p, s * (q - p)])`` (s = ``NetConfig.offset_scale``, a fixed constant; three
+shared 1x1 layers, ReLU); per head h,
 ``s_h = softmax_k(w_h . z) * (1 + alpha * sigmoid(u_h . z))`` with alpha initialised to 1.0;
 ``z_q = sum_h sum_k s_h * z``; occupancy ``sigmoid(D(z_q))`` with D three 1x1 layers.
 ``no_ba`` removes alpha and u_h (plain multi-head softmax interpolation).
@@ -29,6 +30,7 @@ class BoundaryAwareDecoder(nn.Module):
         self.u = None if config.no_ba else nn.Linear(c, config.heads)
         self.alpha = None if config.no_ba else nn.Parameter(torch.tensor(float(config.ba_alpha_init)))
         self.head = SharedMLP((c, c, c, 1))
+        self.offset_scale = float(config.offset_scale)
 
     def forward(
         self,
@@ -41,6 +43,7 @@ class BoundaryAwareDecoder(nn.Module):
             raise ValueError(f"queries must be (B, Q, 3), got {tuple(queries.shape)}")
         zp = gather_points(encoded.features, neighbours)  # (B, Q, k, C)
         offset = queries.unsqueeze(2) - gather_points(encoded.points, neighbours)  # (B, Q, k, 3)
+        offset = offset * self.offset_scale
         z = self.relative(torch.cat([zp, offset], dim=-1))  # (B, Q, k, C)
         s = torch.softmax(self.w(z), dim=2)  # (B, Q, k, H), normalised over the k neighbours
         if self.u is not None:

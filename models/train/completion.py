@@ -1,4 +1,4 @@
-"""Train the completion network (Chamfer-L1 on coarse and fine outputs), resumable, logged, seeded.
+"""Train the completion network (Chamfer-L1 + a normal loss), resumable, logged, seeded.
 
     python -m models.completion.data --shards data/train --out data/completion/train.npz --chunk 40
     python -m models.completion.data --shards data/val --out data/completion/val.npz
@@ -12,8 +12,14 @@ chunks cut while training runs join in. Each step draws ``batch_size`` pairs, ro
 target together by a random angle about z and mirrors x at random (scans of real parts come in
 any heading), and draws ``target_points`` of the part's cached surface samples as the target.
 
-Loss: ``coarse_weight * CD-L1(coarse, target) + CD-L1(fine, target)``, with CD-L1 the mean of
-the two directed mean nearest-neighbour Euclidean distances (PCN's CD-L1 / 2). Nearest
+Loss: ``coarse_weight * CD-L1(coarse, target) + CD-L1(fine, target) + normal_weight *
+normal_loss(fine)``, with CD-L1 the mean of the two directed mean nearest-neighbour Euclidean
+distances (PCN's CD-L1 / 2). The network predicts points only and the pipeline estimates the
+completed cloud's normals by PCA over its neighbours, so the normal loss acts on exactly that
+local geometry: each fine point is matched to its nearest target point, and the point and its
+``normal_k`` nearest fine neighbours are pulled into the target's tangent plane (mean
+``|(x_j - t) . n_t|``). Chamfer alone leaves the fine points in a shell around the surface
+whose PCA normals tilt; this term flattens the shell along the true normal. Nearest
 neighbours are found with one matrix product under ``no_grad`` and only the matched pairs carry
 gradients, which is 10x cheaper on the CPU than differentiating ``torch.cdist``.
 
@@ -72,6 +78,13 @@ class TrainConfig:
     """cosine decay from lr to lr_final over ``steps``"""
     coarse_weight: float = 0.5
     """weight of the coarse Chamfer term"""
+    normal_weight: float = 1.0
+    """weight of the normal (tangent-plane) loss on the fine output; 0 = Chamfer only"""
+    normal_k: int = 8
+    """fine neighbours per point in the normal loss (PCA normals use 16 at inference)"""
+    init_from: Path | None = None
+    """warm start: shipped weights (``completion.pt``) loaded into a NEW run (ignored when the
+    run already has ``last.pt``); optimiser and step start fresh"""
     seed: int = 0
     """seeds python, numpy and torch"""
     device: str = "cpu"
@@ -114,6 +127,38 @@ def _gather(b: Tensor, idx: Tensor) -> Tensor:
     return torch.gather(b, 1, idx[..., None].expand(-1, -1, 3))
 
 
+def self_neighbours(a: Float[Tensor, "B N 3"], k: int) -> Tensor:
+    """(B, N, k) int64: the k nearest OTHER points of ``a`` to each of its points (no gradient)."""
+    with torch.no_grad():
+        if a.device.type == "cpu":
+            from pykdtree.kdtree import KDTree
+
+            an = a.detach().float().numpy()
+            out = np.stack([KDTree(x).query(x, k=k + 1)[1][:, 1:].astype(np.int64) for x in an])
+            return torch.from_numpy(out)
+        d = (a * a).sum(-1)[:, :, None] + (a * a).sum(-1)[:, None, :] - 2.0 * a @ a.transpose(1, 2)
+        return d.topk(k + 1, dim=2, largest=False).indices[:, :, 1:]
+
+
+def normal_loss(
+    points: Float[Tensor, "B N 3"],
+    target: Float[Tensor, "B M 3"],
+    target_normals: Float[Tensor, "B M 3"],
+    k: int = 8,
+) -> Tensor:
+    """Mean tangent-plane residual ``|(x_j - t_i) . n_i|`` over each point i of ``points`` and its
+    ``k`` nearest neighbours j (i itself included), with t_i, n_i the nearest target point and its
+    unit normal; 0 when every neighbourhood lies in the plane of its matched surface point."""
+    match = nearest(points, target)  # (B, N)
+    t = _gather(target, match)  # (B, N, 3)
+    n = _gather(target_normals, match)
+    nb = self_neighbours(points, k)  # (B, N, k)
+    b, npts, _ = nb.shape
+    neigh = torch.gather(points, 1, nb.reshape(b, npts * k, 1).expand(-1, -1, 3)).reshape(b, npts, k, 3)
+    local = torch.cat([points.unsqueeze(2), neigh], dim=2) - t.unsqueeze(2)  # (B, N, k+1, 3)
+    return (local * n.unsqueeze(2)).sum(-1).abs().mean()
+
+
 def chamfer_l1(a: Float[Tensor, "B N 3"], b: Float[Tensor, "B M 3"]) -> Tensor:
     """Mean over the batch of 0.5 * (mean_a min_b |a-b| + mean_b min_a |a-b|), differentiable."""
     da = (a - _gather(b, nearest(a, b))).square().sum(-1).add(1e-12).sqrt().mean(1)
@@ -122,32 +167,38 @@ def chamfer_l1(a: Float[Tensor, "B N 3"], b: Float[Tensor, "B M 3"]) -> Tensor:
 
 
 def _augment(
-    rng: np.random.Generator, partial: np.ndarray, target: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    rng: np.random.Generator, partial: np.ndarray, target: np.ndarray, normals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t = rng.uniform(0.0, 2.0 * math.pi)
     c, s = math.cos(t), math.sin(t)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
     if rng.random() < 0.5:
         rot = rot @ np.diag([-1.0, 1.0, 1.0]).astype(np.float32)
-    return partial @ rot.T, target @ rot.T
+    # an orthogonal map: normals transform like the points
+    return partial @ rot.T, target @ rot.T, normals @ rot.T
 
 
 def make_batch(
     pairs: PairSet, idx: np.ndarray, target_points: int, rng: np.random.Generator, augment: bool
-) -> tuple[Tensor, Tensor]:
-    """partial (B, N, 3), target (B, target_points, 3), both in the partial's unit frame."""
-    ps, ts = [], []
+) -> tuple[Tensor, Tensor, Tensor]:
+    """partial (B, N, 3), target (B, target_points, 3) and its unit normals (B, target_points, 3),
+    all in the partial's unit frame."""
+    ps, ts, ns = [], [], []
     for i in idx:
-        tgt, _ = pairs.target(int(i))
-        tgt = tgt[rng.choice(len(tgt), target_points, replace=False)]
+        tgt, nrm = pairs.target(int(i))
+        pick = rng.choice(len(tgt), target_points, replace=False)
+        tgt, nrm = tgt[pick], nrm[pick]
         p = pairs.partial[int(i)]
         if augment:
-            p, tgt = _augment(rng, p, tgt)
+            p, tgt, nrm = _augment(rng, p, tgt, nrm)
         ps.append(p)
         ts.append(tgt)
-    return torch.from_numpy(np.stack(ps).astype(np.float32)), torch.from_numpy(
-        np.stack(ts).astype(np.float32)
-    )
+        ns.append(nrm)
+
+    def tensor(xs: list[np.ndarray]) -> Tensor:
+        return torch.from_numpy(np.stack(xs).astype(np.float32))
+
+    return tensor(ps), tensor(ts), tensor(ns)
 
 
 def _load_train(pattern: str) -> tuple[PairSet | None, list[str]]:
@@ -174,18 +225,29 @@ def _load_train(pattern: str) -> tuple[PairSet | None, list[str]]:
 
 def evaluate(
     model: CompletionNetwork, pairs: PairSet, idx: np.ndarray, device: str, target_points: int
-) -> float:
-    """Mean fine-output CD-L1 over pairs ``idx`` (fixed targets: seed 0, no augmentation)."""
+) -> dict:
+    """Fine output over pairs ``idx`` (fixed targets: seed 0, no augmentation): mean CD-L1
+    ``cd_l1`` and ``normal_consistency``, the mean ``|n_pca . n_true|`` between the PCA normals
+    the pipeline would estimate on the fine output (16 neighbours) and the true normal of each
+    point's nearest target point."""
+    from models.preprocess.normals import pca_normals
+
     model.eval()
     rng = np.random.default_rng(0)
-    total = 0.0
+    cd_total, nc_total = 0.0, 0.0
     with torch.inference_mode():
         for s in range(0, len(idx), 16):
-            p, t = make_batch(pairs, idx[s : s + 16], target_points, rng, augment=False)
+            p, t, n = make_batch(pairs, idx[s : s + 16], target_points, rng, augment=False)
             _, fine = model(p.to(device))
-            total += float(chamfer_l1(fine, t.to(device))) * len(p)
+            fine, t = fine.float().cpu(), t.cpu()
+            cd_total += float(chamfer_l1(fine, t)) * len(p)
+            match = nearest(fine, t)
+            for b in range(len(p)):
+                est = pca_normals(fine[b].numpy().astype(np.float64), 16)
+                true = n[b].numpy()[match[b].numpy()]
+                nc_total += float(np.abs((est * true).sum(-1)).mean())
     model.train()
-    return total / len(idx)
+    return {"cd_l1": cd_total / len(idx), "normal_consistency": nc_total / len(idx)}
 
 
 def _atomic_save(obj: dict, path: Path) -> None:
@@ -215,6 +277,8 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
         rng = np.random.default_rng()
         rng.bit_generator.state = ck["rng"]["numpy_gen"]
         torch.set_rng_state(ck["rng"]["torch"])
+    elif cfg.init_from is not None:
+        model.load_state_dict(torch.load(cfg.init_from, map_location=cfg.device, weights_only=True))
     (run / "config.json").write_text(
         json.dumps({"train": {k: str(v) for k, v in asdict(cfg).items()}, "net": net.to_dict()}, indent=2)
     )
@@ -273,11 +337,15 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
         lr = cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + math.cos(math.pi * step / cfg.steps))
         for g in opt.param_groups:
             g["lr"] = lr
-        p, t = make_batch(pairs, rng.integers(len(pairs), size=cfg.batch_size), cfg.target_points, rng, True)
-        p, t = p.to(cfg.device), t.to(cfg.device)
+        p, t, n = make_batch(
+            pairs, rng.integers(len(pairs), size=cfg.batch_size), cfg.target_points, rng, True
+        )
+        p, t, n = p.to(cfg.device), t.to(cfg.device), n.to(cfg.device)
         coarse, fine = model(p)
         cd_c, cd_f = chamfer_l1(coarse, t), chamfer_l1(fine, t)
         loss = cfg.coarse_weight * cd_c + cd_f
+        nl = normal_loss(fine, t, n, cfg.normal_k) if cfg.normal_weight else torch.zeros(())
+        loss = loss + cfg.normal_weight * nl
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -290,6 +358,7 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
                 "loss": float(loss.detach()),
                 "cd_fine": float(cd_f.detach()),
                 "cd_coarse": float(cd_c.detach()),
+                "normal": float(nl.detach()),
                 "lr": lr,
                 "s_per_step": (now - t_log) / cfg.log_every,
                 "wall_s": wall_before + now - t_start,
@@ -297,12 +366,19 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
             t_log = now
             write(entry)
         if step % cfg.val_every == 0 or step == cfg.steps:
-            cd = evaluate(model, val, val_idx, cfg.device, cfg.target_points)
-            write({"kind": "val", "step": step, "cd_l1": cd})
+            metrics = evaluate(model, val, val_idx, cfg.device, cfg.target_points)
+            cd = metrics["cd_l1"]
+            write({"kind": "val", "step": step, **metrics})
             if cd < best:
                 best = cd
                 _atomic_save(
-                    {"model": model.state_dict(), "step": step, "val_cd_l1": cd, "net": net.to_dict()},
+                    {
+                        "model": model.state_dict(),
+                        "step": step,
+                        "val_cd_l1": cd,
+                        "val": metrics,
+                        "net": net.to_dict(),
+                    },
                     run / "best.pt",
                 )
         if time.time() - t_ckpt > cfg.checkpoint_every_s:
@@ -339,6 +415,7 @@ def export(run: Path, checkpoint_dir: Path) -> dict:
         provenance={
             "best_step": ck["step"],
             "val_cd_l1": ck["val_cd_l1"],
+            "val_normal_consistency": ck.get("val", {}).get("normal_consistency"),
             "steps_trained": steps_done,
             "wall_s": wall,
             "trained_by": "models.train.completion",
@@ -366,6 +443,9 @@ def _cli() -> None:
         val_every: int = d.val_every,
         val_pairs: int = d.val_pairs,
         max_wall_s: float = d.max_wall_s,
+        normal_weight: float = d.normal_weight,
+        normal_k: int = d.normal_k,
+        init_from: Path | None = None,
         export_dir: str = "",
     ) -> None:
         if export_dir:  # export best.pt as the shipped weights and exit
@@ -374,7 +454,8 @@ def _cli() -> None:
         cfg = TrainConfig(
             run=run, train_glob=train_glob, val_cache=val_cache, steps=steps, batch_size=batch_size, lr=lr,
             lr_final=lr_final, seed=seed, device=device, threads=threads, val_every=val_every,
-            val_pairs=val_pairs, max_wall_s=max_wall_s,
+            val_pairs=val_pairs, max_wall_s=max_wall_s, normal_weight=normal_weight, normal_k=normal_k,
+            init_from=init_from,
         )  # fmt: skip
         print(json.dumps(train(cfg)))
 

@@ -196,17 +196,18 @@ def make_sample(part: TrainPart, net: NetConfig, cfg: SampleConfig, rng: np.rand
 
 def completed_cloud(partial: np.ndarray, seed: int) -> np.ndarray:
     """(n, 3) float64 partial scan in the part's frame -> (m, 3) float64 stage-1 completion in
-    the same frame, exactly as the method ``c2r3d`` completes at inference (unit sphere of the
-    scan, the registered completion options, observed points kept), minus the auto skip."""
-    from models.completion.complete import complete
+    the same frame, by ``models.completion.scan.complete_scan`` (clean, unit sphere, complete,
+    back), the stage ``c2r3d`` runs at inference, minus the auto skip. A scan that the cleaner
+    rejects as degenerate is fed as it is (inference would refuse it; training just moves on)."""
     from models.completion.method import DEFAULT_OPTIONS, get_completion_network
+    from models.completion.scan import complete_scan
+    from models.errors import InvalidInput
 
     model, _ = get_completion_network("cpu")
-    c = partial.mean(axis=0)
-    radius = float(np.linalg.norm(partial - c, axis=1).max()) or 1.0
-    unit = ((partial - c) / radius).astype(np.float32)
-    done = complete(model, unit, DEFAULT_OPTIONS, seed=seed)
-    return done.points.astype(np.float64) * radius + c
+    try:
+        return complete_scan(model, partial, DEFAULT_OPTIONS, seed=seed).points.astype(np.float64)
+    except InvalidInput:
+        return partial
 
 
 def with_query_pool(

@@ -100,6 +100,11 @@ class TrainConfig:
     completion_share: float = 0.0
     """probability that a partial-scan input is replaced by the completion network's output
     (fine-tuning on stage 1's output; ``SampleConfig.completion_share``); validation is unchanged"""
+    offset_scale: float = 0.0
+    """decoder offset scale (``NetConfig.offset_scale``); 0 = the preset's"""
+    ablate: str = ""
+    """ablation flags set on the preset, comma-separated: no_dc, no_lsa, no_ba (paper Table 6).
+    With ``init_from`` the removed modules' weights are dropped and the rest is warm-started"""
     init_from: Path | None = None
     """warm start: a state dict (e.g. ``models/weights/occupancy.pt``) loaded into a NEW run
     (ignored when the run already has ``last.pt``); the optimiser and step start fresh"""
@@ -211,6 +216,43 @@ def validate(net: OccupancyNetwork, batches: list[Batch], cfg: TrainConfig) -> d
 # ------------------------------------------------------------------ main loop
 
 
+ABLATIONS: tuple[str, ...] = ("no_dc", "no_lsa", "no_ba")
+
+
+def with_ablations(net_cfg: NetConfig, ablate: str) -> NetConfig:
+    """``net_cfg`` with exactly the comma-separated ablation flags of ``ablate`` set (others off)."""
+    flags = {f.strip() for f in ablate.split(",") if f.strip()}
+    unknown = flags - set(ABLATIONS)
+    if unknown:
+        raise ValueError(f"unknown ablation(s) {sorted(unknown)}; choose from {list(ABLATIONS)}")
+    return replace(net_cfg, **{f: f in flags for f in ABLATIONS})
+
+
+def warm_start_offset_scale(weights: Path) -> float:
+    """The decoder offset scale that ``weights`` were trained with: from the export's sidecar
+    ``<name>.json`` (``net_config.offset_scale``), else the run's ``config.json`` beside a
+    checkpoint; 1.0 (the value before the option existed) when neither names it."""
+    for meta, key in ((weights.with_suffix(".json"), "net_config"), (weights.parent / "config.json", "net")):
+        if meta.exists():
+            return float(json.loads(meta.read_text()).get(key, {}).get("offset_scale", 1.0))
+    return 1.0
+
+
+def rescale_offset_weights(state: dict, from_scale: float, to_scale: float) -> dict:
+    """Weights that compute the same function when the decoder's offset scale changes from
+    ``from_scale`` to ``to_scale``: the offset columns (the last 3 inputs) of the decoder's first
+    layer are divided by the ratio. Adam's steps are about the same size whatever the scale, so
+    after the change the offset weights effectively learn ``to_scale / from_scale`` times faster."""
+    key = "decoder.relative.net.0.weight"
+    if from_scale == to_scale or key not in state:
+        return state
+    state = dict(state)
+    w = state[key].clone()
+    w[:, -3:] *= from_scale / to_scale
+    state[key] = w
+    return state
+
+
 def train(cfg: TrainConfig) -> dict:
     """Run (or resume) training; returns the last log entry."""
     torch.set_num_threads(cfg.threads)
@@ -222,6 +264,9 @@ def train(cfg: TrainConfig) -> dict:
     net_cfg = get_net_config(cfg.config)
     if cfg.input_points:
         net_cfg = replace(net_cfg, input_points=cfg.input_points)
+    if cfg.offset_scale:
+        net_cfg = replace(net_cfg, offset_scale=cfg.offset_scale)
+    net_cfg = with_ablations(net_cfg, cfg.ablate)
     sample_cfg = SampleConfig(
         input_points=net_cfg.input_points,
         queries=cfg.queries,
@@ -240,6 +285,10 @@ def train(cfg: TrainConfig) -> dict:
         _set_rng_state(ck["rng"])
     elif cfg.init_from is not None:
         state = torch.load(cfg.init_from, map_location=cfg.device, weights_only=True)
+        state = rescale_offset_weights(state, warm_start_offset_scale(cfg.init_from), net_cfg.offset_scale)
+        # the modules an ablation removes are the only weights that may be left over
+        removed = set(OccupancyNetwork(with_ablations(net_cfg, "")).state_dict()) - set(net.state_dict())
+        state = {k: v for k, v in state.items() if k not in removed}
         missing, unexpected = net.load_state_dict(state, strict=False)
         # only modules that are new since those weights (zero-initialised) may be missing
         if unexpected or any(not k.startswith("encoder.global_") for k in missing):
@@ -398,6 +447,8 @@ def _cli() -> None:
         partial_share: float = defaults.partial_share,
         max_wall_s: float = defaults.max_wall_s,
         completion_share: float = defaults.completion_share,
+        offset_scale: float = defaults.offset_scale,
+        ablate: str = defaults.ablate,
         init_from: Path | None = None,
     ) -> None:
         """Train the C2R3D occupancy network; every option is a field of TrainConfig."""
@@ -410,4 +461,13 @@ def _cli() -> None:
 if __name__ == "__main__":
     _cli()
 
-__all__ = ["TrainConfig", "iou_from_logits", "lr_at", "train", "validate"]
+__all__ = [
+    "TrainConfig",
+    "iou_from_logits",
+    "lr_at",
+    "rescale_offset_weights",
+    "train",
+    "validate",
+    "warm_start_offset_scale",
+    "with_ablations",
+]

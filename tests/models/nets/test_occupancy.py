@@ -54,3 +54,27 @@ def test_unknown_preset_and_network_raise_unknown_component():
         get_net_config("huge")
     with pytest.raises(UnknownComponent):
         build_network("nope", get_net_config("tiny"))
+
+
+def test_old_configs_without_offset_scale_load_with_scale_one():
+    d = get_net_config("light").to_dict()
+    del d["offset_scale"]
+    assert NetConfig.from_dict(d).offset_scale == 1.0
+    assert get_net_config("light").offset_scale > 1.0
+
+
+def test_rescaled_offset_weights_compute_the_same_occupancy(tiny):
+    from models.train.occupancy import rescale_offset_weights
+
+    torch.manual_seed(0)
+    old = OccupancyNetwork(replace(tiny, offset_scale=1.0)).eval()
+    new = OccupancyNetwork(replace(tiny, offset_scale=10.0)).eval()
+    pts, graph, q, qn = make_inputs(tiny, b=1, n=256, q=32)
+    with torch.no_grad():
+        before = old(pts, graph, q, qn)
+        new.load_state_dict(old.state_dict())
+        unscaled = new(pts, graph, q, qn)
+        new.load_state_dict(rescale_offset_weights(old.state_dict(), 1.0, 10.0))
+        after = new(pts, graph, q, qn)
+    assert not torch.allclose(unscaled, before, atol=1e-4)  # the scale does act on the offsets
+    assert torch.allclose(after, before, atol=1e-5)
