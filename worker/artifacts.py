@@ -22,7 +22,7 @@ import json
 import os
 import shutil
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path, PurePosixPath
 from typing import BinaryIO, Protocol, runtime_checkable
 
@@ -80,6 +80,26 @@ class ArtifactStore(Protocol):
 
     def check(self) -> None:
         """Raise if the store cannot be written (readiness)."""
+
+
+def publish_set(
+    store: ArtifactStore, source_prefix: str, dest_prefix: str, copy: Callable[[str, str], tuple[int, str]]
+) -> dict:
+    """The publish protocol every store follows: copy each object under ``source_prefix`` to
+    ``dest_prefix`` with ``copy(source_key, dest_key) -> (size, sha256)``, then write the manifest
+    ``{name: {key, size, sha256}}`` LAST, so a reader that sees the manifest sees every file.
+    An already published set is returned unchanged and nothing is copied (first publisher wins)."""
+    existing = store.read_manifest(dest_prefix)
+    if existing is not None:
+        return existing
+    manifest = {}
+    for key in store.list(source_prefix):
+        name = key[len(source_prefix) + 1 :]
+        dest = f"{dest_prefix}/{name}"
+        size, sha = copy(key, dest)
+        manifest[name] = {"key": dest, "size": size, "sha256": sha}
+    store.put_bytes(f"{dest_prefix}/{MANIFEST}", json.dumps(manifest, sort_keys=True).encode())
+    return manifest
 
 
 class LocalArtifactStore:
@@ -191,17 +211,9 @@ class LocalArtifactStore:
     def publish(self, source_prefix: str, dest_prefix: str) -> dict:
         """Copy (each file atomically) then write the manifest last; an already published set
         is returned unchanged (first publisher wins)."""
-        existing = self.read_manifest(dest_prefix)
-        if existing is not None:
-            return existing
-        manifest = {}
-        for key in self.list(source_prefix):
-            name = key[len(source_prefix) + 1 :]
-            dest = f"{dest_prefix}/{name}"
-            size, sha = self.put_file(dest, self._path(key))
-            manifest[name] = {"key": dest, "size": size, "sha256": sha}
-        self.put_bytes(f"{dest_prefix}/{MANIFEST}", json.dumps(manifest, sort_keys=True).encode())
-        return manifest
+        return publish_set(
+            self, source_prefix, dest_prefix, lambda src, dest: self.put_file(dest, self._path(src))
+        )
 
     def read_manifest(self, prefix: str) -> dict | None:
         path = self._path(f"{prefix}/{MANIFEST}")

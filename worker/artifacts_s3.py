@@ -33,7 +33,7 @@ from typing import BinaryIO
 from urllib.parse import urlparse
 
 from models.errors import InvalidInput
-from worker.artifacts import CHUNK, MANIFEST, LocalArtifactStore, check_key, file_digest
+from worker.artifacts import CHUNK, MANIFEST, LocalArtifactStore, check_key, file_digest, publish_set
 
 #: keys kept on the local disk of the process that writes them (see the module docstring)
 LOCAL_PREFIXES = ("uploads/",)
@@ -238,21 +238,15 @@ class S3ArtifactStore:
         """Copy every object under ``source_prefix`` to ``dest_prefix`` (server-side copies,
         metadata kept), then write the manifest ``{name: {key, size, sha256}}`` LAST. Returns the
         manifest in force: an already published set is returned unchanged, nothing copied."""
-        existing = self.read_manifest(dest_prefix)
-        if existing is not None:
-            return existing
-        manifest = {}
-        for key in self.list(source_prefix):
-            name = key[len(source_prefix) + 1 :]
-            dest = f"{dest_prefix}/{name}"
+
+        def server_side_copy(key: str, dest: str) -> tuple[int, str]:
             source = {"Bucket": self.bucket, "Key": self._key(key)}
             self.client.copy_object(
                 Bucket=self.bucket, Key=self._key(dest), CopySource=source, MetadataDirective="COPY"
             )
-            size, sha = self.stat(dest)
-            manifest[name] = {"key": dest, "size": size, "sha256": sha}
-        self.put_bytes(f"{dest_prefix}/{MANIFEST}", json.dumps(manifest, sort_keys=True).encode())
-        return manifest
+            return self.stat(dest)
+
+        return publish_set(self, source_prefix, dest_prefix, server_side_copy)
 
     def read_manifest(self, prefix: str) -> dict | None:
         """The published set under ``prefix``, or None while nothing is published."""

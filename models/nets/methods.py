@@ -9,14 +9,16 @@ weights (calibrated on validation parts, see ``models.train.export``; 0.5 by def
 Weights load lazily, once per process and device, from ``models/weights/`` through
 ``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
 corrupt). That cache is the one piece of process state, as the style guide allows for networks.
-The ablations (no_dc / no_lsa / no_ba) are not registered: no weights were trained for them
-(see models/weights/MODEL_CARD.md).
+``ablation-no_dc`` / ``ablation-no_lsa`` / ``ablation-no_ba``: the same stage with the paper's
+Table 6 ablations, for the benchmarks; each loads its own weights from
+``models/weights/ablations/<flag>/`` (trained by the protocol in models/weights/MODEL_CARD.md).
 """
 
 from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -174,6 +176,15 @@ def reconstruct_network(
     return clean_mesh(result.mesh)
 
 
+#: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)
+ABLATION_DIR = DEFAULT_CHECKPOINT_DIR / "ablations"
+
+_ABLATION_TEXT = {
+    "no_dc": "without the deformable convolution and its gate (FKAConv only)",
+    "no_lsa": "without local self-attention",
+    "no_ba": "without the boundary-aware modulation of the decoder",
+}
+
 NETWORK_METHODS: dict[str, MethodSpec] = {
     "c2r3d-nocomplete": MethodSpec(
         name="c2r3d-nocomplete",
@@ -183,6 +194,16 @@ NETWORK_METHODS: dict[str, MethodSpec] = {
         needs_normals=False,
         learned=True,
     ),
+    **{
+        f"ablation-{flag}": MethodSpec(
+            name=f"ablation-{flag}",
+            run=partial(reconstruct_network, checkpoint_dir=ABLATION_DIR / flag),
+            description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
+            needs_normals=False,
+            learned=True,
+        )
+        for flag, text in _ABLATION_TEXT.items()
+    },
 }
 
 
@@ -199,6 +220,7 @@ def weights_ready(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> bool:
 
 
 __all__ = [
+    "ABLATION_DIR",
     "NETWORK_METHODS",
     "InferenceConfig",
     "NetworkOccupancy",

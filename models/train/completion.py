@@ -396,6 +396,12 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
     return entry
 
 
+def _run_train_config(run: Path) -> dict:
+    """The run's recorded TrainConfig (strings, as ``config.json`` holds them), or {}."""
+    path = run / "config.json"
+    return json.loads(path.read_text()).get("train", {}) if path.exists() else {}
+
+
 def export(run: Path, checkpoint_dir: Path) -> dict:
     """Write ``run/best.pt``'s weights as ``completion.pt`` + ``completion.json`` in ``checkpoint_dir``."""
     ck = torch.load(Path(run) / "best.pt", map_location="cpu", weights_only=False)
@@ -419,6 +425,7 @@ def export(run: Path, checkpoint_dir: Path) -> dict:
             "steps_trained": steps_done,
             "wall_s": wall,
             "trained_by": "models.train.completion",
+            "train_config": _run_train_config(Path(run)),
             "parameters": count_parameters(model),
         },
     )
