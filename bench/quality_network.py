@@ -1,5 +1,5 @@
-"""The occupancy network against screened Poisson on the fixed synthetic test split, same inputs,
-same run.
+"""The occupancy network, its three ablations and the two-stage method against screened Poisson
+and ball pivoting on the fixed synthetic test split, same inputs, same run.
 
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\
     python -m bench.quality_network --test-dir data/test --out bench/results/quality_network.json
@@ -8,7 +8,9 @@ Input per part: the first ``--preset`` scan (a partial virtual tripod scan, floo
 removed, outliers kept) of each shard of ``--test-dir`` (``python -m models.data.generate
 --split test``), normalised into the unit sphere exactly as the pipeline does. Each method gets
 the same cloud; Poisson gets PCA normals oriented towards the scanner positions (their cost is
-counted in its seconds). Meshes go back to millimetres and are compared with the part's
+counted in its seconds), and so does ball pivoting. ``ablation-<flag>`` loads its weights from
+``<checkpoint-dir>/ablations/<flag>/``; ``c2r3d`` is the two-stage method (completion on, then
+the occupancy network) with the shipped weights. ``--methods`` picks a subset. Meshes go back to millimetres and are compared with the part's
 ground-truth mesh by ``models.metrics.compare_meshes`` in the unit-cube convention (Occupancy
 Networks: lengths divided by the reference's largest bounding-box edge): Chamfer-L1, F-score at
 tau = 1 %, normal consistency, volumetric IoU; plus the watertight share and seconds per part.
@@ -19,6 +21,8 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,11 +55,35 @@ def run_network(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -
     return reconstruct_network(cloud, params, no_progress, checkpoint_dir=checkpoint_dir)
 
 
-def run_poisson(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
-    return BASELINES["poisson"].run(estimate_normals(cloud), params, no_progress)
+def _ablation(flag: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
+    def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+        return reconstruct_network(
+            cloud, params, no_progress, checkpoint_dir=checkpoint_dir / "ablations" / flag
+        )
+
+    return run
 
 
-METHODS = {"c2r3d-nocomplete": run_network, "poisson": run_poisson}
+def run_two_stage(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+    from models.completion.method import COMPLETION_METHODS
+
+    return COMPLETION_METHODS["c2r3d"].run(cloud, replace(params, completion="on"), no_progress)
+
+
+def _baseline(name: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
+    def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+        return BASELINES[name].run(estimate_normals(cloud), params, no_progress)
+
+    return run
+
+
+METHODS: dict[str, Callable[[PointCloud, MethodParams, Path], Mesh]] = {
+    "c2r3d-nocomplete": run_network,
+    **{f"ablation-{flag}": _ablation(flag) for flag in ("no_dc", "no_lsa", "no_ba")},
+    "c2r3d": run_two_stage,
+    "poisson": _baseline("poisson"),
+    "ball-pivoting": _baseline("ball-pivoting"),
+}
 
 
 def evaluate(
@@ -65,7 +93,11 @@ def evaluate(
     resolution: int = 128,
     limit: int = 0,
     n_samples: int = 50_000,
+    methods: tuple[str, ...] = tuple(METHODS),
 ) -> dict:
+    unknown = set(methods) - set(METHODS)
+    if unknown:
+        raise ValueError(f"unknown method(s) {sorted(unknown)}; choose from {list(METHODS)}")
     shards = sorted(test_dir.glob("*.npz"))
     if limit:
         shards = shards[:limit]
@@ -78,7 +110,8 @@ def evaluate(
         ps = load_part(path)
         gt = Mesh(np.asarray(ps.mesh_vertices, np.float64), np.asarray(ps.mesh_faces, np.int64), units="mm")
         cloud, transform = normalize_unit_sphere(test_input(ps, preset))
-        for name, fn in METHODS.items():
+        for name in methods:
+            fn = METHODS[name]
             row = {"part": path.stem, "family": ps.family, "method": name, "input_points": len(cloud)}
             t0 = time.perf_counter()
             try:
@@ -104,7 +137,7 @@ def _mean(vals: list) -> float | None:
 
 def summarise(rows: list[dict]) -> dict:
     out: dict = {}
-    for method in METHODS:
+    for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
         fams = sorted({r["family"] for r in mine})
         entry = {
@@ -149,10 +182,12 @@ def main(
     limit: int = 0,
     n_samples: int = 50_000,
     threads: int = 2,
+    methods: str = ",".join(METHODS),
 ) -> None:
     torch.set_num_threads(threads)
     t0 = time.time()
-    res = evaluate(test_dir, checkpoint_dir, preset, resolution, limit, n_samples)
+    chosen = tuple(m.strip() for m in methods.split(",") if m.strip())
+    res = evaluate(test_dir, checkpoint_dir, preset, resolution, limit, n_samples, chosen)
     res["machine"] = f"{cpu_model()}, {threads} torch threads"
     res["wall_s"] = time.time() - t0
     res["settings"] = {

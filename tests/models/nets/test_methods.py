@@ -82,3 +82,12 @@ def test_reconstruct_network_runs_end_to_end(tiny_weights):
     except ReconstructionFailed:
         return
     assert isinstance(mesh, Mesh) and mesh.vertices.shape[1] == 3
+
+
+def test_ablation_methods_are_registered_with_their_own_weights():
+    from models.nets.methods import ABLATION_DIR, NETWORK_METHODS
+
+    for flag in ("no_dc", "no_lsa", "no_ba"):
+        spec = NETWORK_METHODS[f"ablation-{flag}"]
+        assert spec.learned and spec.run.keywords["checkpoint_dir"] == ABLATION_DIR / flag
+        assert (ABLATION_DIR / flag / "occupancy.json").is_file()

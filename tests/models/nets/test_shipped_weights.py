@@ -61,3 +61,14 @@ def test_untrained_network_fails_the_same_bar(part):
     net = OccupancyNetwork(cfg).eval()
     iou = _iou(net, *part, cfg.input_points, iso_level(loaded))
     assert iou < SHIPPED_MIN_IOU, f"untrained: IoU {iou:.3f}"
+
+
+@pytest.mark.parametrize("flag", ["no_dc", "no_lsa", "no_ba"])
+def test_shipped_ablation_weights_load_with_exactly_their_flag_and_are_trained(part, flag):
+    from models.nets.methods import ABLATION_DIR
+
+    loaded = load_networks(ABLATION_DIR / flag)
+    flags = {f for f in ("no_dc", "no_lsa", "no_ba") if getattr(loaded.config, f)}
+    assert flags == {flag}
+    iou = _iou(loaded.occupancy, *part, loaded.config.input_points, iso_level(loaded))
+    assert iou > SHIPPED_MIN_IOU, f"{flag} weights: IoU {iou:.3f}"
