@@ -173,6 +173,20 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def family_table(summary: dict, key: str = "iou") -> str:
+    """Markdown: one row per family, one column per method, the mean ``key`` (n/a when absent)."""
+    methods = list(summary)
+    families = sorted({f for e in summary.values() for f in e["per_family"]})
+    lines = ["| family | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
+    for fam in families:
+        cells = []
+        for m in methods:
+            v = summary[m]["per_family"].get(fam, {}).get(key)
+            cells.append("n/a" if v is None else f"{v:.2f}")
+        lines.append(f"| {fam} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(
     test_dir: Path = Path("data/test"),
     checkpoint_dir: Path = Path("models/weights"),
@@ -199,6 +213,8 @@ def main(
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
     print(markdown(res["summary"]))
+    print()
+    print(family_table(res["summary"]))
 
 
 if __name__ == "__main__":

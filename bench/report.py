@@ -438,16 +438,39 @@ def render_baselines(r: Result, figures: Path) -> Section:
 
 
 def render_quality_network(r: Result, figures: Path) -> Section:
-    from bench.quality_network import markdown
+    from bench.quality_network import family_table, markdown
 
     d = r.data
     s = d.get("settings", {})
+    summary = d["summary"]
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    names = list(summary)
+    keys = (("iou", "IoU"), ("fscore@0.01", "F@1%"), ("normal_consistency", "NC"))
+    width = 0.8 / len(keys)
+    for i, (key, label) in enumerate(keys):
+        vals = [summary[n]["mean"].get(key) or 0.0 for n in names]
+        ax.bar([j + (i - 1) * width for j in range(len(names))], vals, width, label=label)
+    ax.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=8)
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_title(f"synthetic test split, {s.get('preset')} scans (higher is better)", fontsize=9)
+    fig.tight_layout()
+    figures.mkdir(parents=True, exist_ok=True)
+    path = figures / "quality_network.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
     return Section(
-        "Occupancy network vs screened Poisson (network engineer's bench)",
-        f"Preset {s.get('preset')}, resolution {s.get('resolution')}, {s.get('n_samples')} samples.\n\n"
-        + markdown(d["summary"]),
+        "Occupancy network, its ablations and the two-stage method vs Poisson and ball pivoting",
+        f"Preset {s.get('preset')}, resolution {s.get('resolution')}, {s.get('n_samples')} samples; "
+        f"machine: {d.get('machine', 'not recorded')}; bench wall time {d.get('wall_s', 0):.0f} s.\n\n"
+        + markdown(summary)
+        + "\n\nIoU per family:\n\n"
+        + family_table(summary)
+        + f"\n\n![quality_network](figures/{path.name})",
         convention=f"{s.get('normalise', 'unit_cube')} (Occupancy Networks), F-score at 1 %",
-        baseline="screened Poisson (poisson), same inputs, same run",
+        baseline="screened Poisson and ball pivoting, same inputs, same run",
     )
 
 

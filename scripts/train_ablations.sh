@@ -5,7 +5,7 @@
 # at one thread each on a 2-core machine; resumable (rerun the script). See docs/training.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-STEPS=${STEPS:-1000}
+STEPS=${STEPS:-800}
 DATA=${DATA:-data/ablate}     # a fixed set of train-split shards (symlinks), identical for all four
 INIT=runs/init/session2-occupancy.pt
 if [ ! -f "$INIT" ]; then
