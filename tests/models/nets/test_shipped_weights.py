@@ -11,10 +11,11 @@ from models.nets.occupancy import OccupancyNetwork
 from models.train.data import inside_mesh
 
 #: IoU on uniform queries of the part's padded box that the shipped weights must exceed.
-#: Measured at export (weights of step 2500 of runs/occ-glob, iso-level 0.40): 0.390 (the step
-#: 1050 weights before them: 0.413 at 0.45); the untrained network gives 0.187 for torch seeds
-#: 0, 1 and 2 (it calls everything inside: IoU = the part's share of the box). 0.3 sits between
-#: the two with a margin on both sides.
+#: Measured at export (session 3, runs/s3-full, iso-level 0.40): 0.402; the ablations 0.419
+#: (no_dc), 0.376 (no_lsa), 0.390 (no_ba); earlier weights 0.390 (step 2500 of runs/occ-glob) and
+#: 0.413 (step 1050). The untrained network gives 0.187 for torch seeds 0, 1 and 2 (it calls
+#: everything inside: IoU = the part's share of the box). 0.3 sits between the two with a margin
+#: on both sides.
 SHIPPED_MIN_IOU = 0.3
 
 
