@@ -54,9 +54,9 @@ OWN_FIGURES: dict[str, tuple[str, ...]] = {
 ISSUE_METHODS = (
     "c2r3d",
     "c2r3d-nocomplete",
-    "c2r3d-no-dc",
-    "c2r3d-no-lsa",
-    "c2r3d-no-ba",
+    "ablation-no_dc",
+    "ablation-no_lsa",
+    "ablation-no_ba",
     "poisson",
     "ball-pivoting",
     "alpha",
@@ -307,10 +307,7 @@ def render_quality(r: Result, figures: Path) -> Section:
     )
     absent = [m for m in ISSUE_METHODS if m not in cfg.get("methods", [])]
     if absent:
-        intro += (
-            f" Not in this table because they are not registered methods at this commit: {', '.join(absent)} "
-            "(the paper's ablations need their own trained weights)."
-        )
+        intro += f" Not in this table because this run did not include them: {', '.join(absent)}."
     return Section(
         "Quality: every method on the same inputs",
         intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
