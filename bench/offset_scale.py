@@ -27,23 +27,13 @@ def overfit_curve(scale: float, seed: int, steps: int = 300, every: int = 50) ->
     """IoU every ``every`` steps of overfitting primitive part ``11 + seed`` with ``offset_scale``."""
     from models.nets.config import get_net_config
     from models.nets.occupancy import OccupancyNetwork
-    from models.train.data import SampleConfig, collate, make_sample, primitive_part, with_query_pool
+    from models.train.data import OVERFIT_SAMPLES, collate, make_sample, primitive_part, with_query_pool
     from models.train.occupancy import iou_from_logits
 
     torch.manual_seed(seed)
-    cfg = replace(
-        get_net_config("tiny"),
-        input_points=512,
-        stem_width=16,
-        widths=(16, 16, 32, 32, 32),
-        kernel_size=8,
-        decoder_k=16,
-        offset_scale=scale,
-    )
+    cfg = replace(get_net_config("overfit"), offset_scale=scale)
     part = with_query_pool(primitive_part(11 + seed, n_surface=8000), seed=0)
-    train_cfg = SampleConfig(
-        input_points=512, queries=4096, partial_share=0.0, input_noise=0.0, rotate=False, mirror=False
-    )
+    train_cfg = OVERFIT_SAMPLES
     held = collate(
         [make_sample(part, cfg, replace(train_cfg, queries=8000, near_share=0.0), np.random.default_rng(99))]
     )

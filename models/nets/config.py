@@ -114,6 +114,20 @@ NET_PRESETS: dict[str, NetConfig] = {
         global_context=True,
         offset_scale=OFFSET_SCALE,
     ),
+    # tiny's structure, a little wider: enough capacity to memorise one shape quickly (the
+    # overfit check of tests/models/train/test_overfit.py and bench/offset_scale.py)
+    "overfit": NetConfig(
+        stem_width=16,
+        widths=(16, 16, 32, 32, 32),
+        sample_ratios=(1.0, 1.0, 0.5, 1.0, 1.0),
+        neighbours=8,
+        kernel_size=8,
+        decoder_k=16,
+        heads=2,
+        input_points=512,
+        global_context=True,
+        offset_scale=OFFSET_SCALE,
+    ),
 }
 
 

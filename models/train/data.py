@@ -102,6 +102,12 @@ class SampleConfig:
     the two-stage method feeds it (the paper feeds FMPNet's output straight in)"""
 
 
+#: inputs of the one-part overfit check: complete surface samples, no noise or augmentation
+OVERFIT_SAMPLES = SampleConfig(
+    input_points=512, queries=4096, partial_share=0.0, input_noise=0.0, rotate=False, mirror=False
+)
+
+
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """(3, 3) float64 rotation, uniform on SO(3) (QR of a Gaussian matrix, sign-fixed)."""
     q, r = np.linalg.qr(rng.normal(size=(3, 3)))
@@ -466,6 +472,7 @@ class OccupancyStream(torch.utils.data.IterableDataset):
 
 
 __all__ = [
+    "OVERFIT_SAMPLES",
     "PART_SOURCES",
     "Batch",
     "OccupancyStream",

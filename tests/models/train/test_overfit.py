@@ -8,7 +8,7 @@ import torch
 
 from models.nets.config import get_net_config
 from models.nets.occupancy import OccupancyNetwork
-from models.train.data import SampleConfig, collate, make_sample, primitive_part, with_query_pool
+from models.train.data import OVERFIT_SAMPLES, collate, make_sample, primitive_part, with_query_pool
 from models.train.occupancy import iou_from_logits
 
 MAX_STEPS = 600
@@ -20,19 +20,9 @@ MAX_STEPS = 600
 def test_overfit_single_part_reaches_iou_095():
     torch.manual_seed(0)
     torch.set_num_threads(2)
-    # tiny's structure, a little wider: enough capacity to memorise one shape quickly
-    cfg = replace(
-        get_net_config("tiny"),
-        input_points=512,
-        stem_width=16,
-        widths=(16, 16, 32, 32, 32),
-        kernel_size=8,
-        decoder_k=16,
-    )
+    cfg = get_net_config("overfit")
     part = with_query_pool(primitive_part(11, n_surface=8000), seed=0)
-    train_cfg = SampleConfig(
-        input_points=512, queries=4096, partial_share=0.0, input_noise=0.0, rotate=False, mirror=False
-    )
+    train_cfg = OVERFIT_SAMPLES
     eval_cfg = replace(train_cfg, queries=8000, near_share=0.0)
     eval_batch = collate([make_sample(part, cfg, eval_cfg, np.random.default_rng(99))])
     net = OccupancyNetwork(cfg)
