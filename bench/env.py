@@ -97,6 +97,30 @@ def commit() -> str:
     return head + ("+dirty" if dirty else "")
 
 
+def code_fingerprint(paths: tuple[str, ...] = ("models",)) -> str:
+    """The git trees of ``paths`` at HEAD plus a hash of their uncommitted changes: two results
+    with the same fingerprint were measured with the same code and weights (``unknown`` outside git).
+    """
+    import hashlib
+
+    try:
+        trees = [
+            subprocess.run(
+                ["git", "rev-parse", f"HEAD:{p}"], cwd=ROOT, capture_output=True, text=True, timeout=10
+            ).stdout.strip()
+            for p in paths
+        ]
+        diff = subprocess.run(
+            ["git", "diff", "HEAD", "--binary", "--", *paths], cwd=ROOT, capture_output=True, timeout=60
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    if not all(trees):
+        return "unknown"
+    tag = hashlib.sha256("".join(trees).encode()).hexdigest()[:12]
+    return tag + (f"+{hashlib.sha256(diff).hexdigest()[:12]}" if diff else "")
+
+
 def load_average() -> list[float]:
     """The 1, 5 and 15 minute load averages."""
     return [round(x, 2) for x in os.getloadavg()]

@@ -1,7 +1,8 @@
 """Every registered method on the same inputs, through the same pipeline: reconstruction quality.
 
     python -m bench.quality --quick          # a few minutes on 2 cores: 2 parts, 5 presets, samples
-    python -m bench.quality                  # the whole test split (32 parts x 5 presets) + samples
+    python -m bench.quality                  # full: one part per family (16 parts) x 5 presets + samples
+    python -m bench.quality --parts all      # the whole test split (32 parts)
     python -m bench.quality --methods poisson,alpha --parts 0,1 --presets clean
 
 Inputs (the same cloud for every method):
@@ -29,6 +30,16 @@ share of input points within 1 % of the scan's bounding-box diagonal of the mesh
 distance as a share of that diagonal. Seconds are wall seconds of the whole ``reconstruct`` call
 on this (shared) machine: compare methods within one run only.
 
+A full run takes hours on 2 cores, so it is resumable and can be split: every finished row is
+appended to ``bench/results/cache/quality/*.jsonl`` under a key made of the input, the method,
+the settings and ``bench.env.code_fingerprint()`` (the code and weights under ``models/``), and a
+rerun reuses the rows whose key matches instead of measuring them again (``--fresh`` ignores
+them). ``--shard i/n`` measures only every n-th input (from the i-th) and writes no result, so
+two processes can share the work and a last unsharded run assembles the JSON:
+
+    python -m bench.quality --shard 0/2 & python -m bench.quality --shard 1/2 & wait
+    python -m bench.quality                  # every row is cached now: it only publishes
+
 Learned methods load their weights from ``models/weights/``; when they are absent the row says
 ``weights unavailable`` and carries no number. Any other typed failure is recorded with its
 code. Writes ``bench/results/quality.json`` (``--out``), plots ``docs/figures/quality_bars.png``
@@ -45,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.env import FIGURES, RESULTS, ROOT, publish, pyplot, resolve_device, stamp
+from bench.env import FIGURES, RESULTS, ROOT, code_fingerprint, publish, pyplot, resolve_device, stamp
 from models.data.generate import part_of, scan_seed
 from models.data.scanner import SCANNER_PRESETS
 from models.errors import C2R3DError, WeightsUnavailable
@@ -55,6 +66,8 @@ MANIFEST = ROOT / "models" / "data" / "test_manifest.json"
 TEST_DIR = ROOT / "data" / "test"
 SAMPLES = ROOT / "samples"
 OUT = RESULTS / "quality.json"
+#: rows of finished (input, method) pairs, for resuming and sharding (git-ignored)
+ROW_CACHE = RESULTS / "cache" / "quality"
 
 #: row key -> (where in ``ReconstructionResult.metrics``, key there)
 METRIC_KEYS: dict[str, tuple[str, str]] = {
@@ -117,7 +130,9 @@ class QualityConfig:
 #: quick: two families of different character (plate, gear), every preset, at most 8000 points
 #: per scan, coarser grid and metric sampling; sized for a few minutes on 2 shared cores
 QUICK = QualityConfig(parts=(0, 9), resolution=64, metric_points=10_000, max_points=8_000)
-FULL = QualityConfig()
+#: full: the manifest's first 16 parts, one of each family (the whole split doubles the hours
+#: and adds no family; ``--parts all`` runs it)
+FULL = QualityConfig(parts=tuple(range(16)))
 
 
 @dataclass(frozen=True)
@@ -291,16 +306,67 @@ def summarise(rows: list[dict], key: str) -> dict:
     return summary
 
 
-def evaluate(config: QualityConfig, progress=print) -> dict:
-    """Run every method on every input of ``config``; the JSON payload (rows + summaries)."""
+class RowCache:
+    """Finished rows on disk, keyed by input, method, settings and code (see the module docstring).
+
+    One JSON line per row in ``<folder>/<name>.jsonl``; every ``*.jsonl`` of the folder is read, so
+    shards writing their own files share one cache. A torn last line (a killed run) is skipped.
+    """
+
+    def __init__(self, folder: Path, config: QualityConfig, name: str = "rows", *, read: bool = True):
+        self.folder, self.path = folder, folder / f"{name}.jsonl"
+        settings = {k: getattr(config, k) for k in ("resolution", "metric_points", "device", "max_points")}
+        self.prefix = json.dumps({"code": code_fingerprint(), **settings}, sort_keys=True)
+        self.rows: dict[str, dict] = {}
+        for file in sorted(folder.glob("*.jsonl")) if folder.is_dir() and read else []:
+            for line in file.read_text().splitlines():
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                self.rows[entry["key"]] = entry["row"]
+
+    def key(self, case: Case, method: str) -> str:
+        return f"{self.prefix}|{case.group}|{case.name}|{method}"
+
+    def get(self, case: Case, method: str) -> dict | None:
+        return self.rows.get(self.key(case, method))
+
+    def put(self, case: Case, method: str, row: dict) -> None:
+        key = self.key(case, method)
+        self.rows[key] = row
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:  # one write per line: a kill loses at most the line in flight
+            f.write(json.dumps({"key": key, "row": row}, default=float) + "\n")
+
+
+def evaluate(
+    config: QualityConfig,
+    progress=print,
+    cache: RowCache | None = None,
+    shard: tuple[int, int] = (0, 1),
+) -> dict:
+    """Run every method on every input of ``config`` (rows found in ``cache`` are reused, new
+    ones added to it); ``shard`` (i, n) takes every n-th input from the i-th. The JSON payload
+    (rows + summaries)."""
     t0 = time.perf_counter()
     run_stamp = stamp()
     methods = _method_names(config)
     cases = synthetic_cases(config) + (sample_cases() if config.samples else [])
+    index, count = shard
+    cases = cases[index::count]
     rows = []
+    reused = 0
     for case in cases:
         for method in methods:
+            row = cache.get(case, method) if cache is not None else None
+            if row is not None:
+                rows.append(row)
+                reused += 1
+                continue
             row = run_case(case, method, config)
+            if cache is not None:
+                cache.put(case, method, row)
             rows.append(row)
             progress(
                 f"{case.group:<22} {case.name:<28} {method:<18} {row['status']:<20} "
@@ -312,6 +378,7 @@ def evaluate(config: QualityConfig, progress=print) -> dict:
         **run_stamp,
         "load_average_after": stamp()["load_average"],
         "wall_seconds": time.perf_counter() - t0,
+        "reused_rows": reused,
         "config": {
             "parts": list(config.parts) if config.parts is not None else "all",
             "presets": list(config.presets),
@@ -453,7 +520,9 @@ def _csv(value: str | None, cast=str):
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the small quick configuration")
-    parser.add_argument("--parts", help="comma-separated test-split indices (default: all / quick set)")
+    parser.add_argument(
+        "--parts", help="comma-separated test-split indices, or 'all' (default: the full / quick set)"
+    )
     parser.add_argument("--presets", help="comma-separated scanner presets")
     parser.add_argument("--methods", help="comma-separated method names (default: every registered one)")
     parser.add_argument("--no-samples", action="store_true", help="skip the real samples")
@@ -462,8 +531,27 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
+    parser.add_argument("--shard", help="i/n: measure every n-th input from the i-th into the cache only")
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="measure every row again (cached rows are not read, new ones are written)",
+    )
+    parser.add_argument("--cache", type=Path, default=ROW_CACHE, help="folder of cached rows")
     args = parser.parse_args(argv)
     config = QUICK if args.quick else FULL
+    shard = (0, 1)
+    if args.shard:
+        try:
+            i, n = (int(x) for x in args.shard.split("/"))
+        except ValueError:
+            parser.error(f"--shard must be i/n, got {args.shard!r}")
+        if not 0 <= i < n:
+            parser.error(f"--shard i/n needs 0 <= i < n, got {args.shard!r}")
+        shard = (i, n)
+    if args.parts == "all":
+        config = replace(config, parts=None)
+        args.parts = None
     overrides = {
         "parts": _csv(args.parts, int),
         "presets": _csv(args.presets),
@@ -475,7 +563,14 @@ def main(argv: list[str] | None = None) -> dict:
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
     if args.no_samples:
         config = replace(config, samples=False)
-    result = evaluate(config)
+    name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
+    cache = RowCache(args.cache, config, name, read=not args.fresh)
+    result = evaluate(config, cache=cache, shard=shard)
+    if shard != (0, 1):
+        print(
+            f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"
+        )
+        return result
     return publish(result, args, plots, markdown)
 
 

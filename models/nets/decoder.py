@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 from jaxtyping import Float, Int
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from models.nets.config import NetConfig
 from models.nets.encoder import Encoded
@@ -41,15 +42,33 @@ class BoundaryAwareDecoder(nn.Module):
         """Logits (apply ``torch.sigmoid`` for occupancy in (0, 1); training uses BCE-with-logits)."""
         if queries.ndim != 3 or queries.shape[-1] != 3:
             raise ValueError(f"queries must be (B, Q, 3), got {tuple(queries.shape)}")
-        zp = gather_points(encoded.features, neighbours)  # (B, Q, k, C)
         offset = queries.unsqueeze(2) - gather_points(encoded.points, neighbours)  # (B, Q, k, 3)
-        offset = offset * self.offset_scale
-        z = self.relative(torch.cat([zp, offset], dim=-1))  # (B, Q, k, C)
+        z = self._relative(encoded.features, neighbours, offset * self.offset_scale)  # (B, Q, k, C)
         s = torch.softmax(self.w(z), dim=2)  # (B, Q, k, H), normalised over the k neighbours
         if self.u is not None:
             s = s * (1 + self.alpha * torch.sigmoid(self.u(z)))
         zq = torch.einsum("bqkh,bqkc->bqc", s, z)  # sum over heads and neighbours
         return self.head(zq).squeeze(-1)
+
+    def _relative(
+        self,
+        features: Float[Tensor, "B N C"],
+        neighbours: Int[Tensor, "B Q k"],
+        offset: Float[Tensor, "B Q k 3"],
+    ) -> Float[Tensor, "B Q k C"]:
+        """``self.relative(cat([gather(features), offset]))``, with its first layer split in two.
+
+        The first layer is linear in the concatenation, ``W [z_p; d] + b = (W_z z_p + b) + W_d d``,
+        so ``W_z z_p + b`` is computed once per encoded point and gathered, instead of once per
+        (query, neighbour) pair: the widest matrix product of the decoder shrinks from
+        Q*k*(C+3)*C to N*C*C + Q*k*3*C, and the (B, Q, k, C + 3) concatenation is never built.
+        Same parameters (and state-dict keys) as the plain form, same values up to rounding.
+        """
+        first, rest = self.relative.net[0], self.relative.net[1:]
+        c = features.shape[-1]
+        per_point = F.linear(features, first.weight[:, :c], first.bias)  # (B, N, C)
+        z = gather_points(per_point, neighbours) + F.linear(offset, first.weight[:, c:])
+        return rest(z)
 
 
 __all__ = ["BoundaryAwareDecoder"]

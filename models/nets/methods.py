@@ -59,9 +59,16 @@ class InferenceConfig:
     """How the network is queried."""
 
     query_chunk: int = 65_536
-    """decoder queries per forward pass (bounds memory: chunk x k x C floats)"""
+    """queries per neighbour search (one kd-tree call; bounds the index arrays: chunk x k)"""
+    decode_chunk: int = 1024
+    """queries per decoder forward pass on the CPU: the (chunk, k, C) activations of each layer
+    then stay in the L2/L3 cache (1024 x 32 x 128 floats = 16 MB); at 65 536 every layer wrote
+    1 GB to memory and decoding ran ~3x slower (``python -m bench.decoder_speed``). GPUs decode a
+    whole ``query_chunk`` per pass."""
     half_precision_on_gpu: bool = True
-    """bfloat16 autocast on CUDA devices (CPU inference stays float32)"""
+    """bfloat16 autocast on CUDA devices"""
+    half_precision_on_cpu: bool = False
+    """bfloat16 autocast on the CPU (worth it only where the CPU has bf16 matrix units, e.g. AMX)"""
 
 
 def resample(points: Float[np.ndarray, "N 3"], n: int, seed: int) -> np.ndarray:
@@ -100,7 +107,10 @@ class NetworkOccupancy:
         graph, enc = build_encoder_graph(pn, net.config)
         self.index = KnnIndex(enc)
         self.k = min(net.config.decoder_k, len(enc))
-        self.autocast = device.startswith("cuda") and config.half_precision_on_gpu
+        on_gpu = device.startswith("cuda")
+        self.autocast_device = "cuda" if on_gpu else "cpu"
+        self.autocast = config.half_precision_on_gpu if on_gpu else config.half_precision_on_cpu
+        self.decode_chunk = config.query_chunk if on_gpu else max(1, config.decode_chunk)
         with torch.inference_mode(), self._autocast():
             self.encoded = net.encode(
                 torch.from_numpy(pn)[None].to(device), collate_graphs([graph]).to(device)
@@ -108,7 +118,7 @@ class NetworkOccupancy:
         self.queries = 0
 
     def _autocast(self):
-        return torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.autocast)
+        return torch.autocast(self.autocast_device, dtype=torch.bfloat16, enabled=self.autocast)
 
     def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
         q = ((np.asarray(points, dtype=np.float64) - self.center) * self.scale).astype(np.float32)
@@ -116,14 +126,12 @@ class NetworkOccupancy:
         step = self.config.query_chunk
         with torch.inference_mode(), self._autocast():
             for s in range(0, len(q), step):
-                chunk = q[s : s + step]
-                idx = self.index.query(chunk, self.k).idx
-                logits = self.net.decode(
-                    self.encoded,
-                    torch.from_numpy(chunk)[None].to(self.device),
-                    torch.from_numpy(idx)[None].to(self.device),
-                )
-                out[s : s + len(chunk)] = torch.sigmoid(logits.float())[0].cpu().numpy()
+                chunk = torch.from_numpy(q[s : s + step])[None].to(self.device)
+                idx = torch.from_numpy(self.index.query(q[s : s + step], self.k).idx)[None].to(self.device)
+                for d in range(0, chunk.shape[1], self.decode_chunk):
+                    part = slice(d, d + self.decode_chunk)
+                    logits = self.net.decode(self.encoded, chunk[:, part], idx[:, part])
+                    out[s + d : s + d + logits.shape[1]] = torch.sigmoid(logits.float())[0].cpu().numpy()
         self.queries += len(q)
         return out
 

@@ -49,7 +49,8 @@ def test_main_tiny_run_writes_json_and_bar_chart(tmp_path):
     out, figures = tmp_path / "quality.json", tmp_path / "figures"
     result = main(
         ["--parts", "0", "--presets", "clean", "--methods", "poisson", "--no-samples", "--resolution", "32",
-         "--metric-points", "2000", "--device", "cpu", "--out", str(out), "--figures", str(figures)]
+         "--metric-points", "2000", "--device", "cpu", "--out", str(out), "--figures", str(figures),
+         "--cache", str(tmp_path / "cache")]
     )  # fmt: skip
     saved = json.loads(out.read_text())
     assert saved["rows"] == json.loads(json.dumps(result["rows"]))
@@ -57,3 +58,49 @@ def test_main_tiny_run_writes_json_and_bar_chart(tmp_path):
     assert saved["machine"]["cpu"] and saved["commit"] and saved["mode"] == "full"
     assert set(saved["by_group"]) == {"clean"} and set(saved["by_family"]) == {"plate"}
     assert (figures / "quality_bars.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_shards_fill_the_cache_and_the_last_run_only_publishes(tmp_path, monkeypatch):
+    import bench.quality as quality
+
+    calls = []
+    real_run_case = quality.run_case
+
+    def counting_run_case(case, method, config):
+        calls.append((case.name, method))
+        return real_run_case(case, method, config)
+
+    monkeypatch.setattr(quality, "run_case", counting_run_case)
+    common = ["--parts", "0,1", "--presets", "clean", "--methods", "poisson", "--no-samples",
+              "--resolution", "32", "--metric-points", "2000", "--device", "cpu",
+              "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "q.json"),
+              "--figures", str(tmp_path / "figures")]  # fmt: skip
+    first = quality.main([*common, "--shard", "0/2"])
+    second = quality.main([*common, "--shard", "1/2"])
+    assert [r["case"] for r in first["rows"]] == ["00 plate"]
+    assert [r["case"] for r in second["rows"]] == ["01 l_bracket"]
+    assert not (tmp_path / "q.json").exists()  # shards publish nothing
+    assert len(calls) == 2
+    final = quality.main(common)
+    assert len(calls) == 2 and final["reused_rows"] == 2  # nothing measured twice
+    assert [r["case"] for r in final["rows"]] == ["00 plate", "01 l_bracket"]
+    assert json.loads((tmp_path / "q.json").read_text())["rows"][0]["iou"] == first["rows"][0]["iou"]
+    # other settings are other keys: a different resolution measures again
+    quality.main([*common[:-6], "--resolution", "24", *common[-6:]])
+    assert len(calls) == 4
+    quality.main([*common, "--fresh"])
+    assert len(calls) == 6
+
+
+def test_row_cache_skips_a_torn_last_line(tmp_path):
+    from bench.quality import RowCache
+
+    config = QualityConfig(resolution=32)
+    case = Case("c", "g", "f", PointCloud(points=np.zeros((3, 3), np.float32)), None)
+    cache = RowCache(tmp_path, config)
+    cache.put(case, "poisson", {"status": "ok", "iou": 0.5})
+    with (tmp_path / "rows.jsonl").open("a") as f:
+        f.write('{"key": "torn')
+    reread = RowCache(tmp_path, config)
+    assert reread.get(case, "poisson") == {"status": "ok", "iou": 0.5}
+    assert RowCache(tmp_path, QualityConfig(resolution=64)).get(case, "poisson") is None

@@ -38,3 +38,20 @@ def test_decoder_boundary_term_changes_output(tiny):
     with torch.no_grad():
         dec.alpha.fill_(0.0)
     assert not torch.allclose(a, dec(enc, q, idx))
+
+
+def test_decoder_split_first_layer_equals_the_concatenated_form(tiny):
+    torch.manual_seed(1)
+    dec = BoundaryAwareDecoder(tiny)
+    enc = _encoded(tiny)
+    idx = torch.randint(0, 20, (2, 7, tiny.decoder_k))
+    offset = torch.randn(2, 7, tiny.decoder_k, 3)
+    zp = torch.gather(enc.features, 1, idx.reshape(2, -1, 1).expand(-1, -1, tiny.latent_dim)).reshape(
+        2, 7, tiny.decoder_k, tiny.latent_dim
+    )
+    plain = dec.relative(torch.cat([zp, offset], dim=-1))
+    assert torch.allclose(dec._relative(enc.features, idx, offset), plain, atol=1e-5)
+    # and the gradient reaches the first layer's feature and offset columns alike
+    dec._relative(enc.features, idx, offset).sum().backward()
+    grad = dec.relative.net[0].weight.grad
+    assert grad[:, : tiny.latent_dim].abs().sum() > 0 and grad[:, tiny.latent_dim :].abs().sum() > 0
