@@ -112,6 +112,12 @@ BENCHES: dict[str, Bench] = {
         "quality_network.json",
         quick_args=("--limit", "2", "--n-samples", "20000", "--resolution", "64"),
     ),
+    "decoder_speed": Bench(
+        "decoder_speed",
+        "occupancy decoding on the CPU: pass size and bf16 vs fp32, seconds and mesh metrics",
+        "decoder_speed.json",
+        quick_args=("--parts", "0", "--resolution", "64", "--metric-points", "10000"),
+    ),
     "export_lod": Bench(
         "export_lod",
         "LOD faces, file sizes, Chamfer to full resolution, export seconds",

@@ -37,6 +37,7 @@ ORDER = (
     "robustness",
     "scale",
     "meshing",
+    "decoder_speed",
     "parse_speed",
     "export_lod",
     "data_speed",
@@ -508,6 +509,18 @@ def render_meshing(r: Result, figures: Path) -> Section:
     )
 
 
+def render_decoder_speed(r: Result, figures: Path) -> Section:
+    from bench.decoder_speed import markdown
+
+    return Section(
+        "Occupancy decoding: pass size and precision (CPU)",
+        "One run, same inputs, weights and grid for every setting; the shipped default is "
+        f"`{r.data['config']['defaults']}`.\n\n" + markdown(r.data),
+        convention="metrics in the unit cube of the reference part (Occupancy Networks)",
+        baseline="the same network decoded in one float32 pass of 65 536 queries (the old default)",
+    )
+
+
 def render_parse_speed(r: Result, figures: Path) -> Section:
     d = r.data
     rows = []
@@ -575,6 +588,7 @@ def render_train_sweep(r: Result, figures: Path) -> Section:
 
 #: bench name -> renderer (result, figures folder) -> Section
 RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
+    "decoder_speed": render_decoder_speed,
     "quality": render_quality,
     "robustness": render_robustness,
     "scale": render_scale,
