@@ -1,7 +1,8 @@
 """Robustness curves: how each method's metrics fall as noise, outliers and missing data grow.
 
     python -m bench.robustness --quick       # ~2-3 minutes on 2 cores: 1 part, 3 levels per axis
-    python -m bench.robustness               # 2 parts, 5 levels per axis
+    python -m bench.robustness               # 2 parts, 4-5 levels per axis, the six main methods
+    python -m bench.robustness --methods all # every registered method
 
 Base input: the ``clean`` scan (four views, no noise) of test-split parts (``bench.quality``'s
 inputs, same loader), subsampled to ``base_points`` points (seeded). Then exactly one of three
@@ -75,7 +76,10 @@ QUICK = RobustnessConfig(
     resolution=64,
     metric_points=10_000,
 )
-FULL = RobustnessConfig()
+#: the product's methods; the ablations and c2r3d-adaptive are variants of c2r3d-nocomplete /
+#: c2r3d compared in bench.quality, and would add 40 % to the run for lines on top of their parents
+MAIN_METHODS = ("c2r3d", "c2r3d-nocomplete", "poisson", "ball-pivoting", "alpha", "implicit-hoppe")
+FULL = RobustnessConfig(methods=MAIN_METHODS)
 
 #: the direction along which "missing" removes points
 CUT_DIRECTION = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
@@ -263,13 +267,15 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "robustness") -> li
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--methods", help="comma-separated method names (default: every registered one)")
+    parser.add_argument("--methods", help="comma-separated method names, or 'all' (default: MAIN_METHODS)")
     parser.add_argument("--parts", help="comma-separated test-split indices")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
     args = parser.parse_args(argv)
     config = QUICK if args.quick else FULL
-    if args.methods:
+    if args.methods == "all":
+        config = replace(config, methods=None)
+    elif args.methods:
         config = replace(config, methods=tuple(args.methods.split(",")))
     if args.parts:
         config = replace(config, parts=tuple(int(x) for x in args.parts.split(",")))

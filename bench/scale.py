@@ -1,7 +1,8 @@
 """Speed and memory against input size: load -> preprocess -> reconstruct, each run in a fresh process.
 
     python -m bench.scale --quick      # 1k ... 1M points (cap 50k), poisson + networks; threads 1 vs 2 at 10k
-    python -m bench.scale              # 1k ... 10M points, every registered method; threads 1 vs 2
+    python -m bench.scale              # 1k ... 10M points, five methods (FULL); threads 1 vs 2
+    python -m bench.scale --methods all # every registered method
     python -m bench.scale --sizes 1000,100000 --methods poisson --no-cap
 
 Input: area-uniform samples of a test-split part's CAD surface (flange, test index 3, mm) with
@@ -75,7 +76,9 @@ QUICK = ScaleConfig(
     resolution=64,
     timeout_s=300.0,
 )
-FULL = ScaleConfig()
+#: one line per kind of method: the classical baseline and the fastest classical one, and the
+#: two learned stages (the ablations time like c2r3d-nocomplete: same decoder, same grid)
+FULL = ScaleConfig(methods=("poisson", "ball-pivoting", "implicit-hoppe", "c2r3d-nocomplete", "c2r3d"))
 
 _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
@@ -434,7 +437,7 @@ def main(argv: list[str] | None = None) -> dict | None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--sizes", help="comma-separated input sizes")
-    parser.add_argument("--methods", help="comma-separated method names")
+    parser.add_argument("--methods", help="comma-separated method names, or 'all' (default: FULL's)")
     parser.add_argument("--no-cap", action="store_true", help="max_points=None: reconstruct every point")
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
@@ -443,7 +446,9 @@ def main(argv: list[str] | None = None) -> dict | None:
     config = QUICK if args.quick else FULL
     if args.sizes:
         config = replace(config, sizes=tuple(int(float(x)) for x in args.sizes.split(",")))
-    if args.methods:
+    if args.methods == "all":
+        config = replace(config, methods=None)
+    elif args.methods:
         config = replace(config, methods=tuple(args.methods.split(",")))
     config = replace(config, device=resolve_device(args.device))
     if args.no_cap:
