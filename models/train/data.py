@@ -20,6 +20,8 @@ transformed mesh) cannot corrupt them.
 
 from __future__ import annotations
 
+import hashlib
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -72,6 +74,9 @@ class TrainPart:
     name: str = ""
     pool: QueryPool | None = None
     """labelled queries computed once per part (``with_query_pool``); None: label on the fly"""
+    completions: dict[str, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    """stage-1 completions of ``scans`` by a hash of the scan's points, filled on first use
+    (``completed_scan``); the loader keeps parts, so each scan is completed once per worker"""
 
 
 @dataclass(frozen=True)
@@ -100,6 +105,9 @@ class SampleConfig:
     """probability that a partial-scan input is replaced by stage 1's output (the shipped
     completion network, ``models.completion``), so the occupancy network is fine-tuned on what
     the two-stage method feeds it (the paper feeds FMPNet's output straight in)"""
+    completion_cache: Path | None = None
+    """folder of completed scans on disk, shared by workers and runs (``completed_scan``); None:
+    completions are kept in memory with their part only"""
 
 
 #: inputs of the one-part overfit check: complete surface samples, no noise or augmentation
@@ -147,10 +155,10 @@ class Sample:
 def make_sample(part: TrainPart, net: NetConfig, cfg: SampleConfig, rng: np.random.Generator) -> Sample:
     """Augment, normalise by the INPUT cloud (as inference does), sample and label queries."""
     use_scan = part.scans and rng.random() < cfg.partial_share
-    cloud = part.scans[int(rng.integers(len(part.scans)))] if use_scan else part.surface
-    cloud = np.asarray(cloud, dtype=np.float64)
+    scan = int(rng.integers(len(part.scans))) if use_scan else -1
+    cloud = np.asarray(part.scans[scan] if use_scan else part.surface, dtype=np.float64)
     if use_scan and cfg.completion_share > 0 and rng.random() < cfg.completion_share:
-        cloud = completed_cloud(cloud, seed=int(rng.integers(1 << 31)))
+        cloud = completed_scan(part, scan, cfg.completion_cache)
     # x_aug = (x - c) @ A * s with A a rotation times a mirror; normalise by the input cloud
     a = random_rotation(rng) if cfg.rotate else np.eye(3)
     if cfg.mirror:
@@ -214,6 +222,45 @@ def completed_cloud(partial: np.ndarray, seed: int) -> np.ndarray:
         return complete_scan(model, partial, DEFAULT_OPTIONS, seed=seed).points.astype(np.float64)
     except InvalidInput:
         return partial
+
+
+def completed_scan(part: TrainPart, index: int, cache: Path | None = None) -> np.ndarray:
+    """(m, 3) float64 stage-1 completion of ``part.scans[index]`` in the part's frame, computed
+    once: memoised on the part, and, with ``cache``, stored as ``<cache>/<key>.npy``, the key a
+    hash of the scan's points and the completion weights' sha256, so a file can only be reused
+    for the same scan through the same network (by another worker, or a later run).
+
+    The completion is seeded by the scan's content, so it is the same wherever it is computed.
+    The completion network runs on the CPU, in the loader worker (a 2048-point pass: 0.15-0.2 s
+    on 2 cores); a GPU run's trainer never waits for it twice.
+    """
+    scan = np.ascontiguousarray(part.scans[index], dtype=np.float32)
+    digest = hashlib.sha256(scan.tobytes())
+    memo = digest.hexdigest()
+    done = part.completions.get(memo)
+    if done is not None:
+        return done
+    path = None
+    if cache is not None:
+        from models.completion.method import get_completion_network
+
+        _, record = get_completion_network("cpu")
+        digest.update(str(record.get("sha256", "")).encode())
+        path = Path(cache) / f"{digest.hexdigest()[:24]}.npy"
+        if path.exists():
+            try:
+                done = np.load(path).astype(np.float64)
+            except (OSError, ValueError):
+                done = None  # a torn file (a killed writer): complete again and replace it
+    if done is None:
+        done = completed_cloud(scan.astype(np.float64), seed=int.from_bytes(digest.digest()[:4], "little"))
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+            np.save(tmp, done.astype(np.float32))
+            os.replace(tmp, path)  # atomic: readers see the whole file or none
+    part.completions[memo] = done
+    return done
 
 
 def with_query_pool(
@@ -480,6 +527,8 @@ __all__ = [
     "SampleConfig",
     "TrainPart",
     "collate",
+    "completed_cloud",
+    "completed_scan",
     "inside_mesh",
     "make_sample",
     "part_loaders",

@@ -100,6 +100,9 @@ class TrainConfig:
     completion_share: float = 0.0
     """probability that a partial-scan input is replaced by the completion network's output
     (fine-tuning on stage 1's output; ``SampleConfig.completion_share``); validation is unchanged"""
+    completion_cache: Path | None = None
+    """folder of completed scans shared by loader workers and runs (``SampleConfig.completion_cache``);
+    None: each worker keeps its parts' completions in memory only"""
     offset_scale: float = 0.0
     """decoder offset scale (``NetConfig.offset_scale``); 0 = the preset's"""
     ablate: str = ""
@@ -272,6 +275,7 @@ def train(cfg: TrainConfig) -> dict:
         queries=cfg.queries,
         partial_share=cfg.partial_share,
         completion_share=cfg.completion_share,
+        completion_cache=Path(cfg.completion_cache) if cfg.completion_cache else None,
     )
     net = OccupancyNetwork(net_cfg).to(cfg.device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -447,6 +451,7 @@ def _cli() -> None:
         partial_share: float = defaults.partial_share,
         max_wall_s: float = defaults.max_wall_s,
         completion_share: float = defaults.completion_share,
+        completion_cache: Path | None = None,
         offset_scale: float = defaults.offset_scale,
         ablate: str = defaults.ablate,
         init_from: Path | None = None,

@@ -123,3 +123,47 @@ def test_make_sample_with_completion_share_feeds_the_completed_cloud():
     fed = make_sample(only_scans, net, replace(base, completion_share=1.0), np.random.default_rng(0))
     assert fed.points.shape == plain.points.shape
     assert not np.allclose(fed.points, plain.points)
+
+
+def test_completed_scan_runs_the_network_once_per_scan_and_reuses_the_disk_cache(tmp_path, monkeypatch):
+    import models.train.data as data
+
+    part = primitive_part(5)
+    calls = []
+
+    def fake_completion(points, seed):
+        calls.append(seed)
+        return np.concatenate([points, points + 0.01])
+
+    monkeypatch.setattr(data, "completed_cloud", fake_completion)
+    first = data.completed_scan(part, 0, tmp_path)
+    again = data.completed_scan(part, 0, tmp_path)
+    assert len(calls) == 1 and again is first and len(first) == 2 * len(part.scans[0])
+    files = list(tmp_path.glob("*.npy"))
+    assert len(files) == 1 and not list(tmp_path.glob("*.tmp*"))
+    # a fresh copy of the part (another worker, a later run) reads the file instead
+    fresh = replace(part, completions={})
+    np.testing.assert_allclose(data.completed_scan(fresh, 0, tmp_path), first, atol=1e-5)
+    assert len(calls) == 1
+    # another scan is another key; a torn file is completed again and replaced
+    data.completed_scan(fresh, 1, tmp_path)
+    assert len(calls) == 2 and len(list(tmp_path.glob("*.npy"))) == 2
+    files[0].write_bytes(b"torn")
+    data.completed_scan(replace(part, completions={}), 0, tmp_path)
+    assert len(calls) == 3 and calls[2] == calls[0]  # seeded by the scan: the same completion
+    np.load(files[0])  # whole again
+
+
+def test_make_sample_completes_each_scan_once_across_samples(monkeypatch):
+    import models.train.data as data
+
+    part = primitive_part(3)
+    net = get_net_config("tiny")
+    calls = []
+    real = data.completed_cloud
+    monkeypatch.setattr(data, "completed_cloud", lambda p, seed: calls.append(seed) or real(p, seed))
+    cfg = SampleConfig(input_points=net.input_points, queries=32, partial_share=1.0, completion_share=1.0)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        make_sample(part, net, cfg, rng)
+    assert 1 <= len(calls) <= len(part.scans) and len(set(calls)) == len(calls)
