@@ -105,22 +105,34 @@ class TrainConfig:
     """stop after this many seconds of this invocation (0: no limit)"""
 
 
-def nearest(a: Float[Tensor, "B N 3"], b: Float[Tensor, "B M 3"]) -> Tensor:
-    """(B, N) int64: index into ``b`` of the nearest point to each point of ``a`` (no gradient).
+def knn_indices(
+    a: Float[Tensor, "B N 3"], b: Float[Tensor, "B M 3"], k: int, *, exclude_self: bool = False
+) -> Tensor:
+    """(B, N, k) int64: indices into ``b`` of the k nearest points to each point of ``a`` (no
+    gradient). ``exclude_self`` (``b`` is ``a``): skip each point's own index, the first hit.
 
     On the CPU a kd-tree per cloud (pykdtree, ~1 ms for 2048 x 2048); on a GPU one matrix
     product, whose (B, N, M) temporaries are what makes it slow on a shared CPU.
     """
+    skip = 1 if exclude_self else 0
     with torch.no_grad():
         if a.device.type == "cpu":
             from pykdtree.kdtree import KDTree
 
             an = a.detach().float().numpy()
             bn = b.detach().float().numpy()
-            out = np.stack([KDTree(bn[i]).query(an[i], k=1)[1].astype(np.int64) for i in range(len(an))])
-            return torch.from_numpy(out)
+            out = [
+                KDTree(bn[i]).query(an[i], k=k + skip)[1].reshape(len(an[i]), k + skip)[:, skip:]
+                for i in range(len(an))
+            ]
+            return torch.from_numpy(np.stack(out).astype(np.int64))
         d = (a * a).sum(-1)[:, :, None] + (b * b).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(1, 2)
-        return d.argmin(dim=2)
+        return d.topk(k + skip, dim=2, largest=False).indices[:, :, skip:]
+
+
+def nearest(a: Float[Tensor, "B N 3"], b: Float[Tensor, "B M 3"]) -> Tensor:
+    """(B, N) int64: index into ``b`` of the nearest point to each point of ``a`` (no gradient)."""
+    return knn_indices(a, b, 1)[..., 0]
 
 
 def _gather(b: Tensor, idx: Tensor) -> Tensor:
@@ -129,15 +141,7 @@ def _gather(b: Tensor, idx: Tensor) -> Tensor:
 
 def self_neighbours(a: Float[Tensor, "B N 3"], k: int) -> Tensor:
     """(B, N, k) int64: the k nearest OTHER points of ``a`` to each of its points (no gradient)."""
-    with torch.no_grad():
-        if a.device.type == "cpu":
-            from pykdtree.kdtree import KDTree
-
-            an = a.detach().float().numpy()
-            out = np.stack([KDTree(x).query(x, k=k + 1)[1][:, 1:].astype(np.int64) for x in an])
-            return torch.from_numpy(out)
-        d = (a * a).sum(-1)[:, :, None] + (a * a).sum(-1)[:, None, :] - 2.0 * a @ a.transpose(1, 2)
-        return d.topk(k + 1, dim=2, largest=False).indices[:, :, 1:]
+    return knn_indices(a, a, k, exclude_self=True)
 
 
 def normal_loss(

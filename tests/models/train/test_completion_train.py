@@ -30,6 +30,17 @@ def test_nearest_matches_brute_force():
     assert torch.equal(nearest(a, b), torch.cdist(a, b).argmin(dim=2))
 
 
+def test_knn_indices_match_brute_force_for_several_neighbours():
+    from models.train.completion import knn_indices
+
+    g = torch.Generator().manual_seed(4)
+    a, b = torch.rand(2, 30, 3, generator=g), torch.rand(2, 45, 3, generator=g)
+    expected = torch.cdist(a, b).topk(3, dim=2, largest=False).indices
+    got = knn_indices(a, b, 3)
+    assert got.shape == (2, 30, 3) and got.dtype == torch.int64
+    assert torch.equal(got.sort(dim=2).values, expected.sort(dim=2).values)
+
+
 def test_chamfer_l1_zero_for_identical_sets_and_matches_brute_force():
     g = torch.Generator().manual_seed(1)
     a, b = torch.rand(1, 40, 3, generator=g), torch.rand(1, 60, 3, generator=g)
