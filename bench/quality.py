@@ -125,6 +125,8 @@ class QualityConfig:
     """torch device of the learned methods (``--device auto`` picks cuda when present)"""
     max_points: int | None = 200_000
     """the pipeline's seeded subsample cap (its default); the same cloud reaches every method"""
+    refine: tuple[str, ...] = ("off",)
+    """``ReconstructOptions.refine`` modes: every method runs once per mode (rows say which)"""
 
 
 #: quick: two families of different character (plate, gear), every preset, at most 8000 points
@@ -230,15 +232,16 @@ def _method_names(config: QualityConfig) -> list[str]:
     return list(config.methods)
 
 
-def run_case(case: Case, method: str, config: QualityConfig) -> dict:
-    """One (input, method): a row with every metric, or with ``status`` saying why there is none."""
+def run_case(case: Case, method: str, config: QualityConfig, refine: str = "off") -> dict:
+    """One (input, method[, refine mode]): a row with every metric, or with ``status`` saying why
+    there is none. A refined row's method is labelled ``<method>+refine``."""
     from models.pipeline import ReconstructOptions, get_method, reconstruct
 
     row: dict = {
         "case": case.name,
         "group": case.group,
         "family": case.family,
-        "method": method,
+        "method": method if refine == "off" else f"{method}+refine",
         "learned": get_method(method).learned,
         "points": len(case.cloud),
         "units": case.cloud.units,
@@ -250,6 +253,7 @@ def run_case(case: Case, method: str, config: QualityConfig) -> dict:
         metric_points=config.metric_points,
         device=config.device,
         max_points=config.max_points,
+        refine=refine,
     )
     t0 = time.perf_counter()
     try:
@@ -327,6 +331,7 @@ class RowCache:
                 self.rows[entry["key"]] = entry["row"]
 
     def key(self, case: Case, method: str) -> str:
+        """``method``: as labelled in the rows (``<method>+refine`` for refined runs)."""
         return f"{self.prefix}|{case.group}|{case.name}|{method}"
 
     def get(self, case: Case, method: str) -> dict | None:
@@ -357,19 +362,21 @@ def evaluate(
     cases = cases[index::count]
     rows = []
     reused = 0
+    runs = [(m, r) for m in methods for r in config.refine]
     for case in cases:
-        for method in methods:
-            row = cache.get(case, method) if cache is not None else None
+        for method, refine in runs:
+            label = method if refine == "off" else f"{method}+refine"
+            row = cache.get(case, label) if cache is not None else None
             if row is not None:
                 rows.append(row)
                 reused += 1
                 continue
-            row = run_case(case, method, config)
+            row = run_case(case, method, config, refine)
             if cache is not None:
-                cache.put(case, method, row)
+                cache.put(case, label, row)
             rows.append(row)
             progress(
-                f"{case.group:<22} {case.name:<28} {method:<18} {row['status']:<20} "
+                f"{case.group:<22} {case.name:<28} {label:<24} {row['status']:<20} "
                 + (f"{row['seconds']:6.1f} s " if row["status"] == "ok" else "")
                 + (f"F@1%={row['f@1%']:.3f}" if row.get("f@1%") is not None else "")
             )
@@ -388,6 +395,7 @@ def evaluate(
             "metric_points": config.metric_points,
             "device": config.device,
             "max_points": config.max_points,
+            "refine": list(config.refine),
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
@@ -528,6 +536,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-samples", action="store_true", help="skip the real samples")
     parser.add_argument("--resolution", type=int)
     parser.add_argument("--metric-points", type=int)
+    parser.add_argument(
+        "--refine", help="comma-separated refine modes, each run for every method (default: off)"
+    )
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
@@ -558,6 +569,7 @@ def main(argv: list[str] | None = None) -> dict:
         "methods": _csv(args.methods),
         "resolution": args.resolution,
         "metric_points": args.metric_points,
+        "refine": _csv(args.refine),
         "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})

@@ -9,9 +9,11 @@
 4. ``normalise``: centre and scale into the unit sphere, keeping the ``Transform``;
 5. ``normals``: PCA normals when the method needs them and the scan has none;
 6. ``reconstruct``: the chosen method (a baseline or a network), in the unit sphere;
-7. ``denormalise``: back into the scan's own units and frame, float64 vertices, plus the cloud's
+7. ``refine``: with ``options.refine == "observed"``, vertices near the scan move onto its local
+   tangent planes (``models.postprocess.refine``; faces unchanged); nothing when ``off``;
+8. ``denormalise``: back into the scan's own units and frame, float64 vertices, plus the cloud's
    georeferencing ``offset`` (so a LAS file's mesh lands at its true coordinates);
-8. ``metrics``: mesh quality and input fidelity always; reference metrics when
+9. ``metrics``: mesh quality and input fidelity always; reference metrics when
    ``options.reference`` is given.
 
 Scenes and large assets (``models.scene``): with ``options.crop`` / ``options.roi`` or an active
@@ -69,7 +71,17 @@ from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 DEFAULT_METHOD = "implicit-hoppe"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
-STAGES = ("subsample", "validate", "clean", "normalise", "normals", "reconstruct", "denormalise", "metrics")
+STAGES = (
+    "subsample",
+    "validate",
+    "clean",
+    "normalise",
+    "normals",
+    "reconstruct",
+    "refine",
+    "denormalise",
+    "metrics",
+)
 
 #: input-fidelity tolerances relative to the scan's bounding-box diagonal: label -> share
 RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
@@ -84,6 +96,9 @@ COMPLETION_MODES = ("auto", "on", "off")
 
 #: how estimated normals are oriented (see ``estimate_oriented_normals``)
 ORIENT_MODES = ("auto", "scanner", "outward")
+
+#: off | observed: move the mesh onto the scan where the scan saw it (``models.postprocess.refine``)
+REFINE_MODES = ("off", "observed")
 
 
 def available_methods() -> list[MethodSpec]:
@@ -139,6 +154,9 @@ class ReconstructOptions:
     """neighbours for PCA normals when the method needs normals and the scan has none"""
     orient: str = "auto"
     """auto | scanner | outward: how estimated normals are oriented (``estimate_oriented_normals``)"""
+    refine: str = "off"
+    """off | observed: after the method, move vertices near the scan onto its local tangent planes
+    (``models.postprocess.refine``; faces unchanged, so watertightness is kept)"""
     metric_points: int = 100_000
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
@@ -166,6 +184,10 @@ class ReconstructOptions:
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
+            )
+        if self.refine not in REFINE_MODES:
+            raise InvalidInput(
+                f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}", code="invalid_option"
             )
         if self.orient not in ORIENT_MODES:
             raise InvalidInput(
@@ -280,6 +302,25 @@ def _reference_metrics(
     return out
 
 
+def _refine_observed(mesh: Mesh, unit: PointCloud, options: ReconstructOptions) -> tuple[Mesh, dict]:
+    """``refine_to_observed`` in the unit frame, with the scan's oriented normals (estimated here
+    when the method did not need them); radius = ``RefineConfig.radius`` x the cloud's diagonal."""
+    from models.postprocess.refine import RefineConfig, refine_to_observed
+
+    with_normals, how = (
+        (unit, "from scan or method")
+        if unit.normals is not None
+        else estimate_oriented_normals(unit, k=options.normal_k, orient=options.orient)
+    )
+    config = RefineConfig()
+    pts = np.asarray(with_normals.points, np.float64)
+    diagonal = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    refined, report = refine_to_observed(
+        mesh, pts, np.asarray(with_normals.normals, np.float64), config.radius * diagonal, config
+    )
+    return refined, {"mode": "observed", "normals": how, "radius_share_of_diagonal": config.radius, **report}
+
+
 def reconstruct(
     cloud: PointCloud, options: ReconstructOptions = ReconstructOptions(), progress: ProgressFn = no_progress
 ) -> ReconstructionResult:
@@ -360,6 +401,12 @@ def reconstruct(
         unit_mesh = method.run(unit, params, method_progress)
     end("reconstruct")
 
+    begin("refine")
+    refine_report: dict = {"mode": options.refine}
+    if options.refine == "observed":
+        unit_mesh, refine_report = _refine_observed(unit_mesh, unit, options)
+    end("refine")
+
     begin("denormalise")
     # normals stay valid: the inverse is a translation and a positive uniform scale
     local = transform.inverse_mesh(unit_mesh, cloud.units)
@@ -379,6 +426,7 @@ def reconstruct(
         "normals": normals,
         "clean": report.to_dict(),
         "tiling": tiling,
+        "refine": refine_report,
         "mesh": mesh_quality(local),
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }

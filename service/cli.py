@@ -163,6 +163,9 @@ def reconstruct(
     orient: Annotated[
         str, typer.Option(help="normals: auto | scanner | outward (auto ignores placeholder scanner poses)")
     ] = "auto",
+    refine: Annotated[
+        str, typer.Option(help="off | observed: move the mesh onto the scan where the scan saw the surface")
+    ] = "off",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
@@ -251,6 +254,7 @@ def reconstruct(
             resolution=resolution,
             completion=completion,
             orient=orient,
+            refine=refine,
             max_points=max_points,
             seed=seed,
             device=device,

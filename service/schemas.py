@@ -87,6 +87,9 @@ class ReconstructCreate(BaseModel):
         DEFAULT_METHOD, examples=[DEFAULT_METHOD, "poisson"], description="a name from GET /methods"
     )
     completion: Literal["auto", "on", "off"] = "auto"
+    refine: Literal["off", "observed"] = Field(
+        "off", description="observed: move the mesh onto the scan where the scan saw the surface"
+    )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     outputs: list[str] = Field(
         default_factory=lambda: list(DEFAULT_OUTPUTS),
@@ -227,6 +230,8 @@ class ReconstructCreate(BaseModel):
             "smooth": self.smooth,
             "center": self.center,
         }
+        if self.refine != "off":  # only when asked: plain jobs keep short rows
+            options["refine"] = self.refine
         if self.units:
             options["units"] = self.units
         if self.max_points:

@@ -16,6 +16,7 @@ from models.postprocess.lod import (
     postprocess,
     with_normals,
 )
+from models.postprocess.refine import RefineConfig, refine_to_observed
 from models.postprocess.smooth import SmoothConfig, taubin_smooth
 
 __all__ = [
@@ -27,11 +28,13 @@ __all__ = [
     "HoleReport",
     "PostprocessConfig",
     "PostprocessResult",
+    "RefineConfig",
     "SmoothConfig",
     "check_holes",
     "decimate",
     "fill_simple_holes",
     "postprocess",
+    "refine_to_observed",
     "taubin_smooth",
     "transfer_vertex_attributes",
     "with_normals",

@@ -66,9 +66,9 @@ def test_shards_fill_the_cache_and_the_last_run_only_publishes(tmp_path, monkeyp
     calls = []
     real_run_case = quality.run_case
 
-    def counting_run_case(case, method, config):
+    def counting_run_case(case, method, config, refine="off"):
         calls.append((case.name, method))
-        return real_run_case(case, method, config)
+        return real_run_case(case, method, config, refine)
 
     monkeypatch.setattr(quality, "run_case", counting_run_case)
     common = ["--parts", "0,1", "--presets", "clean", "--methods", "poisson", "--no-samples",
@@ -104,3 +104,19 @@ def test_row_cache_skips_a_torn_last_line(tmp_path):
     reread = RowCache(tmp_path, config)
     assert reread.get(case, "poisson") == {"status": "ok", "iou": 0.5}
     assert RowCache(tmp_path, QualityConfig(resolution=64)).get(case, "poisson") is None
+
+
+def test_refine_modes_add_labelled_rows_for_every_method(tmp_path):
+    from bench.quality import main
+
+    result = main(
+        ["--parts", "0", "--presets", "clean", "--methods", "alpha", "--no-samples", "--resolution", "32",
+         "--metric-points", "2000", "--refine", "off,observed", "--cache", str(tmp_path / "cache"),
+         "--out", str(tmp_path / "q.json"), "--figures", str(tmp_path / "figures")]
+    )  # fmt: skip
+    assert [r["method"] for r in result["rows"]] == ["alpha", "alpha+refine"]
+    assert all(r["status"] == "ok" for r in result["rows"]) and result["config"]["refine"] == [
+        "off",
+        "observed",
+    ]
+    assert set(result["by_group"]["clean"]) == {"alpha", "alpha+refine"}

@@ -139,12 +139,51 @@ def test_reconstruct_unusable_input_raises_invalid_input_with_its_code(points, c
 
 @pytest.mark.parametrize(
     "bad",
-    [{"resolution": 4}, {"resolution": 4096}, {"completion": "maybe"}, {"max_points": 3}, {"orient": "in"}],
+    [
+        {"resolution": 4},
+        {"resolution": 4096},
+        {"completion": "maybe"},
+        {"max_points": 3},
+        {"orient": "in"},
+        {"refine": "harder"},
+    ],
 )
 def test_reconstruct_options_reject_bad_values(bad):
     with pytest.raises(InvalidInput) as info:
         ReconstructOptions(**bad)
     assert info.value.code == "invalid_option"
+
+
+def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_keeps_it_closed(
+    monkeypatch, scan_mm, part_mm
+):
+    # a method whose surface is 2 % inside the truth, as a briefly trained network's can be; it
+    # needs no normals, so the refine stage estimates the scan's own
+    def shrunken_hull(cloud, params, progress):
+        centre = np.asarray(cloud.points, np.float64).mean(axis=0)
+        radius = 0.98 * float(np.linalg.norm(cloud.points - centre, axis=1).mean())
+        sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+        return Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64))
+
+    monkeypatch.setitem(
+        BASELINES, "shrunken", MethodSpec(name="shrunken", run=shrunken_hull, description="2 % inside")
+    )
+    options = ReconstructOptions(method="shrunken", **FAST)
+    plain = reconstruct(scan_mm, options)
+    refined = reconstruct(scan_mm, replace(options, refine="observed"))
+    assert plain.metrics["refine"] == {"mode": "off"}
+    report = refined.metrics["refine"]
+    assert report["mode"] == "observed" and report["normals"].startswith("estimated")
+    assert report["moved_share"] > 0.9
+    assert refined.metrics["mesh"]["watertight"] and len(refined.mesh.faces) == len(plain.mesh.faces)
+    centre = np.asarray(part_mm.vertices).mean(axis=0) + OFFSET
+
+    def off_sphere(mesh: Mesh) -> float:  # mean distance of the vertices to the true surface, mm
+        return float(np.abs(np.linalg.norm(mesh.vertices - centre, axis=1) - 50.0).mean())
+
+    assert off_sphere(plain.mesh) > 0.9  # 2 % of 50 mm
+    # what is left is mostly the bias of flat fits to this curvature (~0.1-0.2 mm)
+    assert off_sphere(refined.mesh) < 0.25 * off_sphere(plain.mesh)
 
 
 def test_reconstruct_method_failure_surfaces_as_reconstruction_failed(monkeypatch, scan_mm):

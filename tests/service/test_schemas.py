@@ -80,3 +80,9 @@ def test_job_restart_changes_only_the_options_given_and_can_clear_faces():
     assert JobRestart.model_validate({"faces": None}).options() == {"faces": None}
     assert JobRestart.model_validate({}).options() == {}
     assert error_locs({"outputs": ["step"]}, JobRestart) == [("outputs",)]
+
+
+def test_reconstruct_create_stores_refine_only_when_asked():
+    assert "refine" not in ReconstructCreate().to_request().options
+    assert ReconstructCreate(refine="observed").to_request().options["refine"] == "observed"
+    assert error_locs({"refine": "harder"}) == [("refine",)]

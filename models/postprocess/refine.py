@@ -1,0 +1,126 @@
+"""Refine a closed mesh towards the observed surface: each vertex near the scan moves onto the
+scan's local tangent plane, vertices far from it stay where the method put them.
+
+A learned occupancy field is smooth at the grid's scale and, after a short training, often a
+voxel or two off the surface the scanner saw; the scan itself is exact there (up to its noise).
+For every mesh vertex v with unit normal n_v:
+
+- take its ``neighbours`` nearest scan points p_j with oriented normals n_j, and keep those with
+  ``|p_j - v| < radius`` whose normal agrees with the vertex's (``n_j . n_v > normal_agreement``):
+  the two faces of a thin plate have opposite normals, so a vertex of one face never snaps to the
+  other face's points;
+- with at least ``min_agreeing`` of them, fit the plane through their mean c with their mean
+  normal n, and move v along n by its signed distance to that plane, scaled by
+  ``1 - d_min / radius`` (d_min: the nearest agreeing point), so the move fades out at the edge of
+  the observed region instead of leaving a step.
+
+Only vertex positions change, never the faces, so a watertight mesh stays watertight (a vertex
+moves at most ``radius`` per pass; the fade and the normal test keep neighbouring vertices' moves alike).
+``iterations`` repeats the pass with the updated vertex normals. Radius in the units of the
+points (the pipeline passes ``RefineConfig.radius`` x the cloud's bounding-box diagonal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from jaxtyping import Float
+
+from models.ops.knn import KnnIndex
+from models.structures import Mesh
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """How far and how eagerly vertices move towards the scan."""
+
+    radius: float = 0.03
+    """the largest move, and the reach of the scan points a vertex uses: a share of the cloud's
+    bounding-box diagonal (bench: 0.02-0.05 all gain; 0.03 x 2 passes is the default)"""
+    neighbours: int = 16
+    """scan points considered per vertex"""
+    min_agreeing: int = 6
+    """agreeing scan points needed to fit a plane (fewer: the vertex stays)"""
+    normal_agreement: float = 0.5
+    """cosine between a scan normal and the vertex normal for the point to count"""
+    iterations: int = 2
+    """passes (vertex normals recomputed between them)"""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.radius <= 0.2:
+            raise ValueError(f"radius must be in (0, 0.2] of the diagonal, got {self.radius}")
+        if not 1 <= self.min_agreeing <= self.neighbours:
+            raise ValueError("min_agreeing must be between 1 and neighbours")
+        if self.iterations < 1:
+            raise ValueError("iterations must be >= 1")
+
+
+def vertex_normals(vertices: Float[np.ndarray, "V 3"], faces: np.ndarray) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals (zero for isolated vertices)."""
+    tri = vertices[faces]
+    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 x area
+    out = np.zeros_like(vertices)
+    for corner in range(3):
+        np.add.at(out, faces[:, corner], face_n)
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
+
+
+def refine_to_observed(
+    mesh: Mesh,
+    points: Float[np.ndarray, "N 3"],
+    normals: Float[np.ndarray, "N 3"],
+    radius: float,
+    config: RefineConfig = RefineConfig(),
+) -> tuple[Mesh, dict]:
+    """mesh, scan points with oriented unit normals (same frame), radius in that frame's units
+    -> (the refined mesh, same faces; {"moved_share", "mean_move", "max_move", "iterations"})."""
+    v = np.asarray(mesh.vertices, np.float64).copy()
+    faces = np.asarray(mesh.faces, np.int64)
+    pts = np.asarray(points, np.float64)
+    nrm = np.asarray(normals, np.float64)
+    if len(v) == 0 or len(pts) < config.min_agreeing:
+        return mesh, {"moved_share": 0.0, "mean_move": 0.0, "max_move": 0.0, "iterations": 0}
+    k = min(config.neighbours, len(pts))
+    index = KnnIndex(pts)
+    start = v.copy()
+    moved = np.zeros(len(v), bool)
+    for _ in range(config.iterations):
+        vn = vertex_normals(v, faces)
+        hit = index.query(v, k)
+        d = np.asarray(hit.dists, np.float64).reshape(len(v), k)
+        idx = np.asarray(hit.idx, np.int64).reshape(len(v), k)
+        agree = (d < radius) & (np.einsum("vkc,vc->vk", nrm[idx], vn) > config.normal_agreement)
+        sel = agree.sum(axis=1) >= config.min_agreeing
+        if not sel.any():
+            break
+        # Gaussian weights on the distance, scaled by the min_agreeing-th agreeing point's: the
+        # plane comes from the few nearest seen points, which keeps the bias of a flat fit to a
+        # curved surface (~ spread^2 / 4R) small
+        ds = np.where(agree[sel], d[sel], np.inf)
+        scale = np.sort(ds, axis=1)[:, config.min_agreeing - 1 : config.min_agreeing] + 1e-12
+        w = (agree[sel] * np.exp(-((d[sel] / scale) ** 2)))[..., None]  # (m, k, 1)
+        centre = (pts[idx[sel]] * w).sum(axis=1) / w.sum(axis=1)
+        plane_n = (nrm[idx[sel]] * w).sum(axis=1)
+        plane_n /= np.linalg.norm(plane_n, axis=1, keepdims=True) + 1e-12
+        offset = np.einsum("mc,mc->m", v[sel] - centre, plane_n)
+        nearest = np.where(agree[sel], d[sel], np.inf).min(axis=1)
+        # how far the vertex's foot on the plane is from the seen points: the move fades out at
+        # the edge of the observed region, not with the size of the error it corrects
+        along = np.sqrt(np.maximum(nearest**2 - offset**2, 0.0))
+        fade = np.clip(1.0 - along / radius, 0.0, 1.0)
+        v[sel] -= (offset * fade)[:, None] * plane_n
+        moved |= sel
+    shift = np.linalg.norm(v - start, axis=1)
+    report = {
+        "moved_share": float(moved.mean()),
+        "mean_move": float(shift[moved].mean()) if moved.any() else 0.0,
+        "max_move": float(shift.max()),
+        "iterations": config.iterations,
+    }
+    # replace keeps a subclass's fields (c2r3d's completion record); the old normals are stale
+    return replace(mesh, vertices=v, vertex_normals=None), report
+
+
+__all__ = ["RefineConfig", "refine_to_observed", "vertex_normals"]

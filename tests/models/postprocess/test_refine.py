@@ -1,0 +1,75 @@
+"""refine_to_observed: vertices near the scan move onto it, the rest and the faces stay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from models.postprocess.refine import RefineConfig, refine_to_observed, vertex_normals
+from models.structures import Mesh
+
+
+def _sphere(radius: float) -> Mesh:
+    m = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    return Mesh(np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64))
+
+
+def _scan_of_sphere(radius: float, n: int, half: bool) -> tuple[np.ndarray, np.ndarray]:
+    p = np.random.default_rng(0).normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    if half:
+        p = p[p[:, 0] > 0]
+    return p * radius, p  # outward normals
+
+
+def test_vertex_normals_of_a_sphere_point_outwards():
+    mesh = _sphere(1.0)
+    n = vertex_normals(mesh.vertices, mesh.faces)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+    assert np.einsum("ij,ij->i", n, mesh.vertices).min() > 0.99
+
+
+def test_a_too_small_sphere_moves_onto_the_seen_half_only():
+    mesh = _sphere(0.97)  # 3 % inside the true surface of radius 1
+    points, normals = _scan_of_sphere(1.0, 20_000, half=True)
+    refined, report = refine_to_observed(mesh, points, normals, radius=0.06)
+    r_before = np.linalg.norm(mesh.vertices, axis=1)
+    r_after = np.linalg.norm(refined.vertices, axis=1)
+    seen = mesh.vertices[:, 0] > 0.2
+    unseen = mesh.vertices[:, 0] < -0.2
+    assert np.abs(r_after[seen] - 1.0).mean() < 0.005 < np.abs(r_before[seen] - 1.0).mean()
+    np.testing.assert_array_equal(refined.vertices[unseen], mesh.vertices[unseen])  # far from the scan
+    np.testing.assert_array_equal(refined.faces, mesh.faces)  # topology untouched: still closed
+    assert refined.to_trimesh().is_watertight
+    assert 0.3 < report["moved_share"] < 0.8 and report["max_move"] <= 2 * 0.06
+
+
+def test_the_two_faces_of_a_thin_plate_do_not_collapse_onto_one():
+    # a 0.02-thick box seen from above only: the bottom face's vertices have normals opposite to
+    # every scan normal, so they stay, although they lie within the radius of the top scan
+    box = trimesh.creation.box(extents=(1.0, 1.0, 0.02))
+    box = box.subdivide().subdivide().subdivide()
+    mesh = Mesh(np.asarray(box.vertices, np.float64), np.asarray(box.faces, np.int64))
+    rng = np.random.default_rng(1)
+    top = np.column_stack([rng.uniform(-0.5, 0.5, (5000, 2)), np.full(5000, 0.01)])
+    refined, _ = refine_to_observed(mesh, top, np.tile([0.0, 0.0, 1.0], (5000, 1)), radius=0.05)
+    bottom = mesh.vertices[:, 2] < 0
+    np.testing.assert_array_equal(refined.vertices[bottom], mesh.vertices[bottom])
+    assert refined.vertices[:, 2].min() == pytest.approx(-0.01)
+
+
+def test_an_exact_mesh_is_left_where_it_is():
+    mesh = _sphere(1.0)
+    n = vertex_normals(mesh.vertices, mesh.faces)
+    refined, _ = refine_to_observed(mesh, mesh.vertices.copy(), n, radius=0.05)
+    assert np.abs(refined.vertices - mesh.vertices).max() < 0.01  # vertices already on the planes
+
+
+def test_refine_config_refuses_nonsense():
+    with pytest.raises(ValueError):
+        RefineConfig(radius=0.0)
+    with pytest.raises(ValueError):
+        RefineConfig(min_agreeing=20, neighbours=16)
+    with pytest.raises(ValueError):
+        RefineConfig(iterations=0)
