@@ -296,7 +296,7 @@ JobRestart = create_model(
     "JobRestart",
     __base__=_JobRestartOptions,
     __doc__=_JobRestartOptions.__doc__,
-    **{name: _optional(name) for name in ("units", "max_points", *SCENE_DEFAULTS)},
+    **{name: _optional(name) for name in ("units", "max_points", "refine", *SCENE_DEFAULTS)},
 )
 
 #: restart fields an explicit null resets to /reconstruct's unset default

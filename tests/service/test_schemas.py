@@ -86,3 +86,8 @@ def test_reconstruct_create_stores_refine_only_when_asked():
     assert "refine" not in ReconstructCreate().to_request().options
     assert ReconstructCreate(refine="observed").to_request().options["refine"] == "observed"
     assert error_locs({"refine": "harder"}) == [("refine",)]
+
+
+def test_job_restart_can_switch_refine_and_refuses_unknown_modes():
+    assert JobRestart.model_validate({"refine": "observed"}).options() == {"refine": "observed"}
+    assert error_locs({"refine": "harder"}, JobRestart) == [("refine",)]
