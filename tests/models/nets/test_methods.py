@@ -72,6 +72,20 @@ def test_network_occupancy_is_frame_consistent(tiny_weights):
     np.testing.assert_allclose(a, b, atol=1e-4)
 
 
+def test_decoder_pass_size_does_not_change_the_field(tiny_weights):
+    from models.nets.methods import InferenceConfig
+
+    net = get_networks("cpu", tiny_weights).occupancy
+    p = sphere_points(256, 2)
+    q = np.random.default_rng(1).uniform(-1, 1, (103, 3)).astype(np.float32)
+    one_pass = NetworkOccupancy(net, p, config=InferenceConfig(decode_chunk=65_536))(q)
+    # 103 queries in passes of 10 (the last one short), with kd-tree calls of 40
+    small = NetworkOccupancy(net, p, config=InferenceConfig(query_chunk=40, decode_chunk=10))(q)
+    np.testing.assert_allclose(small, one_pass, atol=1e-6)
+    with_bf16 = NetworkOccupancy(net, p, config=InferenceConfig(half_precision_on_cpu=True))(q)
+    assert with_bf16.dtype == np.float32 and np.abs(with_bf16 - one_pass).max() < 0.05
+
+
 def test_reconstruct_network_runs_end_to_end(tiny_weights):
     # an untrained net: the surface is arbitrary, but the run must give a mesh or a typed failure
     cloud = PointCloud(sphere_points(400, 2))
