@@ -303,8 +303,8 @@ def render_quality(r: Result, figures: Path) -> Section:
         f"(seeded subsample); {len(d.get('rows', []))} runs in "
         f"{d.get('wall_seconds', 0):.0f} s. Rows are means over the parts of a group; `ok/runs` "
         "counts the runs that produced a mesh. `watertight` is the watertight share; `fidelity@1%diag` "
-        "the share of input points within 1 % of the scan's diagonal of the mesh. Run "
-        "`python -m bench.quality` for the whole split."
+        "the share of input points within 1 % of the scan's diagonal of the mesh. "
+        "`python -m bench.quality` runs one part per family (full mode), `--parts all` the whole split."
     )
     absent = [m for m in ISSUE_METHODS if m not in cfg.get("methods", [])]
     if absent:
