@@ -300,8 +300,7 @@ def render_quality(r: Result, figures: Path) -> Section:
         f"Methods: {', '.join(cfg.get('methods', []))}; parts {cfg.get('parts')}, presets "
         f"{', '.join(cfg.get('presets', []))}; resolution {cfg.get('resolution')}, "
         f"{cfg.get('metric_points')} metric samples, at most {cfg.get('max_points', 200_000)} points per scan "
-        f"(seeded subsample); {len(d.get('rows', []))} runs in "
-        f"{d.get('wall_seconds', 0):.0f} s. Rows are means over the parts of a group; `ok/runs` "
+        f"(seeded subsample); {_runs_line(d)}. Rows are means over the parts of a group; `ok/runs` "
         "counts the runs that produced a mesh. `watertight` is the watertight share; `fidelity@1%diag` "
         "the share of input points within 1 % of the scan's diagonal of the mesh. "
         "`python -m bench.quality` runs one part per family (full mode), `--parts all` the whole split."
@@ -315,6 +314,20 @@ def render_quality(r: Result, figures: Path) -> Section:
         tuple(quality.plots(d, figures, r.name)),
         convention=d.get("convention", ""),
         baseline=d.get("baseline", ""),
+    )
+
+
+def _runs_line(d: dict) -> str:
+    """How many runs and how long: a resumed or sharded run reused cached rows, so its own wall
+    time is not the measurement's; the rows' own seconds are."""
+    rows = d.get("rows", [])
+    reused = int(d.get("reused_rows", 0))
+    if not reused:
+        return f"{len(rows)} runs in {d.get('wall_seconds', 0):.0f} s"
+    total = sum(float(r.get("seconds") or 0) for r in rows)
+    return (
+        f"{len(rows)} runs, {reused} of them measured by earlier shards or interrupted runs and "
+        f"reused from the row cache; {total:.0f} s of reconstruction in all (the rows' own seconds)"
     )
 
 

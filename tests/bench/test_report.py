@@ -168,3 +168,12 @@ def test_build_scale_section_fits_slopes_and_quotes_the_paper_beside_the_network
     assert "fell back" not in text
     assert "c2r3d, 1,000 points: 2.2 s end to end" in text and "13.2 s on an RTX 4070" in text
     assert (tmp_path / "figures" / "scale_loglog.png").exists()
+
+
+def test_a_quality_result_assembled_from_cached_rows_reports_the_rows_seconds():
+    from bench.report import _runs_line
+
+    rows = [{"seconds": 2.0}, {"seconds": 3.5}, {"status": "weights unavailable"}]
+    assert _runs_line({"rows": rows, "wall_seconds": 9.0}) == "3 runs in 9 s"
+    line = _runs_line({"rows": rows, "wall_seconds": 1.0, "reused_rows": 3})
+    assert line.startswith("3 runs, 3 of them") and "6 s of reconstruction" in line
