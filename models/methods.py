@@ -37,6 +37,9 @@ class MethodParams:
     """auto | on | off: whether the learned completion stage runs (learned methods only)"""
     device: str = "cpu"
     """torch device for learned methods"""
+    views: int | None = None
+    """test-time views the learned occupancy methods average (1-16; None: the method's default,
+    ``models.nets.methods.InferenceConfig.views``); classical methods ignore it"""
 
 
 @dataclass(frozen=True)

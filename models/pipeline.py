@@ -154,6 +154,9 @@ class ReconstructOptions:
     """neighbours for PCA normals when the method needs normals and the scan has none"""
     orient: str = "auto"
     """auto | scanner | outward: how estimated normals are oriented (``estimate_oriented_normals``)"""
+    views: int | None = None
+    """learned methods: test-time views averaged (1-16; each adds one decoding of every query);
+    None: the method's default (``models.nets.methods.InferenceConfig.views``)"""
     refine: str = "off"
     """off | observed: after the method, move vertices near the scan onto its local tangent planes
     (``models.postprocess.refine``; faces unchanged, so watertightness is kept)"""
@@ -184,6 +187,12 @@ class ReconstructOptions:
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
+            )
+        if self.views is not None and (
+            isinstance(self.views, bool) or not isinstance(self.views, int) or not 1 <= self.views <= 16
+        ):
+            raise InvalidInput(
+                f"views must be an integer in [1, 16], got {self.views!r}", code="invalid_option"
             )
         if self.refine not in REFINE_MODES:
             raise InvalidInput(
@@ -382,7 +391,11 @@ def reconstruct(
 
     begin("reconstruct")
     params = MethodParams(
-        resolution=options.resolution, seed=options.seed, completion=options.completion, device=options.device
+        resolution=options.resolution,
+        seed=options.seed,
+        completion=options.completion,
+        device=options.device,
+        views=options.views,
     )
     seen = [0.0]
 

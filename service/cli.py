@@ -166,6 +166,10 @@ def reconstruct(
     refine: Annotated[
         str, typer.Option(help="off | observed: move the mesh onto the scan where the scan saw the surface")
     ] = "off",
+    views: Annotated[
+        int | None,
+        typer.Option(help="learned methods: test-time views averaged, 1-16 (default: the method's own)"),
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
@@ -255,6 +259,7 @@ def reconstruct(
             completion=completion,
             orient=orient,
             refine=refine,
+            views=views,
             max_points=max_points,
             seed=seed,
             device=device,

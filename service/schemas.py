@@ -91,6 +91,13 @@ class ReconstructCreate(BaseModel):
         "off", description="observed: move the mesh onto the scan where the scan saw the surface"
     )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
+    views: int | None = Field(
+        None,
+        ge=1,
+        le=16,
+        description="learned methods: test-time views averaged (each adds one decoding); "
+        "unset: the method's own default",
+    )
     outputs: list[str] = Field(
         default_factory=lambda: list(DEFAULT_OUTPUTS),
         examples=[["glb", "stl", "usdz", "metrics"]],
@@ -232,6 +239,8 @@ class ReconstructCreate(BaseModel):
         }
         if self.refine != "off":  # only when asked: plain jobs keep short rows
             options["refine"] = self.refine
+        if self.views is not None:
+            options["views"] = self.views
         if self.units:
             options["units"] = self.units
         if self.max_points:
@@ -296,7 +305,7 @@ JobRestart = create_model(
     "JobRestart",
     __base__=_JobRestartOptions,
     __doc__=_JobRestartOptions.__doc__,
-    **{name: _optional(name) for name in ("units", "max_points", "refine", *SCENE_DEFAULTS)},
+    **{name: _optional(name) for name in ("units", "max_points", "refine", "views", *SCENE_DEFAULTS)},
 )
 
 #: restart fields an explicit null resets to /reconstruct's unset default

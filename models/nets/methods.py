@@ -17,7 +17,7 @@ Table 6 ablations, for the benchmarks; each loads its own weights from
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -69,6 +69,14 @@ class InferenceConfig:
     """bfloat16 autocast on CUDA devices"""
     half_precision_on_cpu: bool = False
     """bfloat16 autocast on the CPU (worth it only where the CPU has bf16 matrix units, e.g. AMX)"""
+    views: int = 1
+    """test-time views averaged: view 0 is the input as given, view i > 0 a fixed random rotation
+    (a mirror for odd i) of it with its own farthest-point subset; the occupancy is the mean of
+    the views' probabilities (each view decodes every query, so the time grows with ``views``)"""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.views <= 16:
+            raise InvalidInput(f"views must be between 1 and 16, got {self.views}", code="invalid_option")
 
 
 def resample(points: Float[np.ndarray, "N 3"], n: int, seed: int) -> np.ndarray:
@@ -88,8 +96,9 @@ class NetworkOccupancy:
     """A cloud encoded once; calling it evaluates occupancy at (M, 3) points of the cloud's frame.
 
     The input is mapped into the frame the network was trained in (centred on the input's
-    centroid, scaled so its farthest point lies at radius 1), and every query goes through the
-    same map, so the pipeline's normaliser and the training one may differ without harm.
+    centroid, scaled so its farthest point lies at radius 1, then multiplied by ``transform``, an
+    orthogonal (3, 3) matrix, identity by default), and every query goes through the same map, so
+    the pipeline's normaliser and the training one may differ without harm.
     """
 
     def __init__(
@@ -98,12 +107,14 @@ class NetworkOccupancy:
         points: Float[np.ndarray, "N 3"],
         device: str = "cpu",
         config: InferenceConfig = InferenceConfig(),
+        transform: Float[np.ndarray, "3 3"] | None = None,
     ):
         self.net, self.device, self.config = net, device, config
         p = np.asarray(points, dtype=np.float64)
         self.center = p.mean(axis=0)
         self.scale = 1.0 / (float(np.linalg.norm(p - self.center, axis=1).max()) or 1.0)
-        pn = ((p - self.center) * self.scale).astype(np.float32)
+        self.transform = np.eye(3) if transform is None else np.asarray(transform, dtype=np.float64)
+        pn = self._to_network(p)
         graph, enc = build_encoder_graph(pn, net.config)
         self.index = KnnIndex(enc)
         self.k = min(net.config.decoder_k, len(enc))
@@ -117,11 +128,14 @@ class NetworkOccupancy:
             )
         self.queries = 0
 
+    def _to_network(self, points: np.ndarray) -> np.ndarray:
+        return (((points - self.center) * self.scale) @ self.transform.T).astype(np.float32)
+
     def _autocast(self):
         return torch.autocast(self.autocast_device, dtype=torch.bfloat16, enabled=self.autocast)
 
     def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
-        q = ((np.asarray(points, dtype=np.float64) - self.center) * self.scale).astype(np.float32)
+        q = self._to_network(np.asarray(points, dtype=np.float64))
         out = np.empty(len(q), dtype=np.float32)
         step = self.config.query_chunk
         with torch.inference_mode(), self._autocast():
@@ -134,6 +148,64 @@ class NetworkOccupancy:
                     out[s + d : s + d + logits.shape[1]] = torch.sigmoid(logits.float())[0].cpu().numpy()
         self.queries += len(q)
         return out
+
+
+def with_views(inference: InferenceConfig, params: MethodParams) -> InferenceConfig:
+    """``inference`` with the caller's ``params.views`` when set."""
+    return inference if params.views is None else replace(inference, views=params.views)
+
+
+def view_transforms(views: int, seed: int) -> list[np.ndarray]:
+    """``views`` orthogonal (3, 3) matrices: the identity, then random rotations (Haar, from
+    ``seed``), every second one composed with the mirror x -> -x (training saw both)."""
+    rng = np.random.default_rng(seed + 7919)
+    out = [np.eye(3)]
+    for i in range(1, views):
+        q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        q = q * np.sign(np.diag(r))  # Haar-uniform
+        if np.linalg.det(q) < 0:
+            q[:, 0] = -q[:, 0]
+        if i % 2 == 1:
+            q = q @ np.diag([-1.0, 1.0, 1.0])
+        out.append(q)
+    return out
+
+
+class AveragedOccupancy:
+    """The mean of several fields' probabilities at the same (M, 3) points (test-time views)."""
+
+    def __init__(self, fields: list[NetworkOccupancy]):
+        if not fields:
+            raise ValueError("AveragedOccupancy needs at least one field")
+        self.fields = fields
+
+    @property
+    def queries(self) -> int:
+        return sum(f.queries for f in self.fields)
+
+    def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
+        total = self.fields[0](points).astype(np.float64)
+        for f in self.fields[1:]:
+            total += f(points)
+        return (total / len(self.fields)).astype(np.float32)
+
+
+def network_field(
+    net: OccupancyNetwork,
+    points: Float[np.ndarray, "N 3"],
+    n: int,
+    seed: int,
+    device: str = "cpu",
+    config: InferenceConfig = InferenceConfig(),
+) -> NetworkOccupancy | AveragedOccupancy:
+    """The occupancy field of a cloud (any size, unit sphere): ``config.views`` views, each
+    resampled to the network's ``n`` input points with its own seed."""
+    pts = np.asarray(points, dtype=np.float32)
+    fields = [
+        NetworkOccupancy(net, resample(pts, n, seed + i), device, config, transform)
+        for i, transform in enumerate(view_transforms(config.views, seed))
+    ]
+    return fields[0] if len(fields) == 1 else AveragedOccupancy(fields)
 
 
 def meshing_config(resolution: int, chunk: int, level: float = 0.5) -> MeshingConfig:
@@ -162,6 +234,7 @@ def reconstruct_network(
     if params.resolution < 8:
         raise InvalidInput(f"resolution must be >= 8, got {params.resolution}", code="invalid_option")
     loaded = get_networks(params.device, checkpoint_dir)
+    inference = with_views(inference, params)
     n = loaded.config.input_points
     if len(cloud.points) < loaded.config.neighbours:
         raise InvalidInput(
@@ -169,8 +242,7 @@ def reconstruct_network(
             code="too_few_points",
         )
     progress("occupancy", 0.0)
-    pts = resample(np.asarray(cloud.points, dtype=np.float32), n, params.seed)
-    field = NetworkOccupancy(loaded.occupancy, pts, params.device, inference)
+    field = network_field(loaded.occupancy, cloud.points, n, params.seed, params.device, inference)
     progress("occupancy", 0.2)
 
     def report(stage: str, fraction: float) -> None:
@@ -231,12 +303,16 @@ __all__ = [
     "ABLATION_DIR",
     "NETWORK_METHODS",
     "InferenceConfig",
+    "AveragedOccupancy",
     "NetworkOccupancy",
     "clear_network_cache",
     "get_networks",
     "iso_level",
     "meshing_config",
     "reconstruct_network",
+    "network_field",
     "resample",
+    "view_transforms",
+    "with_views",
     "weights_ready",
 ]

@@ -11,11 +11,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import trimesh
 
 from models.errors import InvalidInput
 from models.postprocess.decimate import DecimateConfig, decimate
 from models.postprocess.holes import check_holes
+from models.postprocess.refine import vertex_normals
 from models.postprocess.smooth import SmoothConfig, taubin_smooth
 from models.structures import Mesh
 
@@ -53,8 +53,7 @@ def with_normals(mesh: Mesh) -> Mesh:
     """The same mesh with area-weighted vertex normals (V, 3) float32."""
     if len(mesh.faces) == 0:
         return mesh
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    normals = np.asarray(tm.vertex_normals, dtype=np.float32)
+    normals = vertex_normals(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces)).astype(np.float32)
     return Mesh(mesh.vertices, mesh.faces, normals, dict(mesh.vertex_attributes), mesh.units)
 
 

@@ -4,7 +4,7 @@ A method can be tiled when it exposes its occupancy field: ``OCCUPANCY_PROVIDERS
 returns ``provider(tile_cloud_in_unit_sphere) -> occupancy`` (see ``models.scene.tiling``).
 Poisson, ball pivoting and alpha shapes build meshes directly and have no field, so they are
 never tiled (``tiling=on`` with them is ``InvalidInput``). The network's field comes from
-``models.nets.methods.NetworkOccupancy`` (imported on first use, so torch is only paid for
+``models.nets.methods.network_field`` (imported on first use, so torch is only paid for
 when a learned method is tiled).
 """
 
@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
-
-import numpy as np
 
 from models.errors import InvalidInput, UnknownComponent
 from models.methods import MethodParams, MethodSpec, ProgressFn
@@ -27,13 +25,14 @@ def _hoppe(params: MethodParams) -> OccupancyProvider:
 
 
 def _network(params: MethodParams) -> OccupancyProvider:
-    from models.nets.methods import NetworkOccupancy, get_networks, resample
+    from models.nets.methods import InferenceConfig, get_networks, network_field, with_views
 
     loaded = get_networks(params.device)
+    inference = with_views(InferenceConfig(), params)
 
     def provider(cloud: PointCloud):
-        pts = resample(np.asarray(cloud.points, dtype=np.float32), loaded.config.input_points, params.seed)
-        return NetworkOccupancy(loaded.occupancy, pts, params.device)
+        n = loaded.config.input_points
+        return network_field(loaded.occupancy, cloud.points, n, params.seed, params.device, inference)
 
     return provider
 

@@ -253,3 +253,9 @@ def test_reconstruct_placeholder_pose_still_gives_an_outward_poisson_mesh(scan_m
     posed = replace(scan_mm, scanner_positions=centre[None].astype(np.float32))
     out = reconstruct(posed, ReconstructOptions(**FAST))
     assert out.metrics["mesh"]["watertight"] and out.metrics["mesh"]["volume"] > 0
+
+
+@pytest.mark.parametrize("views", [0, 17, True, 2.5])
+def test_reconstruct_options_refuse_views_outside_one_to_sixteen(views):
+    with pytest.raises(InvalidInput, match="views"):
+        ReconstructOptions(views=views)

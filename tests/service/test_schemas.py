@@ -91,3 +91,13 @@ def test_reconstruct_create_stores_refine_only_when_asked():
 def test_job_restart_can_switch_refine_and_refuses_unknown_modes():
     assert JobRestart.model_validate({"refine": "observed"}).options() == {"refine": "observed"}
     assert error_locs({"refine": "harder"}, JobRestart) == [("refine",)]
+
+
+def test_reconstruct_create_stores_views_only_when_given_and_bounds_them():
+    assert "views" not in ReconstructCreate().to_request().options
+    assert ReconstructCreate(views=4).to_request().options["views"] == 4
+    assert error_locs({"views": 0}) == [("views",)]
+    assert error_locs({"views": 17}) == [("views",)]
+    assert JobRestart.model_validate({"views": 2}).options() == {"views": 2}
+    # views has no default, so an explicit null on restart resets it to the method's own
+    assert JobRestart.model_validate({"views": None}).options() == {"views": None}

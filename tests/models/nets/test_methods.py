@@ -1,3 +1,5 @@
+import contextlib
+
 import numpy as np
 import pytest
 import torch
@@ -105,3 +107,85 @@ def test_ablation_methods_are_registered_with_their_own_weights():
         spec = NETWORK_METHODS[f"ablation-{flag}"]
         assert spec.learned and spec.run.keywords["checkpoint_dir"] == ABLATION_DIR / flag
         assert (ABLATION_DIR / flag / "occupancy.json").is_file()
+
+
+def test_view_transforms_start_with_identity_and_are_orthogonal_with_mirrors():
+    from models.nets.methods import view_transforms
+
+    views = view_transforms(4, seed=3)
+    assert len(views) == 4
+    np.testing.assert_array_equal(views[0], np.eye(3))
+    for t in views:
+        np.testing.assert_allclose(t @ t.T, np.eye(3), atol=1e-12)
+    # odd views mirror (det -1), even ones rotate; the same seed gives the same views
+    assert [round(float(np.linalg.det(t))) for t in views] == [1, -1, 1, -1]
+    np.testing.assert_array_equal(view_transforms(4, seed=3)[2], views[2])
+    assert not np.allclose(view_transforms(4, seed=4)[2], views[2])
+
+
+def test_a_view_transform_is_the_same_field_as_rotating_the_input(tiny_weights):
+    from models.nets.methods import view_transforms
+
+    net = get_networks("cpu", tiny_weights).occupancy
+    p = sphere_points(256, 3) * np.array([1.0, 0.6, 0.4], np.float32)
+    q = np.random.default_rng(2).uniform(-1, 1, (60, 3)).astype(np.float32)
+    rotation = view_transforms(3, seed=0)[2]
+    viewed = NetworkOccupancy(net, p, transform=rotation)(q)
+    rotated = NetworkOccupancy(net, (p @ rotation.T).astype(np.float32))((q @ rotation.T).astype(np.float32))
+    np.testing.assert_allclose(viewed, rotated, atol=1e-4)
+    # and differs from the untransformed field (an untrained net is not rotation invariant)
+    assert np.abs(viewed - NetworkOccupancy(net, p)(q)).max() > 1e-3
+
+
+def test_network_field_averages_its_views(tiny_weights):
+    from models.nets.methods import (
+        AveragedOccupancy,
+        InferenceConfig,
+        network_field,
+        view_transforms,
+    )
+
+    net = get_networks("cpu", tiny_weights).occupancy
+    p = sphere_points(300, 4)
+    q = np.random.default_rng(3).uniform(-1, 1, (40, 3)).astype(np.float32)
+    single = network_field(net, p, 256, seed=5)
+    assert isinstance(single, NetworkOccupancy)
+    field = network_field(net, p, 256, seed=5, config=InferenceConfig(views=3))
+    assert isinstance(field, AveragedOccupancy) and len(field.fields) == 3
+    by_hand = [
+        NetworkOccupancy(net, resample(p, 256, 5 + i), transform=t)(q)
+        for i, t in enumerate(view_transforms(3, 5))
+    ]
+    np.testing.assert_allclose(field(q), np.mean(by_hand, axis=0), atol=1e-6)
+    np.testing.assert_allclose(single(q), by_hand[0], atol=1e-6)
+    assert field.queries == 3 * len(q)
+
+
+@pytest.mark.parametrize("views", [0, 17])
+def test_views_out_of_range_are_invalid_input(views):
+    from models.errors import InvalidInput
+    from models.nets.methods import InferenceConfig
+
+    with pytest.raises(InvalidInput):
+        InferenceConfig(views=views)
+
+
+def test_reconstruct_network_takes_the_callers_views(tiny_weights, monkeypatch):
+    import models.nets.methods as methods
+
+    seen = []
+    original = methods.network_field
+
+    def spy(*args, **kwargs):
+        field = original(*args, **kwargs)
+        seen.append(len(getattr(field, "fields", [field])))
+        return field
+
+    monkeypatch.setattr(methods, "network_field", spy)
+    cloud = PointCloud(sphere_points(400, 2))
+    from models.errors import ReconstructionFailed
+
+    for views in (None, 3):
+        with contextlib.suppress(ReconstructionFailed):
+            reconstruct_network(cloud, MethodParams(resolution=16, views=views), checkpoint_dir=tiny_weights)
+    assert seen == [1, 3]
