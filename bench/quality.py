@@ -127,6 +127,9 @@ class QualityConfig:
     """the pipeline's seeded subsample cap (its default); the same cloud reaches every method"""
     refine: tuple[str, ...] = ("off",)
     """``ReconstructOptions.refine`` modes: every method runs once per mode (rows say which)"""
+    views: tuple[int | None, ...] = (None,)
+    """``ReconstructOptions.views`` for the learned methods, each run once per entry (None: the
+    method's default); classical methods run once, unlabelled"""
 
 
 #: quick: two families of different character (plate, gear), every preset, at most 8000 points
@@ -232,16 +235,23 @@ def _method_names(config: QualityConfig) -> list[str]:
     return list(config.methods)
 
 
-def run_case(case: Case, method: str, config: QualityConfig, refine: str = "off") -> dict:
-    """One (input, method[, refine mode]): a row with every metric, or with ``status`` saying why
-    there is none. A refined row's method is labelled ``<method>+refine``."""
+def row_label(method: str, refine: str = "off", views: int | None = None) -> str:
+    """How a run is named in the rows: ``<method>[+refine][+views<n>]``."""
+    return method + ("" if refine == "off" else "+refine") + ("" if views is None else f"+views{views}")
+
+
+def run_case(
+    case: Case, method: str, config: QualityConfig, refine: str = "off", views: int | None = None
+) -> dict:
+    """One (input, method[, refine mode, views]): a row with every metric, or with ``status``
+    saying why there is none; its method is labelled by ``row_label``."""
     from models.pipeline import ReconstructOptions, get_method, reconstruct
 
     row: dict = {
         "case": case.name,
         "group": case.group,
         "family": case.family,
-        "method": method if refine == "off" else f"{method}+refine",
+        "method": row_label(method, refine, views),
         "learned": get_method(method).learned,
         "points": len(case.cloud),
         "units": case.cloud.units,
@@ -254,6 +264,7 @@ def run_case(case: Case, method: str, config: QualityConfig, refine: str = "off"
         device=config.device,
         max_points=config.max_points,
         refine=refine,
+        views=views,
     )
     t0 = time.perf_counter()
     try:
@@ -331,7 +342,7 @@ class RowCache:
                 self.rows[entry["key"]] = entry["row"]
 
     def key(self, case: Case, method: str) -> str:
-        """``method``: as labelled in the rows (``<method>+refine`` for refined runs)."""
+        """``method``: as labelled in the rows (``row_label``)."""
         return f"{self.prefix}|{case.group}|{case.name}|{method}"
 
     def get(self, case: Case, method: str) -> dict | None:
@@ -362,16 +373,23 @@ def evaluate(
     cases = cases[index::count]
     rows = []
     reused = 0
-    runs = [(m, r) for m in methods for r in config.refine]
+    from models.pipeline import get_method
+
+    runs = [
+        (m, r, v)
+        for m in methods
+        for r in config.refine
+        for v in (config.views if get_method(m).learned else (None,))
+    ]
     for case in cases:
-        for method, refine in runs:
-            label = method if refine == "off" else f"{method}+refine"
+        for method, refine, views in runs:
+            label = row_label(method, refine, views)
             row = cache.get(case, label) if cache is not None else None
             if row is not None:
                 rows.append(row)
                 reused += 1
                 continue
-            row = run_case(case, method, config, refine)
+            row = run_case(case, method, config, refine, views)
             if cache is not None:
                 cache.put(case, label, row)
             rows.append(row)
@@ -396,6 +414,7 @@ def evaluate(
             "device": config.device,
             "max_points": config.max_points,
             "refine": list(config.refine),
+            "views": list(config.views),
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
@@ -495,6 +514,7 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "quality") -> list[
     width = 0.8 / len(methods)
     x = np.arange(len(groups))
     for ax, metric in zip(axes.flat, BAR_METRICS, strict=False):
+        plotted = False
         for i, m in enumerate(methods):
             vals = []
             for g in groups:
@@ -502,10 +522,11 @@ def plots(result: dict, figures: Path = FIGURES, stem: str = "quality") -> list[
                 v = e.get(metric) if e and e["ok"] else None
                 vals.append(np.nan if v is None else v)
             ax.bar(x + (i - (len(methods) - 1) / 2) * width, vals, width, label=m)
+            plotted |= any(v > 0 for v in vals)  # NaN compares False
         better = "lower" if metric in LOWER_IS_BETTER else "higher"
         ax.set_title(f"{metric} ({better} is better)")
         ax.set_xticks(x, groups, rotation=25, ha="right", fontsize=8)
-        if metric in ("cd_l1", "seconds"):
+        if metric in ("cd_l1", "seconds") and plotted:  # a log axis needs a positive value
             ax.set_yscale("log")
         ax.grid(axis="y", alpha=0.3)
     axes.flat[0].legend(fontsize=8)
@@ -539,6 +560,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--refine", help="comma-separated refine modes, each run for every method (default: off)"
     )
+    parser.add_argument(
+        "--views",
+        help="comma-separated test-time view counts for the learned methods, each run for every "
+        "learned method ('default': the method's own; default: default only)",
+    )
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
@@ -570,6 +596,7 @@ def main(argv: list[str] | None = None) -> dict:
         "resolution": args.resolution,
         "metric_points": args.metric_points,
         "refine": _csv(args.refine),
+        "views": _csv(args.views, lambda v: None if v == "default" else int(v)),
         "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})

@@ -66,9 +66,9 @@ def test_shards_fill_the_cache_and_the_last_run_only_publishes(tmp_path, monkeyp
     calls = []
     real_run_case = quality.run_case
 
-    def counting_run_case(case, method, config, refine="off"):
+    def counting_run_case(case, method, config, *args):
         calls.append((case.name, method))
-        return real_run_case(case, method, config, refine)
+        return real_run_case(case, method, config, *args)
 
     monkeypatch.setattr(quality, "run_case", counting_run_case)
     common = ["--parts", "0,1", "--presets", "clean", "--methods", "poisson", "--no-samples",
@@ -120,3 +120,47 @@ def test_refine_modes_add_labelled_rows_for_every_method(tmp_path):
         "observed",
     ]
     assert set(result["by_group"]["clean"]) == {"alpha", "alpha+refine"}
+
+
+def test_views_label_rows_of_learned_methods_only_and_reach_the_pipeline(tmp_path, monkeypatch):
+    import bench.quality as quality
+
+    seen = []
+
+    def fake_run_case(case, method, config, refine="off", views=None):
+        seen.append((method, refine, views))
+        label = quality.row_label(method, refine, views)
+        return {"case": case.name, "group": case.group, "family": case.family, "method": label,
+                "status": "failed: not_measured"}  # fmt: skip
+
+    monkeypatch.setattr(quality, "run_case", fake_run_case)
+    result = quality.main(
+        ["--parts", "0", "--presets", "clean", "--methods", "alpha,c2r3d", "--no-samples",
+         "--views", "default,4", "--refine", "off,observed", "--cache", str(tmp_path / "cache"),
+         "--out", str(tmp_path / "q.json"), "--figures", str(tmp_path / "figures")]
+    )  # fmt: skip
+    assert [r["method"] for r in result["rows"]] == [
+        "alpha", "alpha+refine", "c2r3d", "c2r3d+views4", "c2r3d+refine", "c2r3d+refine+views4",
+    ]  # fmt: skip
+    assert ("c2r3d", "observed", 4) in seen and ("alpha", "off", None) in seen and len(seen) == 6
+    assert result["config"]["views"] == [None, 4]
+
+
+def test_run_case_passes_views_to_the_pipeline(monkeypatch):
+    import models.pipeline as pipeline
+    from bench.quality import run_case
+
+    got = {}
+
+    def fake_reconstruct(cloud, options):
+        got["views"] = options.views
+        raise pipeline.InvalidInput("stop here", code="invalid_option")
+
+    monkeypatch.setattr(pipeline, "reconstruct", fake_reconstruct)
+    case = Case("c", "g", "f", PointCloud(points=np.zeros((30, 3), np.float32)), None)
+    row = run_case(case, "poisson", QualityConfig(resolution=32), "off", 3)
+    assert (
+        got == {"views": 3}
+        and row["method"] == "poisson+views3"
+        and row["status"] == "failed: invalid_option"
+    )
