@@ -5,8 +5,9 @@
 
 Each test part's scan is cleaned and normalised as the pipeline does, then meshed by
 ``c2r3d-nocomplete`` (``models.nets.methods.reconstruct_network``) once per setting of
-``InferenceConfig``: the old single pass of 65 536 queries, cache-sized decoder passes, and the
-same with bfloat16 autocast. Every setting sees the same input, weights and grid, so the mesh
+``InferenceConfig``: the old single pass of 65 536 queries, cache-sized decoder passes, the
+same with bfloat16 autocast (all with one view), and 2 and 4 test-time views (the queries
+counted are those of every view). Every setting sees the same input, weights and grid, so the mesh
 differences (IoU, F@1 %, Chamfer-L1 against the part, and Chamfer-L1 to the float32 mesh)
 measure what the setting changes, and the seconds compare within one run. Writes
 ``bench/results/decoder_speed.json`` and prints a markdown table.
@@ -27,11 +28,13 @@ OUT = RESULTS / "decoder_speed.json"
 
 #: name -> InferenceConfig keyword arguments; the first is the reference the others are compared with
 SETTINGS: dict[str, dict] = {
-    "fp32, one pass of 65536": {"decode_chunk": 65_536},
-    "fp32, passes of 4096": {"decode_chunk": 4096},
-    "fp32, passes of 1024": {"decode_chunk": 1024},
-    "fp32, passes of 256": {"decode_chunk": 256},
-    "bf16, passes of 1024": {"decode_chunk": 1024, "half_precision_on_cpu": True},
+    "fp32, one pass of 65536": {"decode_chunk": 65_536, "views": 1},
+    "fp32, passes of 4096": {"decode_chunk": 4096, "views": 1},
+    "fp32, passes of 1024": {"decode_chunk": 1024, "views": 1},
+    "fp32, passes of 256": {"decode_chunk": 256, "views": 1},
+    "bf16, passes of 1024": {"decode_chunk": 1024, "half_precision_on_cpu": True, "views": 1},
+    "fp32, passes of 1024, 2 views": {"decode_chunk": 1024, "views": 2},
+    "fp32, passes of 1024, 4 views": {"decode_chunk": 1024, "views": 4},
 }
 
 

@@ -236,8 +236,12 @@ def _method_names(config: QualityConfig) -> list[str]:
 
 
 def row_label(method: str, refine: str = "off", views: int | None = None) -> str:
-    """How a run is named in the rows: ``<method>[+refine][+views<n>]``."""
-    return method + ("" if refine == "off" else "+refine") + ("" if views is None else f"+views{views}")
+    """How a run is named in the rows: ``<method>[+refine][+views<n>]``, by the refine mode that
+    runs (``auto`` is ``+refine`` for a learned method, nothing for a classical one)."""
+    from models.pipeline import get_method, resolved_refine
+
+    refined = resolved_refine(refine, get_method(method)) == "observed"
+    return method + ("+refine" if refined else "") + ("" if views is None else f"+views{views}")
 
 
 def run_case(
@@ -356,6 +360,15 @@ class RowCache:
             f.write(json.dumps({"key": key, "row": row}, default=float) + "\n")
 
 
+def _default_views() -> int | None:
+    """The learned methods' own view count (what ``views: None`` rows ran with)."""
+    try:
+        from models.nets.methods import InferenceConfig
+    except ImportError:  # no torch: no learned method ran
+        return None
+    return InferenceConfig().views
+
+
 def evaluate(
     config: QualityConfig,
     progress=print,
@@ -415,6 +428,7 @@ def evaluate(
             "max_points": config.max_points,
             "refine": list(config.refine),
             "views": list(config.views),
+            "default_views": _default_views(),
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
@@ -558,7 +572,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--resolution", type=int)
     parser.add_argument("--metric-points", type=int)
     parser.add_argument(
-        "--refine", help="comma-separated refine modes, each run for every method (default: off)"
+        "--refine",
+        help="comma-separated refine modes (auto | off | observed), each run for every method "
+        "(default: off; auto: the product's default, observed for learned methods only)",
     )
     parser.add_argument(
         "--views",

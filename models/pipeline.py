@@ -9,8 +9,9 @@
 4. ``normalise``: centre and scale into the unit sphere, keeping the ``Transform``;
 5. ``normals``: PCA normals when the method needs them and the scan has none;
 6. ``reconstruct``: the chosen method (a baseline or a network), in the unit sphere;
-7. ``refine``: with ``options.refine == "observed"``, vertices near the scan move onto its local
-   tangent planes (``models.postprocess.refine``; faces unchanged); nothing when ``off``;
+7. ``refine``: with ``options.refine == "observed"`` (``auto``, the default, means observed for a
+   learned method), vertices near the scan move onto its local tangent planes
+   (``models.postprocess.refine``; faces unchanged); nothing when ``off``;
 8. ``denormalise``: back into the scan's own units and frame, float64 vertices, plus the cloud's
    georeferencing ``offset`` (so a LAS file's mesh lands at its true coordinates);
 9. ``metrics``: mesh quality and input fidelity always; reference metrics when
@@ -97,8 +98,9 @@ COMPLETION_MODES = ("auto", "on", "off")
 #: how estimated normals are oriented (see ``estimate_oriented_normals``)
 ORIENT_MODES = ("auto", "scanner", "outward")
 
-#: off | observed: move the mesh onto the scan where the scan saw it (``models.postprocess.refine``)
-REFINE_MODES = ("off", "observed")
+#: auto | off | observed: move the mesh onto the scan where the scan saw it
+#: (``models.postprocess.refine``); auto = observed for learned methods, off for classical ones
+REFINE_MODES = ("auto", "off", "observed")
 
 
 def available_methods() -> list[MethodSpec]:
@@ -157,9 +159,11 @@ class ReconstructOptions:
     views: int | None = None
     """learned methods: test-time views averaged (1-16; each adds one decoding of every query);
     None: the method's default (``models.nets.methods.InferenceConfig.views``)"""
-    refine: str = "off"
-    """off | observed: after the method, move vertices near the scan onto its local tangent planes
-    (``models.postprocess.refine``; faces unchanged, so watertightness is kept)"""
+    refine: str = "auto"
+    """auto | off | observed: after the method, move vertices near the scan onto its local tangent
+    planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
+    observed for the learned methods (measured better on every metric, docs/decisions.md 23), off
+    for the classical ones (they already pass through the points)"""
     metric_points: int = 100_000
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
@@ -311,6 +315,13 @@ def _reference_metrics(
     return out
 
 
+def resolved_refine(mode: str, method: MethodSpec) -> str:
+    """The refine mode that runs: ``auto`` is ``observed`` for learned methods, ``off`` otherwise."""
+    if mode != "auto":
+        return mode
+    return "observed" if method.learned else "off"
+
+
 def _refine_observed(mesh: Mesh, unit: PointCloud, options: ReconstructOptions) -> tuple[Mesh, dict]:
     """``refine_to_observed`` in the unit frame, with the scan's oriented normals (estimated here
     when the method did not need them); radius = ``RefineConfig.radius`` x the cloud's diagonal."""
@@ -415,9 +426,11 @@ def reconstruct(
     end("reconstruct")
 
     begin("refine")
-    refine_report: dict = {"mode": options.refine}
-    if options.refine == "observed":
+    refine_mode = resolved_refine(options.refine, method)
+    refine_report: dict = {"mode": refine_mode, "requested": options.refine}
+    if refine_mode == "observed":
         unit_mesh, refine_report = _refine_observed(unit_mesh, unit, options)
+        refine_report["requested"] = options.refine
     end("refine")
 
     begin("denormalise")

@@ -164,8 +164,12 @@ def reconstruct(
         str, typer.Option(help="normals: auto | scanner | outward (auto ignores placeholder scanner poses)")
     ] = "auto",
     refine: Annotated[
-        str, typer.Option(help="off | observed: move the mesh onto the scan where the scan saw the surface")
-    ] = "off",
+        str,
+        typer.Option(
+            help="auto | off | observed: move the mesh onto the scan where the scan saw the surface "
+            "(auto: observed for learned methods)"
+        ),
+    ] = "auto",
     views: Annotated[
         int | None,
         typer.Option(help="learned methods: test-time views averaged, 1-16 (default: the method's own)"),

@@ -87,8 +87,10 @@ class ReconstructCreate(BaseModel):
         DEFAULT_METHOD, examples=[DEFAULT_METHOD, "poisson"], description="a name from GET /methods"
     )
     completion: Literal["auto", "on", "off"] = "auto"
-    refine: Literal["off", "observed"] = Field(
-        "off", description="observed: move the mesh onto the scan where the scan saw the surface"
+    refine: Literal["auto", "off", "observed"] = Field(
+        "auto",
+        description="observed: move the mesh onto the scan where the scan saw the surface; "
+        "auto: observed for the learned methods, off for the classical ones",
     )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(
@@ -237,7 +239,7 @@ class ReconstructCreate(BaseModel):
             "smooth": self.smooth,
             "center": self.center,
         }
-        if self.refine != "off":  # only when asked: plain jobs keep short rows
+        if self.refine != "auto":  # only when asked: plain jobs keep short rows
             options["refine"] = self.refine
         if self.views is not None:
             options["views"] = self.views

@@ -69,10 +69,11 @@ class InferenceConfig:
     """bfloat16 autocast on CUDA devices"""
     half_precision_on_cpu: bool = False
     """bfloat16 autocast on the CPU (worth it only where the CPU has bf16 matrix units, e.g. AMX)"""
-    views: int = 1
+    views: int = 4
     """test-time views averaged: view 0 is the input as given, view i > 0 a fixed random rotation
     (a mirror for odd i) of it with its own farthest-point subset; the occupancy is the mean of
-    the views' probabilities (each view decodes every query, so the time grows with ``views``)"""
+    the views' probabilities (each view decodes every query, so the time grows with ``views``).
+    4: validation IoU 0.30 / 0.32 / 0.35 / 0.35 with 1 / 2 / 4 / 8 views (docs/decisions.md 23)"""
 
     def __post_init__(self) -> None:
         if not 1 <= self.views <= 16:

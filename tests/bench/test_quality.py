@@ -164,3 +164,25 @@ def test_run_case_passes_views_to_the_pipeline(monkeypatch):
         and row["method"] == "poisson+views3"
         and row["status"] == "failed: invalid_option"
     )
+
+
+def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatch):
+    import bench.quality as quality
+
+    seen = []
+
+    def fake_run_case(case, method, config, refine="off", views=None):
+        seen.append((method, refine))
+        return {"case": case.name, "group": case.group, "family": case.family,
+                "method": quality.row_label(method, refine, views), "status": "failed: not_measured"}  # fmt: skip
+
+    monkeypatch.setattr(quality, "run_case", fake_run_case)
+    result = quality.main(
+        ["--parts", "0", "--presets", "clean", "--methods", "alpha,c2r3d", "--no-samples", "--refine", "auto",
+         "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "q.json"), "--figures", str(tmp_path / "f")]
+    )  # fmt: skip
+    assert [r["method"] for r in result["rows"]] == ["alpha", "c2r3d+refine"]
+    assert seen == [("alpha", "auto"), ("c2r3d", "auto")]
+    from models.nets.methods import InferenceConfig
+
+    assert result["config"]["default_views"] == InferenceConfig().views

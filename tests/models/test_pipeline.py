@@ -169,9 +169,9 @@ def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_
         BASELINES, "shrunken", MethodSpec(name="shrunken", run=shrunken_hull, description="2 % inside")
     )
     options = ReconstructOptions(method="shrunken", **FAST)
-    plain = reconstruct(scan_mm, options)
+    plain = reconstruct(scan_mm, options)  # refine=auto: off for a classical method
     refined = reconstruct(scan_mm, replace(options, refine="observed"))
-    assert plain.metrics["refine"] == {"mode": "off"}
+    assert plain.metrics["refine"] == {"mode": "off", "requested": "auto"}
     report = refined.metrics["refine"]
     assert report["mode"] == "observed" and report["normals"].startswith("estimated")
     assert report["moved_share"] > 0.9
@@ -259,3 +259,27 @@ def test_reconstruct_placeholder_pose_still_gives_an_outward_poisson_mesh(scan_m
 def test_reconstruct_options_refuse_views_outside_one_to_sixteen(views):
     with pytest.raises(InvalidInput, match="views"):
         ReconstructOptions(views=views)
+
+
+def test_refine_auto_refines_learned_methods_only(monkeypatch, scan_mm):
+    calls = []
+
+    def counting_refine(mesh, unit, options):
+        calls.append(options.method)
+        return mesh, {"mode": "observed"}
+
+    monkeypatch.setattr(pipeline, "_refine_observed", counting_refine)
+
+    def hull(cloud, params, progress):
+        return Mesh.from_trimesh(trimesh.convex.convex_hull(np.asarray(cloud.points, np.float64)))
+
+    monkeypatch.setitem(
+        BASELINES, "learned-hull", MethodSpec(name="learned-hull", run=hull, description="t", learned=True)
+    )
+    monkeypatch.setitem(BASELINES, "plain-hull", MethodSpec(name="plain-hull", run=hull, description="t"))
+    learned = reconstruct(scan_mm, ReconstructOptions(method="learned-hull", **FAST))
+    classical = reconstruct(scan_mm, ReconstructOptions(method="plain-hull", **FAST))
+    forced_off = reconstruct(scan_mm, ReconstructOptions(method="learned-hull", refine="off", **FAST))
+    assert calls == ["learned-hull"]
+    assert learned.metrics["refine"] == {"mode": "observed", "requested": "auto"}
+    assert classical.metrics["refine"]["mode"] == "off" and forced_off.metrics["refine"]["mode"] == "off"

@@ -85,6 +85,7 @@ def test_job_restart_changes_only_the_options_given_and_can_clear_faces():
 def test_reconstruct_create_stores_refine_only_when_asked():
     assert "refine" not in ReconstructCreate().to_request().options
     assert ReconstructCreate(refine="observed").to_request().options["refine"] == "observed"
+    assert ReconstructCreate(refine="off").to_request().options["refine"] == "off"
     assert error_locs({"refine": "harder"}) == [("refine",)]
 
 

@@ -148,7 +148,7 @@ def test_network_field_averages_its_views(tiny_weights):
     net = get_networks("cpu", tiny_weights).occupancy
     p = sphere_points(300, 4)
     q = np.random.default_rng(3).uniform(-1, 1, (40, 3)).astype(np.float32)
-    single = network_field(net, p, 256, seed=5)
+    single = network_field(net, p, 256, seed=5, config=InferenceConfig(views=1))
     assert isinstance(single, NetworkOccupancy)
     field = network_field(net, p, 256, seed=5, config=InferenceConfig(views=3))
     assert isinstance(field, AveragedOccupancy) and len(field.fields) == 3
@@ -172,6 +172,7 @@ def test_views_out_of_range_are_invalid_input(views):
 
 def test_reconstruct_network_takes_the_callers_views(tiny_weights, monkeypatch):
     import models.nets.methods as methods
+    from models.nets.methods import InferenceConfig
 
     seen = []
     original = methods.network_field
@@ -188,4 +189,4 @@ def test_reconstruct_network_takes_the_callers_views(tiny_weights, monkeypatch):
     for views in (None, 3):
         with contextlib.suppress(ReconstructionFailed):
             reconstruct_network(cloud, MethodParams(resolution=16, views=views), checkpoint_dir=tiny_weights)
-    assert seen == [1, 3]
+    assert seen == [InferenceConfig().views, 3]
