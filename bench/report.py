@@ -291,6 +291,16 @@ def render_generic(r: Result, figures: Path) -> Section:
     )
 
 
+#: section titles of the quality results (other ``quality_*`` files get their name)
+QUALITY_TITLES = {
+    "quality": "Quality: every method on the same inputs",
+    "quality_default": "Quality with the product's defaults: c2r3d (4 views, refine) against the baselines",
+    "quality_views": "Test-time views: c2r3d with 1 view and with the default",
+}
+#: headline metrics against Poisson: (row key, higher is better)
+HEADLINE_METRICS = (("cd_l1", False), ("f@1%", True), ("nc", True), ("iou", True))
+
+
 def render_quality(r: Result, figures: Path) -> Section:
     from bench import quality
 
@@ -308,8 +318,15 @@ def render_quality(r: Result, figures: Path) -> Section:
     absent = [m for m in ISSUE_METHODS if m not in cfg.get("methods", [])]
     if absent:
         intro += f" Not in this table because this run did not include them: {', '.join(absent)}."
+    if cfg.get("refine") or cfg.get("views"):
+        views = ", ".join("default" if v is None else str(v) for v in cfg.get("views", [None]))
+        intro += (
+            f" Refine modes {', '.join(cfg.get('refine', ['off']))} (rows `+refine` were refined), test-time "
+            f"views of the learned methods: {views} (default = {cfg.get('default_views', '?')}; rows "
+            "`+views<n>` name a count)."
+        )
     return Section(
-        "Quality: every method on the same inputs",
+        QUALITY_TITLES.get(r.name, f"Quality: {r.name}"),
         intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
         tuple(quality.plots(d, figures, r.name)),
         convention=d.get("convention", ""),
@@ -363,12 +380,23 @@ def headline(d: dict) -> str:
         ]
         if not pairs:
             continue
-        wins = sum(a["f@1%"] > b["f@1%"] for a, b in pairs)
-        fa = sum(a["f@1%"] for a, _ in pairs) / len(pairs)
-        fb = sum(b["f@1%"] for _, b in pairs) / len(pairs)
+        parts = []
+        for key, higher in HEADLINE_METRICS:
+            both = [(a[key], b[key]) for a, b in pairs if a.get(key) is not None and b.get(key) is not None]
+            if not both:
+                continue
+            ma, mb = (sum(x[i] for x in both) / len(both) for i in (0, 1))
+            wins = sum((x > y) if higher else (x < y) for x, y in both)
+            label = "lower" if not higher else "higher"
+            parts.append(f"{key} {ma:.4g} vs {mb:.4g} ({label} on {wins}/{len(both)})")
+        watertight = (
+            sum(bool(a.get("watertight")) for a, _ in pairs),
+            sum(bool(b.get("watertight")) for _, b in pairs),
+        )
         lines.append(
-            f"- **{method} vs poisson**, same {len(pairs)} inputs: mean F@1% {fa:.3f} vs {fb:.3f} "
-            f"(ratio {fa / fb:.2f}); higher F@1% on {wins} of {len(pairs)} inputs."
+            f"- **{method} vs poisson**, same {len(pairs)} inputs, means: "
+            + "; ".join(parts)
+            + f"; watertight {watertight[0]} vs {watertight[1]} of {len(pairs)}."
         )
     best = []
     for group, entries in d.get("by_group", {}).items():

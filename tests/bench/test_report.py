@@ -177,3 +177,28 @@ def test_a_quality_result_assembled_from_cached_rows_reports_the_rows_seconds():
     assert _runs_line({"rows": rows, "wall_seconds": 9.0}) == "3 runs in 9 s"
     line = _runs_line({"rows": rows, "wall_seconds": 1.0, "reused_rows": 3})
     assert line.startswith("3 runs, 3 of them") and "6 s of reconstruction" in line
+
+
+def test_quality_headline_compares_a_learned_method_with_poisson_on_all_four_metrics():
+    learned = _row("c2r3d+refine", "clean", 0.7, learned=True)
+    learned.update(cd_l1=0.005, nc=0.85, iou=0.9, watertight=True)
+    poisson = _row("poisson", "clean", 0.6)
+    poisson.update(watertight=False)
+    text = report.headline({"rows": [learned, poisson], "by_group": summarise([learned, poisson], "group")})
+    assert "**c2r3d+refine vs poisson**, same 1 inputs" in text
+    assert "cd_l1 0.005 vs 0.01 (lower on 1/1)" in text
+    assert "f@1% 0.7 vs 0.6 (higher on 1/1)" in text
+    assert "nc 0.85 vs 0.9 (higher on 0/1)" in text and "iou 0.9 vs 0.8 (higher on 1/1)" in text
+    assert "watertight 1 vs 0 of 1" in text
+
+
+def test_a_quality_variant_gets_its_own_title_and_says_its_refine_and_views(tmp_path: Path):
+    data = _quality_fixture()
+    data["config"].update(refine=["auto"], views=[None, 1], default_views=4)
+    r = report.Result("quality_default", tmp_path / "quality_default.json", data, "full", {})
+    section = report.render_quality(r, tmp_path)
+    assert section.title.startswith("Quality with the product's defaults")
+    assert (
+        "Refine modes auto" in section.body
+        and "views of the learned methods: default, 1 (default = 4" in section.body
+    )
