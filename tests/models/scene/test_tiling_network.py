@@ -44,8 +44,13 @@ def test_tiled_network_matches_the_untiled_network_without_seams():
     # the surface sits at the weights' calibrated level (0.40), not the Hoppe field's 0.5
     assert report["level"] == pytest.approx(iso_level(get_networks("cpu")))
     assert whole.metrics["mesh"]["watertight"] and tiled.metrics["mesh"]["watertight"]
-    # no seams: one closed piece, not one shell per tile
-    assert len(tiled.mesh.to_trimesh().split(only_watertight=False)) == 1
+    # no seams: one outer closed piece, not one shell per tile. Averaged views can leave an
+    # enclosed inner shell in the thick bar's interior, far from every input point (the untiled
+    # network does too: docs/scene.md, known limits); those lie inside the outer piece
+    pieces = sorted(tiled.mesh.to_trimesh().split(only_watertight=False), key=lambda p: -p.area)
+    assert pieces[0].area > 0.7 * sum(p.area for p in pieces)
+    for inner in pieces[1:]:
+        assert pieces[0].contains(inner.vertices).all()
     between = compare_meshes(tiled.mesh, whole.mesh, n_samples=20_000, iou_points=20_000)
     assert between["chamfer_l1"] < 0.02 and between["iou"] > 0.7  # measured 0.0098, 0.84
     # tiling costs bounded accuracy against the true bar. Measured IoU tiled / whole: 0.80 / 0.72
