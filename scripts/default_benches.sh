@@ -3,7 +3,7 @@
 # views and refine=auto), two processes at a time (one thread each), resumable through the
 # quality row cache (rerun this script after an interruption: finished rows are reused):
 #   A  views 1 vs the default, refine on, 6 parts (one per third family) x 3 presets, with
-#      Poisson and implicit-hoppe in the same run -> bench/results/extra/quality_views.json
+#      Poisson and implicit-hoppe in the same run -> bench/results/quality_views.json
 #   B  the full set (16 parts x 5 presets + the real samples) with the product's defaults:
 #      c2r3d against Poisson, implicit-hoppe and ball pivoting -> bench/results/quality_default.json
 # B reuses A's default-views rows (same inputs, settings and code).
@@ -15,9 +15,9 @@ mkdir -p logs
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE
 A=(--parts 0,3,6,9,12,15 --presets tripod-2-views,single-view,noisy --no-samples
    --methods c2r3d,poisson,implicit-hoppe --refine auto --views 1,default
-   --out bench/results/extra/quality_views.json --figures docs/figures/views)
+   --out bench/results/quality_views.json --figures logs/figures)
 B=(--methods c2r3d,poisson,implicit-hoppe,ball-pivoting --refine auto
-   --out bench/results/quality_default.json --figures docs/figures/default)
+   --out bench/results/quality_default.json --figures logs/figures)
 for i in 0 1; do
   ( $PY -m bench.quality "${A[@]}" --shard $i/2 && $PY -m bench.quality "${B[@]}" --shard $i/2 ) \
     > logs/default_shard$i.log 2>&1 &
