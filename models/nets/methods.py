@@ -73,7 +73,8 @@ class InferenceConfig:
     """test-time views averaged: view 0 is the input as given, view i > 0 a fixed random rotation
     (a mirror for odd i) of it with its own farthest-point subset; the occupancy is the mean of
     the views' probabilities (each view decodes every query, so the time grows with ``views``).
-    4: validation IoU 0.30 / 0.32 / 0.35 / 0.35 with 1 / 2 / 4 / 8 views (docs/decisions.md 23)"""
+    4: validation IoU at the shipped level 0.297 / 0.314 / 0.330 / 0.342 with 1 / 2 / 4 / 8 views,
+    at 1 / 2 / 4 / 8 times the decoding (docs/decisions.md 23)"""
 
     def __post_init__(self) -> None:
         if not 1 <= self.views <= 16:
