@@ -297,8 +297,8 @@ QUALITY_TITLES = {
     "quality_default": "Quality with the product's defaults: c2r3d (4 views, refine) against the baselines",
     "quality_views": "Test-time views: c2r3d with 1 view and with the default",
 }
-#: headline metrics against Poisson: (row key, higher is better)
-HEADLINE_METRICS = (("cd_l1", False), ("f@1%", True), ("nc", True), ("iou", True))
+#: headline metrics against Poisson (which way is better: ``bench.quality.LOWER_IS_BETTER``)
+HEADLINE_METRICS = ("cd_l1", "f@1%", "nc", "iou")
 
 
 def render_quality(r: Result, figures: Path) -> Section:
@@ -350,6 +350,8 @@ def _runs_line(d: dict) -> str:
 
 def headline(d: dict) -> str:
     """Each learned method against Poisson on the synthetic groups (ratios from one run)."""
+    from bench.quality import LOWER_IS_BETTER
+
     rows = d.get("rows", [])
     learned = {r["method"] for r in rows if r.get("learned")}
     lines = []
@@ -381,7 +383,8 @@ def headline(d: dict) -> str:
         if not pairs:
             continue
         parts = []
-        for key, higher in HEADLINE_METRICS:
+        for key in HEADLINE_METRICS:
+            higher = key not in LOWER_IS_BETTER
             both = [(a[key], b[key]) for a, b in pairs if a.get(key) is not None and b.get(key) is not None]
             if not both:
                 continue

@@ -13,7 +13,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from models.errors import InvalidInput
 from models.structures import Mesh, PointCloud
+
+#: the most test-time views a learned method averages (each one decodes every query again)
+MAX_VIEWS = 16
+
+
+def check_views(views: int | None) -> None:
+    """``InvalidInput(invalid_option)`` unless ``views`` is None or an integer in [1, MAX_VIEWS]."""
+    if views is None:
+        return
+    if isinstance(views, bool) or not isinstance(views, int) or not 1 <= views <= MAX_VIEWS:
+        raise InvalidInput(
+            f"views must be an integer in [1, {MAX_VIEWS}], got {views!r}", code="invalid_option"
+        )
 
 
 class ProgressFn(Protocol):

@@ -47,7 +47,7 @@ import numpy as np
 
 from models.baselines import BASELINES
 from models.errors import InvalidInput, UnknownComponent
-from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
 from models.preprocess import (
@@ -192,12 +192,7 @@ class ReconstructOptions:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
             )
-        if self.views is not None and (
-            isinstance(self.views, bool) or not isinstance(self.views, int) or not 1 <= self.views <= 16
-        ):
-            raise InvalidInput(
-                f"views must be an integer in [1, 16], got {self.views!r}", code="invalid_option"
-            )
+        check_views(self.views)
         if self.refine not in REFINE_MODES:
             raise InvalidInput(
                 f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}", code="invalid_option"
@@ -427,10 +422,10 @@ def reconstruct(
 
     begin("refine")
     refine_mode = resolved_refine(options.refine, method)
-    refine_report: dict = {"mode": refine_mode, "requested": options.refine}
+    refine_report: dict = {"mode": refine_mode}
     if refine_mode == "observed":
         unit_mesh, refine_report = _refine_observed(unit_mesh, unit, options)
-        refine_report["requested"] = options.refine
+    refine_report["requested"] = options.refine
     end("refine")
 
     begin("denormalise")

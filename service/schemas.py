@@ -11,6 +11,7 @@ from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from models.errors import InvalidInput
+from models.methods import MAX_VIEWS
 from models.pipeline import DEFAULT_METHOD
 from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_numbers, scene_options_from
 from worker.submit import OUTPUTS, JobRequest
@@ -96,7 +97,7 @@ class ReconstructCreate(BaseModel):
     views: int | None = Field(
         None,
         ge=1,
-        le=16,
+        le=MAX_VIEWS,
         description="learned methods: test-time views averaged (each adds one decoding); "
         "unset: the method's own default",
     )

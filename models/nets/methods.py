@@ -28,7 +28,7 @@ from jaxtyping import Float
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
 from models.ops.knn import KnnIndex
@@ -77,8 +77,7 @@ class InferenceConfig:
     at 1 / 2 / 4 / 8 times the decoding (docs/decisions.md 23)"""
 
     def __post_init__(self) -> None:
-        if not 1 <= self.views <= 16:
-            raise InvalidInput(f"views must be between 1 and 16, got {self.views}", code="invalid_option")
+        check_views(self.views)
 
 
 def resample(points: Float[np.ndarray, "N 3"], n: int, seed: int) -> np.ndarray:
