@@ -45,8 +45,8 @@ def test_tiled_network_matches_the_untiled_network_without_seams():
     assert report["level"] == pytest.approx(iso_level(get_networks("cpu")))
     assert whole.metrics["mesh"]["watertight"] and tiled.metrics["mesh"]["watertight"]
     # no seams: one outer closed piece, not one shell per tile. Averaged views can leave an
-    # enclosed inner shell in the thick bar's interior, far from every input point (the untiled
-    # network does too: docs/scene.md, known limits); those lie inside the outer piece
+    # enclosed inner shell in the thick bar's interior, far from every input point
+    # (docs/scene.md, known limits); such shells lie inside the outer piece
     pieces = sorted(tiled.mesh.to_trimesh().split(only_watertight=False), key=lambda p: -p.area)
     assert pieces[0].area > 0.7 * sum(p.area for p in pieces)
     for inner in pieces[1:]:
