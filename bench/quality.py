@@ -130,6 +130,9 @@ class QualityConfig:
     views: tuple[int | None, ...] = (None,)
     """``ReconstructOptions.views`` for the learned methods, each run once per entry (None: the
     method's default); classical methods run once, unlabelled"""
+    split: str = "test"
+    """synthetic split: ``test`` (the manifest's parts) or ``val`` (for choosing settings without
+    looking at the test split; shards in ``data/val`` or regenerated)"""
 
 
 #: quick: two families of different character (plate, gear), every preset, at most 8000 points
@@ -152,7 +155,11 @@ class Case:
     reference: Mesh | None
 
 
-def _manifest_parts(indices: tuple[int, ...] | None) -> list[dict]:
+def _manifest_parts(indices: tuple[int, ...] | None, split: str = "test") -> list[dict]:
+    if split != "test":  # no manifest: the generator's own numbering and names
+        from models.data.generate import shard_name
+
+        return [{"index": i, "file": shard_name(split, i)} for i in (range(16) if indices is None else indices)]
     parts = json.loads(MANIFEST.read_text())["parts"]
     if indices is None:
         return parts
@@ -173,15 +180,16 @@ def _scan_cloud(points, scan_index, positions, is_floor, seed: int) -> PointClou
 
 
 def synthetic_cases(config: QualityConfig) -> list[Case]:
-    """The test-split inputs (shards when present, regenerated otherwise; see the docstring)."""
+    """The split's inputs (shards when present, regenerated otherwise; see the docstring)."""
     from models.data.dataset import load_part
     from models.data.parts import make_part
     from models.data.scanner import scan_mesh_detailed
 
     cases = []
-    for entry in _manifest_parts(config.parts):
-        family, seed = part_of("test", entry["index"])
-        shard = TEST_DIR / entry["file"]
+    folder = TEST_DIR if config.split == "test" else ROOT / "data" / config.split
+    for entry in _manifest_parts(config.parts, config.split):
+        family, seed = part_of(config.split, entry["index"])
+        shard = folder / entry["file"]
         name = f"{entry['index']:02d} {family}"
         if shard.exists():
             ps = load_part(shard)
@@ -335,6 +343,8 @@ class RowCache:
     def __init__(self, folder: Path, config: QualityConfig, name: str = "rows", *, read: bool = True):
         self.folder, self.path = folder, folder / f"{name}.jsonl"
         settings = {k: getattr(config, k) for k in ("resolution", "metric_points", "device", "max_points")}
+        if config.split != "test":  # keys of test-split rows stay as they were
+            settings["split"] = config.split
         self.prefix = json.dumps({"code": code_fingerprint(), **settings}, sort_keys=True)
         self.rows: dict[str, dict] = {}
         for file in sorted(folder.glob("*.jsonl")) if folder.is_dir() and read else []:

@@ -62,6 +62,7 @@ from models.preprocess import (
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
+from models.postprocess.refine import RefineConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
@@ -164,6 +165,8 @@ class ReconstructOptions:
     planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
     observed for the learned methods (measured better on every metric, docs/decisions.md 23), off
     for the classical ones (they already pass through the points)"""
+    refine_config: RefineConfig = field(default_factory=RefineConfig)
+    """how ``observed`` refinement moves the mesh (radius, passes, smoothing, unseen shells)"""
     metric_points: int = 100_000
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
@@ -286,9 +289,11 @@ def _input_fidelity(points: np.ndarray, mesh: Mesh, units: str, limit: int, seed
     return out
 
 
-def _reference_metrics(
+def reference_metrics(
     mesh: Mesh, reference: Mesh, offset: np.ndarray, units: str, options: ReconstructOptions
 ) -> dict:
+    """``{"reference": unit-cube metrics[, "reference_metric": metrics in real units]}`` of a mesh
+    in the scan's local frame against ``reference`` in its true frame (``offset`` apart)."""
     ref_local = replace(reference, vertices=np.asarray(reference.vertices, dtype=np.float64) - offset)
     n = options.metric_points
     out = {
@@ -317,17 +322,18 @@ def resolved_refine(mode: str, method: MethodSpec) -> str:
     return "observed" if method.learned else "off"
 
 
-def _refine_observed(mesh: Mesh, unit: PointCloud, options: ReconstructOptions) -> tuple[Mesh, dict]:
-    """``refine_to_observed`` in the unit frame, with the scan's oriented normals (estimated here
-    when the method did not need them); radius = ``RefineConfig.radius`` x the cloud's diagonal."""
-    from models.postprocess.refine import RefineConfig, refine_to_observed
+def refine_observed(mesh: Mesh, cloud: PointCloud, options: ReconstructOptions) -> tuple[Mesh, dict]:
+    """``refine_to_observed`` with ``options.refine_config`` and the cloud's oriented normals
+    (estimated here when it has none); radius = ``RefineConfig.radius`` x the cloud's diagonal, so
+    the result does not depend on the frame (the pipeline calls it in the unit sphere)."""
+    from models.postprocess.refine import refine_to_observed
 
     with_normals, how = (
-        (unit, "from scan or method")
-        if unit.normals is not None
-        else estimate_oriented_normals(unit, k=options.normal_k, orient=options.orient)
+        (cloud, "from scan or method")
+        if cloud.normals is not None
+        else estimate_oriented_normals(cloud, k=options.normal_k, orient=options.orient)
     )
-    config = RefineConfig()
+    config = options.refine_config
     pts = np.asarray(with_normals.points, np.float64)
     diagonal = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
     refined, report = refine_to_observed(
@@ -424,7 +430,7 @@ def reconstruct(
     refine_mode = resolved_refine(options.refine, method)
     refine_report: dict = {"mode": refine_mode}
     if refine_mode == "observed":
-        unit_mesh, refine_report = _refine_observed(unit_mesh, unit, options)
+        unit_mesh, refine_report = refine_observed(unit_mesh, unit, options)
     refine_report["requested"] = options.refine
     end("refine")
 
@@ -452,7 +458,7 @@ def reconstruct(
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }
     if options.reference is not None:
-        result_metrics.update(_reference_metrics(local, options.reference, offset, cloud.units, options))
+        result_metrics.update(reference_metrics(local, options.reference, offset, cloud.units, options))
     end("metrics")
 
     timings["total"] = time.perf_counter() - start

@@ -44,25 +44,33 @@ def _consistent_winding(faces: np.ndarray) -> np.ndarray:
     return out
 
 
+def nesting_depths(v: np.ndarray, f: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
+    """(n_comp,) int: how many other closed components enclose each component (0: outermost;
+    odd: a cavity wall). A winding-number probe at one vertex per component, the others oriented
+    outward; all zeros above ``MAX_NESTING_COMPONENTS`` components (the test is skipped)."""
+    depths = np.zeros(n_comp, dtype=np.int64)
+    if not 1 < n_comp <= MAX_NESTING_COMPONENTS:
+        return depths
+    comps = [np.flatnonzero(labels == c) for c in range(n_comp)]
+    volumes = np.array([signed_volume(v, f[idx]) for idx in comps])
+    for c, idx in enumerate(comps):
+        probe = v[f[idx[0], 0]][None, :]
+        others = np.concatenate(
+            [f[comps[j]] if volumes[j] >= 0 else f[comps[j]][:, ::-1] for j in range(n_comp) if j != c]
+        )
+        w = igl.fast_winding_number(v, np.ascontiguousarray(others, dtype=np.int64), probe)
+        depths[c] = abs(int(np.rint(w[0])))
+    return depths
+
+
 def _orient_components(v: np.ndarray, f: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
     """Orient each component outward (positive signed volume) unless it is nested inside an odd
     number of other components (a cavity wall), which is oriented inward."""
     out = f.copy()
-    comps = [np.flatnonzero(labels == c) for c in range(n_comp)]
-    volumes = np.array([signed_volume(v, f[idx]) for idx in comps])
-    want_positive = np.ones(n_comp, dtype=bool)
-    if 1 < n_comp <= MAX_NESTING_COMPONENTS:
-        for c, idx in enumerate(comps):
-            probe = v[f[idx[0], 0]][None, :]
-            # absolute winding number of the other components, all oriented outward
-            others = np.concatenate(
-                [f[comps[j]] if volumes[j] >= 0 else f[comps[j]][:, ::-1] for j in range(n_comp) if j != c]
-            )
-            w = igl.fast_winding_number(v, np.ascontiguousarray(others, dtype=np.int64), probe)
-            depth = int(np.rint(w[0]))
-            want_positive[c] = depth % 2 == 0
-    for c, idx in enumerate(comps):
-        if (volumes[c] >= 0) != want_positive[c]:
+    want_positive = nesting_depths(v, f, labels, n_comp) % 2 == 0
+    for c in range(n_comp):
+        idx = np.flatnonzero(labels == c)
+        if (signed_volume(v, f[idx]) >= 0) != want_positive[c]:
             out[idx] = out[idx][:, ::-1]
     return out
 

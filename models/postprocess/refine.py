@@ -46,6 +46,13 @@ class RefineConfig:
     """cosine between a scan normal and the vertex normal for the point to count"""
     iterations: int = 2
     """passes (vertex normals recomputed between them)"""
+    smooth_iterations: int = 0
+    """Taubin passes (``models.postprocess.smooth``, volume kept) before the first pass: they
+    remove the marching-cubes staircase where the scan saw nothing, the passes then put the seen
+    part back onto the scan; 0: none"""
+    drop_unseen_enclosed: bool = False
+    """first remove closed components enclosed by another one that the scan does not touch
+    (``drop_unseen_enclosed``): a scanner outside a part cannot see an enclosed void"""
 
     def __post_init__(self) -> None:
         if not 0 < self.radius <= 0.2:
@@ -54,6 +61,8 @@ class RefineConfig:
             raise ValueError("min_agreeing must be between 1 and neighbours")
         if self.iterations < 1:
             raise ValueError("iterations must be >= 1")
+        if self.smooth_iterations < 0:
+            raise ValueError("smooth_iterations must be >= 0")
 
 
 def vertex_normals(vertices: Float[np.ndarray, "V 3"], faces: np.ndarray) -> np.ndarray:
@@ -67,6 +76,41 @@ def vertex_normals(vertices: Float[np.ndarray, "V 3"], faces: np.ndarray) -> np.
     return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
 
 
+def drop_unseen_enclosed(
+    mesh: Mesh, points: Float[np.ndarray, "N 3"], radius: float, min_seen_share: float = 0.05
+) -> tuple[Mesh, int]:
+    """mesh, scan points (same frame), radius in its units -> (the mesh without every component
+    that lies inside another component and has fewer than ``min_seen_share`` of its vertices
+    within ``radius`` of a scan point; how many were removed).
+
+    Such a shell is the method's guess (a learned field leaves small voids deep inside thick
+    solids), not the scan's: from outside a part an enclosed void cannot be seen. A void whose wall
+    was sampled (a cloud taken from CAD with its inner surfaces) is kept. The outer surface is
+    never removed, so a watertight mesh stays watertight."""
+    from models.meshing.clean import nesting_depths
+    from models.ops.topology import face_components
+
+    faces = np.asarray(mesh.faces, np.int64)
+    n_comp, labels = face_components(faces) if len(faces) else (0, np.zeros(0, np.int64))
+    if n_comp < 2 or len(points) == 0:
+        return mesh, 0
+    v = np.asarray(mesh.vertices, np.float64)
+    depths = nesting_depths(v, faces, labels, n_comp)
+    if not depths.any():
+        return mesh, 0
+    seen = np.asarray(KnnIndex(np.asarray(points, np.float64)).query(v, 1).dists, np.float64).reshape(-1) < radius
+    drop = np.zeros(n_comp, bool)
+    for c in np.flatnonzero(depths > 0):
+        used = np.unique(faces[labels == c])
+        drop[c] = seen[used].mean() < min_seen_share
+    if not drop.any():
+        return mesh, 0
+    kept = faces[~drop[labels]]
+    used, remap = np.unique(kept, return_inverse=True)
+    out = replace(mesh, vertices=v[used], faces=remap.reshape(-1, 3).astype(np.int64), vertex_normals=None)
+    return out, int(drop.sum())
+
+
 def refine_to_observed(
     mesh: Mesh,
     points: Float[np.ndarray, "N 3"],
@@ -75,13 +119,23 @@ def refine_to_observed(
     config: RefineConfig = RefineConfig(),
 ) -> tuple[Mesh, dict]:
     """mesh, scan points with oriented unit normals (same frame), radius in that frame's units
-    -> (the refined mesh, same faces; {"moved_share", "mean_move", "max_move", "iterations"})."""
+    -> (the refined mesh; {"moved_share", "mean_move", "max_move", "iterations",
+    "smooth_iterations", "dropped_enclosed"}). The faces stay unless ``drop_unseen_enclosed``
+    removes a shell."""
+    dropped = 0
+    if config.drop_unseen_enclosed:
+        mesh, dropped = drop_unseen_enclosed(mesh, points, radius)
+    if config.smooth_iterations:
+        from models.postprocess.smooth import SmoothConfig, taubin_smooth
+
+        mesh, _ = taubin_smooth(mesh, SmoothConfig(iterations=config.smooth_iterations))
+    extra = {"smooth_iterations": config.smooth_iterations, "dropped_enclosed": dropped}
     v = np.asarray(mesh.vertices, np.float64).copy()
     faces = np.asarray(mesh.faces, np.int64)
     pts = np.asarray(points, np.float64)
     nrm = np.asarray(normals, np.float64)
     if len(v) == 0 or len(pts) < config.min_agreeing:
-        return mesh, {"moved_share": 0.0, "mean_move": 0.0, "max_move": 0.0, "iterations": 0}
+        return mesh, {"moved_share": 0.0, "mean_move": 0.0, "max_move": 0.0, "iterations": 0, **extra}
     k = min(config.neighbours, len(pts))
     index = KnnIndex(pts)
     start = v.copy()
@@ -118,9 +172,10 @@ def refine_to_observed(
         "mean_move": float(shift[moved].mean()) if moved.any() else 0.0,
         "max_move": float(shift.max()),
         "iterations": config.iterations,
+        **extra,
     }
     # replace keeps a subclass's fields (c2r3d's completion record); the old normals are stale
     return replace(mesh, vertices=v, vertex_normals=None), report
 
 
-__all__ = ["RefineConfig", "refine_to_observed", "vertex_normals"]
+__all__ = ["RefineConfig", "drop_unseen_enclosed", "refine_to_observed", "vertex_normals"]

@@ -268,7 +268,7 @@ def test_refine_auto_refines_learned_methods_only(monkeypatch, scan_mm):
         calls.append(options.method)
         return mesh, {"mode": "observed"}
 
-    monkeypatch.setattr(pipeline, "_refine_observed", counting_refine)
+    monkeypatch.setattr(pipeline, "refine_observed", counting_refine)
 
     def hull(cloud, params, progress):
         return Mesh.from_trimesh(trimesh.convex.convex_hull(np.asarray(cloud.points, np.float64)))

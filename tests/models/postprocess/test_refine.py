@@ -1,4 +1,5 @@
-"""refine_to_observed: vertices near the scan move onto it, the rest and the faces stay."""
+"""refine_to_observed: vertices near the scan move onto it, the rest and the faces stay; shells
+enclosed in the part that the scan never touches go; optional smoothing first."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from models.postprocess.refine import RefineConfig, refine_to_observed, vertex_normals
+from models.postprocess.refine import RefineConfig, drop_unseen_enclosed, refine_to_observed, vertex_normals
 from models.structures import Mesh
 
 
@@ -73,3 +74,56 @@ def test_refine_config_refuses_nonsense():
         RefineConfig(min_agreeing=20, neighbours=16)
     with pytest.raises(ValueError):
         RefineConfig(iterations=0)
+    with pytest.raises(ValueError):
+        RefineConfig(smooth_iterations=-1)
+
+
+def _with_inner_shell(inner_radius: float) -> Mesh:
+    # a unit sphere with an inward-facing void of inner_radius inside: one closed mesh, two shells
+    outer = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    inner = trimesh.creation.icosphere(subdivisions=2, radius=inner_radius)
+    v = np.vstack([outer.vertices, inner.vertices])
+    f = np.vstack([outer.faces, inner.faces[:, ::-1] + len(outer.vertices)])
+    return Mesh(np.asarray(v, np.float64), np.asarray(f, np.int64))
+
+
+def test_an_enclosed_shell_the_scan_never_touches_is_removed_and_the_outer_surface_stays():
+    mesh = _with_inner_shell(0.3)
+    points, _ = _scan_of_sphere(1.0, 5000, half=False)
+    kept, dropped = drop_unseen_enclosed(mesh, points, radius=0.05)
+    assert dropped == 1
+    assert len(kept.faces) == 1280 and kept.to_trimesh().is_watertight  # the outer icosphere only
+    assert np.abs(np.linalg.norm(kept.vertices, axis=1) - 1.0).max() < 1e-9
+
+
+def test_an_enclosed_shell_whose_wall_was_sampled_is_kept():
+    # a cloud taken from CAD with the void's wall in it: the void is real
+    mesh = _with_inner_shell(0.3)
+    outer, _ = _scan_of_sphere(1.0, 5000, half=False)
+    wall, _ = _scan_of_sphere(0.3, 1000, half=False)
+    kept, dropped = drop_unseen_enclosed(mesh, np.vstack([outer, wall]), radius=0.05)
+    assert dropped == 0 and kept is mesh
+
+
+def test_two_separate_parts_are_not_enclosed_and_both_stay():
+    a = trimesh.creation.icosphere(subdivisions=2, radius=0.4)
+    b = a.copy()
+    b.apply_translation([2.0, 0.0, 0.0])
+    both = trimesh.util.concatenate([a, b])
+    mesh = Mesh(np.asarray(both.vertices, np.float64), np.asarray(both.faces, np.int64))
+    kept, dropped = drop_unseen_enclosed(mesh, np.zeros((10, 3)) + 5.0, radius=0.05)  # nothing seen
+    assert dropped == 0 and kept is mesh
+
+
+def test_refine_drops_the_unseen_shell_and_smooths_only_when_configured():
+    mesh = _with_inner_shell(0.3)
+    points, normals = _scan_of_sphere(1.0, 20_000, half=False)
+    plain, report = refine_to_observed(mesh, points, normals, radius=0.06)
+    assert len(plain.faces) == len(mesh.faces) and report["dropped_enclosed"] == 0
+    assert report["smooth_iterations"] == 0
+    config = RefineConfig(drop_unseen_enclosed=True, smooth_iterations=5)
+    cleaned, report = refine_to_observed(mesh, points, normals, radius=0.06, config=config)
+    assert report["dropped_enclosed"] == 1 and report["smooth_iterations"] == 5
+    assert len(cleaned.faces) == 1280 and cleaned.to_trimesh().is_watertight
+    # smoothing shrinks nothing away: the seen sphere is back on the scan after the passes
+    assert np.abs(np.linalg.norm(cleaned.vertices, axis=1) - 1.0).mean() < 0.01
