@@ -130,6 +130,9 @@ class QualityConfig:
     views: tuple[int | None, ...] = (None,)
     """``ReconstructOptions.views`` for the learned methods, each run once per entry (None: the
     method's default); classical methods run once, unlabelled"""
+    anchor: tuple[str, ...] = ("auto",)
+    """``ReconstructOptions.anchor`` modes for the learned methods, each run once per entry (rows
+    of a mode other than the default ``auto`` say ``+anchor-<mode>``)"""
     split: str = "test"
     """synthetic split: ``test`` (the manifest's parts) or ``val`` (for choosing settings without
     looking at the test split; shards in ``data/val`` or regenerated)"""
@@ -159,7 +162,9 @@ def _manifest_parts(indices: tuple[int, ...] | None, split: str = "test") -> lis
     if split != "test":  # no manifest: the generator's own numbering and names
         from models.data.generate import shard_name
 
-        return [{"index": i, "file": shard_name(split, i)} for i in (range(16) if indices is None else indices)]
+        return [
+            {"index": i, "file": shard_name(split, i)} for i in (range(16) if indices is None else indices)
+        ]
     parts = json.loads(MANIFEST.read_text())["parts"]
     if indices is None:
         return parts
@@ -243,27 +248,38 @@ def _method_names(config: QualityConfig) -> list[str]:
     return list(config.methods)
 
 
-def row_label(method: str, refine: str = "off", views: int | None = None) -> str:
-    """How a run is named in the rows: ``<method>[+refine][+views<n>]``, by the refine mode that
-    runs (``auto`` is ``+refine`` for a learned method, nothing for a classical one)."""
+def row_label(method: str, refine: str = "off", views: int | None = None, anchor: str = "auto") -> str:
+    """How a run is named in the rows: ``<method>[+refine][+views<n>][+anchor-<mode>]``, by the
+    refine mode that runs (``auto`` is ``+refine`` for a learned method, nothing for a classical
+    one); the anchor mode only when not the default ``auto``."""
     from models.pipeline import get_method, resolved_refine
 
     refined = resolved_refine(refine, get_method(method)) == "observed"
-    return method + ("+refine" if refined else "") + ("" if views is None else f"+views{views}")
+    return (
+        method
+        + ("+refine" if refined else "")
+        + ("" if views is None else f"+views{views}")
+        + ("" if anchor == "auto" else f"+anchor-{anchor}")
+    )
 
 
 def run_case(
-    case: Case, method: str, config: QualityConfig, refine: str = "off", views: int | None = None
+    case: Case,
+    method: str,
+    config: QualityConfig,
+    refine: str = "off",
+    views: int | None = None,
+    anchor: str = "auto",
 ) -> dict:
-    """One (input, method[, refine mode, views]): a row with every metric, or with ``status``
-    saying why there is none; its method is labelled by ``row_label``."""
+    """One (input, method[, refine mode, views, anchor mode]): a row with every metric, or with
+    ``status`` saying why there is none; its method is labelled by ``row_label``."""
     from models.pipeline import ReconstructOptions, get_method, reconstruct
 
     row: dict = {
         "case": case.name,
         "group": case.group,
         "family": case.family,
-        "method": row_label(method, refine, views),
+        "method": row_label(method, refine, views, anchor),
         "learned": get_method(method).learned,
         "points": len(case.cloud),
         "units": case.cloud.units,
@@ -277,6 +293,7 @@ def run_case(
         max_points=config.max_points,
         refine=refine,
         views=views,
+        anchor=anchor,
     )
     t0 = time.perf_counter()
     try:
@@ -298,6 +315,9 @@ def run_case(
     for key, (section, name) in METRIC_KEYS.items():
         value = m.get(section, {}).get(name)
         row[key] = None if value is None else float(value)
+    anchor_report = m.get("inference", {}).get("anchor")
+    if anchor_report is not None:
+        row["anchored"] = bool(anchor_report["anchored"])
     fid = m["input_fidelity"]
     diag = fid["taus"]["1%diag"] / 0.01
     row["fidelity_mean"] = float(fid["mean"]) / diag if diag > 0 else None
@@ -399,20 +419,21 @@ def evaluate(
     from models.pipeline import get_method
 
     runs = [
-        (m, r, v)
+        (m, r, v, a)
         for m in methods
         for r in config.refine
         for v in (config.views if get_method(m).learned else (None,))
+        for a in (config.anchor if get_method(m).learned else ("auto",))
     ]
     for case in cases:
-        for method, refine, views in runs:
-            label = row_label(method, refine, views)
+        for method, refine, views, anchor in runs:
+            label = row_label(method, refine, views, anchor)
             row = cache.get(case, label) if cache is not None else None
             if row is not None:
                 rows.append(row)
                 reused += 1
                 continue
-            row = run_case(case, method, config, refine, views)
+            row = run_case(case, method, config, refine, views, anchor)
             if cache is not None:
                 cache.put(case, label, row)
             rows.append(row)
@@ -439,6 +460,8 @@ def evaluate(
             "refine": list(config.refine),
             "views": list(config.views),
             "default_views": _default_views(),
+            "anchor": list(config.anchor),
+            "split": config.split,
         },
         "convention": (
             "reference metrics in the unit cube of the reference (Occupancy Networks: lengths / the "
@@ -591,6 +614,12 @@ def main(argv: list[str] | None = None) -> dict:
         help="comma-separated test-time view counts for the learned methods, each run for every "
         "learned method ('default': the method's own; default: default only)",
     )
+    parser.add_argument(
+        "--anchor",
+        help="comma-separated anchor modes (auto | on | off) for the learned methods, each run for "
+        "every learned method (default: auto, the product's)",
+    )
+    parser.add_argument("--split", choices=("test", "val"), help="synthetic split (default: test)")
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
@@ -623,6 +652,8 @@ def main(argv: list[str] | None = None) -> dict:
         "metric_points": args.metric_points,
         "refine": _csv(args.refine),
         "views": _csv(args.views, lambda v: None if v == "default" else int(v)),
+        "anchor": _csv(args.anchor),
+        "split": args.split,
         "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})

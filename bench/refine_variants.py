@@ -102,7 +102,9 @@ def _score(mesh: Mesh, case: Case, options) -> dict:
     from models.pipeline import reference_metrics
 
     m = reference_metrics(mesh, case.reference, np.zeros(3), case.cloud.units, options)
-    row = {key: (None if m.get(s, {}).get(n) is None else float(m[s][n])) for key, (s, n) in METRIC_KEYS.items()}
+    row = {
+        key: (None if m.get(s, {}).get(n) is None else float(m[s][n])) for key, (s, n) in METRIC_KEYS.items()
+    }
     quality = mesh_quality(mesh)
     row["watertight"] = bool(quality["watertight"])
     row["components"] = int(quality["components"])
@@ -110,7 +112,8 @@ def _score(mesh: Mesh, case: Case, options) -> dict:
 
 
 def variant_rows(case: Case, method: str, config: QualityConfig) -> list[dict]:
-    """One reconstruction of ``case`` by ``method`` (refine off), then a row per variant."""
+    """One reconstruction of ``case`` by ``method`` (refine off, anchor ``config.anchor[0]``),
+    then a row per variant."""
     from models.pipeline import ReconstructOptions, reconstruct
     from models.preprocess import clean
 
@@ -122,6 +125,7 @@ def variant_rows(case: Case, method: str, config: QualityConfig) -> list[dict]:
         device=config.device,
         max_points=config.max_points,
         refine="off",
+        anchor=config.anchor[0],
     )
     t0 = time.perf_counter()
     try:
@@ -161,7 +165,7 @@ def evaluate(config: QualityConfig, method: str, cache: RowCache, shard=(0, 1), 
     cases = synthetic_cases(config)[shard[0] :: shard[1]]
     rows, reused = [], 0
     for case in cases:
-        key = f"{method}|variants:{','.join(VARIANTS)}"
+        key = f"{method}|anchor:{config.anchor[0]}|variants:{','.join(VARIANTS)}"
         cached = cache.get(case, key)
         if cached is None:
             cached = {"rows": variant_rows(case, method, config)}
@@ -194,6 +198,7 @@ def evaluate(config: QualityConfig, method: str, cache: RowCache, shard=(0, 1), 
             "resolution": config.resolution,
             "metric_points": config.metric_points,
             "device": config.device,
+            "anchor": config.anchor[0],
             "variants": list(VARIANTS),
         },
         "convention": "unit cube of the reference (lengths / its longest bbox side), F-score at 1 %",
@@ -219,6 +224,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--presets", help="comma-separated scanner presets")
     parser.add_argument("--method", default="c2r3d", help="the learned method whose mesh is post-processed")
     parser.add_argument("--resolution", type=int)
+    parser.add_argument(
+        "--anchor", choices=("auto", "on", "off"), help="the method's anchor mode (default auto)"
+    )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--shard", help="i/n: every n-th input from the i-th, into the cache only")
     parser.add_argument("--cache", type=Path, default=ROW_CACHE)
@@ -231,6 +239,7 @@ def main(argv: list[str] | None = None) -> dict:
         "parts": _csv(args.parts, int),
         "presets": _csv(args.presets),
         "resolution": args.resolution,
+        "anchor": (args.anchor,) if args.anchor else None,
         "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
@@ -243,7 +252,9 @@ def main(argv: list[str] | None = None) -> dict:
     name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
     result = evaluate(config, args.method, RowCache(args.cache, config, name), shard)
     if shard != (0, 1):
-        print(f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)")
+        print(
+            f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"
+        )
         return result
     return publish(result, args, lambda *a: [], markdown)
 

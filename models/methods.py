@@ -30,6 +30,18 @@ def check_views(views: int | None) -> None:
         )
 
 
+#: auto: anchor when the scan's noise estimate is below ``models.nets.anchor.AnchorConfig.max_noise``; on; off
+ANCHOR_MODES = ("auto", "on", "off")
+
+
+def check_anchor(mode: str) -> None:
+    """``InvalidInput(invalid_option)`` unless ``mode`` is one of ``ANCHOR_MODES``."""
+    if mode not in ANCHOR_MODES:
+        raise InvalidInput(
+            f"anchor must be one of {', '.join(ANCHOR_MODES)}, got {mode!r}", code="invalid_option"
+        )
+
+
 class ProgressFn(Protocol):
     def __call__(self, stage: str, fraction: float) -> None:
         """stage: a pipeline stage name; fraction: 0..1 within that stage."""
@@ -54,6 +66,9 @@ class MethodParams:
     views: int | None = None
     """test-time views the learned occupancy methods average (1-16; None: the method's default,
     ``models.nets.methods.InferenceConfig.views``); classical methods ignore it"""
+    anchor: str = "auto"
+    """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
+    surface (``models.nets.anchor``; auto: unless the scan is noisy); classical methods ignore it"""
 
 
 @dataclass(frozen=True)

@@ -47,9 +47,10 @@ import numpy as np
 
 from models.baselines import BASELINES
 from models.errors import InvalidInput, UnknownComponent
-from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
+from models.methods import MethodParams, MethodSpec, ProgressFn, check_anchor, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
+from models.postprocess.refine import RefineConfig
 from models.preprocess import (
     CleanConfig,
     clean,
@@ -62,7 +63,6 @@ from models.preprocess import (
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
-from models.postprocess.refine import RefineConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
@@ -160,6 +160,10 @@ class ReconstructOptions:
     views: int | None = None
     """learned methods: test-time views averaged (1-16; each adds one decoding of every query);
     None: the method's default (``models.nets.methods.InferenceConfig.views``)"""
+    anchor: str = "auto"
+    """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
+    surface and the network's elsewhere (``models.nets.anchor``); auto: unless the scan's noise
+    estimate says it is noisy; classical methods ignore it"""
     refine: str = "auto"
     """auto | off | observed: after the method, move vertices near the scan onto its local tangent
     planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
@@ -196,6 +200,7 @@ class ReconstructOptions:
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
             )
         check_views(self.views)
+        check_anchor(self.anchor)
         if self.refine not in REFINE_MODES:
             raise InvalidInput(
                 f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}", code="invalid_option"
@@ -408,6 +413,7 @@ def reconstruct(
         completion=options.completion,
         device=options.device,
         views=options.views,
+        anchor=options.anchor,
     )
     seen = [0.0]
 
@@ -468,6 +474,9 @@ def reconstruct(
 
     completed, extra = completion_outputs(unit_mesh, local, transform, cloud)
     result_metrics.update(extra)
+    inference = getattr(unit_mesh, "inference", None)  # learned methods: views, queries, anchor
+    if inference:
+        result_metrics["inference"] = dict(inference)
     return ReconstructionResult(mesh=mesh, metrics=result_metrics, completed=completed, timings=timings)
 
 

@@ -174,6 +174,13 @@ def reconstruct(
         int | None,
         typer.Option(help="learned methods: test-time views averaged, 1-16 (default: the method's own)"),
     ] = None,
+    anchor: Annotated[
+        str,
+        typer.Option(
+            help="auto | on | off: learned methods take the scan's own field where it saw the surface "
+            "(auto: unless the scan is noisy; off: the network alone)"
+        ),
+    ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
@@ -264,6 +271,7 @@ def reconstruct(
             orient=orient,
             refine=refine,
             views=views,
+            anchor=anchor,
             max_points=max_points,
             seed=seed,
             device=device,

@@ -93,6 +93,11 @@ class ReconstructCreate(BaseModel):
         description="observed: move the mesh onto the scan where the scan saw the surface; "
         "auto: observed for the learned methods, off for the classical ones",
     )
+    anchor: Literal["auto", "on", "off"] = Field(
+        "auto",
+        description="learned methods: the scan's own field where the scan saw the surface, the "
+        "network's elsewhere; auto: unless the scan is noisy; off: the network alone",
+    )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(
         None,
@@ -244,6 +249,8 @@ class ReconstructCreate(BaseModel):
             options["refine"] = self.refine
         if self.views is not None:
             options["views"] = self.views
+        if self.anchor != "auto":
+            options["anchor"] = self.anchor
         if self.units:
             options["units"] = self.units
         if self.max_points:
@@ -308,7 +315,10 @@ JobRestart = create_model(
     "JobRestart",
     __base__=_JobRestartOptions,
     __doc__=_JobRestartOptions.__doc__,
-    **{name: _optional(name) for name in ("units", "max_points", "refine", "views", *SCENE_DEFAULTS)},
+    **{
+        name: _optional(name)
+        for name in ("units", "max_points", "refine", "views", "anchor", *SCENE_DEFAULTS)
+    },
 )
 
 #: restart fields an explicit null resets to /reconstruct's unset default

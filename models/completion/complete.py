@@ -44,7 +44,7 @@ from jaxtyping import Float
 
 from models.nets.completion import CompletionNetwork
 from models.ops.knn import knn
-from models.preprocess import estimate_normals, farthest_point_sample
+from models.preprocess import estimate_normals, farthest_point_sample, noise_estimate
 from models.structures import PointCloud
 
 DENSITY_MODES = ("fixed", "adaptive")
@@ -141,23 +141,6 @@ def outlier_mask(points: Float[np.ndarray, "N 3"], k: int, factor: float | None)
         return np.ones(n, dtype=bool)
     score = knn(points, points, k + 1).dists[:, 1:].astype(np.float64).mean(axis=1)
     return score <= factor * np.median(score)
-
-
-def noise_estimate(points: Float[np.ndarray, "N 3"], k: int = 16, sample: int = 4096, seed: int = 0) -> float:
-    """Median RMS distance of each point's ``k`` neighbours to their PCA plane, over the median
-    nearest-neighbour spacing (at most ``sample`` query points, drawn with ``seed``); 0 below k points."""
-    p = np.asarray(points, dtype=np.float32)
-    if len(p) <= k:
-        return 0.0
-    q = p if len(p) <= sample else p[np.random.default_rng(seed).choice(len(p), sample, replace=False)]
-    nn = knn(q, p, k)
-    spacing = float(np.median(nn.dists[:, 1]))
-    if spacing <= 0:
-        return 0.0
-    nbr = p[nn.idx].astype(np.float64)  # (Q, k, 3)
-    centred = nbr - nbr.mean(axis=1, keepdims=True)
-    smallest = np.linalg.eigvalsh(np.einsum("qki,qkj->qij", centred, centred) / k)[:, 0]
-    return float(np.median(np.sqrt(np.clip(smallest, 0.0, None))) / spacing)
 
 
 def surface_density(points: Float[np.ndarray, "N 3"], k: int) -> float:
@@ -291,7 +274,6 @@ __all__ = [
     "adaptive_count",
     "chamfer",
     "complete",
-    "noise_estimate",
     "outlier_mask",
     "predict",
     "resample_indices",

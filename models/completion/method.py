@@ -35,7 +35,8 @@ from models.completion.provenance import annotate
 from models.errors import InvalidInput
 from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
 from models.nets.completion import CompletionNetwork, load_completion
-from models.structures import Mesh, PointCloud
+from models.nets.methods import LearnedMesh
+from models.structures import PointCloud
 
 COMPLETION_MODES = ("auto", "on", "off")
 
@@ -66,8 +67,9 @@ def clear_completion_cache() -> None:
 
 
 @dataclass(frozen=True)
-class CompletedMesh(Mesh):
-    """A mesh from ``c2r3d`` with what stage 1 did.
+class CompletedMesh(LearnedMesh):
+    """A mesh from ``c2r3d`` with what stage 1 did (and, as every ``LearnedMesh``, how stage 2's
+    field was queried: ``inference``).
 
     completed: the completed cloud in the method's (unit-sphere) frame, normals set and
     ``meta["observed"]`` (N,) bool, or None when completion did not run or was skipped;
@@ -132,8 +134,9 @@ def reconstruct_two_stage(
                 points=result.points, normals=result.normals, units=cloud.units, meta=cloud.meta
             )
         progress("completion", 1.0)
-    # the occupancy method (c2r3d-nocomplete) with the same checkpoint directory
-    mesh = reconstruct_network(stage_input, params, progress, checkpoint_dir=checkpoint_dir)
+    # the occupancy method (c2r3d-nocomplete) with the same checkpoint directory, anchored to the
+    # scan itself (the completed cloud's inferred points were never seen)
+    mesh = reconstruct_network(stage_input, params, progress, checkpoint_dir=checkpoint_dir, observed=cloud)
     scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
     mesh = annotate(mesh, cloud.points, scale=scale)
     return CompletedMesh(
@@ -142,6 +145,7 @@ def reconstruct_two_stage(
         vertex_normals=mesh.vertex_normals,
         vertex_attributes=mesh.vertex_attributes,
         units=mesh.units,
+        inference=mesh.inference,
         completed=completed,
         completion=info,
     )
@@ -160,7 +164,7 @@ COMPLETION_METHODS: dict[str, MethodSpec] = {
         run=reconstruct_two_stage,
         description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "
         "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
-        needs_normals=False,
+        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
     ),
     "c2r3d-adaptive": MethodSpec(
@@ -168,7 +172,7 @@ COMPLETION_METHODS: dict[str, MethodSpec] = {
         run=reconstruct_two_stage_adaptive,
         description="c2r3d with adaptive completion density: the completed cloud has as many points as "
         "the part's estimated area needs at the scan's own spacing (2048-8192) instead of at most 3000",
-        needs_normals=False,
+        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
     ),
 }

@@ -17,7 +17,7 @@ Table 6 ablations, for the benchmarks; each loads its own weights from
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -29,6 +29,7 @@ from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_netw
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
 from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
+from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
 from models.ops.knn import KnnIndex
@@ -75,6 +76,8 @@ class InferenceConfig:
     the views' probabilities (each view decodes every query, so the time grows with ``views``).
     4: validation IoU at the shipped level 0.297 / 0.314 / 0.330 / 0.342 with 1 / 2 / 4 / 8 views,
     at 1 / 2 / 4 / 8 times the decoding (docs/decisions.md 23)"""
+    anchor: AnchorConfig = AnchorConfig()
+    """where the scan's own field replaces the network's (``MethodParams.anchor``, models.nets.anchor)"""
 
     def __post_init__(self) -> None:
         check_views(self.views)
@@ -223,6 +226,17 @@ def iso_level(loaded: LoadedNetworks) -> float:
     return float(loaded.record.get("iso_level", 0.5))
 
 
+@dataclass(frozen=True)
+class LearnedMesh(Mesh):
+    """A mesh from the occupancy network, with how the field was queried.
+
+    inference: {"views", "iso_level", "queries" (network decodings, all views), "anchor":
+    ``models.nets.anchor.should_anchor``'s report}.
+    """
+
+    inference: dict = field(default_factory=dict)
+
+
 def reconstruct_network(
     cloud: PointCloud,
     params: MethodParams,
@@ -230,8 +244,13 @@ def reconstruct_network(
     *,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
     inference: InferenceConfig = InferenceConfig(),
-) -> Mesh:
-    """``c2r3d-nocomplete``: cloud in the unit sphere -> watertight mesh in the same frame."""
+    observed: PointCloud | None = None,
+) -> LearnedMesh:
+    """``c2r3d-nocomplete``: cloud in the unit sphere -> watertight mesh in the same frame.
+
+    ``observed``: the scan the field is anchored to (``params.anchor``, ``models.nets.anchor``;
+    outward normals needed, else nothing is anchored); None: ``cloud`` itself. The two-stage
+    method passes the scan while ``cloud`` is its completed cloud."""
     if params.resolution < 8:
         raise InvalidInput(f"resolution must be >= 8, got {params.resolution}", code="invalid_option")
     loaded = get_networks(params.device, checkpoint_dir)
@@ -243,18 +262,27 @@ def reconstruct_network(
             code="too_few_points",
         )
     progress("occupancy", 0.0)
-    field = network_field(loaded.occupancy, cloud.points, n, params.seed, params.device, inference)
+    network = network_field(loaded.occupancy, cloud.points, n, params.seed, params.device, inference)
+    level = iso_level(loaded)
+    config = meshing_config(params.resolution, inference.query_chunk, level)
+    scan = cloud if observed is None else observed
+    anchor, anchor_report = should_anchor(params.anchor, scan.points, scan.normals, inference.anchor)
+    occupancy = network
+    if anchor:
+        cell = 2.0 * config.half_extent / params.resolution
+        occupancy = anchored_field(network, scan.points, scan.normals, cell, level, inference.anchor)
     progress("occupancy", 0.2)
 
     def report(stage: str, fraction: float) -> None:
         progress("occupancy", 0.2 + 0.8 * fraction)
 
-    config = meshing_config(params.resolution, inference.query_chunk, iso_level(loaded))
-    result = extract_coarse_to_fine(field, config, report)
+    result = extract_coarse_to_fine(occupancy, config, report)
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
-    return clean_mesh(result.mesh)
+    mesh = clean_mesh(result.mesh)
+    info = {"views": inference.views, "iso_level": level, "queries": network.queries, "anchor": anchor_report}
+    return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
 
 
 #: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)
@@ -272,7 +300,7 @@ NETWORK_METHODS: dict[str, MethodSpec] = {
         run=reconstruct_network,
         description="C2R3D occupancy network (FKAConv-LSA-DC encoder, boundary-aware decoder) without "
         "the completion stage; coarse-to-fine marching cubes",
-        needs_normals=False,
+        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
     ),
     **{
@@ -280,7 +308,7 @@ NETWORK_METHODS: dict[str, MethodSpec] = {
             name=f"ablation-{flag}",
             run=partial(reconstruct_network, checkpoint_dir=ABLATION_DIR / flag),
             description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
-            needs_normals=False,
+            needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
             learned=True,
         )
         for flag, text in _ABLATION_TEXT.items()
@@ -305,6 +333,7 @@ __all__ = [
     "NETWORK_METHODS",
     "InferenceConfig",
     "AveragedOccupancy",
+    "LearnedMesh",
     "NetworkOccupancy",
     "clear_network_cache",
     "get_networks",

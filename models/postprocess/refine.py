@@ -98,7 +98,10 @@ def drop_unseen_enclosed(
     depths = nesting_depths(v, faces, labels, n_comp)
     if not depths.any():
         return mesh, 0
-    seen = np.asarray(KnnIndex(np.asarray(points, np.float64)).query(v, 1).dists, np.float64).reshape(-1) < radius
+    seen = (
+        np.asarray(KnnIndex(np.asarray(points, np.float64)).query(v, 1).dists, np.float64).reshape(-1)
+        < radius
+    )
     drop = np.zeros(n_comp, bool)
     for c in np.flatnonzero(depths > 0):
         used = np.unique(faces[labels == c])

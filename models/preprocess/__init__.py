@@ -4,6 +4,7 @@ from models.preprocess.clean import CleanConfig, CleanReport, clean, statistical
 from models.preprocess.normalize import normalize_unit_sphere
 from models.preprocess.normals import (
     estimate_normals,
+    noise_estimate,
     orient_consistently,
     orient_towards_viewpoints,
     pca_normals,
@@ -17,6 +18,7 @@ __all__ = [
     "clean",
     "estimate_normals",
     "farthest_point_sample",
+    "noise_estimate",
     "normalize_unit_sphere",
     "orient_consistently",
     "orient_towards_viewpoints",

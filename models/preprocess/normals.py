@@ -110,3 +110,20 @@ def estimate_normals(cloud: PointCloud, k: int = 16) -> PointCloud:
     else:
         normals = orient_consistently(cloud.points, normals)
     return cloud.with_points(cloud.points, normals=normals)
+
+
+def noise_estimate(points: Float[np.ndarray, "N 3"], k: int = 16, sample: int = 4096, seed: int = 0) -> float:
+    """Median RMS distance of each point's ``k`` neighbours to their PCA plane, over the median
+    nearest-neighbour spacing (at most ``sample`` query points, drawn with ``seed``); 0 below k points."""
+    p = np.asarray(points, dtype=np.float32)
+    if len(p) <= k:
+        return 0.0
+    q = p if len(p) <= sample else p[np.random.default_rng(seed).choice(len(p), sample, replace=False)]
+    nn = knn(q, p, k)
+    spacing = float(np.median(nn.dists[:, 1]))
+    if spacing <= 0:
+        return 0.0
+    nbr = p[nn.idx].astype(np.float64)  # (Q, k, 3)
+    centred = nbr - nbr.mean(axis=1, keepdims=True)
+    smallest = np.linalg.eigvalsh(np.einsum("qki,qkj->qij", centred, centred) / k)[:, 0]
+    return float(np.median(np.sqrt(np.clip(smallest, 0.0, None))) / spacing)

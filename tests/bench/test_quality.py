@@ -127,9 +127,9 @@ def test_views_label_rows_of_learned_methods_only_and_reach_the_pipeline(tmp_pat
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None):
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
         seen.append((method, refine, views))
-        label = quality.row_label(method, refine, views)
+        label = quality.row_label(method, refine, views, anchor)
         return {"case": case.name, "group": case.group, "family": case.family, "method": label,
                 "status": "failed: not_measured"}  # fmt: skip
 
@@ -146,6 +146,27 @@ def test_views_label_rows_of_learned_methods_only_and_reach_the_pipeline(tmp_pat
     assert result["config"]["views"] == [None, 4]
 
 
+def test_anchor_modes_label_rows_of_learned_methods_only(tmp_path, monkeypatch):
+    import bench.quality as quality
+
+    seen = []
+
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
+        seen.append((method, anchor))
+        return {"case": case.name, "group": case.group, "family": case.family,
+                "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
+
+    monkeypatch.setattr(quality, "run_case", fake_run_case)
+    result = quality.main(
+        ["--parts", "0", "--presets", "clean", "--methods", "alpha,c2r3d", "--no-samples",
+         "--anchor", "auto,off", "--cache", str(tmp_path / "cache"),
+         "--out", str(tmp_path / "q.json"), "--figures", str(tmp_path / "figures")]
+    )  # fmt: skip
+    assert [r["method"] for r in result["rows"]] == ["alpha", "c2r3d", "c2r3d+anchor-off"]
+    assert seen == [("alpha", "auto"), ("c2r3d", "auto"), ("c2r3d", "off")]
+    assert result["config"]["anchor"] == ["auto", "off"]
+
+
 def test_run_case_passes_views_to_the_pipeline(monkeypatch):
     import models.pipeline as pipeline
     from bench.quality import run_case
@@ -154,13 +175,14 @@ def test_run_case_passes_views_to_the_pipeline(monkeypatch):
 
     def fake_reconstruct(cloud, options):
         got["views"] = options.views
+        got["anchor"] = options.anchor
         raise pipeline.InvalidInput("stop here", code="invalid_option")
 
     monkeypatch.setattr(pipeline, "reconstruct", fake_reconstruct)
     case = Case("c", "g", "f", PointCloud(points=np.zeros((30, 3), np.float32)), None)
     row = run_case(case, "poisson", QualityConfig(resolution=32), "off", 3)
     assert (
-        got == {"views": 3}
+        got == {"views": 3, "anchor": "auto"}
         and row["method"] == "poisson+views3"
         and row["status"] == "failed: invalid_option"
     )
@@ -171,10 +193,10 @@ def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatc
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None):
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
         seen.append((method, refine))
         return {"case": case.name, "group": case.group, "family": case.family,
-                "method": quality.row_label(method, refine, views), "status": "failed: not_measured"}  # fmt: skip
+                "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
 
     monkeypatch.setattr(quality, "run_case", fake_run_case)
     result = quality.main(

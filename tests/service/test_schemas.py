@@ -94,6 +94,14 @@ def test_job_restart_can_switch_refine_and_refuses_unknown_modes():
     assert error_locs({"refine": "harder"}, JobRestart) == [("refine",)]
 
 
+def test_reconstruct_create_stores_anchor_only_when_not_auto_and_restart_can_switch_it():
+    assert "anchor" not in ReconstructCreate().to_request().options
+    assert ReconstructCreate(anchor="off").to_request().options["anchor"] == "off"
+    assert error_locs({"anchor": "always"}) == [("anchor",)]
+    assert JobRestart.model_validate({"anchor": "on"}).options() == {"anchor": "on"}
+    assert error_locs({"anchor": "always"}, JobRestart) == [("anchor",)]
+
+
 def test_reconstruct_create_stores_views_only_when_given_and_bounds_them():
     assert "views" not in ReconstructCreate().to_request().options
     assert ReconstructCreate(views=4).to_request().options["views"] == 4

@@ -13,7 +13,6 @@ from models.completion.complete import (
     adaptive_count,
     chamfer,
     complete,
-    noise_estimate,
     outlier_mask,
     surface_coverage,
     surface_density,
@@ -130,13 +129,6 @@ def test_complete_leaves_filtered_outliers_out_of_the_observed_points(net):
     assert np.linalg.norm(kept, axis=1).max() < 1.01  # every observed point is on the hemisphere
     unfiltered = complete(net, np.concatenate([surface, far]), CompletionOptions(outlier_factor=None))
     assert unfiltered.outliers == 0 and np.linalg.norm(unfiltered.points, axis=1).max() > 2
-
-
-def test_noise_estimate_is_zero_on_a_plane_and_grows_with_ranging_noise():
-    flat = noise_estimate(_plane(60))
-    noisy = noise_estimate(_plane(60, noise=0.5 / 60))
-    assert flat < 1e-3
-    assert noisy > 0.2 > flat
 
 
 def test_surface_density_of_a_grid_is_one_over_its_cell_area():

@@ -33,9 +33,9 @@ def tiny_weights(tmp_path):
     clear_network_cache()
 
 
-def test_network_methods_registry():
+def test_network_methods_registry_asks_for_normals_to_anchor_to():
     spec = NETWORK_METHODS["c2r3d-nocomplete"]
-    assert spec.learned and not spec.needs_normals and spec.name == "c2r3d-nocomplete"
+    assert spec.learned and spec.needs_normals and spec.name == "c2r3d-nocomplete"
 
 
 def test_resample_gives_exact_count():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from models.errors import InvalidInput
-from models.preprocess import estimate_normals
+from models.preprocess import estimate_normals, noise_estimate
 from models.structures import PointCloud
 
 
@@ -66,3 +66,19 @@ def test_estimate_normals_needs_three_points():
     with pytest.raises(InvalidInput) as info:
         estimate_normals(PointCloud(np.zeros((2, 3), np.float32)))
     assert info.value.code == "too_few_points"
+
+
+def _grid_plane(side: int, noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    """A side x side grid on z = 0 with spacing 1 / side, plus Gaussian z noise."""
+    g = (
+        np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1).reshape(-1, 2) + 0.5
+    ) / side
+    z = np.random.default_rng(seed).normal(scale=noise, size=len(g)) if noise else np.zeros(len(g))
+    return np.column_stack([g, z]).astype(np.float32)
+
+
+def test_noise_estimate_is_zero_on_a_plane_and_grows_with_ranging_noise():
+    flat = noise_estimate(_grid_plane(60))
+    noisy = noise_estimate(_grid_plane(60, noise=0.5 / 60))
+    assert flat < 1e-3
+    assert noisy > 0.2 > flat
