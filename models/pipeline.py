@@ -7,7 +7,8 @@
 2. ``validate``: reject unusable input (``models.validate_geometry``), before and after
 3. ``clean``: non-finite rows, duplicates, statistical outliers, optional crop box;
 4. ``normalise``: centre and scale into the unit sphere, keeping the ``Transform``;
-5. ``normals``: PCA normals when the method needs them and the scan has none;
+5. ``normals``: PCA normals when the method needs them and the scan has none (the learned methods
+   do: their field is anchored to the oriented scan, ``models.nets.anchor``);
 6. ``reconstruct``: the chosen method (a baseline or a network), in the unit sphere;
 7. ``refine``: with ``options.refine == "observed"`` (``auto``, the default, means observed for a
    learned method), vertices near the scan move onto its local tangent planes
@@ -15,7 +16,8 @@
 8. ``denormalise``: back into the scan's own units and frame, float64 vertices, plus the cloud's
    georeferencing ``offset`` (so a LAS file's mesh lands at its true coordinates);
 9. ``metrics``: mesh quality and input fidelity always; reference metrics when
-   ``options.reference`` is given.
+   ``options.reference`` is given; for the learned methods ``inference`` (views, iso-level,
+   network queries, the anchor decision).
 
 Scenes and large assets (``models.scene``): with ``options.crop`` / ``options.roi`` or an active
 ``options.scene`` (clean-up flags, mode ``largest`` | ``all``), ``reconstruct`` first runs the

@@ -19,7 +19,8 @@ Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.noise
 in point spacings) is below ``AnchorConfig.max_noise``: the Hoppe field of a scan with ranging
 noise is unreliable (``implicit-hoppe`` IoU 0.12 on the ``noisy`` preset, docs/decisions.md 24),
 and there the network alone is better. ``on`` anchors every scan, ``off`` none (the network's
-field as the paper defines it).
+field as the paper defines it). Known limit: tiled reconstruction (``models.scene.providers``)
+does not anchor its tiles yet.
 """
 
 from __future__ import annotations

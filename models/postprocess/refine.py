@@ -14,8 +14,11 @@ For every mesh vertex v with unit normal n_v:
   ``1 - d_min / radius`` (d_min: the nearest agreeing point), so the move fades out at the edge of
   the observed region instead of leaving a step.
 
-Only vertex positions change, never the faces, so a watertight mesh stays watertight (a vertex
-moves at most ``radius`` per pass; the fade and the normal test keep neighbouring vertices' moves alike).
+The passes change only vertex positions, never the faces, so a watertight mesh stays watertight
+(a vertex moves at most ``radius`` per pass; the fade and the normal test keep neighbouring
+vertices' moves alike). Before them, ``RefineConfig.drop_unseen_enclosed`` may remove whole
+closed shells enclosed in the part that no scan point touches, and ``smooth_iterations`` Taubin
+passes may smooth the mesh (``bench.refine_variants`` measures both).
 ``iterations`` repeats the pass with the updated vertex normals. Radius in the units of the
 points (the pipeline passes ``RefineConfig.radius`` x the cloud's bounding-box diagonal).
 """
