@@ -42,59 +42,49 @@ def run(parts: tuple[int, ...], preset: str, resolution: int, metric_points: int
     from bench.quality import QualityConfig, synthetic_cases
     from models.methods import MethodParams
     from models.metrics import compare_meshes
-    from models.nets.methods import InferenceConfig, NetworkOccupancy, reconstruct_network
+    from models.nets.methods import InferenceConfig, reconstruct_network
     from models.preprocess import clean, normalize_unit_sphere
 
-    counted: list[int] = []
-    original_call = NetworkOccupancy.__call__
-
-    def counting_call(self, points):
-        counted[-1] += len(points)
-        return original_call(self, points)
-
-    NetworkOccupancy.__call__ = counting_call  # count queries without touching the method's API
     cases = synthetic_cases(QualityConfig(parts=parts, presets=(preset,), samples=False))
     rows = []
-    try:
-        for case in cases:
-            cleaned, _ = clean(case.cloud)
-            unit, transform = normalize_unit_sphere(cleaned)
-            params = MethodParams(resolution=resolution, seed=0)
-            reference_mesh = None
-            for name, kwargs in SETTINGS.items():
-                counted.append(0)
-                t0 = time.perf_counter()
-                mesh = reconstruct_network(unit, params, inference=InferenceConfig(**kwargs))
-                seconds = time.perf_counter() - t0
-                mesh = transform.inverse_mesh(mesh, case.cloud.units)
-                m = compare_meshes(mesh, case.reference, n_samples=metric_points, iou_points=metric_points)
-                row = {
-                    "case": case.name,
-                    "setting": name,
-                    **kwargs,
-                    "seconds": seconds,
-                    "queries": counted[-1],
-                    "queries_per_s": counted[-1] / seconds,
-                    "iou": m["iou"],
-                    "f@1%": m["fscore@0.01"],
-                    "cd_l1": m["chamfer_l1"],
-                }
-                if reference_mesh is None:
-                    reference_mesh = mesh
-                    row["cd_l1_to_first"] = 0.0
-                else:
-                    row["cd_l1_to_first"] = compare_meshes(
-                        mesh, reference_mesh, n_samples=metric_points, iou_points=0
-                    )["chamfer_l1"]
-                rows.append(row)
-                print(
-                    f"{case.name:<16} {name:<26} {seconds:6.1f} s {row['queries']:>8} q "
-                    f"{row['queries_per_s']:8.0f} q/s IoU {row['iou']:.3f} F@1% {row['f@1%']:.3f} "
-                    f"d {row['cd_l1_to_first']:.2e}",
-                    flush=True,
-                )
-    finally:
-        NetworkOccupancy.__call__ = original_call
+    for case in cases:
+        cleaned, _ = clean(case.cloud)
+        unit, transform = normalize_unit_sphere(cleaned)
+        # the network's own field: anchoring would skip the queries near the scan
+        params = MethodParams(resolution=resolution, seed=0, anchor="off")
+        reference_mesh = None
+        for name, kwargs in SETTINGS.items():
+            t0 = time.perf_counter()
+            mesh = reconstruct_network(unit, params, inference=InferenceConfig(**kwargs))
+            seconds = time.perf_counter() - t0
+            queries = mesh.inference["queries"]
+            mesh = transform.inverse_mesh(mesh, case.cloud.units)
+            m = compare_meshes(mesh, case.reference, n_samples=metric_points, iou_points=metric_points)
+            row = {
+                "case": case.name,
+                "setting": name,
+                **kwargs,
+                "seconds": seconds,
+                "queries": queries,
+                "queries_per_s": queries / seconds,
+                "iou": m["iou"],
+                "f@1%": m["fscore@0.01"],
+                "cd_l1": m["chamfer_l1"],
+            }
+            if reference_mesh is None:
+                reference_mesh = mesh
+                row["cd_l1_to_first"] = 0.0
+            else:
+                row["cd_l1_to_first"] = compare_meshes(
+                    mesh, reference_mesh, n_samples=metric_points, iou_points=0
+                )["chamfer_l1"]
+            rows.append(row)
+            print(
+                f"{case.name:<16} {name:<26} {seconds:6.1f} s {row['queries']:>8} q "
+                f"{row['queries_per_s']:8.0f} q/s IoU {row['iou']:.3f} F@1% {row['f@1%']:.3f} "
+                f"d {row['cd_l1_to_first']:.2e}",
+                flush=True,
+            )
     summary = {}
     for name in SETTINGS:
         rs = [r for r in rows if r["setting"] == name]

@@ -8,7 +8,9 @@ Input per part: the first ``--preset`` scan (a partial virtual tripod scan, floo
 removed, outliers kept) of each shard of ``--test-dir`` (``python -m models.data.generate
 --split test``), normalised into the unit sphere exactly as the pipeline does. Each method gets
 the same cloud; Poisson gets PCA normals oriented towards the scanner positions (their cost is
-counted in its seconds), and so does ball pivoting. ``ablation-<flag>`` loads its weights from
+counted in its seconds), and so does ball pivoting. The learned methods get the cloud without
+normals, so their fields are never anchored to the scan (``models.nets.anchor``): this bench
+measures the networks themselves (the paper's Table 6). ``ablation-<flag>`` loads its weights from
 ``<checkpoint-dir>/ablations/<flag>/``; ``c2r3d`` is the two-stage method (completion on, then
 the occupancy network) with the shipped weights. ``--methods`` picks a subset. Meshes go back to millimetres and are compared with the part's
 ground-truth mesh by ``models.metrics.compare_meshes`` in the unit-cube convention (Occupancy

@@ -156,6 +156,9 @@ def test_reconstruct_flat_scan_and_bad_options_exit_2(tmp_path):
     _one_line_error(
         runner.invoke(app, ["reconstruct", str(cube), "-o", out, "--views", "0"]), "invalid_option"
     )
+    _one_line_error(
+        runner.invoke(app, ["reconstruct", str(cube), "-o", out, "--anchor", "always"]), "invalid_option"
+    )
 
 
 def test_info_prints_format_points_bbox_and_units(samples_dir):
