@@ -7,7 +7,8 @@
 #   B  the full set (16 parts x 5 presets + the real samples) with the product's defaults:
 #      c2r3d against Poisson, implicit-hoppe and ball pivoting -> bench/results/quality_default.json
 # B reuses A's default-views rows (same inputs, settings and code).
-#   scripts/default_benches.sh         # ~75 min on the 2-core CI machine
+#   scripts/default_benches.sh         # both, ~75 min on the 2-core CI machine
+#   scripts/default_benches.sh B       # only B (~60 min)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -18,10 +19,14 @@ A=(--parts 0,3,6,9,12,15 --presets tripod-2-views,single-view,noisy --no-samples
    --out bench/results/quality_views.json --figures logs/figures)
 B=(--methods c2r3d,poisson,implicit-hoppe,ball-pivoting --refine auto
    --out bench/results/quality_default.json --figures logs/figures)
+RUNS=${1:-AB}
+run_a() { [[ $RUNS == *A* ]]; }
+run_b() { [[ $RUNS == *B* ]]; }
 for i in 0 1; do
-  ( $PY -m bench.quality "${A[@]}" --shard $i/2 && $PY -m bench.quality "${B[@]}" --shard $i/2 ) \
-    > logs/default_shard$i.log 2>&1 &
+  ( if run_a; then $PY -m bench.quality "${A[@]}" --shard $i/2; fi
+    if run_b; then $PY -m bench.quality "${B[@]}" --shard $i/2; fi ) > logs/default_shard$i.log 2>&1 &
 done
 wait
-$PY -m bench.quality "${A[@]}" > logs/default_publish_a.log 2>&1   # every row cached: publishes
-$PY -m bench.quality "${B[@]}" > logs/default_publish_b.log 2>&1
+# every row is cached now: these only publish
+if run_a; then $PY -m bench.quality "${A[@]}" > logs/default_publish_a.log 2>&1; fi
+if run_b; then $PY -m bench.quality "${B[@]}" > logs/default_publish_b.log 2>&1; fi
