@@ -112,6 +112,12 @@ BENCHES: dict[str, Bench] = {
         "quality_network.json",
         quick_args=("--limit", "2", "--n-samples", "20000", "--resolution", "64"),
     ),
+    "refine_variants": Bench(
+        "refine_variants",
+        "post-processing variants of one learned reconstruction per input (val split), with Poisson",
+        "refine_variants.json",
+        quick_args=("--quick",),
+    ),
     "decoder_speed": Bench(
         "decoder_speed",
         "occupancy decoding on the CPU: pass size and bf16 vs fp32, seconds and mesh metrics",

@@ -294,7 +294,7 @@ def render_generic(r: Result, figures: Path) -> Section:
 #: section titles of the quality results (other ``quality_*`` files get their name)
 QUALITY_TITLES = {
     "quality": "Quality: every method on the same inputs",
-    "quality_default": "Quality with the product's defaults: c2r3d (4 views, refine) against the baselines",
+    "quality_default": "Quality with the product's defaults: c2r3d (4 views, anchored, refined) against the baselines",
     "quality_views": "Test-time views: c2r3d with 1 view and with the default",
 }
 #: headline metrics against Poisson (which way is better: ``bench.quality.LOWER_IS_BETTER``)
@@ -325,10 +325,37 @@ def render_quality(r: Result, figures: Path) -> Section:
             f"views of the learned methods: {views} (default = {cfg.get('default_views', '?')}; rows "
             "`+views<n>` name a count)."
         )
+    if cfg.get("anchor"):
+        intro += (
+            f" Anchor modes of the learned methods: {', '.join(cfg['anchor'])} (rows `+anchor-<mode>` name a "
+            "mode other than the default `auto`, `models.nets.anchor`)."
+        )
     return Section(
         QUALITY_TITLES.get(r.name, f"Quality: {r.name}"),
         intro + "\n\n" + headline(d) + "\n\n" + quality.markdown(d),
         tuple(quality.plots(d, figures, r.name)),
+        convention=d.get("convention", ""),
+        baseline=d.get("baseline", ""),
+    )
+
+
+def render_refine_variants(r: Result, figures: Path) -> Section:
+    from bench import refine_variants
+
+    d = r.data
+    cfg = d.get("config", {})
+    intro = (
+        f"`{cfg.get('method')}` (anchor {cfg.get('anchor', 'none: before scan anchoring')}) reconstructs each input "
+        f"once, refine off; every variant post-processes that same mesh. {cfg.get('split')} split, parts "
+        f"{cfg.get('parts')}, presets {', '.join(cfg.get('presets', []))}, resolution {cfg.get('resolution')}; "
+        f"{len(d.get('rows', [])) // (len(cfg.get('variants', [])) + 1)} inputs, "
+        f"{d.get('reused_inputs', 0)} of them measured by the shards and read from the row cache. "
+        "`seconds` = the reconstruction plus the variant's post-processing (the reconstruction ran once)."
+    )
+    return Section(
+        f"Refinement variants ({r.name})",
+        intro + "\n\n" + refine_variants.markdown(d),
+        (),
         convention=d.get("convention", ""),
         baseline=d.get("baseline", ""),
     )
@@ -643,6 +670,7 @@ RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
     "export_lod": render_export_lod,
     "data_speed": render_data_speed,
     "train_sweep": render_train_sweep,
+    "refine_variants": render_refine_variants,
 }
 
 
