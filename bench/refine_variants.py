@@ -75,12 +75,14 @@ def _then_smooth(first: Callable, iterations: int) -> Callable:
 #: name -> post-processing of the method's unrefined mesh (scan frame, cleaned cloud, options)
 VARIANTS: dict[str, Callable | None] = {
     "off": None,
-    "observed": _refine(RefineConfig()),
-    "observed+drop": _refine(RefineConfig(drop_unseen_enclosed=True)),
+    "observed": _refine(RefineConfig(drop_unseen_enclosed=False, smooth_iterations=0)),
+    "observed+drop": _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=0)),
     "smooth5+observed+drop": _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=5)),
     "smooth10+observed+drop": _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=10)),
     "smooth20+observed+drop": _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=20)),
-    "observed+drop+smooth5": _then_smooth(_refine(RefineConfig(drop_unseen_enclosed=True)), 5),
+    "observed+drop+smooth5": _then_smooth(
+        _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=0)), 5
+    ),
     "smooth10+observed+drop+smooth5": _then_smooth(
         _refine(RefineConfig(drop_unseen_enclosed=True, smooth_iterations=10)), 5
     ),

@@ -11,6 +11,10 @@ from models.postprocess.refine import RefineConfig, drop_unseen_enclosed, refine
 from models.structures import Mesh
 
 
+#: the snapping passes alone (the default also drops unseen shells and smooths first)
+SNAP_ONLY = RefineConfig(drop_unseen_enclosed=False, smooth_iterations=0)
+
+
 def _sphere(radius: float) -> Mesh:
     m = trimesh.creation.icosphere(subdivisions=4, radius=radius)
     return Mesh(np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64))
@@ -34,7 +38,7 @@ def test_vertex_normals_of_a_sphere_point_outwards():
 def test_a_too_small_sphere_moves_onto_the_seen_half_only():
     mesh = _sphere(0.97)  # 3 % inside the true surface of radius 1
     points, normals = _scan_of_sphere(1.0, 20_000, half=True)
-    refined, report = refine_to_observed(mesh, points, normals, radius=0.06)
+    refined, report = refine_to_observed(mesh, points, normals, radius=0.06, config=SNAP_ONLY)
     r_before = np.linalg.norm(mesh.vertices, axis=1)
     r_after = np.linalg.norm(refined.vertices, axis=1)
     seen = mesh.vertices[:, 0] > 0.2
@@ -54,7 +58,9 @@ def test_the_two_faces_of_a_thin_plate_do_not_collapse_onto_one():
     mesh = Mesh(np.asarray(box.vertices, np.float64), np.asarray(box.faces, np.int64))
     rng = np.random.default_rng(1)
     top = np.column_stack([rng.uniform(-0.5, 0.5, (5000, 2)), np.full(5000, 0.01)])
-    refined, _ = refine_to_observed(mesh, top, np.tile([0.0, 0.0, 1.0], (5000, 1)), radius=0.05)
+    refined, _ = refine_to_observed(
+        mesh, top, np.tile([0.0, 0.0, 1.0], (5000, 1)), radius=0.05, config=SNAP_ONLY
+    )
     bottom = mesh.vertices[:, 2] < 0
     np.testing.assert_array_equal(refined.vertices[bottom], mesh.vertices[bottom])
     assert refined.vertices[:, 2].min() == pytest.approx(-0.01)
@@ -63,7 +69,7 @@ def test_the_two_faces_of_a_thin_plate_do_not_collapse_onto_one():
 def test_an_exact_mesh_is_left_where_it_is():
     mesh = _sphere(1.0)
     n = vertex_normals(mesh.vertices, mesh.faces)
-    refined, _ = refine_to_observed(mesh, mesh.vertices.copy(), n, radius=0.05)
+    refined, _ = refine_to_observed(mesh, mesh.vertices.copy(), n, radius=0.05, config=SNAP_ONLY)
     assert np.abs(refined.vertices - mesh.vertices).max() < 0.01  # vertices already on the planes
 
 
@@ -115,14 +121,13 @@ def test_two_separate_parts_are_not_enclosed_and_both_stay():
     assert dropped == 0 and kept is mesh
 
 
-def test_refine_drops_the_unseen_shell_and_smooths_only_when_configured():
+def test_refine_by_default_drops_the_unseen_shell_and_smooths_first():
     mesh = _with_inner_shell(0.3)
     points, normals = _scan_of_sphere(1.0, 20_000, half=False)
-    plain, report = refine_to_observed(mesh, points, normals, radius=0.06)
+    plain, report = refine_to_observed(mesh, points, normals, radius=0.06, config=SNAP_ONLY)
     assert len(plain.faces) == len(mesh.faces) and report["dropped_enclosed"] == 0
     assert report["smooth_iterations"] == 0
-    config = RefineConfig(drop_unseen_enclosed=True, smooth_iterations=5)
-    cleaned, report = refine_to_observed(mesh, points, normals, radius=0.06, config=config)
+    cleaned, report = refine_to_observed(mesh, points, normals, radius=0.06)
     assert report["dropped_enclosed"] == 1 and report["smooth_iterations"] == 5
     assert len(cleaned.faces) == 1280 and cleaned.to_trimesh().is_watertight
     # smoothing shrinks nothing away: the seen sphere is back on the scan after the passes
