@@ -10,7 +10,6 @@ import trimesh
 from models.postprocess.refine import RefineConfig, drop_unseen_enclosed, refine_to_observed, vertex_normals
 from models.structures import Mesh
 
-
 #: the snapping passes alone (the default also drops unseen shells and smooths first)
 SNAP_ONLY = RefineConfig(drop_unseen_enclosed=False, smooth_iterations=0)
 
