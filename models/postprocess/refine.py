@@ -114,7 +114,15 @@ def drop_unseen_enclosed(
         return mesh, 0
     kept = faces[~drop[labels]]
     used, remap = np.unique(kept, return_inverse=True)
-    out = replace(mesh, vertices=v[used], faces=remap.reshape(-1, 3).astype(np.int64), vertex_normals=None)
+    # per-vertex attributes (c2r3d's provenance) follow their vertices
+    attributes = {name: np.asarray(values)[used] for name, values in mesh.vertex_attributes.items()}
+    out = replace(
+        mesh,
+        vertices=v[used],
+        faces=remap.reshape(-1, 3).astype(np.int64),
+        vertex_normals=None,
+        vertex_attributes=attributes,
+    )
     return out, int(drop.sum())
 
 

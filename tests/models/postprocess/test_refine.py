@@ -3,6 +3,8 @@ enclosed in the part that the scan never touches go; optional smoothing first.""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -99,6 +101,21 @@ def test_an_enclosed_shell_the_scan_never_touches_is_removed_and_the_outer_surfa
     assert dropped == 1
     assert len(kept.faces) == 1280 and kept.to_trimesh().is_watertight  # the outer icosphere only
     assert np.abs(np.linalg.norm(kept.vertices, axis=1) - 1.0).max() < 1e-9
+
+
+def test_dropping_a_shell_keeps_the_vertex_attributes_of_the_vertices_left():
+    mesh = _with_inner_shell(0.3)
+    radius = np.linalg.norm(mesh.vertices, axis=1)
+    mesh = replace(mesh, vertex_attributes={"distance_to_scan": radius.copy(), "observed": radius > 0.5})
+    points, _ = _scan_of_sphere(1.0, 5000, half=False)
+    kept, dropped = drop_unseen_enclosed(mesh, points, radius=0.05)
+    assert dropped == 1
+    for values in kept.vertex_attributes.values():
+        assert len(values) == len(kept.vertices)
+    np.testing.assert_allclose(
+        kept.vertex_attributes["distance_to_scan"], np.linalg.norm(kept.vertices, axis=1)
+    )
+    assert kept.vertex_attributes["observed"].all()
 
 
 def test_an_enclosed_shell_whose_wall_was_sampled_is_kept():
