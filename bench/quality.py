@@ -404,14 +404,17 @@ def evaluate(
     progress=print,
     cache: RowCache | None = None,
     shard: tuple[int, int] = (0, 1),
+    every: int = 1,
 ) -> dict:
     """Run every method on every input of ``config`` (rows found in ``cache`` are reused, new
-    ones added to it); ``shard`` (i, n) takes every n-th input from the i-th. The JSON payload
-    (rows + summaries)."""
+    ones added to it); ``every`` keeps every n-th input of the ordered list (a smaller set that
+    still spans every part and preset), then ``shard`` (i, n) takes every n-th of those from the
+    i-th. The JSON payload (rows + summaries)."""
     t0 = time.perf_counter()
     run_stamp = stamp()
     methods = _method_names(config)
     cases = synthetic_cases(config) + (sample_cases() if config.samples else [])
+    cases = cases[::every]
     index, count = shard
     cases = cases[index::count]
     rows = []
@@ -458,6 +461,7 @@ def evaluate(
             "device": config.device,
             "max_points": config.max_points,
             "refine": list(config.refine),
+            "every": every,
             "views": list(config.views),
             "default_views": _default_views(),
             "anchor": list(config.anchor),
@@ -623,6 +627,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        help="keep every n-th input of the ordered list (parts x presets, then samples); published",
+    )
     parser.add_argument("--shard", help="i/n: measure every n-th input from the i-th into the cache only")
     parser.add_argument(
         "--fresh",
@@ -661,7 +671,9 @@ def main(argv: list[str] | None = None) -> dict:
         config = replace(config, samples=False)
     name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
     cache = RowCache(args.cache, config, name, read=not args.fresh)
-    result = evaluate(config, cache=cache, shard=shard)
+    if args.every < 1:
+        parser.error(f"--every must be >= 1, got {args.every}")
+    result = evaluate(config, cache=cache, shard=shard, every=args.every)
     if shard != (0, 1):
         print(
             f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"

@@ -8,7 +8,8 @@
 #      c2r3d against Poisson, implicit-hoppe and ball pivoting -> bench/results/quality_default.json
 # B reuses A's default-views rows (same inputs, settings and code).
 #   scripts/default_benches.sh         # both, ~75 min on the 2-core CI machine
-#   scripts/default_benches.sh B       # only B (~60 min)
+#   scripts/default_benches.sh B       # only B (~60-95 min)
+#   EVERY=2 scripts/default_benches.sh B   # B on every second input (docs/decisions.md 27)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -17,7 +18,7 @@ export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE
 A=(--parts 0,3,6,9,12,15 --presets tripod-2-views,single-view,noisy --no-samples
    --methods c2r3d,poisson,implicit-hoppe --refine auto --views 1,default
    --out bench/results/quality_views.json --figures logs/figures)
-B=(--methods c2r3d,poisson,implicit-hoppe,ball-pivoting --refine auto
+B=(--methods c2r3d,poisson,implicit-hoppe,ball-pivoting --refine auto ${EVERY:+--every $EVERY}
    --out bench/results/quality_default.json --figures logs/figures)
 RUNS=${1:-AB}
 run_a() { [[ $RUNS == *A* ]]; }
