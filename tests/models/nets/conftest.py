@@ -1,4 +1,5 @@
-"""Shared fixtures: a tiny network config and a batch of random clouds with their graphs."""
+"""Shared fixtures: a tiny network config, its untrained weights on disk, and a batch of random
+clouds with their graphs."""
 
 from __future__ import annotations
 
@@ -34,3 +35,19 @@ def make_inputs(cfg, b: int = 2, n: int = 256, q: int = 64, seed: int = 0):
 @pytest.fixture
 def tiny():
     return get_net_config("tiny")
+
+
+@pytest.fixture
+def tiny_weights(tmp_path):
+    """An untrained ``tiny`` occupancy network saved as a checkpoint directory (network cache
+    cleared before and after)."""
+    from models.checkpoints import save_weights
+    from models.nets.methods import clear_network_cache
+    from models.nets.occupancy import OccupancyNetwork
+
+    torch.manual_seed(0)
+    cfg = get_net_config("tiny")
+    save_weights(OccupancyNetwork(cfg), cfg, tmp_path)
+    clear_network_cache()
+    yield tmp_path
+    clear_network_cache()

@@ -5,16 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
-from models.checkpoints import save_weights
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, extract_coarse_to_fine
 from models.methods import MethodParams, check_anchor
 from models.nets.anchor import AnchorConfig, AnchoredOccupancy, anchored_field, should_anchor
-from models.nets.config import get_net_config
-from models.nets.methods import LearnedMesh, clear_network_cache, reconstruct_network
-from models.nets.occupancy import OccupancyNetwork
+from models.nets.methods import LearnedMesh, reconstruct_network
 from models.structures import PointCloud
 
 
@@ -95,16 +91,6 @@ def test_anchor_modes_and_bounds_are_checked():
 
     with pytest.raises(InvalidInput, match="anchor"):
         ReconstructOptions(anchor="always")
-
-
-@pytest.fixture
-def tiny_weights(tmp_path):
-    torch.manual_seed(0)
-    cfg = get_net_config("tiny")
-    save_weights(OccupancyNetwork(cfg), cfg, tmp_path)
-    clear_network_cache()
-    yield tmp_path
-    clear_network_cache()
 
 
 @pytest.mark.parametrize("mode", ["auto", "off"])

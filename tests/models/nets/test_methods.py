@@ -2,12 +2,9 @@ import contextlib
 
 import numpy as np
 import pytest
-import torch
 
-from models.checkpoints import save_weights
 from models.errors import WeightsUnavailable
 from models.methods import MethodParams
-from models.nets.config import get_net_config
 from models.nets.methods import (
     NETWORK_METHODS,
     NetworkOccupancy,
@@ -17,20 +14,9 @@ from models.nets.methods import (
     reconstruct_network,
     resample,
 )
-from models.nets.occupancy import OccupancyNetwork
 from models.structures import Mesh, PointCloud
 
 from .conftest import sphere_points
-
-
-@pytest.fixture
-def tiny_weights(tmp_path):
-    torch.manual_seed(0)
-    cfg = get_net_config("tiny")
-    save_weights(OccupancyNetwork(cfg), cfg, tmp_path)
-    clear_network_cache()
-    yield tmp_path
-    clear_network_cache()
 
 
 def test_network_methods_registry_asks_for_normals_to_anchor_to():
