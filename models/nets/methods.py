@@ -4,7 +4,9 @@
 resampled to the network's trained input size by farthest-point sampling, encoded once, and its
 occupancy field is meshed coarse-to-fine (``models.meshing.extract_coarse_to_fine``) with
 batched decoder queries under ``torch.inference_mode``, at the iso-level recorded with the
-weights (calibrated on validation parts, see ``models.train.export``; 0.5 by default).
+weights (calibrated on validation parts, see ``models.train.export``; 0.5 by default). Where
+the scan saw the surface the field is anchored to the scan's own (``models.nets.anchor``,
+``MethodParams.anchor``); the mesh comes back as a ``LearnedMesh`` that says how it was queried.
 
 Weights load lazily, once per process and device, from ``models/weights/`` through
 ``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
