@@ -439,6 +439,12 @@ def reconstruct(
     refine_report: dict = {"mode": refine_mode}
     if refine_mode == "observed":
         unit_mesh, refine_report = refine_observed(unit_mesh, unit, options)
+        if "distance_to_scan" in unit_mesh.vertex_attributes:
+            # the vertices moved: c2r3d's provenance is measured again on the refined mesh
+            from models.completion.provenance import annotate
+
+            scale = float(unit.meta.get("normalisation", {}).get("scale", 1.0))
+            unit_mesh = annotate(unit_mesh, unit.points, scale=scale)
     refine_report["requested"] = options.refine
     end("refine")
 

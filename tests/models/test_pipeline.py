@@ -186,6 +186,36 @@ def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_
     assert off_sphere(refined.mesh) < 0.25 * off_sphere(plain.mesh)
 
 
+def test_refine_measures_the_provenance_again_on_the_moved_vertices(monkeypatch, scan_mm):
+    from models.completion.provenance import annotate
+
+    def annotated_shrunken_hull(cloud, params, progress):
+        centre = np.asarray(cloud.points, np.float64).mean(axis=0)
+        radius = 0.96 * float(np.linalg.norm(cloud.points - centre, axis=1).mean())
+        sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+        mesh = Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64))
+        scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
+        return annotate(mesh, cloud.points, scale=scale)
+
+    monkeypatch.setitem(
+        BASELINES,
+        "annotated",
+        MethodSpec(name="annotated", run=annotated_shrunken_hull, description="4 % inside, with provenance"),
+    )
+    options = ReconstructOptions(method="annotated", **FAST)
+    plain = reconstruct(scan_mm, options)
+    refined = reconstruct(scan_mm, replace(options, refine="observed"))
+    before = plain.mesh.vertex_attributes["distance_to_scan"]
+    after = refined.mesh.vertex_attributes["distance_to_scan"]
+    assert len(after) == len(refined.mesh.vertices)
+    assert np.median(after) < 0.5 * np.median(before)  # snapped onto the scan: measured so
+    points = np.asarray(scan_mm.points, np.float64) + np.asarray(scan_mm.offset)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(points).query(refined.mesh.vertices)
+    np.testing.assert_allclose(np.median(after), np.median(d), rtol=0.1)
+
+
 def test_reconstruct_method_failure_surfaces_as_reconstruction_failed(monkeypatch, scan_mm):
     def fail(cloud, params, progress):
         raise ReconstructionFailed("nothing usable")
