@@ -83,6 +83,15 @@ def _warm_registry() -> None:
         log.exception("warming the method registry failed")
 
 
+def _configure_orm() -> None:
+    """Configure every SQLAlchemy mapper now, in the parent: a mapper's first query configures it
+    under a process-wide lock, and a pool child forked while the reaper thread held that lock
+    waited on it forever (seen in CI: the child stuck in ``claim_job``'s first UPDATE)."""
+    from sqlalchemy.orm import configure_mappers
+
+    configure_mappers()
+
+
 def _after_fork(**_kwargs) -> None:
     db.reset_after_fork()
 
@@ -106,6 +115,7 @@ def run_worker(
     # first task for minutes in the chaos bench: a fork taken while another thread of the parent
     # held a lock leaves that lock held for good in the child.
     _warm_registry()
+    _configure_orm()
     worker_process_init.connect(_after_fork, weak=False)
     reaper = Reaper(settings, task_sender(app, settings))
     reaper.start()

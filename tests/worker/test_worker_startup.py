@@ -1,0 +1,32 @@
+"""run_worker prepares the parent before any thread or fork: a lock held by the reaper thread at
+fork time stays held in the pool child for good."""
+
+from __future__ import annotations
+
+from worker.db import Base, dispose_all
+from worker.settings import Settings
+
+
+def test_run_worker_configures_the_orm_before_the_reaper_thread_starts(monkeypatch, tmp_path):
+    import worker.main as worker_main
+
+    seen: dict = {}
+
+    class FakeApp:
+        def worker_main(self, argv):
+            seen["argv"] = argv
+
+    def fake_start(reaper):
+        seen["unconfigured_at_reaper_start"] = Base.registry._new_mappers
+
+    monkeypatch.setattr(worker_main, "build_worker_app", lambda settings, reconstruct=None: FakeApp())
+    monkeypatch.setattr(worker_main, "_warm_registry", lambda: None)
+    monkeypatch.setattr(worker_main.Reaper, "start", fake_start)
+    # as in a fresh process: mappers declared, not yet configured
+    monkeypatch.setattr(Base.registry, "_new_mappers", True)
+    try:
+        worker_main.run_worker(Settings(data_dir=tmp_path))
+    finally:
+        dispose_all()
+    assert seen["unconfigured_at_reaper_start"] is False
+    assert "--pool=prefork" in seen["argv"]
