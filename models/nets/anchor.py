@@ -15,8 +15,8 @@ surface is the scan's; beyond ``far`` cells it is the network's; between them th
 the mesh has no seam. Queries with w = 1 skip the network, so an anchored mesh also decodes fewer
 queries.
 
-Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.noise_estimate``,
-in point spacings) is below ``AnchorConfig.max_noise``: the Hoppe field of a scan with ranging
+Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.view_noise_estimate``,
+in point spacings, measured per scanner view) is below ``AnchorConfig.max_noise``: the Hoppe field of a scan with ranging
 noise is unreliable (``implicit-hoppe`` IoU 0.12 on the ``noisy`` preset, docs/decisions.md 24),
 and there the network alone is better. ``on`` anchors every scan, ``off`` none (the network's
 field as the paper defines it). Known limit: tiled reconstruction (``models.scene.providers``)
@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Float
 
 from models.methods import check_anchor
-from models.preprocess import noise_estimate
+from models.preprocess import view_noise_estimate
 from models.scene.implicit import HoppeOccupancy
 
 
@@ -46,8 +46,9 @@ class AnchorConfig:
     far: float = 4.0
     """grid cells beyond which the network alone decides (linear blend in between)"""
     max_noise: float = 0.4
-    """``auto`` anchors scans whose noise estimate is below this (point spacings): the scanner
-    presets without ranging noise average 0.04-0.22, ``noisy`` 0.41-0.68 (docs/completion.md)"""
+    """``auto`` anchors scans whose noise estimate (per view) is below this, in point spacings: on
+    the val and test splits the scanner presets without extra ranging noise measure 0.00-0.29,
+    ``noisy`` 0.34-0.68 (docs/decisions.md 28)"""
 
     def __post_init__(self) -> None:
         if not 0 <= self.near < self.far:
@@ -98,16 +99,17 @@ class AnchoredOccupancy:
 
 
 def should_anchor(
-    mode: str, points: Float[np.ndarray, "N 3"], normals, config: AnchorConfig
+    mode: str, points: Float[np.ndarray, "N 3"], normals, config: AnchorConfig, scan_index=None
 ) -> tuple[bool, dict]:
     """Whether ``mode`` anchors this scan, and a report {"mode", "anchored", "noise_estimate",
-    "max_noise"} (the estimate only where ``auto`` needed it)."""
+    "max_noise"} (the estimate only where ``auto`` needed it). ``scan_index`` (N,) int, the view
+    of each point, or None: ``auto`` measures the noise per view (``view_noise_estimate``)."""
     check_anchor(mode)
     report: dict = {"mode": mode, "anchored": False, "noise_estimate": None, "max_noise": config.max_noise}
     if mode == "off" or normals is None or len(points) < 4:
         return False, report
     if mode == "auto":
-        report["noise_estimate"] = noise_estimate(points)
+        report["noise_estimate"] = view_noise_estimate(points, scan_index)
         if report["noise_estimate"] >= config.max_noise:
             return False, report
     report["anchored"] = True

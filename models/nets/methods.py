@@ -34,6 +34,7 @@ from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no
 from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
+from models.nets.support import SupportConfig, SupportedOccupancy, support_plane
 from models.ops.knn import KnnIndex
 from models.preprocess import farthest_point_sample
 from models.structures import Mesh, PointCloud
@@ -80,6 +81,9 @@ class InferenceConfig:
     at 1 / 2 / 4 / 8 times the decoding (docs/decisions.md 23)"""
     anchor: AnchorConfig = AnchorConfig()
     """where the scan's own field replaces the network's (``MethodParams.anchor``, models.nets.anchor)"""
+    support: SupportConfig = SupportConfig()
+    """when the field is cut at the plane the part stood on (models.nets.support; with every
+    ``MethodParams.anchor`` mode but ``off``)"""
 
     def __post_init__(self) -> None:
         check_views(self.views)
@@ -233,7 +237,7 @@ class LearnedMesh(Mesh):
     """A mesh from the occupancy network, with how the field was queried.
 
     inference: {"views", "iso_level", "queries" (network decodings, all views), "anchor":
-    ``models.nets.anchor.should_anchor``'s report}.
+    ``models.nets.anchor.should_anchor``'s report, "support": ``models.nets.support.support_plane``'s}.
     """
 
     inference: dict = field(default_factory=dict)
@@ -268,11 +272,20 @@ def reconstruct_network(
     level = iso_level(loaded)
     config = meshing_config(params.resolution, inference.query_chunk, level)
     scan = cloud if observed is None else observed
-    anchor, anchor_report = should_anchor(params.anchor, scan.points, scan.normals, inference.anchor)
+    anchor, anchor_report = should_anchor(
+        params.anchor, scan.points, scan.normals, inference.anchor, scan.scan_index
+    )
     occupancy = network
+    cell = 2.0 * config.half_extent / params.resolution
     if anchor:
-        cell = 2.0 * config.half_extent / params.resolution
         occupancy = anchored_field(network, scan.points, scan.normals, cell, level, inference.anchor)
+    support_report: dict = {"applied": False}
+    if params.anchor != "off":
+        height, support_report = support_plane(
+            scan.points, scan.normals, scan.scanner_positions, cell, inference.support, scan.scan_index
+        )
+        if height is not None:
+            occupancy = SupportedOccupancy(occupancy, height, cell, level, inference.support)
     progress("occupancy", 0.2)
 
     def report(stage: str, fraction: float) -> None:
@@ -283,7 +296,13 @@ def reconstruct_network(
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
     mesh = clean_mesh(result.mesh)
-    info = {"views": inference.views, "iso_level": level, "queries": network.queries, "anchor": anchor_report}
+    info = {
+        "views": inference.views,
+        "iso_level": level,
+        "queries": network.queries,
+        "anchor": anchor_report,
+        "support": support_report,
+    }
     return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
 
 

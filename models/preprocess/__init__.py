@@ -8,6 +8,7 @@ from models.preprocess.normals import (
     orient_consistently,
     orient_towards_viewpoints,
     pca_normals,
+    view_noise_estimate,
 )
 from models.preprocess.sampling import farthest_point_sample, voxel_downsample
 from models.preprocess.validate import validate_geometry
@@ -25,5 +26,6 @@ __all__ = [
     "pca_normals",
     "statistical_outliers",
     "validate_geometry",
+    "view_noise_estimate",
     "voxel_downsample",
 ]

@@ -82,6 +82,19 @@ def test_auto_anchors_a_clean_scan_and_leaves_a_noisy_one_to_the_network():
     assert not should_anchor("on", clean, None, config)[0]  # no normals: nothing to anchor to
 
 
+def test_auto_measures_the_noise_per_view_so_a_thin_wall_seen_from_both_sides_is_anchored():
+    # both faces of a wall 0.4 point spacings thick, each seen by its own scanner view
+    g = (np.stack(np.meshgrid(np.arange(60), np.arange(60), indexing="ij"), -1).reshape(-1, 2) + 0.5) / 60
+    face = np.column_stack([g, np.zeros(len(g))]).astype(np.float32)
+    points = np.concatenate([face, face + np.float32([0.5 / 60, 0.5 / 60, 0.4 / 60])])
+    normals = np.tile(np.float32([0, 0, 1]), (len(points), 1))
+    views = np.repeat(np.int32([0, 1]), len(face))
+    config = AnchorConfig(max_noise=0.1)
+    assert not should_anchor("auto", points, normals, config)[0]  # merged, the two faces read as noise
+    anchored, report = should_anchor("auto", points, normals, config, views)
+    assert anchored and report["noise_estimate"] < 1e-3
+
+
 def test_anchor_modes_and_bounds_are_checked():
     with pytest.raises(InvalidInput, match="anchor"):
         check_anchor("sometimes")

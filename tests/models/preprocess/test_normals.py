@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from models.errors import InvalidInput
-from models.preprocess import estimate_normals, noise_estimate
+from models.preprocess import estimate_normals, noise_estimate, view_noise_estimate
 from models.structures import PointCloud
 
 
@@ -82,3 +82,38 @@ def test_noise_estimate_is_zero_on_a_plane_and_grows_with_ranging_noise():
     noisy = noise_estimate(_grid_plane(60, noise=0.5 / 60))
     assert flat < 1e-3
     assert noisy > 0.2 > flat
+
+
+def _thin_wall(side: int = 60, thickness_spacings: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """Both faces of a wall thinner than the point spacing, each face from its own view."""
+    face = _grid_plane(side)
+    back = face + np.float32([0.5 / side, 0.5 / side, thickness_spacings / side])
+    return np.concatenate([face, back]), np.repeat(np.int32([0, 1]), len(face))
+
+
+def test_view_noise_estimate_does_not_read_a_thin_wall_seen_from_both_sides_as_noise():
+    points, views = _thin_wall()
+    merged = noise_estimate(points)
+    per_view = view_noise_estimate(points, views)
+    assert merged > 0.1  # both faces in one neighbourhood
+    assert per_view < 1e-3
+
+
+def test_view_noise_estimate_still_sees_ranging_noise_in_each_view():
+    a, b = _grid_plane(60, noise=0.5 / 60, seed=1), _grid_plane(60, noise=0.5 / 60, seed=2)
+    points = np.concatenate([a, b + np.float32([0, 0, 1])])
+    views = np.repeat(np.int32([0, 1]), len(a))
+    assert view_noise_estimate(points, views) == pytest.approx(
+        (noise_estimate(a) + noise_estimate(b + np.float32([0, 0, 1]))) / 2
+    )
+    assert view_noise_estimate(points, views) > 0.2
+
+
+def test_view_noise_estimate_falls_back_to_the_whole_cloud_without_views():
+    points, _ = _thin_wall()
+    whole = noise_estimate(points)
+    assert view_noise_estimate(points, None) == whole
+    assert view_noise_estimate(points, np.zeros(len(points), np.int32)) == whole
+    with pytest.raises(InvalidInput) as info:
+        view_noise_estimate(points, np.zeros(3, np.int32))
+    assert info.value.code == "invalid_option"
