@@ -597,6 +597,19 @@ def _csv(value: str | None, cast=str):
     return None if value is None else tuple(cast(x) for x in value.split(",") if x)
 
 
+def parse_shard(parser: argparse.ArgumentParser, text: str | None) -> tuple[int, int]:
+    """``--shard i/n`` -> (i, n); (0, 1) when absent; a usage error for anything else."""
+    if not text:
+        return (0, 1)
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        parser.error(f"--shard must be i/n, got {text!r}")
+    if not 0 <= i < n:
+        parser.error(f"--shard i/n needs 0 <= i < n, got {text!r}")
+    return (i, n)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the small quick configuration")
@@ -642,15 +655,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache", type=Path, default=ROW_CACHE, help="folder of cached rows")
     args = parser.parse_args(argv)
     config = QUICK if args.quick else FULL
-    shard = (0, 1)
-    if args.shard:
-        try:
-            i, n = (int(x) for x in args.shard.split("/"))
-        except ValueError:
-            parser.error(f"--shard must be i/n, got {args.shard!r}")
-        if not 0 <= i < n:
-            parser.error(f"--shard i/n needs 0 <= i < n, got {args.shard!r}")
-        shard = (i, n)
+    shard = parse_shard(parser, args.shard)
     if args.parts == "all":
         config = replace(config, parts=None)
         args.parts = None

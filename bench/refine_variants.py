@@ -41,6 +41,7 @@ from bench.quality import (
     RowCache,
     _csv,
     group_table,
+    parse_shard,
     run_case,
     summarise,
     synthetic_cases,
@@ -245,12 +246,7 @@ def main(argv: list[str] | None = None) -> dict:
         "device": resolve_device(args.device),
     }
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
-    shard = (0, 1)
-    if args.shard:
-        i, n = (int(x) for x in args.shard.split("/"))
-        if not 0 <= i < n:
-            parser.error(f"--shard i/n needs 0 <= i < n, got {args.shard!r}")
-        shard = (i, n)
+    shard = parse_shard(parser, args.shard)
     name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
     result = evaluate(config, args.method, RowCache(args.cache, config, name), shard)
     if shard != (0, 1):

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 import numpy as np
+import pytest
 import trimesh
 
-from bench.quality import Case, QualityConfig, run_case, summarise
+from bench.quality import Case, QualityConfig, parse_shard, run_case, summarise
 from models.structures import Mesh, PointCloud
 
 
@@ -208,3 +210,13 @@ def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatc
     from models.nets.methods import InferenceConfig
 
     assert result["config"]["default_views"] == InferenceConfig().views
+
+
+def test_shard_option_is_parsed_and_bad_values_are_usage_errors():
+    parser = argparse.ArgumentParser()
+    assert parse_shard(parser, None) == (0, 1)
+    assert parse_shard(parser, "1/3") == (1, 3)
+    for bad in ("3/2", "1", "a/b", "-1/2"):
+        with pytest.raises(SystemExit) as exit_info:
+            parse_shard(parser, bad)
+        assert exit_info.value.code == 2
