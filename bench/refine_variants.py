@@ -117,7 +117,7 @@ def _score(mesh: Mesh, case: Case, options) -> dict:
 def variant_rows(case: Case, method: str, config: QualityConfig) -> list[dict]:
     """One reconstruction of ``case`` by ``method`` (refine off, anchor ``config.anchor[0]``),
     then a row per variant."""
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions, reconstruct, subsample
     from models.preprocess import clean
 
     base = {"case": case.name, "group": case.group, "family": case.family, "points": len(case.cloud)}
@@ -137,12 +137,8 @@ def variant_rows(case: Case, method: str, config: QualityConfig) -> list[dict]:
         status = "weights unavailable" if isinstance(exc, WeightsUnavailable) else f"failed: {exc.code}"
         return [{**base, "method": name, "status": status, "detail": str(exc)[:200]} for name in VARIANTS]
     seconds = time.perf_counter() - t0
-    # the cloud the pipeline refines (its clean step), here in the scan's frame
-    cloud = case.cloud
-    if options.max_points is not None and len(cloud) > options.max_points:
-        pick = np.random.default_rng(options.seed).choice(len(cloud), options.max_points, replace=False)
-        cloud = cloud.select(np.sort(pick))
-    cleaned, _ = clean(cloud, options.clean)
+    # the cloud the pipeline refines (its subsample and clean stages), here in the scan's frame
+    cleaned, _ = clean(subsample(case.cloud, options), options.clean)
     rows = []
     for name, post in VARIANTS.items():
         p0 = time.perf_counter()

@@ -68,7 +68,8 @@ class MethodParams:
     ``models.nets.methods.InferenceConfig.views``); classical methods ignore it"""
     anchor: str = "auto"
     """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
-    surface (``models.nets.anchor``; auto: unless the scan is noisy); classical methods ignore it"""
+    surface (``models.nets.anchor``; auto: unless the scan is noisy) and, with auto and on, stop at
+    the base a standing part stood on (``models.nets.support``); classical methods ignore it"""
 
 
 @dataclass(frozen=True)

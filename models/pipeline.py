@@ -17,7 +17,7 @@
    georeferencing ``offset`` (so a LAS file's mesh lands at its true coordinates);
 9. ``metrics``: mesh quality and input fidelity always; reference metrics when
    ``options.reference`` is given; for the learned methods ``inference`` (views, iso-level,
-   network queries, the anchor decision).
+   network queries, the anchor and support-plane decisions).
 
 Scenes and large assets (``models.scene``): with ``options.crop`` / ``options.roi`` or an active
 ``options.scene`` (clean-up flags, mode ``largest`` | ``all``), ``reconstruct`` first runs the
@@ -164,8 +164,9 @@ class ReconstructOptions:
     None: the method's default (``models.nets.methods.InferenceConfig.views``)"""
     anchor: str = "auto"
     """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
-    surface and the network's elsewhere (``models.nets.anchor``); auto: unless the scan's noise
-    estimate says it is noisy; classical methods ignore it"""
+    surface and the network's elsewhere (``models.nets.anchor``; auto: unless the scan's noise
+    estimate, per view, says it is noisy) and, with auto and on, stop at the base a standing part
+    stood on (``models.nets.support``); off: the network's field alone; classical methods ignore it"""
     refine: str = "auto"
     """auto | off | observed: after the method, move vertices near the scan onto its local tangent
     planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
@@ -322,6 +323,15 @@ def reference_metrics(
     return out
 
 
+def subsample(cloud: PointCloud, options: ReconstructOptions) -> PointCloud:
+    """The pipeline's first stage: at most ``options.max_points`` points, a uniform choice seeded
+    with ``options.seed`` (kept in their original order); the cloud itself when it is smaller."""
+    if options.max_points is None or len(cloud) <= options.max_points:
+        return cloud
+    pick = np.random.default_rng(options.seed).choice(len(cloud), options.max_points, replace=False)
+    return cloud.select(np.sort(pick))
+
+
 def resolved_refine(mode: str, method: MethodSpec) -> str:
     """The refine mode that runs: ``auto`` is ``observed`` for learned methods, ``off`` otherwise."""
     if mode != "auto":
@@ -380,9 +390,7 @@ def reconstruct(
 
     n_input = len(cloud)
     begin("subsample")
-    if options.max_points is not None and n_input > options.max_points:
-        pick = np.random.default_rng(options.seed).choice(n_input, options.max_points, replace=False)
-        cloud = cloud.select(np.sort(pick))
+    cloud = subsample(cloud, options)
     end("subsample")
 
     begin("validate")
@@ -497,4 +505,7 @@ __all__ = [
     "estimate_oriented_normals",
     "get_method",
     "reconstruct",
+    "reference_metrics",
+    "refine_observed",
+    "subsample",
 ]

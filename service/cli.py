@@ -178,7 +178,8 @@ def reconstruct(
         str,
         typer.Option(
             help="auto | on | off: learned methods take the scan's own field where it saw the surface "
-            "(auto: unless the scan is noisy; off: the network alone)"
+            "(auto: unless the scan is noisy) and stop at the base a standing part stood on (scans "
+            "with scanner poses); off: the network alone"
         ),
     ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,

@@ -96,7 +96,8 @@ class ReconstructCreate(BaseModel):
     anchor: Literal["auto", "on", "off"] = Field(
         "auto",
         description="learned methods: the scan's own field where the scan saw the surface, the "
-        "network's elsewhere; auto: unless the scan is noisy; off: the network alone",
+        "network's elsewhere (auto: unless the scan is noisy), cut at the base a standing part stood "
+        "on (scans with scanner poses); off: the network alone",
     )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(

@@ -19,7 +19,9 @@ y extents, and the scanners saw the rim well (median cosine of the incidence ang
 ``min_rim_incidence``): a wall in plain view that ends at one height ends there because something
 held it. Where the lowest points were seen at grazing incidence the surface turns away from the
 scanners and may go on below them (a pipe lying on its side), so it is left alone; so is a cloud
-without poses (a single depth camera's frame is not levelled).
+without poses (a single depth camera's frame is not levelled). Known limits: a part whose base
+was hidden (on a plinth, in clutter) is cut at its lowest observed points; tiled reconstruction
+(``models.scene.providers``) applies neither this prior nor anchoring yet.
 """
 
 from __future__ import annotations

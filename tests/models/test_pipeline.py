@@ -313,3 +313,17 @@ def test_refine_auto_refines_learned_methods_only(monkeypatch, scan_mm):
     assert calls == ["learned-hull"]
     assert learned.metrics["refine"] == {"mode": "observed", "requested": "auto"}
     assert classical.metrics["refine"]["mode"] == "off" and forced_off.metrics["refine"]["mode"] == "off"
+
+
+def test_subsample_keeps_a_seeded_ordered_subset_and_small_clouds_whole():
+    from models.pipeline import subsample
+
+    cloud = PointCloud(np.random.default_rng(0).normal(size=(500, 3)).astype(np.float32))
+    small = subsample(cloud, ReconstructOptions(max_points=1000))
+    assert small is cloud
+    a = subsample(cloud, ReconstructOptions(max_points=100, seed=3))
+    b = subsample(cloud, ReconstructOptions(max_points=100, seed=3))
+    assert len(a) == 100 and np.array_equal(a.points, b.points)
+    rows = [int(np.flatnonzero((cloud.points == p).all(axis=1))[0]) for p in a.points]
+    assert rows == sorted(rows)  # the original order is kept
+    assert not np.array_equal(subsample(cloud, ReconstructOptions(max_points=100, seed=4)).points, a.points)

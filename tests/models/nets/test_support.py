@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from models.errors import ReconstructionFailed
 from models.nets.support import SupportedOccupancy, support_plane
 
 CELL = 2.0 / 64
@@ -95,3 +96,27 @@ def test_supported_field_is_cut_at_the_plane_and_keeps_the_surface_above_it():
     assert field(at_plane)[0] == pytest.approx(level, abs=1e-5)
     # queries more than skip_cells below the plane never reached the network
     assert calls[0] == int((z >= -0.2 - 3 * CELL).sum())
+
+
+def test_reconstruct_network_stops_at_the_base_of_a_standing_scan_and_reports_it(tiny_weights):
+    from models.methods import MethodParams
+    from models.nets.methods import reconstruct_network
+    from models.structures import PointCloud
+
+    points, normals = _box_walls(6000)
+    cloud = PointCloud(points, normals=normals, scanner_positions=AROUND)
+    meshes = {}
+    for mode in ("auto", "off"):
+        try:
+            meshes[mode] = reconstruct_network(
+                cloud, MethodParams(resolution=32, anchor=mode, views=1), checkpoint_dir=tiny_weights
+            )
+        except ReconstructionFailed:  # the untrained network alone may have no surface at all
+            assert mode == "off"
+    support = meshes["auto"].inference["support"]
+    assert support["applied"] and support["height"] == pytest.approx(-0.4, abs=0.02)
+    cell = 2 * 1.05 / 32  # the learned methods' grid spans [-1.05, 1.05]^3
+    # the base is cut flat at the plane (the untrained network's own bottom bulges 0.02 below it)
+    assert meshes["auto"].vertices[:, 2].min() >= support["height"] - 0.1 * cell
+    if "off" in meshes:  # the network's field as the paper defines it: no prior
+        assert meshes["off"].inference["support"] == {"applied": False}
