@@ -318,6 +318,9 @@ def run_case(
     anchor_report = m.get("inference", {}).get("anchor")
     if anchor_report is not None:
         row["anchored"] = bool(anchor_report["anchored"])
+    support_report = m.get("inference", {}).get("support")
+    if support_report is not None:
+        row["support_plane"] = bool(support_report["applied"])
     fid = m["input_fidelity"]
     diag = fid["taus"]["1%diag"] / 0.01
     row["fidelity_mean"] = float(fid["mean"]) / diag if diag > 0 else None
