@@ -68,11 +68,11 @@ from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
-#: the method used when none is named: the Hoppe occupancy is watertight by construction (Poisson's
-#: density trimming opens partial scans) and had the best CD-L1 and IoU on 4 of the 5 scanner presets
-#: of the synthetic test split (not on "noisy": docs/benchmarks.md); the network replaces it once it
-#: beats both there
-DEFAULT_METHOD = "implicit-hoppe"
+#: the method used when none is named: the two-stage learned method, watertight by construction,
+#: since it beat screened Poisson on all four means (CD-L1, F@1%, NC, IoU) and implicit-hoppe on
+#: IoU over the 80 synthetic test inputs, by the rule fixed before that run (docs/decisions.md 28);
+#: on a CPU it costs about 60 s per part at 128^3 where implicit-hoppe costs 6 s
+DEFAULT_METHOD = "c2r3d"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
 STAGES = (
