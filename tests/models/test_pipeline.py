@@ -100,10 +100,11 @@ def test_reconstruct_reports_every_stage_in_order_and_times_it(scan_mm):
 
 def test_reconstruct_estimates_normals_only_when_the_method_needs_them(scan_mm):
     assert reconstruct(scan_mm, ReconstructOptions(method="alpha", **FAST)).metrics["normals"] == "not needed"
-    assert reconstruct(scan_mm, ReconstructOptions(**FAST)).metrics["normals"] == "estimated, outward"
+    hoppe = ReconstructOptions(method="implicit-hoppe", **FAST)  # needs normals, and is fast
+    assert reconstruct(scan_mm, hoppe).metrics["normals"] == "estimated, outward"
     centred = scan_mm.points - scan_mm.points.mean(axis=0)
     with_normals = replace(scan_mm, normals=centred / np.linalg.norm(centred, axis=1, keepdims=True))
-    assert reconstruct(with_normals, ReconstructOptions(**FAST)).metrics["normals"] == "from scan"
+    assert reconstruct(with_normals, hoppe).metrics["normals"] == "from scan"
 
 
 def test_reconstruct_unknown_units_get_only_relative_taus(scan_mm):
@@ -279,7 +280,7 @@ def test_estimate_oriented_normals_scanner_mode_without_poses_is_invalid(unit_sp
     assert info.value.code == "invalid_option"
 
 
-def test_reconstruct_placeholder_pose_still_gives_an_outward_poisson_mesh(scan_mm):
+def test_reconstruct_placeholder_pose_still_gives_an_outward_mesh_with_the_default_method(scan_mm):
     centre = 0.5 * (scan_mm.points.min(axis=0) + scan_mm.points.max(axis=0))
     posed = replace(scan_mm, scanner_positions=centre[None].astype(np.float32))
     out = reconstruct(posed, ReconstructOptions(**FAST))
