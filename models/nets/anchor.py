@@ -15,12 +15,12 @@ surface is the scan's; beyond ``far`` cells it is the network's; between them th
 the mesh has no seam. Queries with w = 1 skip the network, so an anchored mesh also decodes fewer
 queries.
 
-Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.view_noise_estimate``,
-in point spacings, measured per scanner view) is below ``AnchorConfig.max_noise``: the Hoppe field of a scan with ranging
-noise is unreliable (``implicit-hoppe`` IoU 0.12 on the ``noisy`` preset, docs/decisions.md 24),
-and there the network alone is better. ``on`` anchors every scan, ``off`` none (the network's
-field as the paper defines it). Known limit: tiled reconstruction (``models.scene.providers``)
-does not anchor its tiles yet.
+Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.view_noise_estimate``:
+in point spacings, measured per scanner view) is below ``AnchorConfig.max_noise``: the Hoppe
+field of a scan with ranging noise is unreliable (``implicit-hoppe`` IoU 0.12 on the ``noisy``
+preset, docs/decisions.md 24), and there the network alone is better. ``on`` anchors every scan,
+``off`` none (the network's field as the paper defines it). Known limit: tiled reconstruction
+(``models.scene.providers``) does not anchor its tiles yet.
 """
 
 from __future__ import annotations
@@ -46,9 +46,9 @@ class AnchorConfig:
     far: float = 4.0
     """grid cells beyond which the network alone decides (linear blend in between)"""
     max_noise: float = 0.4
-    """``auto`` anchors scans whose noise estimate (per view) is below this, in point spacings: on
-    the val and test splits the scanner presets without extra ranging noise measure 0.00-0.29,
-    ``noisy`` 0.34-0.68 (docs/decisions.md 28)"""
+    """``auto`` anchors scans whose noise estimate (per view) is below this, in point spacings:
+    between the scanner presets without extra ranging noise and most ``noisy`` scans
+    (docs/decisions.md 28)"""
 
     def __post_init__(self) -> None:
         if not 0 <= self.near < self.far:

@@ -141,8 +141,8 @@ def view_noise_estimate(
     has more than ``2 k`` points.
 
     Ranging noise is a property of each view. Over the merged cloud, a thin wall seen from both
-    sides (a beam's web) puts both faces in one neighbourhood and reads as noise: a clean
-    two-view scan of the test split's beam measures 0.49 spacings merged and 0.14 per view.
+    sides (a beam's web) puts both faces in one neighbourhood and reads as noise (a clean two-view
+    scan of the test split's beam did; tests/models/preprocess/test_normals.py shows it on a wall).
     """
     p = np.asarray(points, dtype=np.float32)
     if scan_index is None:
