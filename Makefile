@@ -5,15 +5,15 @@ BIN := $(VENV)/bin
 QUICKSTART_SCAN ?= samples/milk.pcd
 OUT ?= out/quickstart
 
-.PHONY: setup demo test test-fast lint clean
+.PHONY: setup demo test test-fast lint lock upgrade-check clean
 
-$(BIN)/c2r3d: pyproject.toml
+$(BIN)/c2r3d: pyproject.toml requirements/lock.txt
 	scripts/install_system_deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	# torch first, pinned: the CPU wheel on disk; a range would pull a multi-GB CUDA build
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[dev]'
+	# exactly the locked versions, hash-checked (torch: the CPU wheel); then the project itself, no deps
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r requirements/lock.txt
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip check
 	touch $(BIN)/c2r3d
 
 setup: $(BIN)/c2r3d
@@ -35,6 +35,14 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
+
+## lock: re-resolve requirements/lock.txt from pyproject.toml's ranges (commit the result with its figures)
+lock: setup
+	UV=$(BIN)/uv scripts/lock.sh
+
+## upgrade-check: resolve the newest allowed versions into a scratch venv, run the suite and the quick bench there
+upgrade-check: setup
+	UV=$(BIN)/uv scripts/upgrade_check.sh
 
 clean:
 	rm -rf out .pytest_cache

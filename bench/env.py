@@ -1,7 +1,8 @@
 """What every result of ``bench/`` records about where and when it was measured.
 
 ``stamp()`` returns the machine (``lscpu`` model name, logical cores, GPU if torch sees one),
-the commit (short hash, ``+dirty`` when the working tree differs from it), the 1/5/15-minute
+the commit (short hash, ``+dirty`` when the working tree differs from it), the versions of the
+libraries that can change a result (``models.versions``), the 1/5/15-minute
 load average and the UTC time. The machine is shared with other work, so the load average is
 part of every number's context: compare rows of one run, quote absolute seconds only with the
 machine named.
@@ -127,10 +128,14 @@ def load_average() -> list[float]:
 
 
 def stamp() -> dict:
-    """machine, commit, load average and UTC time of a run (see the module docstring)."""
+    """machine, commit, library versions, load average and UTC time of a run (see the module
+    docstring)."""
+    from models.versions import library_versions
+
     return {
         "machine": machine(),
         "commit": commit(),
+        "libraries": library_versions(),
         "load_average": load_average(),
         "utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }

@@ -408,15 +408,19 @@ def evaluate(
     cache: RowCache | None = None,
     shard: tuple[int, int] = (0, 1),
     every: int = 1,
+    cases: list[Case] | None = None,
+    bench: str = "quality",
 ) -> dict:
     """Run every method on every input of ``config`` (rows found in ``cache`` are reused, new
     ones added to it); ``every`` keeps every n-th input of the ordered list (a smaller set that
     still spans every part and preset), then ``shard`` (i, n) takes every n-th of those from the
-    i-th. The JSON payload (rows + summaries)."""
+    i-th. ``cases``: other inputs than the synthetic split and the samples (another bench's set,
+    named by ``bench`` in the payload). The JSON payload (rows + summaries)."""
     t0 = time.perf_counter()
     run_stamp = stamp()
     methods = _method_names(config)
-    cases = synthetic_cases(config) + (sample_cases() if config.samples else [])
+    if cases is None:
+        cases = synthetic_cases(config) + (sample_cases() if config.samples else [])
     cases = cases[::every]
     index, count = shard
     cases = cases[index::count]
@@ -449,7 +453,7 @@ def evaluate(
                 + (f"F@1%={row['f@1%']:.3f}" if row.get("f@1%") is not None else "")
             )
     return {
-        "bench": "quality",
+        "bench": bench,
         **run_stamp,
         "load_average_after": stamp()["load_average"],
         "wall_seconds": time.perf_counter() - t0,

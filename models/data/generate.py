@@ -27,6 +27,7 @@ from models.data.parts import FAMILIES, make_part, params_dict, part_params
 from models.data.sampling import NEAR_SIGMAS, occupancy_samples, surface_samples
 from models.data.scanner import SCANNER_PRESETS, scan_mesh_detailed
 from models.errors import InvalidInput
+from models.versions import library_versions
 
 #: first seed of each split; part i of a split has seed SPLIT_SEEDS[split] + i
 SPLIT_SEEDS: dict[str, int] = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000}
@@ -238,6 +239,7 @@ def write_manifest(
         "families": list(FAMILY_ORDER),
         "config": asdict(config),
         "command": f"python -m models.data.generate --split {split} --count {count} --out DIR",
+        "libraries": library_versions(),
         "hash_note": "content_sha256 hashes every array (key, dtype, shape, bytes) in key order; "
         "mesh_sha256 only mesh_vertices and mesh_faces. Ray casting (embree) may differ in the last "
         "bits across CPUs; the mesh hash is the portable check.",

@@ -89,3 +89,15 @@ def test_committed_test_manifest_content_hash_reproduces_a_whole_shard():
         ),
     )
     assert content_hash(encode_part(sample)) == entry["content_sha256"]
+
+
+def test_installed_csg_and_mesh_libraries_are_the_ones_that_made_the_committed_manifest():
+    # a different manifold3d or trimesh builds other meshes: say so before the hashes disagree
+    from models.versions import library_versions
+
+    recorded = json.loads(MANIFEST.read_text())["libraries"]
+    installed = library_versions(("manifold3d", "trimesh"))
+    assert installed == {k: recorded[k] for k in installed}, (
+        f"installed {installed}, the test manifest was made with {recorded}: install from "
+        "requirements/lock.txt (make setup), or regenerate the manifest and re-measure (make upgrade-check)"
+    )

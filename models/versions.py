@@ -1,0 +1,24 @@
+"""The versions of the libraries whose output our data and figures depend on.
+
+The synthetic parts' meshes (manifold3d CSG, trimesh), the scans (embree through trimesh), the
+classical baselines (open3d) and the networks (torch) can change with a release, so every data
+manifest and every bench result records what made it.
+"""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+#: distributions whose releases can change a mesh, a scan or a figure
+RESULT_LIBRARIES = ("manifold3d", "trimesh", "open3d", "numpy", "scipy", "scikit-image", "torch", "embreex")
+
+
+def library_versions(names: tuple[str, ...] = RESULT_LIBRARIES) -> dict[str, str | None]:
+    """``{distribution: installed version}``; None for one that is not installed."""
+    versions: dict[str, str | None] = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions

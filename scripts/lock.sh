@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Re-resolve requirements/lock.txt from pyproject.toml's ranges (runtime + dev) and the build backend.
+# torch is locked to the CPU wheel (pip finds it in /opt/wheels here; elsewhere add PyTorch's CPU index to pip),
+# never to the CUDA build that a plain range would pick. Usage: scripts/lock.sh [OUTPUT]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUTPUT=${1:-requirements/lock.txt}
+UV=${UV:-.venv/bin/uv}
+if ! command -v "$UV" >/dev/null; then
+  python3 -m pip install -q --user "uv==0.13.15" && UV=$(python3 -m site --user-base)/bin/uv
+fi
+FIND_LINKS=()
+[ -d /opt/wheels ] && FIND_LINKS=(--find-links /opt/wheels)
+"$UV" pip compile pyproject.toml requirements/build.in --extra dev \
+  --python-version 3.11 --python-platform x86_64-manylinux_2_28 \
+  "${FIND_LINKS[@]}" \
+  --override requirements/torch-cpu.txt \
+  --generate-hashes --no-header --quiet -o "$OUTPUT"
+echo "wrote $OUTPUT"
