@@ -17,8 +17,9 @@ down 15-35 degrees, 1-3 % outliers, 30k points (3k for ``sparse``). Every preset
 scanner poses and again without them (``<preset>, no poses``: the positions and scan index
 dropped, as in a bare XYZ export).
 
-Scored like the synthetic split (``bench.quality``: same pipeline, same metrics, same row cache
-machinery): unit-cube metrics of the reference plus F-score at 1/1.5/2 cm in metres. Writes
+Every method runs with the product's defaults (``refine=auto``: learned methods refine onto the
+scan, classical ones do not). Scored like the synthetic split (``bench.quality``: same pipeline,
+same metrics, same row cache machinery): unit-cube metrics of the reference plus F-score at 1/1.5/2 cm in metres. Writes
 ``bench/results/real_meshes.json`` and ``docs/figures/real_meshes_bars.png``.
 """
 
@@ -198,6 +199,7 @@ def main(argv: list[str] | None = None) -> dict:
         metric_points=10_000 if args.quick else args.metric_points,
         device=resolve_device(args.device),
         max_points=None,
+        refine=("auto",),
     )
     cases, missing = real_cases(meshes, presets, poses, args.data_root)
     if not cases:
