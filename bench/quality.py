@@ -32,7 +32,8 @@ on this (shared) machine: compare methods within one run only.
 
 A full run takes hours on 2 cores, so it is resumable and can be split: every finished row is
 appended to ``bench/results/cache/quality/*.jsonl`` under a key made of the input, the method,
-the settings and ``bench.env.code_fingerprint()`` (the code and weights under ``models/``), and a
+the settings, ``bench.env.code_fingerprint()`` (the code and weights under ``models/``) and the
+library versions (``models.versions``), and a
 rerun reuses the rows whose key matches instead of measuring them again (``--fresh`` ignores
 them). ``--shard i/n`` measures only every n-th input (from the i-th) and writes no result, so
 two processes can share the work and a last unsharded run assembles the JSON:
@@ -368,7 +369,11 @@ class RowCache:
         settings = {k: getattr(config, k) for k in ("resolution", "metric_points", "device", "max_points")}
         if config.split != "test":  # keys of test-split rows stay as they were
             settings["split"] = config.split
-        self.prefix = json.dumps({"code": code_fingerprint(), **settings}, sort_keys=True)
+        from models.versions import library_versions
+
+        # a row measured with other library versions is measured again (open3d, trimesh, torch, ...)
+        fingerprint = {"code": code_fingerprint(), "libraries": library_versions(), **settings}
+        self.prefix = json.dumps(fingerprint, sort_keys=True)
         self.rows: dict[str, dict] = {}
         for file in sorted(folder.glob("*.jsonl")) if folder.is_dir() and read else []:
             for line in file.read_text().splitlines():
