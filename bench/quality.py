@@ -134,6 +134,12 @@ class QualityConfig:
     anchor: tuple[str, ...] = ("auto",)
     """``ReconstructOptions.anchor`` modes for the learned methods, each run once per entry (rows
     of a mode other than the default ``auto`` say ``+anchor-<mode>``)"""
+    sight_lines: tuple[str, ...] = ("auto",)
+    """``ReconstructOptions.sight_lines`` modes for the methods that take lines of sight, each run
+    once per entry (rows of ``off`` say ``+sight-off``)"""
+    sight_methods: tuple[str, ...] | None = None
+    """the methods ``sight_lines`` modes apply to (None: every method that takes lines of sight);
+    the others run with the product's ``auto``"""
     split: str = "test"
     """synthetic split: ``test`` (the manifest's parts) or ``val`` (for choosing settings without
     looking at the test split; shards in ``data/val`` or regenerated)"""
@@ -249,7 +255,9 @@ def _method_names(config: QualityConfig) -> list[str]:
     return list(config.methods)
 
 
-def row_label(method: str, refine: str = "off", views: int | None = None, anchor: str = "auto") -> str:
+def row_label(
+    method: str, refine: str = "off", views: int | None = None, anchor: str = "auto", sight: str = "auto"
+) -> str:
     """How a run is named in the rows: ``<method>[+refine][+views<n>][+anchor-<mode>]``, by the
     refine mode that runs (``auto`` is ``+refine`` for a learned method, nothing for a classical
     one); the anchor mode only when not the default ``auto``."""
@@ -261,6 +269,7 @@ def row_label(method: str, refine: str = "off", views: int | None = None, anchor
         + ("+refine" if refined else "")
         + ("" if views is None else f"+views{views}")
         + ("" if anchor == "auto" else f"+anchor-{anchor}")
+        + ("" if sight == "auto" else f"+sight-{sight}")
     )
 
 
@@ -271,16 +280,17 @@ def run_case(
     refine: str = "off",
     views: int | None = None,
     anchor: str = "auto",
+    sight: str = "auto",
 ) -> dict:
-    """One (input, method[, refine mode, views, anchor mode]): a row with every metric, or with
-    ``status`` saying why there is none; its method is labelled by ``row_label``."""
+    """One (input, method[, refine mode, views, anchor mode, sight-lines mode]): a row with every
+    metric, or with ``status`` saying why there is none; its method is labelled by ``row_label``."""
     from models.pipeline import ReconstructOptions, get_method, reconstruct
 
     row: dict = {
         "case": case.name,
         "group": case.group,
         "family": case.family,
-        "method": row_label(method, refine, views, anchor),
+        "method": row_label(method, refine, views, anchor, sight),
         "learned": get_method(method).learned,
         "points": len(case.cloud),
         "units": case.cloud.units,
@@ -295,6 +305,7 @@ def run_case(
         refine=refine,
         views=views,
         anchor=anchor,
+        sight_lines=sight,
     )
     t0 = time.perf_counter()
     try:
@@ -322,6 +333,11 @@ def run_case(
     support_report = m.get("inference", {}).get("support")
     if support_report is not None:
         row["support_plane"] = bool(support_report["applied"])
+    sight_report = m.get("sight_lines", {})
+    row["sight_used"] = bool(sight_report.get("used"))
+    for key in ("removed_share", "removed_face_share", "free_queries", "queries", "seconds"):
+        if key in sight_report:
+            row[f"sight_{key}"] = sight_report[key]
     fid = m["input_fidelity"]
     diag = fid["taus"]["1%diag"] / 0.01
     row["fidelity_mean"] = float(fid["mean"]) / diag if diag > 0 else None
@@ -407,6 +423,13 @@ def _default_views() -> int | None:
     return InferenceConfig().views
 
 
+def _sight_modes_apply(method: str, config: QualityConfig) -> bool:
+    from models.pipeline import get_method
+
+    chosen = config.sight_methods is None or method in config.sight_methods
+    return chosen and get_method(method).uses_sight_lines
+
+
 def evaluate(
     config: QualityConfig,
     progress=print,
@@ -434,21 +457,22 @@ def evaluate(
     from models.pipeline import get_method
 
     runs = [
-        (m, r, v, a)
+        (m, r, v, a, s)
         for m in methods
         for r in config.refine
         for v in (config.views if get_method(m).learned else (None,))
         for a in (config.anchor if get_method(m).learned else ("auto",))
+        for s in (config.sight_lines if _sight_modes_apply(m, config) else ("auto",))
     ]
     for case in cases:
-        for method, refine, views, anchor in runs:
-            label = row_label(method, refine, views, anchor)
+        for method, refine, views, anchor, sight in runs:
+            label = row_label(method, refine, views, anchor, sight)
             row = cache.get(case, label) if cache is not None else None
             if row is not None:
                 rows.append(row)
                 reused += 1
                 continue
-            row = run_case(case, method, config, refine, views, anchor)
+            row = run_case(case, method, config, refine, views, anchor, sight)
             if cache is not None:
                 cache.put(case, label, row)
             rows.append(row)
@@ -477,6 +501,8 @@ def evaluate(
             "views": list(config.views),
             "default_views": _default_views(),
             "anchor": list(config.anchor),
+            "sight_lines": list(config.sight_lines),
+            "sight_methods": None if config.sight_methods is None else list(config.sight_methods),
             "split": config.split,
         },
         "convention": (
@@ -648,6 +674,12 @@ def main(argv: list[str] | None = None) -> dict:
         help="comma-separated anchor modes (auto | on | off) for the learned methods, each run for "
         "every learned method (default: auto, the product's)",
     )
+    parser.add_argument(
+        "--sight-lines",
+        help="comma-separated sight-lines modes (auto | off) for the methods that take them, each run "
+        "(default: auto, the product's)",
+    )
+    parser.add_argument("--sight-methods", help="comma-separated methods the --sight-lines modes apply to")
     parser.add_argument("--split", choices=("test", "val"), help="synthetic split (default: test)")
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto (cuda when torch sees a GPU)")
     parser.add_argument("--out", type=Path, default=OUT)
@@ -680,6 +712,8 @@ def main(argv: list[str] | None = None) -> dict:
         "refine": _csv(args.refine),
         "views": _csv(args.views, lambda v: None if v == "default" else int(v)),
         "anchor": _csv(args.anchor),
+        "sight_lines": _csv(args.sight_lines),
+        "sight_methods": _csv(args.sight_methods),
         "split": args.split,
         "device": resolve_device(args.device),
     }

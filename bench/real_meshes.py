@@ -172,6 +172,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--presets", help=f"comma-separated presets of {', '.join(REAL_PRESETS)}")
     parser.add_argument("--poses", choices=("both", "with", "without"), default="both")
     parser.add_argument("--methods", help="comma-separated method names (default: every registered one)")
+    parser.add_argument(
+        "--sight-lines", help="comma-separated sight-lines modes (auto | off), each run (default: auto)"
+    )
+    parser.add_argument("--sight-methods", help="comma-separated methods the --sight-lines modes apply to")
+    parser.add_argument("--every", type=int, default=1, help="keep every n-th input of the ordered list")
     parser.add_argument("--resolution", type=int, default=128)
     parser.add_argument("--metric-points", type=int, default=100_000)
     parser.add_argument("--device", default="auto", help="cpu | cuda | auto")
@@ -200,13 +205,15 @@ def main(argv: list[str] | None = None) -> dict:
         device=resolve_device(args.device),
         max_points=None,
         refine=("auto",),
+        sight_lines=_csv(args.sight_lines) or ("auto",),
+        sight_methods=_csv(args.sight_methods),
     )
     cases, missing = real_cases(meshes, presets, poses, args.data_root)
     if not cases:
         parser.error(f"no mesh of the manifest was found (looked in {IN_REPO} and {args.data_root})")
     name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
     cache = RowCache(args.cache, config, name, read=not args.fresh)
-    result = evaluate(config, cache=cache, shard=shard, cases=cases, bench="real_meshes")
+    result = evaluate(config, cache=cache, shard=shard, every=args.every, cases=cases, bench="real_meshes")
     result["config"].update(
         meshes=sorted({c.name for c in cases}),
         missing_meshes=missing,

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from models.errors import InvalidInput
 from models.structures import Mesh, PointCloud
+
+if TYPE_CHECKING:
+    from models.preprocess.sight import SightLines
 
 #: the most test-time views a learned method averages (each one decodes every query again)
 MAX_VIEWS = 16
@@ -52,8 +55,9 @@ def no_progress(stage: str, fraction: float) -> None:
 
 
 @dataclass(frozen=True)
-class MethodParams:
-    """What a method may be told by the caller (everything else is the method's own default)."""
+class MethodOptions:
+    """What a caller may tell a method (everything else is the method's own default); the
+    service's ``GET /methods`` publishes this schema."""
 
     resolution: int = 128
     """grid cells per axis for marching cubes (occupancy methods) or the octree depth equivalent"""
@@ -73,6 +77,16 @@ class MethodParams:
 
 
 @dataclass(frozen=True)
+class MethodParams(MethodOptions):
+    """``MethodOptions`` plus what the pipeline derives from the scan for the method."""
+
+    sight: SightLines | None = None
+    """the scanners' lines of sight in the unit sphere (``models.preprocess.sight``), built by the
+    pipeline where the scan has usable poses: occupancy methods force its free space outside and
+    ``poisson-hull`` clips by it; methods record what it removed in ``sight.usage``"""
+
+
+@dataclass(frozen=True)
 class MethodSpec:
     """A registered reconstruction method."""
 
@@ -84,3 +98,6 @@ class MethodSpec:
     """the pipeline estimates normals first when the scan has none"""
     learned: bool = False
     """uses network weights (readiness checks them)"""
+    uses_sight_lines: bool = False
+    """takes ``MethodParams.sight``: an occupancy field it keeps empty where a scanner looked
+    through, or a mesh it clips there"""

@@ -62,6 +62,7 @@ from models.preprocess import (
     pca_normals,
     validate_geometry,
 )
+from models.preprocess.sight import SightLines, build_sight_lines, sight_report
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
@@ -100,6 +101,10 @@ COMPLETION_MODES = ("auto", "on", "off")
 
 #: how estimated normals are oriented (see ``estimate_oriented_normals``)
 ORIENT_MODES = ("auto", "scanner", "outward")
+
+#: auto | off: the scanners' lines of sight constrain the method where the scan has usable poses
+#: (``models.preprocess.sight``)
+SIGHT_MODES = ("auto", "off")
 
 #: auto | off | observed: move the mesh onto the scan where the scan saw it
 #: (``models.postprocess.refine``); auto = observed for learned methods, off for classical ones
@@ -172,6 +177,10 @@ class ReconstructOptions:
     planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
     observed for the learned methods (measured better on every metric, docs/decisions.md 23), off
     for the classical ones (they already pass through the points)"""
+    sight_lines: str = "auto"
+    """auto | off: where the scan has usable scanner poses, space a scanner looked through is
+    outside for every occupancy method and clips ``poisson-hull`` (``models.preprocess.sight``);
+    ``metrics.sight_lines`` says whether it was used and what it removed"""
     refine_config: RefineConfig = field(default_factory=RefineConfig)
     """how ``observed`` refinement moves the mesh (radius, passes, smoothing, unseen shells)"""
     metric_points: int = 100_000
@@ -207,6 +216,11 @@ class ReconstructOptions:
         if self.refine not in REFINE_MODES:
             raise InvalidInput(
                 f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}", code="invalid_option"
+            )
+        if self.sight_lines not in SIGHT_MODES:
+            raise InvalidInput(
+                f"sight_lines must be one of {', '.join(SIGHT_MODES)}, got {self.sight_lines!r}",
+                code="invalid_option",
             )
         if self.orient not in ORIENT_MODES:
             raise InvalidInput(
@@ -332,6 +346,30 @@ def subsample(cloud: PointCloud, options: ReconstructOptions) -> PointCloud:
     return cloud.select(np.sort(pick))
 
 
+def lines_of_sight(unit: PointCloud, mode: str, method: MethodSpec) -> tuple[SightLines | None, dict]:
+    """The scanners' lines of sight of the normalised cloud (None with ``mode`` off, for a method
+    that does not take them, or without usable poses) and the start of ``metrics.sight_lines``:
+    used or why not, views, build seconds."""
+    if mode == "off":
+        return None, sight_report(unit, None, mode)
+    if not method.uses_sight_lines:
+        return None, {"used": False, "reason": f"{method.name} does not take lines of sight"}
+    t0 = time.perf_counter()
+    sight = build_sight_lines(unit)
+    report = sight_report(unit, sight, mode)
+    report["seconds"] = time.perf_counter() - t0
+    return sight, report
+
+
+def _sight_usage(usage: dict, scale: float, units: str) -> dict:
+    """What the method recorded in ``SightLines.usage``, volumes in the scan's units cubed."""
+    out = {"applied": bool(usage), **usage}
+    if "removed_volume" in out:
+        out["removed_volume"] = float(out["removed_volume"]) / scale**3
+        out["volume_units"] = f"{units}^3"
+    return out
+
+
 def resolved_refine(mode: str, method: MethodSpec) -> str:
     """The refine mode that runs: ``auto`` is ``observed`` for learned methods, ``off`` otherwise."""
     if mode != "auto":
@@ -417,6 +455,7 @@ def reconstruct(
     end("normals")
 
     begin("reconstruct")
+    sight, sight_lines = lines_of_sight(unit, options.sight_lines, method)
     params = MethodParams(
         resolution=options.resolution,
         seed=options.seed,
@@ -424,6 +463,7 @@ def reconstruct(
         device=options.device,
         views=options.views,
         anchor=options.anchor,
+        sight=sight,
     )
     seen = [0.0]
 
@@ -440,6 +480,10 @@ def reconstruct(
     )
     if unit_mesh is None:
         unit_mesh = method.run(unit, params, method_progress)
+    elif sight is not None:
+        sight_lines["tiled"] = "not applied: tiled reconstruction does not take lines of sight"
+    if sight is not None:
+        sight_lines.update(_sight_usage(sight.usage, transform.scale, cloud.units))
     end("reconstruct")
 
     begin("refine")
@@ -476,6 +520,7 @@ def reconstruct(
         "clean": report.to_dict(),
         "tiling": tiling,
         "refine": refine_report,
+        "sight_lines": sight_lines,
         "mesh": mesh_quality(local),
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }

@@ -182,6 +182,13 @@ def reconstruct(
             "with scanner poses); off: the network alone"
         ),
     ] = "auto",
+    sight_lines: Annotated[
+        str,
+        typer.Option(
+            help="auto | off: where the scan has scanner poses, space a scanner looked through stays "
+            "empty (every occupancy method; poisson-hull clips by it)"
+        ),
+    ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
     device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
@@ -273,6 +280,7 @@ def reconstruct(
             refine=refine,
             views=views,
             anchor=anchor,
+            sight_lines=sight_lines,
             max_points=max_points,
             seed=seed,
             device=device,

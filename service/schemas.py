@@ -99,6 +99,11 @@ class ReconstructCreate(BaseModel):
         "network's elsewhere (auto: unless the scan is noisy), cut at the base a standing part stood "
         "on (scans with scanner poses); off: the network alone",
     )
+    sight_lines: Literal["auto", "off"] = Field(
+        "auto",
+        description="auto: where the scan has scanner poses, space a scanner looked through is kept "
+        "empty by every occupancy method and clips poisson-hull; off: not used",
+    )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(
         None,
@@ -252,6 +257,8 @@ class ReconstructCreate(BaseModel):
             options["views"] = self.views
         if self.anchor != "auto":
             options["anchor"] = self.anchor
+        if self.sight_lines != "auto":
+            options["sight_lines"] = self.sight_lines
         if self.units:
             options["units"] = self.units
         if self.max_points:
@@ -318,7 +325,7 @@ JobRestart = create_model(
     __doc__=_JobRestartOptions.__doc__,
     **{
         name: _optional(name)
-        for name in ("units", "max_points", "refine", "views", "anchor", *SCENE_DEFAULTS)
+        for name in ("units", "max_points", "refine", "views", "anchor", "sight_lines", *SCENE_DEFAULTS)
     },
 )
 

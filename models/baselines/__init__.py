@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from models.baselines.alpha import AlphaConfig, reconstruct_alpha
 from models.baselines.ball_pivoting import BallPivotingConfig, reconstruct_ball_pivoting
-from models.baselines.poisson import PoissonConfig, depth_for_resolution, reconstruct_poisson
+from models.baselines.poisson import (
+    PoissonConfig,
+    depth_for_resolution,
+    reconstruct_poisson,
+    reconstruct_poisson_hull,
+)
 from models.methods import MethodSpec
 
 BASELINES: dict[str, MethodSpec] = {
@@ -18,6 +23,14 @@ BASELINES: dict[str, MethodSpec] = {
         run=reconstruct_poisson,
         description="screened Poisson (open3d), octree depth log2(resolution), low-density vertices trimmed",
         needs_normals=True,
+    ),
+    "poisson-hull": MethodSpec(
+        name="poisson-hull",
+        run=reconstruct_poisson_hull,
+        description="screened Poisson clipped by the scanners' depth hull: faces in space a scanner "
+        "saw empty are removed (needs scanner poses; plain poisson without them)",
+        needs_normals=True,
+        uses_sight_lines=True,
     ),
     "ball-pivoting": MethodSpec(
         name="ball-pivoting",
@@ -42,4 +55,5 @@ __all__ = [
     "reconstruct_alpha",
     "reconstruct_ball_pivoting",
     "reconstruct_poisson",
+    "reconstruct_poisson_hull",
 ]

@@ -106,3 +106,32 @@ def reconstruct_poisson(
         vertex_attributes={"density": kept_density} if len(kept_density) == len(result.vertices) else {},
         units=cloud.units,
     )
+
+
+def reconstruct_poisson_hull(
+    cloud: PointCloud, params: MethodParams, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
+) -> Mesh:
+    """``poisson-hull``: the trimmed screened Poisson mesh clipped by the scanners' depth hull:
+    faces whose centroid a scanner looked through (``params.sight``, ``models.preprocess.sight``)
+    are removed, so Poisson's bubbles into observed empty space go. Without lines of sight it is
+    ``poisson``. Records ``removed_face_share`` in ``params.sight.usage``.
+    """
+    mesh = reconstruct_poisson(cloud, params, progress, config)
+    if params.sight is None:
+        return mesh
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    keep = ~params.sight.free(centroids)
+    params.sight.usage["removed_face_share"] = float(1.0 - keep.mean())
+    if not keep.any():
+        raise ReconstructionFailed(
+            "every face of the Poisson mesh lies in space the scanners saw empty",
+            details={"method": "poisson-hull"},
+        )
+    faces = mesh.faces[keep]
+    used = np.unique(faces)
+    remap = np.full(len(mesh.vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    attributes = {k: v[used] for k, v in mesh.vertex_attributes.items() if len(v) == len(mesh.vertices)}
+    return Mesh(
+        vertices=mesh.vertices[used], faces=remap[faces], vertex_attributes=attributes, units=mesh.units
+    )

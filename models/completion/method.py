@@ -166,6 +166,7 @@ COMPLETION_METHODS: dict[str, MethodSpec] = {
         "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
         needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
+        uses_sight_lines=True,
     ),
     "c2r3d-adaptive": MethodSpec(
         name="c2r3d-adaptive",
@@ -174,6 +175,7 @@ COMPLETION_METHODS: dict[str, MethodSpec] = {
         "the part's estimated area needs at the scan's own spacing (2048-8192) instead of at most 3000",
         needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
+        uses_sight_lines=True,
     ),
 }
 

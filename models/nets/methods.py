@@ -37,6 +37,7 @@ from models.nets.occupancy import OccupancyNetwork
 from models.nets.support import SupportConfig, SupportedOccupancy, support_plane
 from models.ops.knn import KnnIndex
 from models.preprocess import farthest_point_sample
+from models.preprocess.sight import CarvedOccupancy
 from models.structures import Mesh, PointCloud
 
 _CACHE: dict[tuple[str, str], LoadedNetworks] = {}
@@ -286,6 +287,10 @@ def reconstruct_network(
         )
         if height is not None:
             occupancy = SupportedOccupancy(occupancy, height, cell, level, inference.support)
+    carved = None
+    if params.sight is not None:
+        # the scanners looked through these queries: outside, and the network is not asked
+        carved = occupancy = CarvedOccupancy(occupancy, params.sight, level)
     progress("occupancy", 0.2)
 
     def report(stage: str, fraction: float) -> None:
@@ -296,6 +301,8 @@ def reconstruct_network(
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
     mesh = clean_mesh(result.mesh)
+    if carved is not None:
+        params.sight.usage.update(carved.report())
     info = {
         "views": inference.views,
         "iso_level": level,
@@ -323,6 +330,7 @@ NETWORK_METHODS: dict[str, MethodSpec] = {
         "the completion stage; coarse-to-fine marching cubes",
         needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
+        uses_sight_lines=True,
     ),
     **{
         f"ablation-{flag}": MethodSpec(
@@ -331,6 +339,7 @@ NETWORK_METHODS: dict[str, MethodSpec] = {
             description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
             needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
             learned=True,
+            uses_sight_lines=True,
         )
         for flag, text in _ABLATION_TEXT.items()
     },

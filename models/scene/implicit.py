@@ -113,8 +113,14 @@ def meshing_config(resolution: int) -> MeshingConfig:
 
 
 def reconstruct_hoppe(cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress) -> Mesh:
-    """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh."""
+    """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh; with
+    ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``)."""
     field = hoppe_provider(cloud)
+    if params.sight is not None:
+        from models.preprocess.sight import CarvedOccupancy, removed_volume
+
+        params.sight.usage.update(removed_volume(field, params.sight))
+        field = CarvedOccupancy(field, params.sight)
     result = extract_coarse_to_fine(
         field, meshing_config(params.resolution), lambda s, f: progress("implicit", f)
     )
@@ -131,5 +137,6 @@ IMPLICIT_METHODS: dict[str, MethodSpec] = {
         description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
         "(the classical occupancy field behind tiled reconstruction)",
         needs_normals=True,
+        uses_sight_lines=True,
     ),
 }

@@ -40,9 +40,9 @@ def metrics(request: Request) -> Response:
 
 
 def _method_options_schema(spec) -> dict:
-    from models.methods import MethodParams
+    from models.methods import MethodOptions
 
-    schema = TypeAdapter(MethodParams).json_schema()
+    schema = TypeAdapter(MethodOptions).json_schema()
     schema["properties"].pop("device", None)  # chosen by the worker, not the caller
     return schema
 

@@ -234,7 +234,7 @@ def test_get_method_unknown_name_lists_the_valid_ones():
 
 def test_available_methods_start_with_the_baselines_and_default_to_the_learned_method():
     names = [m.name for m in available_methods()]
-    assert names[:3] == ["poisson", "ball-pivoting", "alpha"]
+    assert names[:4] == ["poisson", "poisson-hull", "ball-pivoting", "alpha"]
     assert DEFAULT_METHOD == "c2r3d" == ReconstructOptions().method and DEFAULT_METHOD in names
     assert get_method(DEFAULT_METHOD).learned
     assert get_method("poisson") is BASELINES["poisson"]

@@ -1,0 +1,373 @@
+"""Lines of sight: the space a scanner saw empty, as a constraint on every reconstruction.
+
+A return at range ``r`` along a ray from a scanner means nothing was in front of it: the ray
+passed through empty space from the scanner up to ``r`` (Curless-Levoy space carving; Kazhdan et
+al., "Poisson Surface Reconstruction with Envelope Constraints", SGP 2020). Per scanner view the
+returns are binned into a spherical range image around the scanner (azimuth x elevation, bins a
+couple of the view's own angular steps wide); a query point is
+
+- ``FREE`` when, in some view, its direction falls in an observed bin and it is nearer to the
+  scanner than that bin's depth minus a margin;
+- ``NEAR`` (near surface) when it lies within the margin of an observed depth;
+- ``UNKNOWN`` otherwise (behind the surface, or in a direction with no return).
+
+Directions inside a view's window that returned nothing, far from every return, are empty along
+the whole ray (``SightConfig.empty_rays``): what the scanner saw beside the part, a visual hull
+per view.
+
+Conservative by construction, because carving the true object is the one error that cannot be
+undone: a bin's depth is the smallest range among its own returns and those of its neighbours
+(so at a silhouette or a depth step the nearer surface wins); bins without a return are unknown
+(a dropout at grazing incidence or on a dark surface says nothing); the margin is a few times the
+view's measured ranging noise plus a few point spacings.
+
+Poses are trusted only where they can be a viewpoint, by the rule the normals use
+(``models.pipeline.estimate_oriented_normals``): no scanner position inside the points' bounding
+box (a placeholder such as PCD's ``VIEWPOINT 0 0 0`` on a cloud centred at the origin), not
+several views at one position, and a per-point scan index when there is more than one position
+(``metrics.sight_lines`` says why a scan was not used). A single depth camera at the origin of
+its own frame, outside the points, is a real viewpoint. The channels (``classify``) are
+what a learned prior takes as input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from jaxtyping import Float
+
+from models.ops.knn import KnnIndex
+from models.preprocess.normals import noise_estimate
+from models.structures import PointCloud
+
+UNKNOWN, NEAR, FREE = 0, 1, 2
+
+#: the depth of a direction that returned nothing: farther than anything a query can be
+EMPTY_RAY = np.float32(3.0e38)
+
+
+@dataclass(frozen=True)
+class SightConfig:
+    """How conservative the free-space test is."""
+
+    bin_steps: float = 2.0
+    """range-image bin width in the view's median angular step between neighbouring returns"""
+    min_bin_returns: int = 2
+    """a bin with fewer returns than this is unknown (a stray outlier is alone in its bin)"""
+    dilate_bins: int = 1
+    """a bin's depth is the minimum over this many neighbouring bins each way"""
+    noise_sigmas: float = 3.0
+    """margin in front of the observed depth: this many times the view's ranging noise ..."""
+    spacing_margin: float = 3.0
+    """... plus this many point spacings"""
+    empty_rays: bool = True
+    """directions inside a view's window with no return near them are empty along the whole ray
+    (what the scanner saw beside the part): the silhouette constraint, a visual hull per view"""
+    gap_bins: float = 3.0
+    """... only bins farther than this many bins from every return (a dropout on the part, at
+    grazing incidence or on a dark patch, lies among returns and stays unknown)"""
+    min_view_points: int = 50
+    """a view with fewer returns is not used"""
+    spacing_sample: int = 4096
+    """points used per view to measure its spacing, angular step and noise"""
+    gnomonic_max_deg: float = 35.0
+    """a view whose returns all lie within this angle of their mean direction is binned on its
+    tangent plane (cheaper per query than azimuth and elevation); wider views spherically"""
+
+
+@dataclass
+class _View:
+    origin: np.ndarray  # (3,) float64
+    azimuth: float  # centre azimuth (radians) the spherical bins are measured from
+    basis: np.ndarray | None  # (3, 3) float32 rows: view axis and image axes (gnomonic), or None
+    az0: float
+    el0: float
+    step: float  # bin width (radians)
+    depth: np.ndarray  # (H, W) float32 dilated minimum range; inf where no return
+    own_depth: np.ndarray  # (H, W) float32 the bin's own farthest return; inf where none
+    margin: float
+
+
+@dataclass
+class SightLines:
+    """Per-view range images of one scan (frame and units of the points it was built from)."""
+
+    views: list[_View]
+    config: SightConfig
+    usage: dict = field(default_factory=dict)
+    """filled by the fields and meshes that applied the constraint (what the report says)"""
+
+    def classify(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) int8: ``FREE`` (2), ``NEAR`` (1) or ``UNKNOWN`` (0), the most informative over views
+        (free wins over near: a point seen through by one scanner is empty whatever another saw)."""
+        q = np.asarray(query, dtype=np.float32).reshape(-1, 3)
+        label = np.zeros(len(q), dtype=np.int8)
+        for view in self.views:
+            r, depth = self._lookup(view, q)
+            _, own = self._lookup(view, q, view.own_depth)
+            seen = np.isfinite(depth)
+            free = seen & (r < depth - view.margin)
+            # between the conservative free boundary and the bin's own farthest return
+            near = seen & ~free & (r <= own + view.margin)
+            label = np.where(near & (label == UNKNOWN), NEAR, label)
+            label = np.where(free, FREE, label)
+        return label
+
+    def free(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) bool: some scanner looked through this point."""
+        q = np.asarray(query, dtype=np.float32).reshape(-1, 3)
+        out = np.zeros(len(q), dtype=bool)
+        todo = np.arange(len(q))
+        for view in self.views:
+            r, depth = self._lookup(view, q[todo])
+            hit = np.isfinite(depth) & (r < depth - view.margin)
+            out[todo[hit]] = True
+            todo = todo[~hit]
+        return out
+
+    @staticmethod
+    def _lookup(view: _View, q: np.ndarray, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) range of each query from the view's scanner and (M,) the bin's value in ``image``
+        (default the view's free-space depth; inf: no return)."""
+        image = view.depth if image is None else image
+        # float32 is ample for a bin of a few milliradians and halves the cost of the trig
+        d = q - view.origin.astype(np.float32)
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        az, el = _image_coords(d, r, view.azimuth, view.basis)
+        h, w = view.depth.shape
+        i = ((el - np.float32(view.el0)) / np.float32(view.step)).astype(np.int64)
+        j = ((az - np.float32(view.az0)) / np.float32(view.step)).astype(np.int64)
+        # truncation equals floor for the non-negative indices that are kept
+        # NaN coordinates (behind a narrow view's scanner) fail both comparisons
+        inside = (el >= view.el0) & (i < h) & (az >= view.az0) & (j < w) & (r > 0)
+        depth = np.full(len(q), np.inf, dtype=np.float32)
+        depth[inside] = image[i[inside], j[inside]]
+        return r, depth
+
+
+def _image_coords(
+    d: np.ndarray, r: np.ndarray, centre_azimuth: float, basis: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Range-image coordinates of directions ``d`` (M, 3) float32: the tangent-plane (gnomonic)
+    coordinates of a narrow view (no trigonometry per query; directions behind the scanner map
+    to NaN, which no bin holds), else relative azimuth and elevation."""
+    if basis is None:
+        return _angles(d, r, centre_azimuth)
+    ahead = d @ basis[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(ahead > 0, 1.0 / ahead, np.nan).astype(np.float32)
+    return (d @ basis[1]) * inv, (d @ basis[2]) * inv
+
+
+def _angles(d: np.ndarray, r: np.ndarray, centre_azimuth: float) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth relative to ``centre_azimuth`` in (-pi, pi] and elevation of directions ``d``."""
+    az = np.arctan2(d[:, 1], d[:, 0]) - d.dtype.type(centre_azimuth)
+    az = (az + np.pi) % (2 * np.pi) - np.pi
+    el = np.arcsin(np.clip(d[:, 2] / np.maximum(r, 1e-30), -1.0, 1.0))
+    return az, el
+
+
+def usable_poses(cloud: PointCloud) -> tuple[bool, str]:
+    """Whether the cloud's scanner poses can be lines of sight, and why not."""
+    poses = cloud.scanner_positions
+    if poses is None or len(poses) == 0:
+        return False, "no scanner poses"
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if not np.isfinite(poses).all():
+        return False, "non-finite scanner poses"
+    if len(poses) > 1 and np.allclose(poses, poses[0]):
+        return False, "placeholder scanner poses (several views at one position)"
+    lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
+    if ((poses >= lo) & (poses <= hi)).all(axis=1).any():
+        return False, "a scanner pose lies inside the points' bounding box (not a viewpoint)"
+    if len(poses) > 1 and cloud.scan_index is None:
+        return False, "several scanner poses but no per-point scan index"
+    if cloud.scan_index is not None:
+        si = np.asarray(cloud.scan_index)
+        if len(si) != len(cloud) or si.min(initial=0) < 0 or si.max(initial=0) >= len(poses):
+            return False, "scan index does not match the scanner poses"
+    return True, "scanner poses"
+
+
+def build_sight_lines(cloud: PointCloud, config: SightConfig = SightConfig()) -> SightLines | None:
+    """The range images of ``cloud``'s views; None when its poses cannot be used (``usable_poses``)
+    or no view has ``min_view_points`` returns.
+
+    cloud: points (N, 3) with scanner_positions (S, 3) in the same frame, scan_index (N,) when S > 1.
+    """
+    ok, _ = usable_poses(cloud)
+    if not ok:
+        return None
+    poses = np.asarray(cloud.scanner_positions, dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(cloud.points, dtype=np.float64)
+    scan_index = np.zeros(len(points), np.int64) if cloud.scan_index is None else np.asarray(cloud.scan_index)
+    views = []
+    for s, origin in enumerate(poses):
+        p = points[scan_index == s]
+        if len(p) < config.min_view_points:
+            continue
+        views.append(_build_view(p, origin, config, seed=s))
+    if not views:
+        return None
+    return SightLines(views=views, config=config)
+
+
+def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: int) -> _View:
+    d = p - origin
+    centre = d.mean(axis=0)
+    centre_az = float(np.arctan2(centre[1], centre[0]))
+    # the same float32 arithmetic as the lookups, so a return falls in its own bin there too
+    d32 = d.astype(np.float32)
+    r = np.sqrt(np.einsum("ij,ij->i", d32, d32))
+    basis = _narrow_view_basis(d32, r, config.gnomonic_max_deg)
+    az, el = _image_coords(d32, r, centre_az, basis)
+    rng = np.random.default_rng(seed)
+    sample = (
+        p if len(p) <= config.spacing_sample else p[rng.choice(len(p), config.spacing_sample, replace=False)]
+    )
+    index = KnnIndex(p.astype(np.float32))
+    nn = index.query(sample.astype(np.float32), 2)
+    gaps = nn.dists[:, 1].astype(np.float64)
+    spacing = float(np.median(gaps))
+    r_sample = np.linalg.norm(sample - origin, axis=1)
+    angular_step = float(np.median(gaps / np.maximum(r_sample, 1e-12)))
+    step = max(config.bin_steps * angular_step, 1e-6)
+    sigma = noise_estimate(p.astype(np.float32), sample=config.spacing_sample, seed=seed) * spacing
+    margin = config.noise_sigmas * sigma + config.spacing_margin * spacing
+    # one bin of slack around the returns so that lookups at the window's edge land inside
+    az0, el0 = float(az.min()) - step, float(el.min()) - step
+    w = int(np.floor((az.max() - az0) / step)) + 2
+    h = int(np.floor((el.max() - el0) / step)) + 2
+    i = ((el - np.float32(el0)) / np.float32(step)).astype(np.int64)
+    j = ((az - np.float32(az0)) / np.float32(step)).astype(np.int64)
+    depth = np.full((h, w), np.inf, dtype=np.float64)
+    np.minimum.at(depth, (i, j), r)
+    counts = np.zeros((h, w), dtype=np.int32)
+    np.add.at(counts, (i, j), 1)
+    # a lone return is as likely a stray outlier (inside the part, where it would carve) as a
+    # surface: such a bin says nothing
+    depth[counts < config.min_bin_returns] = np.inf
+    observed = np.isfinite(depth)
+    own = np.full((h, w), -np.inf, dtype=np.float64)
+    np.maximum.at(own, (i, j), r)
+    own[~observed] = np.inf
+    if config.dilate_bins > 0:
+        from scipy.ndimage import minimum_filter
+
+        size = 2 * config.dilate_bins + 1
+        depth = np.where(observed, minimum_filter(depth, size=size, mode="constant", cval=np.inf), np.inf)
+    if config.empty_rays:
+        from scipy.ndimage import distance_transform_edt
+
+        # the window's own edge bins are padding: only bins between returns count as looked at
+        gap = distance_transform_edt(~observed)
+        empty = (~observed) & (gap > config.gap_bins)
+        empty[[0, -1], :] = False
+        empty[:, [0, -1]] = False
+        depth[empty] = EMPTY_RAY
+    return _View(
+        origin=np.asarray(origin, np.float64),
+        azimuth=centre_az,
+        basis=basis,
+        az0=az0,
+        el0=el0,
+        step=step,
+        depth=depth.astype(np.float32),
+        own_depth=own.astype(np.float32),
+        margin=float(margin),
+    )
+
+
+def _narrow_view_basis(d: np.ndarray, r: np.ndarray, max_deg: float) -> np.ndarray | None:
+    """(3, 3) float32 rows (view axis, two image axes) when every return lies within ``max_deg``
+    of the mean direction, so tangent-plane bins stay within a factor cos^-2 of their angular
+    width; None for a wide (panoramic) view."""
+    unit = d / np.maximum(r, 1e-30)[:, None]
+    axis = unit.mean(axis=0)
+    norm = float(np.linalg.norm(axis))
+    if norm < 1e-6:
+        return None
+    axis = axis / norm
+    if float((unit @ axis).min()) < np.cos(np.radians(max_deg)):
+        return None
+    helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(helper, axis)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    return np.stack([axis, e1, e2]).astype(np.float32)
+
+
+class CarvedOccupancy:
+    """An occupancy field with the scanners' free space forced outside.
+
+    field: callable (M, 3) -> (M,) occupancy in [0, 1]; queries that a scanner looked through get
+    0 without asking ``field`` (a network is spared their decoding) unless ``evaluate_free``, which
+    also counts how many of them the field called inside (the volume the constraint removed).
+    """
+
+    def __init__(self, field, sight: SightLines, level: float = 0.5, evaluate_free: bool = False):
+        self.field, self.sight, self.level, self.evaluate_free = field, sight, level, evaluate_free
+        self.asked = 0
+        self.asked_free = 0
+        self.carved_inside = 0
+
+    def __getattr__(self, name):
+        # the wrapped field's own attributes (a network field's query count) stay visible
+        return getattr(self.field, name)
+
+    def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        q = np.asarray(query, dtype=np.float32)
+        free = self.sight.free(q)
+        self.asked += len(q)
+        self.asked_free += int(free.sum())
+        out = np.zeros(len(q), dtype=np.float32)
+        if self.evaluate_free:
+            occ = np.asarray(self.field(q), dtype=np.float32)
+            self.carved_inside += int((free & (occ > self.level)).sum())
+            out = np.where(free, 0.0, occ).astype(np.float32)
+        elif (~free).any():
+            out[~free] = self.field(q[~free])
+        return out
+
+    def report(self) -> dict:
+        report = {"queries": self.asked, "free_queries": self.asked_free}
+        if self.evaluate_free:
+            report["carved_inside_queries"] = self.carved_inside
+        return report
+
+
+def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict:
+    """What ``metrics.sight_lines`` says: whether lines of sight were used, from how many views,
+    and (filled in by the method) how much they removed."""
+    ok, reason = usable_poses(cloud)
+    if mode == "off":
+        return {"used": False, "reason": "sight_lines=off"}
+    if sight is None:
+        return {"used": False, "reason": reason if not ok else "no view with enough returns"}
+    return {
+        "used": True,
+        "views": len(sight.views),
+        "margins": [round(v.margin, 6) for v in sight.views],
+    }
+
+
+def removed_volume(field, sight: SightLines, level: float = 0.5, grid: int = 48) -> dict:
+    """How much of ``field``'s solid the scanners' free space removes, on a ``grid``^3 lattice over
+    [-1, 1]^3 (the unit sphere's box; for cheap classical fields, which are evaluated everywhere).
+
+    field: callable (M, 3) float32 unit sphere -> (M,) occupancy. Returns ``removed_volume`` (in
+    unit-sphere units cubed), ``removed_share`` of the unconstrained solid, and ``free_share`` of
+    the box that some scanner looked through.
+    """
+    axis = (np.arange(grid, dtype=np.float32) + 0.5) / grid * 2.0 - 1.0
+    lattice = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = np.asarray(field(lattice)) > level
+    free = sight.free(lattice)
+    cell = (2.0 / grid) ** 3
+    removed = int((inside & free).sum())
+    return {
+        "removed_volume": removed * cell,
+        "removed_share": removed / max(int(inside.sum()), 1),
+        "free_share": float(free.mean()),
+    }

@@ -1,0 +1,81 @@
+"""The pipeline's lines-of-sight stage: used where poses exist, reported, and it helps."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from models.data.scanner import ScannerConfig, scan_mesh_detailed
+from models.io import read_mesh
+from models.pipeline import ReconstructOptions, reconstruct
+from models.structures import Mesh
+
+SAMPLES = Path(__file__).resolve().parents[2] / "samples"
+#: a tripod scanner on a 0.15 m part: 1 mm ranging noise, 1 % outliers, two stations
+TRIPOD_1MM = ScannerConfig(
+    views=2, sigma_m=0.001, sigma_per_m=0.0, elevation_deg=(15.0, 35.0), outlier_share=0.01
+)
+
+
+@pytest.fixture(scope="module")
+def tless_scan():
+    cad = read_mesh(SAMPLES / "obj_06.stl")
+    tm = trimesh.Trimesh(cad.vertices, cad.faces)
+    lo, hi = tm.bounds
+    tm.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    tm.apply_scale(0.15 / float(np.max(hi - lo)))
+    cloud = scan_mesh_detailed(tm, TRIPOD_1MM, 7, units="m").cloud
+    return cloud, Mesh.from_trimesh(tm, units="m")
+
+
+def _run(cloud, reference, method="implicit-hoppe", **kw):
+    return reconstruct(
+        cloud, ReconstructOptions(method=method, reference=reference, metric_points=30_000, **kw)
+    ).metrics
+
+
+@pytest.mark.slow
+def test_lines_of_sight_make_implicit_hoppe_closer_to_the_part(tless_scan):
+    cloud, reference = tless_scan
+    on = _run(cloud, reference)
+    off = _run(cloud, reference, sight_lines="off")
+    assert on["sight_lines"]["used"] and on["sight_lines"]["applied"]
+    assert on["sight_lines"]["removed_volume"] > 0 and on["sight_lines"]["volume_units"] == "m^3"
+    assert not off["sight_lines"]["used"]
+    assert on["reference"]["chamfer_l1"] < 0.95 * off["reference"]["chamfer_l1"]
+    assert on["reference"]["iou"] > off["reference"]["iou"] + 0.005
+    assert on["mesh"]["watertight"]
+
+
+def test_a_scan_without_poses_says_why_lines_of_sight_were_not_used(tless_scan):
+    cloud, reference = tless_scan
+    bare = replace(cloud, scanner_positions=None, scan_index=None)
+    report = _run(bare, None, method="poisson-hull")["sight_lines"]
+    assert report["used"] is False and report["reason"] == "no scanner poses"
+
+
+def test_poisson_hull_leaves_no_face_in_space_a_scanner_saw_empty(tless_scan):
+    from models.preprocess.sight import build_sight_lines
+
+    cloud, reference = tless_scan
+    result = reconstruct(cloud, ReconstructOptions(method="poisson-hull", metric_points=30_000))
+    assert result.metrics["sight_lines"]["applied"]
+    assert 0 <= result.metrics["sight_lines"]["removed_face_share"] < 0.2
+    sight = build_sight_lines(cloud)
+    centroids = result.mesh.vertices[result.mesh.faces].mean(axis=1)
+    assert sight.free(centroids).mean() < 0.01
+
+
+def test_a_method_that_does_not_take_lines_of_sight_says_so(tless_scan):
+    cloud, _ = tless_scan
+    report = _run(cloud, None, method="poisson")["sight_lines"]
+    assert report == {"used": False, "reason": "poisson does not take lines of sight"}
+
+
+def test_sight_lines_option_is_validated():
+    from models.errors import InvalidInput
+
+    with pytest.raises(InvalidInput, match="sight_lines"):
+        ReconstructOptions(sight_lines="sometimes")
