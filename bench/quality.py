@@ -512,6 +512,7 @@ def evaluate(
         ),
         "baseline": "screened Poisson (poisson) is the baseline every method is compared with, same inputs, same run",
         "rows": rows,
+        "overall": summarise([{**r, "all": "all inputs"} for r in rows], "all")["all inputs"] if rows else {},
         "by_group": summarise(rows, "group"),
         "by_family": summarise(rows, "family"),
     }
@@ -566,8 +567,10 @@ def family_table(by_family: dict, metric: str = "f@1%") -> str:
 
 
 def markdown(result: dict) -> str:
-    """The per-input and per-family tables of a quality result."""
+    """The overall, per-input-group and per-family tables of a quality result."""
     parts = []
+    if result.get("overall"):
+        parts.append("**All inputs of this run (means)**\n\n" + group_table(result["overall"]))
     for group, entries in result["by_group"].items():
         columns = TABLE_COLUMNS
         if group.startswith("milk"):

@@ -33,6 +33,11 @@ DOC = ROOT / "docs" / "benchmarks.md"
 ORDER = (
     "quality",
     "quality_network",
+    "real_meshes",
+    "real_meshes_default",
+    "real_meshes_sight",
+    "sight_lines",
+    "quality_sight",
     "baselines",
     "robustness",
     "scale",
@@ -296,6 +301,10 @@ QUALITY_TITLES = {
     "quality": "Quality: every method on the same inputs",
     "quality_default": "Quality with the product's defaults: c2r3d (4 views, anchored, refined) against the baselines",
     "quality_views": "Test-time views: c2r3d with 1 view and with the default",
+    "quality_sight": "Lines of sight on the synthetic test split: with and without, and Poisson clipped by the depth hull",
+    "real_meshes": "Real part meshes scanned like a tripod scanner: every classical method, with and without poses",
+    "real_meshes_default": "Real part meshes: the default-method decision (tripod-2 with poses, ADR 0002)",
+    "real_meshes_sight": "Lines of sight on the real-mesh set (scanner poses): with and without",
 }
 #: headline metrics against Poisson (which way is better: ``bench.quality.LOWER_IS_BETTER``)
 HEADLINE_METRICS = ("cd_l1", "f@1%", "nc", "iou")
@@ -336,6 +345,22 @@ def render_quality(r: Result, figures: Path) -> Section:
         tuple(quality.plots(d, figures, r.name)),
         convention=d.get("convention", ""),
         baseline=d.get("baseline", ""),
+    )
+
+
+def render_sight_lines(r: Result, figures: Path) -> Section:
+    from bench import sight_lines
+
+    d = r.data
+    intro = (
+        "How conservative the lines of sight are (`models.preprocess.sight`): the share of grid points "
+        "inside the true solid that they label free (issue 21 asks at most 0.1 %), the share outside it "
+        f"that they label free, and their speed; {_runs_line(d)}. `python -m bench.sight_lines`."
+    )
+    return Section(
+        "Lines of sight: carved share of the true solid and speed",
+        intro + "\n\n" + sight_lines.markdown(d),
+        convention=d.get("convention", ""),
     )
 
 
@@ -671,6 +696,8 @@ RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
     "data_speed": render_data_speed,
     "train_sweep": render_train_sweep,
     "refine_variants": render_refine_variants,
+    "real_meshes": render_quality,
+    "sight_lines": render_sight_lines,
 }
 
 
