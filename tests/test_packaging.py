@@ -13,13 +13,25 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.mark.slow
 def test_the_wheel_holds_the_data_folders_and_builds_without_setuptools_warnings(tmp_path):
     build = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp_path), str(ROOT)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert build.returncode == 0, build.stderr[-2000:]
-    warnings = [line for line in build.stderr.splitlines() if "BuildBackendWarning" in line or "Deprecat" in line]
+    warnings = [
+        line for line in build.stderr.splitlines() if "BuildBackendWarning" in line or "Deprecat" in line
+    ]
     assert not warnings, warnings
     (wheel,) = tmp_path.glob("c2r3d-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
