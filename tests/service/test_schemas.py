@@ -102,6 +102,13 @@ def test_reconstruct_create_stores_anchor_only_when_not_auto_and_restart_can_swi
     assert error_locs({"anchor": "always"}, JobRestart) == [("anchor",)]
 
 
+def test_reconstruct_create_stores_sight_lines_only_when_off_and_restart_can_switch_it():
+    assert "sight_lines" not in ReconstructCreate().to_request().options
+    assert ReconstructCreate(sight_lines="off").to_request().options["sight_lines"] == "off"
+    assert error_locs({"sight_lines": "sometimes"}) == [("sight_lines",)]
+    assert JobRestart.model_validate({"sight_lines": "off"}).options() == {"sight_lines": "off"}
+
+
 def test_reconstruct_create_stores_views_only_when_given_and_bounds_them():
     assert "views" not in ReconstructCreate().to_request().options
     assert ReconstructCreate(views=4).to_request().options["views"] == 4
