@@ -94,8 +94,10 @@ RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
 #: tolerances in metres for scans whose units are known: label -> metres
 METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 
-#: the module that registers the learned methods; absent until the network ships
+#: the module that registers the learned methods
 NETWORK_MODULE = "models.nets.methods"
+#: the module that registers the two-stage methods (completion, then occupancy)
+COMPLETION_MODULE = "models.completion.method"
 
 COMPLETION_MODES = ("auto", "on", "off")
 
@@ -124,14 +126,27 @@ def get_method(name: str) -> MethodSpec:
     return registry[name]
 
 
+def unavailable_methods() -> list[dict]:
+    """The method modules that failed to import: ``{"module", "reason"}`` each (a broken torch
+    install, say). Their methods are missing from ``available_methods``; the CLI's ``methods``
+    and the service's ``GET /methods`` list these so that a missing method is never silent."""
+    return [{"module": m, "reason": r} for m, r in _load_networks()[1].items()]
+
+
+def _load_networks() -> tuple[dict[str, MethodSpec], dict[str, str]]:
+    # imported on demand: the network modules pull in torch, which `c2r3d info` should not pay for
+    networks: dict[str, MethodSpec] = {}
+    failed: dict[str, str] = {}
+    for module, attribute in ((NETWORK_MODULE, "NETWORK_METHODS"), (COMPLETION_MODULE, "COMPLETION_METHODS")):
+        try:
+            networks.update(getattr(importlib.import_module(module), attribute))
+        except ImportError as exc:
+            failed[module] = f"{type(exc).__name__}: {exc}"
+    return networks, failed
+
+
 def _registry() -> dict[str, MethodSpec]:
-    # imported on demand: the network module pulls in torch, which `c2r3d info` should not pay for
-    try:
-        networks = importlib.import_module(NETWORK_MODULE).NETWORK_METHODS
-        # the two-stage method (completion -> occupancy), issue 6
-        networks = {**networks, **importlib.import_module("models.completion.method").COMPLETION_METHODS}
-    except ImportError:
-        networks = {}
+    networks, _ = _load_networks()
     # a network can never shadow a baseline of the same name
     classical = {**BASELINES, **IMPLICIT_METHODS}
     return {**classical, **{k: v for k, v in networks.items() if k not in classical}}
@@ -553,4 +568,5 @@ __all__ = [
     "reference_metrics",
     "refine_observed",
     "subsample",
+    "unavailable_methods",
 ]

@@ -28,7 +28,7 @@ from typing import Annotated
 import typer
 
 from models.errors import C2R3DError, InvalidInput
-from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods
+from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods, unavailable_methods
 
 #: exit status for every error the user can fix (bad file, bad option, failed method)
 EXIT_USER_ERROR = 2
@@ -414,6 +414,8 @@ def methods() -> None:
             [f for f, on in (("default", spec.name == DEFAULT_METHOD), ("learned", spec.learned)) if on]
         )
         typer.echo(f"{spec.name:<18} {spec.description}{f'  [{flags}]' if flags else ''}")
+    for missing in unavailable_methods():
+        typer.echo(f"unavailable: the methods of {missing['module']} ({missing['reason']})")
 
 
 # the service commands (serve, worker, keys, submit, submit-batch) live with the service

@@ -486,9 +486,17 @@ class MethodPublic(BaseModel):
     options: dict = Field(description="JSON schema of the method's options")
 
 
+class UnavailablePublic(BaseModel):
+    module: str
+    reason: str = Field(description="why its methods could not be loaded (e.g. a broken torch install)")
+
+
 class MethodList(BaseModel):
     data: list[MethodPublic]
     count: int
+    unavailable: list[UnavailablePublic] = Field(
+        default_factory=list, description="method modules that failed to load; their methods are missing"
+    )
 
 
 class HealthPublic(BaseModel):

@@ -9,7 +9,14 @@ from pydantic import TypeAdapter
 from service.deps import SettingsDep, StoreDep
 from service.health import readiness
 from service.routes.common import errors
-from service.schemas import CheckPublic, HealthPublic, MethodList, MethodPublic, ReadyPublic
+from service.schemas import (
+    CheckPublic,
+    HealthPublic,
+    MethodList,
+    MethodPublic,
+    ReadyPublic,
+    UnavailablePublic,
+)
 from worker.errors import NotReady
 
 router = APIRouter(tags=["operations"])
@@ -50,7 +57,7 @@ def _method_options_schema(spec) -> dict:
 @router.get("/methods", response_model=MethodList)
 def methods() -> MethodList:
     """The reconstruction methods this deployment offers, with their option schemas."""
-    from models.pipeline import available_methods
+    from models.pipeline import available_methods, unavailable_methods
 
     data = [
         MethodPublic(
@@ -62,4 +69,5 @@ def methods() -> MethodList:
         )
         for m in available_methods()
     ]
-    return MethodList(data=data, count=len(data))
+    missing = [UnavailablePublic(**m) for m in unavailable_methods()]
+    return MethodList(data=data, count=len(data), unavailable=missing)

@@ -240,12 +240,20 @@ def test_available_methods_start_with_the_baselines_and_default_to_the_learned_m
     assert get_method("poisson") is BASELINES["poisson"]
 
 
-def test_available_methods_without_the_network_module_are_the_baselines(monkeypatch):
+def test_available_methods_without_the_network_modules_are_the_baselines_and_say_why(monkeypatch):
     monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
+    monkeypatch.setattr(pipeline, "COMPLETION_MODULE", "models.completion.no_such_module")
     # the classical occupancy method of models.scene (implicit-hoppe) registers beside the baselines
     from models.scene.implicit import IMPLICIT_METHODS
 
     assert [m.name for m in available_methods()] == list(BASELINES) + list(IMPLICIT_METHODS)
+    missing = pipeline.unavailable_methods()
+    assert [m["module"] for m in missing] == ["models.nets.no_such_module", "models.completion.no_such_module"]
+    assert all("ModuleNotFoundError" in m["reason"] for m in missing)
+
+
+def test_every_method_module_loads_here():
+    assert pipeline.unavailable_methods() == []
 
 
 @pytest.fixture(scope="module")

@@ -75,6 +75,16 @@ async def test_methods_lists_registry_with_option_schemas(client):
     assert "resolution" in body["data"][0]["options"]["properties"]
 
 
+async def test_methods_lists_method_modules_that_failed_to_load(client, monkeypatch):
+    from models import pipeline
+
+    monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
+    body = (await client.get("/methods")).json()
+    assert body["unavailable"][0]["module"] == "models.nets.no_such_module"
+    assert "ModuleNotFoundError" in body["unavailable"][0]["reason"]
+    assert "c2r3d-nocomplete" not in [m["name"] for m in body["data"]]
+
+
 async def test_unknown_route_and_wrong_method_use_the_error_shape(client):
     assert_error(await client.get("/nope"), 404, "not_found")
     assert_error(await client.put("/jobs"), 405, "method_not_allowed")
