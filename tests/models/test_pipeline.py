@@ -248,7 +248,10 @@ def test_available_methods_without_the_network_modules_are_the_baselines_and_say
 
     assert [m.name for m in available_methods()] == list(BASELINES) + list(IMPLICIT_METHODS)
     missing = pipeline.unavailable_methods()
-    assert [m["module"] for m in missing] == ["models.nets.no_such_module", "models.completion.no_such_module"]
+    assert [m["module"] for m in missing] == [
+        "models.nets.no_such_module",
+        "models.completion.no_such_module",
+    ]
     assert all("ModuleNotFoundError" in m["reason"] for m in missing)
 
 
