@@ -69,9 +69,8 @@ class CompletionOptions:
     gap_factor: float = 1.5
     """a predicted point counts as covered when closer than this x the scan's median spacing"""
     auto_coverage: float = 0.97
-    """``completion=auto`` skips completion at or above this coverage estimate. 0.97 since
-    session 3: with the normal-loss weights dense partial scans estimate 0.90-0.96 and their
-    meshes still gain from completion (docs/completion.md)"""
+    """``completion=auto`` skips completion at or above this coverage estimate: dense partial
+    scans estimate below it and their meshes still gain from completion (docs/completion.md)"""
     auto_noise: float | None = None
     """``completion=auto`` skips completion at or above this noise estimate; None: never"""
     outlier_k: int = 8

@@ -1,5 +1,5 @@
 """Complete a raw partial scan in its own frame: what a training data loader can feed the
-occupancy network instead of the partial scan (issue 6, item 3: fine-tune on completion outputs).
+occupancy network instead of the partial scan (to fine-tune it on completion outputs).
 
 ``complete_scan(model, points)`` repeats what ``c2r3d`` does before the occupancy network, in the
 same order: the pipeline's default ``clean``, ``normalize_unit_sphere``, ``complete`` (outlier

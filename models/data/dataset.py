@@ -1,12 +1,9 @@
 """Dataset shards: one compressed ``.npz`` per synthetic part, and ``load_part`` to read one back.
 
-STATUS (for the network engineer): READY since 2026-12-12 17:40 UTC. ``make_part`` (16
-families), ``scan_mesh`` with presets, ``surface_samples`` / ``occupancy_samples``,
-``python -m models.data.generate`` and ``load_part`` work and are tested; the field list below
-is stable (``FORMAT_VERSION`` is bumped on any change). Shards are being generated (niced) into
-``/work/main/data/train`` (2000 parts; speed in ``bench/results/data_speed.json``; use whatever
-exists, a shard appears atomically under its final name), ``data/val`` (60) and ``data/test``
-(the fixed split, manifest ``models/data/test_manifest.json``). ``load_part(path)`` reads one.
+``python -m models.data.generate`` writes the shards of a split (``data/train``, ``data/val``,
+``data/test``; the fixed test split's manifest is ``models/data/test_manifest.json``); a shard
+appears atomically under its final name, and ``load_part(path)`` reads one. The field list below
+is stable: ``FORMAT_VERSION`` is bumped on any change.
 
 Everything is stored in the part's own frame in **millimetres**, resting on the floor (z_min = 0)
 and centred in x and y; normalisation (e.g. into the unit sphere) is the consumer's job, using

@@ -1,8 +1,8 @@
 """Neighbourhoods of the encoder and decoder, computed OUTSIDE the network with a kd-tree.
 
-A kd-tree costs 0.02-0.12 s per batch where ``cdist + topk`` costs 0.1-0.65 s (issue 5), so the
-training loader and the inference code build these index arrays on the CPU in numpy and hand
-them to the network as tensors. The network itself never searches neighbours.
+A kd-tree is several times cheaper per batch than ``cdist + topk`` on a CPU, so the training
+loader and the inference code build these index arrays on the CPU in numpy and hand them to the
+network as tensors. The network itself never searches neighbours.
 
 Levels: level 0 are the N input points; block i (1..5) works on level i, whose points are a
 subset of level i-1 chosen by farthest-point sampling (``sample_ratios`` of the config; a ratio

@@ -1,5 +1,5 @@
 """Whole-cell scans and large assets: region of interest, scene clean-up, object separation,
-per-object and tiled reconstruction (issue 9).
+per-object and tiled reconstruction.
 
 - ``region``: ``Box`` (axis-aligned or oriented) and ``Ball`` keep-regions, ``apply_region``;
 - ``cleanup``: RANSAC floor/wall removal, statistical/radius outliers, far-from-scanner points;
