@@ -11,9 +11,9 @@ couple of the view's own angular steps wide); a query point is
 - ``NEAR`` (near surface) when it lies within the margin of an observed depth;
 - ``UNKNOWN`` otherwise (behind the surface, or in a direction with no return).
 
-Directions inside a view's window that returned nothing, far from every return, are empty along
-the whole ray (``SightConfig.empty_rays``): what the scanner saw beside the part, a visual hull
-per view.
+Directions inside a view's window that returned nothing, far from every return, can be taken as
+empty along the whole ray (``SightConfig.empty_rays``, a visual hull per view); that is off by
+default, because grazing-incidence dropout makes such holes on the part itself.
 
 Conservative by construction, because carving the true object is the one error that cannot be
 undone: a bin's depth is the smallest range among its own returns and those of its neighbours
@@ -52,21 +52,28 @@ class SightConfig:
     """How conservative the free-space test is."""
 
     bin_steps: float = 2.0
-    """range-image bin width in the view's median angular step between neighbouring returns"""
+    """range-image bin width in the view's median spacing between returns on the image (so a bin
+    on a surface holds about ``bin_steps``^2 returns)"""
     min_bin_returns: int = 2
     """a bin with fewer returns than this is unknown (a stray outlier is alone in its bin)"""
     dilate_bins: int = 1
     """a bin's depth is the minimum over this many neighbouring bins each way"""
+    hole_bins: int = 1
+    """a bin within this many bins of one without returns says nothing about free space (the hole
+    may be a nearer surface that returned nothing: a wall seen at grazing incidence in front of the
+    floor seen through a bore)"""
     noise_sigmas: float = 3.0
     """margin in front of the observed depth: this many times the view's ranging noise ..."""
     spacing_margin: float = 3.0
     """... plus this many point spacings"""
-    empty_rays: bool = True
+    empty_rays: bool = False
     """directions inside a view's window with no return near them are empty along the whole ray
-    (what the scanner saw beside the part): the silhouette constraint, a visual hull per view"""
+    (what the scanner saw beside the part: a visual hull per view). Off by default: grazing
+    dropout leaves holes many bins wide on the part itself (on the synthetic test split's noisy
+    scans this carved up to a tenth of a part), which no gap threshold tells from the part's
+    silhouette"""
     gap_bins: float = 3.0
-    """... only bins farther than this many bins from every return (a dropout on the part, at
-    grazing incidence or on a dark patch, lies among returns and stays unknown)"""
+    """with ``empty_rays``: only bins farther than this many bins from every return count"""
     min_view_points: int = 50
     """a view with fewer returns is not used"""
     spacing_sample: int = 4096
@@ -223,16 +230,15 @@ def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: in
     basis = _narrow_view_basis(d32, r, config.gnomonic_max_deg)
     az, el = _image_coords(d32, r, centre_az, basis)
     rng = np.random.default_rng(seed)
-    sample = (
-        p if len(p) <= config.spacing_sample else p[rng.choice(len(p), config.spacing_sample, replace=False)]
-    )
-    index = KnnIndex(p.astype(np.float32))
-    nn = index.query(sample.astype(np.float32), 2)
-    gaps = nn.dists[:, 1].astype(np.float64)
-    spacing = float(np.median(gaps))
-    r_sample = np.linalg.norm(sample - origin, axis=1)
-    angular_step = float(np.median(gaps / np.maximum(r_sample, 1e-12)))
-    step = max(config.bin_steps * angular_step, 1e-6)
+    pick = rng.choice(len(p), min(len(p), config.spacing_sample), replace=False)
+    sample = p[pick]
+    spacing = float(np.median(KnnIndex(p.astype(np.float32)).query(sample.astype(np.float32), 2).dists[:, 1]))
+    # the returns' spacing on the range image, from the radius holding 8 neighbours (a nearest
+    # neighbour distance would halve it for an irregular or subsampled scan): pi r8^2 = 8 / density
+    image = np.stack([az, el, np.zeros_like(az)], axis=1).astype(np.float32)
+    r8 = KnnIndex(image).query(image[pick], min(9, len(p))).dists[:, -1].astype(np.float64)
+    image_step = float(np.median(r8)) * np.sqrt(np.pi / 8.0)
+    step = max(config.bin_steps * image_step, 1e-6)
     sigma = noise_estimate(p.astype(np.float32), sample=config.spacing_sample, seed=seed) * spacing
     margin = config.noise_sigmas * sigma + config.spacing_margin * spacing
     # one bin of slack around the returns so that lookups at the window's edge land inside
@@ -257,6 +263,13 @@ def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: in
 
         size = 2 * config.dilate_bins + 1
         depth = np.where(observed, minimum_filter(depth, size=size, mode="constant", cval=np.inf), np.inf)
+    if config.hole_bins > 0:
+        from scipy.ndimage import binary_erosion
+
+        # a bin next to one without returns may be a dropout of a nearer surface (grazing incidence)
+        # that hides part of this bin's cone: its depth is not trusted for free space
+        trusted = binary_erosion(observed, np.ones((2 * config.hole_bins + 1,) * 2, bool), border_value=0)
+        depth = np.where(trusted, depth, np.inf)
     if config.empty_rays:
         from scipy.ndimage import distance_transform_edt
 
