@@ -69,11 +69,10 @@ from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud
 
-#: the method used when none is named: the two-stage learned method, watertight by construction,
-#: since it beat screened Poisson on all four means (CD-L1, F@1%, NC, IoU) and implicit-hoppe on
-#: IoU over the 80 synthetic test inputs, by the rule fixed before that run (docs/decisions.md 28);
-#: on a CPU it costs about 60 s per part at 128^3 where implicit-hoppe costs 6 s
-DEFAULT_METHOD = "c2r3d"
+#: the method used when none is named: the watertight classical field, by the rule of
+#: docs/adr/0002 (a learned method becomes the default only where it beats screened Poisson on
+#: both the synthetic split and the real-mesh set); ``c2r3d`` is one option away
+DEFAULT_METHOD = "implicit-hoppe"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
 STAGES = (

@@ -232,11 +232,11 @@ def test_get_method_unknown_name_lists_the_valid_ones():
     assert {"poisson", "ball-pivoting", "alpha"} <= set(info.value.details["valid"])
 
 
-def test_available_methods_start_with_the_baselines_and_default_to_the_learned_method():
+def test_available_methods_start_with_the_baselines_and_default_to_the_watertight_classical_field():
     names = [m.name for m in available_methods()]
     assert names[:4] == ["poisson", "poisson-hull", "ball-pivoting", "alpha"]
-    assert DEFAULT_METHOD == "c2r3d" == ReconstructOptions().method and DEFAULT_METHOD in names
-    assert get_method(DEFAULT_METHOD).learned
+    assert DEFAULT_METHOD == "implicit-hoppe" == ReconstructOptions().method and DEFAULT_METHOD in names
+    assert not get_method(DEFAULT_METHOD).learned and "c2r3d" in names
     assert get_method("poisson") is BASELINES["poisson"]
 
 

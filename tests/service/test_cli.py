@@ -103,7 +103,7 @@ def test_reconstruct_real_quickstart_scan_gives_a_watertight_glb_in_the_scan_fra
     mesh = trimesh.load(glb, force="mesh", process=False)
     # trimesh's own check, independent of the project's metrics, and the JSON agrees with it
     assert mesh.is_watertight and mesh.volume > 0
-    assert metrics["mesh"]["watertight"] is True and metrics["method"] == "c2r3d"
+    assert metrics["mesh"]["watertight"] is True and metrics["method"] == "implicit-hoppe"
     lo, hi = _bbox(read_cloud(samples_dir / "milk.pcd").points)
     margin = 0.1 * float(np.linalg.norm(hi - lo))
     # the sensor frame (metres) is kept: the mesh covers the scan, and does not balloon past it
@@ -197,7 +197,7 @@ def test_methods_lists_the_baselines_and_marks_the_default():
     assert result.exit_code == 0
     lines = {line.split()[0]: line for line in result.stdout.splitlines()}
     assert {"poisson", "ball-pivoting", "alpha"} <= set(lines)
-    assert "[default, learned]" in lines["c2r3d"] and "default" not in lines["implicit-hoppe"]
+    assert "[default]" in lines["implicit-hoppe"] and "default" not in lines["c2r3d"]
 
 
 def test_progress_bar_accepts_every_step_and_method_substages():
