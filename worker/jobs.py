@@ -188,9 +188,14 @@ def decode_cursor(cursor: str) -> int:
     from models.errors import InvalidInput
 
     try:
-        return int(base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode())
+        seq = int(base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode())
     except (ValueError, UnicodeDecodeError) as exc:
         raise InvalidInput("malformed cursor", code="invalid_cursor") from exc
+    # a cursor is a job sequence number: anything outside a BIGINT is not one of ours (and would
+    # overflow the database's integer comparison)
+    if not 0 < seq < 2**63:
+        raise InvalidInput("malformed cursor", code="invalid_cursor")
+    return seq
 
 
 def list_jobs(

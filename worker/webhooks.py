@@ -84,13 +84,17 @@ def check_callback_url(
     """The addresses ``url``'s host resolves to, all checked; raises InvalidInput
     (code="unsafe_callback_url") for a URL the service must not call. With ``allow_private`` nothing
     is resolved (any address may be called) and the list is empty."""
-    parts = urlsplit(url)
+    try:
+        parts = urlsplit(url)
+        port = parts.port  # raises for a non-numeric or out-of-range port
+    except ValueError as exc:  # also an unclosed IPv6 bracket
+        raise InvalidInput(f"callback_url is not a valid URL: {exc}", code="invalid_callback_url") from exc
     if parts.scheme not in ("http", "https") or not parts.hostname:
         raise InvalidInput(f"callback_url must be an http(s) URL, got {url!r}", code="invalid_callback_url")
     if allow_private:
         return []
     try:
-        addresses = resolve(parts.hostname, parts.port or (443 if parts.scheme == "https" else 80))
+        addresses = resolve(parts.hostname, port or (443 if parts.scheme == "https" else 80))
     except (socket.gaierror, UnicodeError) as exc:
         raise InvalidInput(
             f"callback host {parts.hostname!r} does not resolve", code="invalid_callback_url"

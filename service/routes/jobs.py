@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
@@ -17,6 +18,10 @@ from worker.artifacts import job_prefix
 router = APIRouter(tags=["jobs"])
 
 
+#: metadata filter keys: what a JSON path can hold without quoting on every store
+FILTER_KEY = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
+
+
 def _meta_filters(values: list[str]) -> dict[str, str]:
     from models.errors import InvalidInput
 
@@ -25,6 +30,11 @@ def _meta_filters(values: list[str]) -> dict[str, str]:
         key, sep, value = item.partition(":")
         if not sep or not key:
             raise InvalidInput(f"metadata filter {item!r} must be key:value", code="invalid_filter")
+        if not FILTER_KEY.fullmatch(key):
+            raise InvalidInput(
+                f"metadata filter key {key!r} must be 1-64 letters, digits, '_', '.' or '-'",
+                code="invalid_filter",
+            )
         out[key] = value
     return out
 

@@ -36,7 +36,17 @@ def test_check_callback_url_refuses_private_addresses(url):
     webhooks.check_callback_url(url, allow_private=True)
 
 
-@pytest.mark.parametrize("url", ["ftp://example.com/x", "not a url", "http:///nohost"])
+@pytest.mark.parametrize(
+    "url",
+    [
+        "ftp://example.com/x",
+        "not a url",
+        "http:///nohost",
+        "http://example.com:99999/x",
+        "http://example.com:port/x",
+        "http://[::1/x",
+    ],
+)
 def test_check_callback_url_refuses_non_http(url):
     with pytest.raises(InvalidInput) as err:
         webhooks.check_callback_url(url, allow_private=True)

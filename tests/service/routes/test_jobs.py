@@ -58,6 +58,17 @@ async def test_list_jobs_filters_by_status_and_metadata_with_cursor(client, send
     assert_error(await client.get("/jobs", params={"cursor": "!!"}), 422, "invalid_cursor")
 
 
+async def test_list_jobs_refuses_cursors_and_filter_keys_that_are_not_ours_with_a_4xx(client):
+    import base64
+
+    huge = base64.urlsafe_b64encode(str(10**30).encode()).decode().rstrip("=")
+    negative = base64.urlsafe_b64encode(b"-5").decode().rstrip("=")
+    for cursor in (huge, negative):
+        assert_error(await client.get("/jobs", params={"cursor": cursor}), 422, "invalid_cursor")
+    for key in ('st"ation', "a'b", "x" * 65, "a b"):
+        assert_error(await client.get("/jobs", params={"metadata": f"{key}:v"}), 422, "invalid_filter")
+
+
 async def test_cancel_queued_job_then_cancel_again_conflicts(client, sender, scan_bytes):
     job = await submit(client, scan_bytes)
     r = await client.post(f"/jobs/{job['id']}/cancel")

@@ -80,6 +80,14 @@ async def test_reconstruct_missing_file_and_wrong_content_type(client):
     assert_error(await client.post("/reconstruct", json={"method": "poisson"}), 415, "unsupported_media_type")
 
 
+@pytest.mark.parametrize("url", ["http://example.com:99999/h", "http://example.com:nope/h", "http://[::1/h"])
+async def test_reconstruct_malformed_callback_url_is_a_422_not_a_500(client, scan_bytes, url):
+    r = await client.post(
+        "/reconstruct", files={"file": ("scan.xyz", scan_bytes)}, data={"callback_url": url}
+    )
+    assert_error(r, 422, "invalid_callback_url")
+
+
 async def test_reconstruct_private_callback_url_refused(client, scan_bytes):
     r = await client.post(
         "/reconstruct",
