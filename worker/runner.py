@@ -390,6 +390,7 @@ def _load(job: jobs.Job, run: _Stages, settings: Settings, store: ArtifactStore,
         else settings.max_points,
         units=job.options.get("units"),
         seed=seed,
+        max_decoded_bytes=settings.max_decoded_bytes,
     )
     if region:
         cloud = _region_then_cap(cloud, crop, roi, settings.max_points, seed)

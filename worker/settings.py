@@ -46,6 +46,9 @@ class Settings(BaseSettings):
     """largest part of a resumable upload"""
     max_resumable_bytes: int = 64 * 1024**3
     """largest file assembled by a resumable upload"""
+    max_decoded_bytes: int = 512 * 1024**2
+    """compressed inputs (NPZ, PCD binary_compressed) whose declared decompressed size exceeds this
+    are refused before anything is allocated, in the API's pre-flight and in the worker"""
     parse_check_max_bytes: int = 256 * 1024**2
     """inputs up to this size are fully parsed before the 202; larger ones only have their header checked"""
     body_idle_timeout_seconds: float = 30.0

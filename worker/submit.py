@@ -137,7 +137,9 @@ def inspect_input(path: Path, filename: str, size: int, settings: Settings) -> I
     if size > settings.parse_check_max_bytes:
         # a full parse of a multi-GB scan belongs to the worker; ~16 bytes per point is the densest encoding
         return InputInfo(format=fmt, points=max(1, size // 16), parsed=False)
-    cloud = read_cloud(path, format=fmt, max_points=settings.max_points)
+    cloud = read_cloud(
+        path, format=fmt, max_points=settings.max_points, max_decoded_bytes=settings.max_decoded_bytes
+    )
     if len(cloud) == 0:
         raise InvalidInput("the file holds no points", code="no_points")
     return InputInfo(format=fmt, points=len(cloud), parsed=True)
@@ -300,7 +302,12 @@ def estimate_job(
 def _read_for_preflight(path: Path, input_format: str | None, settings: Settings):
     from models.io import read_cloud
 
-    return read_cloud(path, format=input_format, max_points=settings.max_points)
+    return read_cloud(
+        path,
+        format=input_format,
+        max_points=settings.max_points,
+        max_decoded_bytes=settings.max_decoded_bytes,
+    )
 
 
 def preflight(

@@ -168,12 +168,14 @@ def read_cloud(
     units: str | None = None,
     max_bytes: int | None = None,
     seed: int = 0,
+    max_decoded_bytes: int | None = None,
 ) -> PointCloud:
     """Read a point cloud from a path or bytes.
 
     format: force a reader (else detected from content); max_points: uniform random subsample
     of at most this many points, deterministic for ``seed``; units: override the unit label;
-    max_bytes: refuse larger inputs (``too_large``), also applied to decompressed PCD/NPZ data.
+    max_bytes: refuse larger inputs (``too_large``); max_decoded_bytes: refuse compressed PCD/NPZ
+    data that would decompress to more than this, before allocating it (default ``max_bytes``).
     Returns ``points: (N, 3) float32`` in the file's frame minus ``offset``; rows with
     non-finite coordinates are dropped and counted in ``meta["dropped_non_finite"]``.
     """
@@ -184,7 +186,7 @@ def read_cloud(
             units = _comment_units(opened)
         kwargs = {"max_points": max_points, "units": units, "seed": seed}
         if fmt in _DECOMPRESSING:
-            kwargs["max_bytes"] = max_bytes
+            kwargs["max_bytes"] = max_bytes if max_decoded_bytes is None else max_decoded_bytes
         cloud = _guarded(CLOUD_READERS[fmt], opened, **kwargs)
     return cloud
 

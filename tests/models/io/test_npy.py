@@ -76,6 +76,34 @@ def test_npz_declared_sizes_over_max_bytes_are_too_large_before_inflating():
     assert err.value.code == "too_large"
 
 
+def test_a_refused_npz_bomb_allocates_almost_nothing():
+    import tracemalloc
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, points=np.zeros((4_000_000, 3), np.float32))  # 48 MB of zeros
+    data = buf.getvalue()
+    tracemalloc.start()
+    try:
+        with pytest.raises(InvalidInput) as err:
+            read_cloud(data, max_decoded_bytes=8 * 1024**2)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert err.value.code == "too_large"
+    assert peak < 4 * 1024**2, f"{peak / 1024**2:.1f} MiB allocated before refusing"
+
+
+def test_max_decoded_bytes_limits_decompression_but_not_the_file_size():
+    buf = io.BytesIO()
+    np.savez_compressed(buf, points=np.zeros((200_000, 3), np.float32))  # 2.4 MB decoded
+    data = buf.getvalue()
+    # a file-size limit above the file and a decoded limit above the data: read
+    assert len(read_cloud(data, max_bytes=len(data) + 1, max_decoded_bytes=4 * 1024**2)) > 0
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(data, max_bytes=len(data) + 1, max_decoded_bytes=1024**2)
+    assert err.value.code == "too_large"
+
+
 def test_npz_of_any_single_array_is_read():
     buf = io.BytesIO()
     np.savez(buf, np.ones((3, 3)))

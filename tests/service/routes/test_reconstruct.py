@@ -88,6 +88,19 @@ async def test_reconstruct_malformed_callback_url_is_a_422_not_a_500(client, sca
     assert_error(r, 422, "invalid_callback_url")
 
 
+async def test_reconstruct_refuses_a_decompression_bomb_before_the_202(client, settings, sender):
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, points=np.zeros((2_000_000, 3), np.float32))  # 24 MB decoded, kB on the wire
+    settings.max_decoded_bytes = 8 * 1024**2
+    r = await client.post("/reconstruct", files={"file": ("bomb.npz", buf.getvalue())})
+    assert_error(r, 413, "too_large")
+    assert sender.sent == []
+
+
 async def test_reconstruct_private_callback_url_refused(client, scan_bytes):
     r = await client.post(
         "/reconstruct",
