@@ -129,7 +129,7 @@ def test_views_label_rows_of_learned_methods_only_and_reach_the_pipeline(tmp_pat
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
         seen.append((method, refine, views))
         label = quality.row_label(method, refine, views, anchor)
         return {"case": case.name, "group": case.group, "family": case.family, "method": label,
@@ -153,7 +153,7 @@ def test_anchor_modes_label_rows_of_learned_methods_only(tmp_path, monkeypatch):
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
         seen.append((method, anchor))
         return {"case": case.name, "group": case.group, "family": case.family,
                 "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
@@ -167,6 +167,28 @@ def test_anchor_modes_label_rows_of_learned_methods_only(tmp_path, monkeypatch):
     assert [r["method"] for r in result["rows"]] == ["alpha", "c2r3d", "c2r3d+anchor-off"]
     assert seen == [("alpha", "auto"), ("c2r3d", "auto"), ("c2r3d", "off")]
     assert result["config"]["anchor"] == ["auto", "off"]
+
+
+def test_sight_modes_label_rows_of_the_chosen_methods_that_take_lines_of_sight(tmp_path, monkeypatch):
+    import bench.quality as quality
+
+    seen = []
+
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
+        seen.append((method, sight))
+        return {"case": case.name, "group": case.group, "family": case.family,
+                "method": quality.row_label(method, refine, views, anchor, sight), "status": "failed: not_measured"}  # fmt: skip
+
+    monkeypatch.setattr(quality, "run_case", fake_run_case)
+    result = quality.main(
+        ["--parts", "0", "--presets", "clean", "--methods", "poisson,implicit-hoppe,poisson-hull", "--no-samples",
+         "--sight-lines", "auto,off", "--sight-methods", "implicit-hoppe", "--cache", str(tmp_path / "cache"),
+         "--out", str(tmp_path / "q.json"), "--figures", str(tmp_path / "figures")]
+    )  # fmt: skip
+    assert [r["method"] for r in result["rows"]] == [
+        "poisson", "implicit-hoppe", "implicit-hoppe+sight-off", "poisson-hull"
+    ]  # fmt: skip
+    assert seen[2] == ("implicit-hoppe", "off") and result["config"]["sight_lines"] == ["auto", "off"]
 
 
 def test_run_case_passes_views_to_the_pipeline(monkeypatch):
@@ -195,7 +217,7 @@ def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatc
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto"):
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
         seen.append((method, refine))
         return {"case": case.name, "group": case.group, "family": case.family,
                 "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
