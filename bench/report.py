@@ -354,7 +354,7 @@ def render_sight_lines(r: Result, figures: Path) -> Section:
     d = r.data
     intro = (
         "How conservative the lines of sight are (`models.preprocess.sight`): the share of grid points "
-        "inside the true solid that they label free (issue 21 asks at most 0.1 %), the share outside it "
+        "inside the true solid that they label free (the bound is at most 0.1 %), the share outside it "
         f"that they label free, and their speed; {_runs_line(d)}. `python -m bench.sight_lines`."
     )
     return Section(

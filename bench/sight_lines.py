@@ -8,7 +8,7 @@ in mm; the real-mesh set of ``bench.real_meshes`` with poses, in metres), lines 
 from the scan (``models.preprocess.sight.build_sight_lines``) in the scan's frame and every point
 of a ``--lattice``^3 grid over the reference's bounding box (grown by 15 % per side) is labelled.
 Reported per input: ``carved`` = the share of the grid points inside the reference solid that are
-labelled free (the conservativeness check: issue 21 asks <= 0.1 %), ``free_outside`` = the share of
+labelled free (the conservativeness check: at most 0.1 % is the bound), ``free_outside`` = the share of
 the points outside it that are free (how much the constraint says), and the seconds to build the
 range images and to label a 128^3 grid. Writes ``bench/results/sight_lines.json``.
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The lines-of-sight measurements behind docs/benchmarks.md (issue 21), two processes (one thread
+# The lines-of-sight measurements behind docs/benchmarks.md and ADR 0003, two processes (one thread
 # each), resumable through the row caches:
 #   carve:     bench.sight_lines, the carved share of the true solid and the speed
 #              -> bench/results/sight_lines.json

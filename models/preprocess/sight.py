@@ -69,9 +69,8 @@ class SightConfig:
     empty_rays: bool = False
     """directions inside a view's window with no return near them are empty along the whole ray
     (what the scanner saw beside the part: a visual hull per view). Off by default: grazing
-    dropout leaves holes many bins wide on the part itself (on the synthetic test split's noisy
-    scans this carved up to a tenth of a part), which no gap threshold tells from the part's
-    silhouette"""
+    dropout leaves holes many bins wide on the part itself, which no gap threshold tells from the
+    part's silhouette (docs/adr/0003-lines-of-sight.md)"""
     gap_bins: float = 3.0
     """with ``empty_rays``: only bins farther than this many bins from every return count"""
     min_view_points: int = 50
@@ -111,8 +110,7 @@ class SightLines:
         q = np.asarray(query, dtype=np.float32).reshape(-1, 3)
         label = np.zeros(len(q), dtype=np.int8)
         for view in self.views:
-            r, depth = self._lookup(view, q)
-            _, own = self._lookup(view, q, view.own_depth)
+            r, depth, own = self._lookup(view, q, view.depth, view.own_depth)
             seen = np.isfinite(depth)
             free = seen & (r < depth - view.margin)
             # between the conservative free boundary and the bin's own farthest return
@@ -127,17 +125,16 @@ class SightLines:
         out = np.zeros(len(q), dtype=bool)
         todo = np.arange(len(q))
         for view in self.views:
-            r, depth = self._lookup(view, q[todo])
+            r, depth = self._lookup(view, q[todo], view.depth)
             hit = np.isfinite(depth) & (r < depth - view.margin)
             out[todo[hit]] = True
             todo = todo[~hit]
         return out
 
     @staticmethod
-    def _lookup(view: _View, q: np.ndarray, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(M,) range of each query from the view's scanner and (M,) the bin's value in ``image``
-        (default the view's free-space depth; inf: no return)."""
-        image = view.depth if image is None else image
+    def _lookup(view: _View, q: np.ndarray, *images: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(M,) range of each query from the view's scanner, then (M,) the query's bin value in
+        each of ``images`` ((H, W) range images of the view; inf outside the window)."""
         # float32 is ample for a bin of a few milliradians and halves the cost of the trig
         d = q - view.origin.astype(np.float32)
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -148,9 +145,13 @@ class SightLines:
         # truncation equals floor for the non-negative indices that are kept
         # NaN coordinates (behind a narrow view's scanner) fail both comparisons
         inside = (el >= view.el0) & (i < h) & (az >= view.az0) & (j < w) & (r > 0)
-        depth = np.full(len(q), np.inf, dtype=np.float32)
-        depth[inside] = image[i[inside], j[inside]]
-        return r, depth
+        i, j = i[inside], j[inside]
+        values = []
+        for image in images:
+            value = np.full(len(q), np.inf, dtype=np.float32)
+            value[inside] = image[i, j]
+            values.append(value)
+        return (r, *values)
 
 
 def _image_coords(
@@ -325,10 +326,6 @@ class CarvedOccupancy:
         self.asked_free = 0
         self.carved_inside = 0
 
-    def __getattr__(self, name):
-        # the wrapped field's own attributes (a network field's query count) stay visible
-        return getattr(self.field, name)
-
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
         q = np.asarray(query, dtype=np.float32)
         free = self.sight.free(q)
@@ -353,10 +350,10 @@ class CarvedOccupancy:
 def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict:
     """What ``metrics.sight_lines`` says: whether lines of sight were used, from how many views,
     and (filled in by the method) how much they removed."""
-    ok, reason = usable_poses(cloud)
     if mode == "off":
         return {"used": False, "reason": "sight_lines=off"}
     if sight is None:
+        ok, reason = usable_poses(cloud)
         return {"used": False, "reason": reason if not ok else "no view with enough returns"}
     return {
         "used": True,

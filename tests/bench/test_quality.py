@@ -13,6 +13,20 @@ from bench.quality import Case, QualityConfig, parse_shard, run_case, summarise
 from models.structures import Mesh, PointCloud
 
 
+def _recording_run_case(seen: list, *fields: str):
+    """A stand-in for ``bench.quality.run_case`` that appends the named arguments of each call to
+    ``seen`` and returns the row ``run_case`` would label, without measuring anything."""
+    import bench.quality as quality
+
+    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
+        args = {"method": method, "refine": refine, "views": views, "anchor": anchor, "sight": sight}
+        seen.append(tuple(args[f] for f in fields))
+        return {"case": case.name, "group": case.group, "family": case.family,
+                "method": quality.row_label(method, refine, views, anchor, sight), "status": "failed: not_measured"}  # fmt: skip
+
+    return fake_run_case
+
+
 def test_run_case_poisson_on_sphere_scan_has_iou_above_0_9():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=50.0)
     points, _ = trimesh.sample.sample_surface(sphere, 3000, seed=0)
@@ -129,11 +143,7 @@ def test_views_label_rows_of_learned_methods_only_and_reach_the_pipeline(tmp_pat
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
-        seen.append((method, refine, views))
-        label = quality.row_label(method, refine, views, anchor)
-        return {"case": case.name, "group": case.group, "family": case.family, "method": label,
-                "status": "failed: not_measured"}  # fmt: skip
+    fake_run_case = _recording_run_case(seen, "method", "refine", "views")
 
     monkeypatch.setattr(quality, "run_case", fake_run_case)
     result = quality.main(
@@ -153,10 +163,7 @@ def test_anchor_modes_label_rows_of_learned_methods_only(tmp_path, monkeypatch):
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
-        seen.append((method, anchor))
-        return {"case": case.name, "group": case.group, "family": case.family,
-                "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
+    fake_run_case = _recording_run_case(seen, "method", "anchor")
 
     monkeypatch.setattr(quality, "run_case", fake_run_case)
     result = quality.main(
@@ -174,10 +181,7 @@ def test_sight_modes_label_rows_of_the_chosen_methods_that_take_lines_of_sight(t
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
-        seen.append((method, sight))
-        return {"case": case.name, "group": case.group, "family": case.family,
-                "method": quality.row_label(method, refine, views, anchor, sight), "status": "failed: not_measured"}  # fmt: skip
+    fake_run_case = _recording_run_case(seen, "method", "sight")
 
     monkeypatch.setattr(quality, "run_case", fake_run_case)
     result = quality.main(
@@ -217,10 +221,7 @@ def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatc
 
     seen = []
 
-    def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):
-        seen.append((method, refine))
-        return {"case": case.name, "group": case.group, "family": case.family,
-                "method": quality.row_label(method, refine, views, anchor), "status": "failed: not_measured"}  # fmt: skip
+    fake_run_case = _recording_run_case(seen, "method", "refine")
 
     monkeypatch.setattr(quality, "run_case", fake_run_case)
     result = quality.main(
