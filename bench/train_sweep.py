@@ -1,4 +1,5 @@
-"""Seconds per training step of the occupancy network presets, fp32 vs bf16 autocast.
+"""Seconds per training step of the occupancy network presets (fp32 vs bf16 autocast) and of the
+grid prior's candidate sizes (``--net grid-prior``).
 
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\
     python -m bench.train_sweep --out runs/sweep.json
@@ -94,9 +95,62 @@ def time_steps(preset: str, b: int, n: int, q: int, bf16: bool, steps: int) -> d
     }
 
 
-def main(out: Path = Path("runs/sweep.json"), steps: int = 4, threads: int = 2) -> None:
+#: (grid prior preset, batch, queries per example)
+GRID_SETTINGS = [("small", 4, 4096), ("small", 8, 2048), ("fine", 4, 4096), ("wide", 4, 4096)]
+
+
+def time_grid_steps(preset: str, b: int, q: int, steps: int) -> dict:
+    from models.nets.grid_prior import GRID_CHANNELS, GridPriorNet, get_grid_config
+    from models.nets.grid_prior import count_parameters as grid_parameters
+
+    cfg = get_grid_config(preset)
+    torch.manual_seed(0)
+    net = GridPriorNet(cfg)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    r = cfg.resolution
+    grid = torch.rand(b, len(GRID_CHANNELS), r, r, r)
+    queries = torch.rand(b, q, 3) * 2 - 1
+    terms = torch.randn(b, q, 2)
+    labels = (queries.norm(dim=-1) < 0.7).float()
+    times, losses = [], []
+    for _ in range(steps + 1):
+        t0 = time.perf_counter()
+        loss = F.binary_cross_entropy_with_logits(net(grid, queries, terms), labels)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        times.append(time.perf_counter() - t0)
+        losses.append(float(loss.detach()))
+    import resource
+
+    return {
+        "net": "grid-prior",
+        "preset": preset,
+        "resolution": r,
+        "batch": b,
+        "queries": q,
+        "parameters": grid_parameters(net),
+        "median_s_per_step": float(np.median(times[1:])),
+        "min_s_per_step": float(np.min(times[1:])),
+        "max_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "loss_first": losses[0],
+        "loss_last": losses[-1],
+    }
+
+
+def main(out: Path = Path("runs/sweep.json"), steps: int = 4, threads: int = 2, net: str = "c2r3d") -> None:
     torch.set_num_threads(threads)
     rows = []
+    if net == "grid-prior":
+        for preset, b, q in GRID_SETTINGS:
+            r = time_grid_steps(preset, b, q, steps)
+            r["cpu"] = cpu_model()
+            r["threads"] = threads
+            print(json.dumps(r), flush=True)
+            rows.append(r)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(rows, indent=2))
+        return
     for preset, b, n, q in SETTINGS:
         for bf16 in (False, True):
             r = time_steps(preset, b, n, q, bf16, steps)

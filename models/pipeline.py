@@ -62,12 +62,13 @@ from models.preprocess import (
     pca_normals,
     validate_geometry,
 )
+from models.preprocess.clean import CleanReport
 from models.preprocess.sight import SightLines, build_sight_lines, sight_report
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
-from models.structures import METRES_PER_UNIT, Mesh, PointCloud
+from models.structures import METRES_PER_UNIT, Mesh, PointCloud, Transform
 
 #: the method used when none is named: the watertight classical field, by the rule of
 #: docs/adr/0002 (a learned method becomes the default only where it beats screened Poisson on
@@ -97,6 +98,8 @@ METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 NETWORK_MODULE = "models.nets.methods"
 #: the module that registers the two-stage methods (completion, then occupancy)
 COMPLETION_MODULE = "models.completion.method"
+#: the module that registers the grid prior
+GRID_MODULE = "models.nets.grid_method"
 
 COMPLETION_MODES = ("auto", "on", "off")
 
@@ -136,7 +139,11 @@ def _load_networks() -> tuple[dict[str, MethodSpec], dict[str, str]]:
     # imported on demand: the network modules pull in torch, which `c2r3d info` should not pay for
     networks: dict[str, MethodSpec] = {}
     failed: dict[str, str] = {}
-    for module, attribute in ((NETWORK_MODULE, "NETWORK_METHODS"), (COMPLETION_MODULE, "COMPLETION_METHODS")):
+    for module, attribute in (
+        (NETWORK_MODULE, "NETWORK_METHODS"),
+        (GRID_MODULE, "GRID_METHODS"),
+        (COMPLETION_MODULE, "COMPLETION_METHODS"),
+    ):
         try:
             networks.update(getattr(importlib.import_module(module), attribute))
         except ImportError as exc:
@@ -411,6 +418,99 @@ def refine_observed(mesh: Mesh, cloud: PointCloud, options: ReconstructOptions) 
     return refined, {"mode": "observed", "normals": how, "radius_share_of_diagonal": config.radius, **report}
 
 
+class StageClock:
+    """Per-stage wall seconds and progress events: ``begin(stage)`` reports 0, ``end(stage)``
+    records the seconds since the previous ``end`` (or the start) and reports 1."""
+
+    def __init__(self, progress: ProgressFn = no_progress):
+        self.progress = progress
+        self.timings: dict[str, float] = {}
+        self.start = time.perf_counter()
+        self._last = self.start
+
+    def begin(self, stage: str) -> None:
+        self.progress(stage, 0.0)
+
+    def end(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.timings[stage] = now - self._last
+        self._last = now
+        self.progress(stage, 1.0)
+
+
+@dataclass(frozen=True)
+class PreparedInput:
+    """What the pipeline hands a method, and what it keeps to report on and undo afterwards."""
+
+    input_points: int
+    """points in the cloud as given"""
+    cloud: PointCloud
+    """the cloud after subsampling (scan frame and units)"""
+    cleaned: PointCloud
+    clean_report: CleanReport
+    unit: PointCloud
+    """the cleaned cloud in the unit sphere, with outward normals when the method needs them"""
+    transform: Transform
+    normals: str
+    """where the normals came from: not needed | from scan | how they were estimated"""
+    params: MethodParams
+    """the caller's options plus the lines of sight"""
+    sight_lines: dict
+    """the lines-of-sight report"""
+
+
+def prepare_input(
+    cloud: PointCloud,
+    options: ReconstructOptions,
+    method: MethodSpec,
+    clock: StageClock | None = None,
+) -> PreparedInput:
+    """cloud (scan frame and units) -> everything up to the method's call: subsample, validate,
+    clean, normalise into the unit sphere, normals, lines of sight. Training data goes through
+    this same function, so a learned method sees at training what it sees in service."""
+    clock = clock or StageClock()
+    n_input = len(cloud)
+    clock.begin("subsample")
+    cloud = subsample(cloud, options)
+    clock.end("subsample")
+
+    clock.begin("validate")
+    validate_geometry(cloud.points, min_points=options.min_points)
+    clock.end("validate")
+
+    clock.begin("clean")
+    cleaned, report = clean(cloud, options.clean)
+    # cleaning can strip a marginal scan below the minimum or down to a plane: check again
+    validate_geometry(cleaned.points, min_points=options.min_points)
+    clock.end("clean")
+
+    clock.begin("normalise")
+    unit, transform = normalize_unit_sphere(cleaned)
+    clock.end("normalise")
+
+    clock.begin("normals")
+    if not method.needs_normals:
+        normals = "not needed"
+    elif unit.normals is not None:
+        normals = "from scan"
+    else:
+        unit, normals = estimate_oriented_normals(unit, k=options.normal_k, orient=options.orient)
+    clock.end("normals")
+
+    clock.begin("reconstruct")
+    sight, sight_lines = lines_of_sight(unit, options.sight_lines, method)
+    params = MethodParams(
+        resolution=options.resolution,
+        seed=options.seed,
+        completion=options.completion,
+        device=options.device,
+        views=options.views,
+        anchor=options.anchor,
+        sight=sight,
+    )
+    return PreparedInput(n_input, cloud, cleaned, report, unit, transform, normals, params, sight_lines)
+
+
 def reconstruct(
     cloud: PointCloud, options: ReconstructOptions = ReconstructOptions(), progress: ProgressFn = no_progress
 ) -> ReconstructionResult:
@@ -427,58 +527,11 @@ def reconstruct(
         from models.scene.run import reconstruct_scene
 
         return reconstruct_scene(cloud, options, progress)
-    timings: dict[str, float] = {}
-    start = time.perf_counter()
-    clock = [start]
-
-    def begin(stage: str) -> None:
-        progress(stage, 0.0)
-
-    def end(stage: str) -> None:
-        now = time.perf_counter()
-        timings[stage] = now - clock[0]
-        clock[0] = now
-        progress(stage, 1.0)
-
-    n_input = len(cloud)
-    begin("subsample")
-    cloud = subsample(cloud, options)
-    end("subsample")
-
-    begin("validate")
-    validate_geometry(cloud.points, min_points=options.min_points)
-    end("validate")
-
-    begin("clean")
-    cleaned, report = clean(cloud, options.clean)
-    # cleaning can strip a marginal scan below the minimum or down to a plane: check again
-    validate_geometry(cleaned.points, min_points=options.min_points)
-    end("clean")
-
-    begin("normalise")
-    unit, transform = normalize_unit_sphere(cleaned)
-    end("normalise")
-
-    begin("normals")
-    if not method.needs_normals:
-        normals = "not needed"
-    elif unit.normals is not None:
-        normals = "from scan"
-    else:
-        unit, normals = estimate_oriented_normals(unit, k=options.normal_k, orient=options.orient)
-    end("normals")
-
-    begin("reconstruct")
-    sight, sight_lines = lines_of_sight(unit, options.sight_lines, method)
-    params = MethodParams(
-        resolution=options.resolution,
-        seed=options.seed,
-        completion=options.completion,
-        device=options.device,
-        views=options.views,
-        anchor=options.anchor,
-        sight=sight,
-    )
+    clock = StageClock(progress)
+    prepared = prepare_input(cloud, options, method, clock)
+    unit, transform, params = prepared.unit, prepared.transform, prepared.params
+    cloud, sight, sight_lines = prepared.cloud, params.sight, prepared.sight_lines
+    timings, begin, end = clock.timings, clock.begin, clock.end
     seen = [0.0]
 
     def method_progress(stage: str, fraction: float) -> None:
@@ -505,13 +558,12 @@ def reconstruct(
     refine_report: dict = {"mode": refine_mode}
     if refine_mode == "observed":
         unit_mesh, refine_report = refine_observed(unit_mesh, unit, options)
-        if "distance_to_scan" in unit_mesh.vertex_attributes:
-            # the vertices moved: c2r3d's provenance is measured again on the refined mesh
-            from models.completion.provenance import annotate
-
-            scale = float(unit.meta.get("normalisation", {}).get("scale", 1.0))
-            unit_mesh = annotate(unit_mesh, unit.points, scale=scale)
     refine_report["requested"] = options.refine
+    # every method's mesh says per vertex whether the scan saw it or the method inferred it,
+    # measured on the final vertices (refinement moves them)
+    from models.completion.provenance import annotate
+
+    unit_mesh = annotate(unit_mesh, unit.points, scale=transform.scale)
     end("refine")
 
     begin("denormalise")
@@ -522,16 +574,16 @@ def reconstruct(
     end("denormalise")
 
     begin("metrics")
-    points = cleaned.points.astype(np.float64)
+    points = prepared.cleaned.points.astype(np.float64)
     result_metrics: dict = {
         "method": method.name,
         "resolution": options.resolution,
         "units": cloud.units,
         "offset": offset.tolist(),
-        "input_points": n_input,
+        "input_points": prepared.input_points,
         "used_points": len(cloud),
-        "normals": normals,
-        "clean": report.to_dict(),
+        "normals": prepared.normals,
+        "clean": prepared.clean_report.to_dict(),
         "tiling": tiling,
         "refine": refine_report,
         "sight_lines": sight_lines,
@@ -542,7 +594,7 @@ def reconstruct(
         result_metrics.update(reference_metrics(local, options.reference, offset, cloud.units, options))
     end("metrics")
 
-    timings["total"] = time.perf_counter() - start
+    timings["total"] = time.perf_counter() - clock.start
     result_metrics["timings"] = dict(timings)
     # stage 1's completed cloud (scan frame) and the observed/inferred shares (models.completion)
     from models.completion.outputs import completion_outputs
@@ -563,6 +615,7 @@ __all__ = [
     "available_methods",
     "estimate_oriented_normals",
     "get_method",
+    "prepare_input",
     "reconstruct",
     "reference_metrics",
     "refine_observed",

@@ -243,6 +243,7 @@ def test_available_methods_start_with_the_baselines_and_default_to_the_watertigh
 def test_available_methods_without_the_network_modules_are_the_baselines_and_say_why(monkeypatch):
     monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
     monkeypatch.setattr(pipeline, "COMPLETION_MODULE", "models.completion.no_such_module")
+    monkeypatch.setattr(pipeline, "GRID_MODULE", "models.nets.no_such_grid_module")
     # the classical occupancy method of models.scene (implicit-hoppe) registers beside the baselines
     from models.scene.implicit import IMPLICIT_METHODS
 
@@ -250,6 +251,7 @@ def test_available_methods_without_the_network_modules_are_the_baselines_and_say
     missing = pipeline.unavailable_methods()
     assert [m["module"] for m in missing] == [
         "models.nets.no_such_module",
+        "models.nets.no_such_grid_module",
         "models.completion.no_such_module",
     ]
     assert all("ModuleNotFoundError" in m["reason"] for m in missing)

@@ -1,0 +1,142 @@
+"""``grid-prior``: the grid prior (``models.nets.grid_prior``) as a registered method.
+
+Weights ship as ``models/weights/grid_prior.pt`` (a float32 ``state_dict``) with
+``grid_prior.json`` (SHA-256, config, provenance); loading checks the hash first and raises
+``WeightsUnavailable`` with what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from models.checkpoints import DEFAULT_CHECKPOINT_DIR, sha256_file
+from models.errors import ReconstructionFailed, WeightsUnavailable
+from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
+from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
+from models.nets.methods import LearnedMesh
+from models.structures import Mesh, PointCloud
+
+GRID_FILE = "grid_prior.pt"
+GRID_RECORD = "grid_prior.json"
+
+
+def save_grid_weights(net: GridPriorNet, checkpoint_dir: Path, provenance: dict) -> dict:
+    """Write the float32 state dict and its record; returns the record."""
+    checkpoint_dir = Path(checkpoint_dir)
+    checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    path = checkpoint_dir / GRID_FILE
+    torch.save({k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}, path)
+    record = {
+        "file": GRID_FILE,
+        "sha256": sha256_file(path),
+        "bytes": path.stat().st_size,
+        "network": "grid-prior",
+        "config": net.config.to_dict(),
+        **provenance,
+    }
+    (checkpoint_dir / GRID_RECORD).write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+@lru_cache(maxsize=4)
+def load_grid_prior(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> GridPriorNet:
+    """The shipped network in eval mode; ``WeightsUnavailable`` when missing, altered or unfit."""
+    checkpoint_dir = Path(checkpoint_dir)
+    record_path, path = checkpoint_dir / GRID_RECORD, checkpoint_dir / GRID_FILE
+    hint = "train with `python -m models.train.grid_prior` and export with `export`"
+    if not record_path.is_file() or not path.is_file():
+        raise WeightsUnavailable(f"grid prior weights missing in {checkpoint_dir} ({hint})")
+    try:
+        record = json.loads(record_path.read_text())
+        config = GridPriorConfig.from_dict(record["config"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise WeightsUnavailable(f"{record_path} is unreadable: {exc}") from exc
+    if sha256_file(path) != record.get("sha256"):
+        raise WeightsUnavailable(f"{path} does not match the SHA-256 in {record_path} ({hint})")
+    net = GridPriorNet(config)
+    try:
+        net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    except (RuntimeError, ValueError) as exc:
+        raise WeightsUnavailable(f"{path} does not fit the grid prior's architecture: {exc}") from exc
+    return net.eval()
+
+
+class GridPriorField:
+    """The network's occupancy of one scan: callable (M, 3) unit sphere -> (M,) float32 in [0, 1].
+
+    points: (N, 3) float32 unit sphere; normals: (N, 3) outward; sight: optional SightLines.
+    The feature grid is computed once here; each call decodes only its queries.
+    """
+
+    def __init__(self, net: GridPriorNet, points: np.ndarray, normals: np.ndarray, sight=None):
+        self.net, self.config = net, net.config
+        self.terms = LocalTerms(points, normals, self.config.hoppe_k, self.config.hoppe_bandwidth)
+        grid = grid_inputs(points, normals, sight, self.config, self.terms)
+        with torch.no_grad():
+            self.features = net.encode(torch.from_numpy(grid)[None])
+        self.queries = 0
+
+    def logits(self, query: np.ndarray) -> np.ndarray:
+        q = np.ascontiguousarray(query, dtype=np.float32)
+        t = query_terms(self.terms, q, self.config)
+        with torch.no_grad():
+            out = self.net.decode(self.features, torch.from_numpy(q)[None], torch.from_numpy(t)[None])
+        self.queries += len(q)
+        return out[0].numpy()
+
+    def __call__(self, query: np.ndarray) -> np.ndarray:
+        return (1.0 / (1.0 + np.exp(-np.clip(self.logits(query), -60, 60)))).astype(np.float32)
+
+
+def grid_meshing_config(resolution: int) -> MeshingConfig:
+    base = resolution
+    while base % 2 == 0 and base // 2 >= 32:
+        base //= 2
+    return MeshingConfig(resolution=resolution, base_resolution=base, chunk_size=131_072)
+
+
+def reconstruct_grid_prior(
+    cloud: PointCloud,
+    params: MethodParams,
+    progress: ProgressFn = no_progress,
+    checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
+) -> Mesh:
+    """cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
+    ``params.sight`` the scanners' free space is outside."""
+    net = load_grid_prior(Path(checkpoint_dir))
+    progress("encode", 0.0)
+    field = GridPriorField(net, cloud.points, cloud.normals, params.sight)
+    occupancy = field
+    if params.sight is not None:
+        from models.preprocess.sight import CarvedOccupancy
+
+        occupancy = CarvedOccupancy(field, params.sight)
+    result = extract_coarse_to_fine(
+        occupancy, grid_meshing_config(params.resolution), lambda s, f: progress("decode", f)
+    )
+    if len(result.mesh.faces) == 0:
+        raise ReconstructionFailed("the grid prior's field has no surface")
+    mesh = clean_mesh(result.mesh)
+    if params.sight is not None:
+        params.sight.usage.update(occupancy.report())
+    info = {"network": "grid-prior", "queries": field.queries}
+    return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
+
+
+GRID_METHODS: dict[str, MethodSpec] = {
+    "grid-prior": MethodSpec(
+        name="grid-prior",
+        run=reconstruct_grid_prior,
+        description="learned grid prior: oriented points and lines of sight rasterised to a 3-D U-Net, "
+        "trilinear features plus the scan's local Hoppe distance decoded by a small MLP",
+        needs_normals=True,
+        learned=True,
+        uses_sight_lines=True,
+    ),
+}

@@ -1,0 +1,247 @@
+"""The grid prior: a learned occupancy field that a 2-core CPU trains and decodes quickly.
+
+The oriented points (and the scanners' lines of sight, where the scan has poses) are rasterised
+into a dense ``R^3`` grid over the meshing box ``[-h, h]^3`` of the unit sphere; a small 3-D U-Net
+turns that grid into a feature grid; a query's occupancy logit is a small MLP of the features
+trilinearly sampled at the query (full and half resolution) and of two local terms measured at
+the query itself: the smoothed Hoppe signed distance of the scan and the distance to its
+nearest point. Grid encoders that decode by trilinear lookup are what Convolutional Occupancy
+Networks (grid variant) and IF-Net use; the known / seen-empty input channels are 3D-EPN's.
+
+The local terms are what keep the result on the scan where the scan saw the surface (the
+Hoppe distance puts the zero crossing on the points at sub-cell precision); the grid features
+decide how far to trust it under noise and fill in what the scanners missed.
+
+Input channels per cell (``GRID_CHANNELS``), all dimensionless:
+
+- ``count``: points in the cell over the mean count of occupied cells, clipped to 4;
+- ``occupied``: 1 where the cell holds a point;
+- ``normal_x/y/z``: mean outward normal of the cell's points (0 where empty);
+- ``hoppe``: Hoppe signed distance at the cell centre in cells, clipped to +-``clip``;
+- ``distance``: distance from the cell centre to the nearest point in cells, clipped to ``clip``;
+- ``free``: a scanner looked through the cell centre; ``near``: the centre lies in a seen
+  depth bin's band; ``posed``: 1 everywhere when lines of sight were given (0: unknown, not free).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from jaxtyping import Float
+from torch import nn
+
+from models.errors import UnknownComponent
+from models.ops.knn import KnnIndex
+
+GRID_CHANNELS = (
+    "count",
+    "occupied",
+    "normal_x",
+    "normal_y",
+    "normal_z",
+    "hoppe",
+    "distance",
+    "free",
+    "near",
+    "posed",
+)
+#: per-query local terms fed to the decoder beside the sampled features
+QUERY_TERMS = ("hoppe", "distance")
+
+
+@dataclass(frozen=True)
+class GridPriorConfig:
+    """Grid prior hyper-parameters (stored inside every checkpoint)."""
+
+    resolution: int = 32
+    """input grid cells per axis"""
+    half_extent: float = 1.05
+    """the grid spans [-half_extent, half_extent]^3 of the unit sphere (the meshing box)"""
+    widths: tuple[int, int, int] = (16, 32, 64)
+    """U-Net channels at full, half and quarter resolution"""
+    hidden: int = 64
+    """decoder MLP width"""
+    clip: float = 3.0
+    """local distance terms are measured in cells and clipped to this"""
+    hoppe_k: int = 12
+    """nearest points of the Hoppe distance"""
+    hoppe_bandwidth: float = 2.0
+    """Gaussian weight radius of the Hoppe distance, in point spacings"""
+
+    @property
+    def cell(self) -> float:
+        return 2.0 * self.half_extent / self.resolution
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GridPriorConfig:
+        d = dict(d)
+        d["widths"] = tuple(d["widths"])
+        return cls(**d)
+
+
+#: candidate sizes (``bench.train_sweep --net grid-prior`` measures them); tiny: for tests
+GRID_PRESETS: dict[str, GridPriorConfig] = {
+    "small": GridPriorConfig(),
+    "tiny": GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16),
+    "fine": GridPriorConfig(resolution=48),
+    "wide": GridPriorConfig(widths=(32, 64, 128), hidden=96),
+}
+
+
+def get_grid_config(name: str) -> GridPriorConfig:
+    if name not in GRID_PRESETS:
+        raise UnknownComponent("grid prior preset", name, list(GRID_PRESETS))
+    return GRID_PRESETS[name]
+
+
+class LocalTerms:
+    """The scan's local geometry at any query: smoothed Hoppe signed distance (negative inside,
+    normals outward) and nearest-point distance, both in the unit sphere's units.
+
+    points: (N, 3) float32 unit sphere; normals: (N, 3) outward unit normals.
+    """
+
+    def __init__(
+        self, points: Float[np.ndarray, "N 3"], normals: Float[np.ndarray, "N 3"], k: int, bandwidth: float
+    ):
+        self.points = np.ascontiguousarray(points, dtype=np.float32)
+        self.normals = np.ascontiguousarray(normals, dtype=np.float32)
+        self.index = KnnIndex(self.points)
+        self.k = min(k, len(self.points))
+        sample = self.points[:: max(1, len(self.points) // 20_000)]
+        spacing = float(np.median(self.index.query(sample, min(2, len(self.points))).dists[:, -1]))
+        self.h2 = max(bandwidth * spacing, 1e-6) ** 2
+
+    def __call__(self, query: Float[np.ndarray, "M 3"]) -> tuple[np.ndarray, np.ndarray]:
+        """query (M, 3) -> (hoppe (M,), distance (M,)) float32."""
+        q = np.ascontiguousarray(query, dtype=np.float32)
+        res = self.index.query(q, self.k)
+        d2 = res.dists.astype(np.float32) ** 2
+        w = np.exp(-(d2 - d2[:, :1]) / self.h2)
+        diff = q[:, None, :] - self.points[res.idx]
+        s = np.einsum("mkc,mkc->mk", diff, self.normals[res.idx])
+        hoppe = (w * s).sum(axis=1) / w.sum(axis=1)
+        return hoppe.astype(np.float32), res.dists[:, 0].astype(np.float32)
+
+
+def query_terms(terms: LocalTerms, query: np.ndarray, config: GridPriorConfig) -> np.ndarray:
+    """(M, 3) unit-sphere queries -> (M, 2) float32 decoder terms in cells, clipped."""
+    hoppe, dist = terms(query)
+    c = config.cell
+    return np.stack(
+        [np.clip(hoppe / c, -config.clip, config.clip), np.clip(dist / c, 0.0, config.clip)], axis=1
+    ).astype(np.float32)
+
+
+def cell_centres(config: GridPriorConfig) -> np.ndarray:
+    """(R^3, 3) float32 cell centres, index order (x, y, z) with z fastest."""
+    r, h = config.resolution, config.half_extent
+    axis = -h + (np.arange(r) + 0.5) * config.cell
+    return np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+
+
+def grid_inputs(
+    points: Float[np.ndarray, "N 3"],
+    normals: Float[np.ndarray, "N 3"],
+    sight=None,
+    config: GridPriorConfig = GridPriorConfig(),
+    terms: LocalTerms | None = None,
+) -> np.ndarray:
+    """Rasterise one scan: points (N, 3) unit sphere with outward normals, optional
+    ``models.preprocess.sight.SightLines`` -> (C, R, R, R) float32 with C = len(GRID_CHANNELS),
+    axes (channel, x, y, z)."""
+    r = config.resolution
+    p = np.asarray(points, dtype=np.float32)
+    n = np.asarray(normals, dtype=np.float32)
+    ijk = np.clip(((p + config.half_extent) / config.cell).astype(np.int64), 0, r - 1)
+    flat = (ijk[:, 0] * r + ijk[:, 1]) * r + ijk[:, 2]
+    count = np.bincount(flat, minlength=r**3).astype(np.float32)
+    occupied = count > 0
+    out = np.zeros((len(GRID_CHANNELS), r**3), dtype=np.float32)
+    out[0] = np.clip(count / max(float(count[occupied].mean()), 1e-6), 0.0, 4.0)
+    out[1] = occupied
+    for a in range(3):
+        out[2 + a] = np.bincount(flat, weights=n[:, a], minlength=r**3) / np.maximum(count, 1.0)
+    terms = terms or LocalTerms(p, n, config.hoppe_k, config.hoppe_bandwidth)
+    centres = cell_centres(config)
+    out[5:7] = query_terms(terms, centres, config).T
+    if sight is not None:
+        from models.preprocess.sight import FREE, NEAR
+
+        label = sight.classify(centres)
+        out[7] = label == FREE
+        out[8] = label == NEAR
+        out[9] = 1.0
+    return out.reshape(len(GRID_CHANNELS), r, r, r)
+
+
+def _conv(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv3d(c_in, c_out, 3, padding=1),
+        nn.GroupNorm(4 if c_out % 4 == 0 else 1, c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+def _block(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(*_conv(c_in, c_out), *_conv(c_out, c_out))
+
+
+class GridPriorNet(nn.Module):
+    """grid (B, C, R, R, R) + queries (B, M, 3) unit sphere + terms (B, M, 2) -> logits (B, M)."""
+
+    def __init__(self, config: GridPriorConfig = GridPriorConfig()):
+        super().__init__()
+        self.config = config
+        c0, c1, c2 = config.widths
+        # one convolution at full resolution: it is where a CPU spends its time; context comes
+        # from the half- and quarter-resolution levels
+        self.enc0 = _conv(len(GRID_CHANNELS), c0)
+        self.enc1 = _block(c0, c1)
+        self.enc2 = _block(c1, c2)
+        self.dec1 = _conv(c2 + c1, c1)
+        self.head = nn.Sequential(
+            nn.Linear(c0 + c1 + len(QUERY_TERMS), config.hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(config.hidden, config.hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(config.hidden, 1),
+        )
+
+    def encode(self, grid: Float[torch.Tensor, "B C R R R"]) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (full (B, c0, R, R, R), half (B, c1, R/2, R/2, R/2)) feature grids."""
+        e0 = self.enc0(grid)
+        e1 = self.enc1(F.max_pool3d(e0, 2))
+        e2 = self.enc2(F.max_pool3d(e1, 2))
+        d1 = self.dec1(torch.cat([F.interpolate(e2, size=e1.shape[2:], mode="trilinear"), e1], 1))
+        return e0, d1
+
+    def decode(
+        self,
+        features: tuple[torch.Tensor, torch.Tensor],
+        queries: Float[torch.Tensor, "B M 3"],
+        terms: Float[torch.Tensor, "B M 2"],
+    ) -> torch.Tensor:
+        """-> (B, M) occupancy logits (inside > 0)."""
+        # grid_sample's last coordinate indexes the first spatial axis after (B, C): (x, y, z)
+        # grids need their coordinates reversed to (z, y, x)
+        g = (queries / self.config.half_extent).flip(-1)[:, :, None, None, :]
+        sampled = [
+            F.grid_sample(f, g, mode="bilinear", padding_mode="border", align_corners=False)[:, :, :, 0, 0]
+            for f in features
+        ]
+        x = torch.cat([*sampled, terms.transpose(1, 2)], 1).transpose(1, 2)
+        return self.head(x).squeeze(-1)
+
+    def forward(self, grid: torch.Tensor, queries: torch.Tensor, terms: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(grid), queries, terms)
+
+
+def count_parameters(net: nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters())

@@ -1,0 +1,414 @@
+"""Training data and training loop of the grid prior (``models.nets.grid_prior``).
+
+An *example* is one virtual scan of one synthetic part, taken the way real tripod scanners take
+them (``random_scanner``: 1-4 stations, ranging noise 0.1-1 % of the part's size, 0-5 %
+outliers, 3k-120k points, the floor in view or not, poses kept or dropped) and passed through
+the service's own preparation (``models.pipeline.prepare_input``: subsample, clean, unit
+sphere, oriented normals, lines of sight), so the network trains on exactly what it is given in
+service. Stored per example (``.npz``, float16 where lossless enough):
+
+- ``grid``: (C, R, R, R) the rasterised input (``grid_inputs``);
+- ``queries``: (Q, 3) unit sphere, half near the true surface, half uniform in the box;
+- ``terms``: (Q, 2) the decoder's local terms at the queries;
+- ``inside``: (Q,) bool labels by winding number on the part's mesh in the unit frame.
+
+Examples are written by ``python -m models.train.grid_prior generate`` (one part index each,
+deterministic, resumable: existing files are skipped) and read by ``train``, which rescans the
+folder between epochs so that it can start while generation goes on. Floor returns are removed
+with the scanner's ground-truth flags before preparation (floor removal is the scene stage's
+job); the floor's occlusion of the part's underside stays.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import zlib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from models.data.generate import part_of
+from models.data.parts import make_part
+from models.data.scanner import SCANNER_PRESETS, ScannerConfig, scan_mesh_detailed
+from models.nets.grid_prior import (
+    GridPriorConfig,
+    GridPriorNet,
+    LocalTerms,
+    get_grid_config,
+    grid_inputs,
+    query_terms,
+)
+from models.structures import PointCloud
+from models.train.data import inside_mesh
+
+#: point budgets are drawn log-uniformly from this range
+POINT_BUDGET = (3_000, 120_000)
+
+
+@dataclass(frozen=True)
+class ExampleSpec:
+    """The random choices behind one example (recorded in its file)."""
+
+    split: str
+    index: int
+    scanner: str
+    """a ``SCANNER_PRESETS`` name, or ``random`` for ``random_scanner``'s draw"""
+    budget: int
+    poses: bool
+    rotation_deg: float
+
+
+def random_scanner(rng: np.random.Generator, size_m: float) -> ScannerConfig:
+    """A tripod scanner as found in factories, for a part whose longest side is ``size_m``."""
+    return ScannerConfig(
+        views=int(rng.integers(1, 5)),
+        sigma_m=float(rng.uniform(0.001, 0.01)) * size_m,
+        sigma_per_m=0.0,
+        elevation_deg=(10.0, 45.0),
+        outlier_share=float(rng.uniform(0.0, 0.05)),
+        floor=bool(rng.random() < 0.5),
+        grazing_start_deg=float(rng.uniform(50.0, 70.0)),
+        grazing_stop_deg=85.0,
+    )
+
+
+def example_seed(split: str, index: int) -> int:
+    return zlib.crc32(f"grid-prior|{split}|{index}".encode())
+
+
+def draw_spec(split: str, index: int) -> tuple[ExampleSpec, np.random.Generator]:
+    rng = np.random.default_rng(example_seed(split, index))
+    presets = list(SCANNER_PRESETS)
+    scanner = presets[int(rng.integers(len(presets)))] if rng.random() < 0.4 else "random"
+    lo, hi = np.log(POINT_BUDGET[0]), np.log(POINT_BUDGET[1])
+    spec = ExampleSpec(
+        split=split,
+        index=index,
+        scanner=scanner,
+        budget=int(np.exp(rng.uniform(lo, hi))),
+        poses=bool(rng.random() < 0.7),
+        rotation_deg=float(rng.uniform(0.0, 360.0)),
+    )
+    return spec, rng
+
+
+def _rotate_z(mesh, degrees: float):
+    import trimesh
+
+    out = mesh.copy()
+    out.apply_transform(trimesh.transformations.rotation_matrix(np.radians(degrees), [0, 0, 1]))
+    return out
+
+
+def make_example(
+    split: str, index: int, config: GridPriorConfig | None = None, queries: int = 6000
+) -> tuple[dict, ExampleSpec]:
+    """Part ``index`` of ``split`` scanned once -> the arrays of one example (module docstring)."""
+    from models.pipeline import ReconstructOptions, get_method, prepare_input
+
+    config = config or GridPriorConfig()
+    spec, rng = draw_spec(split, index)
+    family, part_seed = part_of(split, index)
+    mesh = _rotate_z(make_part(family, part_seed), spec.rotation_deg)
+    size_m = float(np.max(mesh.extents)) / 1000.0
+    scanner = random_scanner(rng, size_m) if spec.scanner == "random" else SCANNER_PRESETS[spec.scanner]
+    views = scanner.views
+    scanner = replace(scanner, max_rays=max(2_000, int(1.3 * spec.budget / views)), min_rays=1_000)
+    scan = scan_mesh_detailed(mesh, scanner, int(rng.integers(2**31)), units="mm")
+    cloud = scan.cloud.select(np.flatnonzero(~scan.is_floor))
+    if len(cloud) > spec.budget:
+        cloud = cloud.select(np.sort(rng.choice(len(cloud), spec.budget, replace=False)))
+    if not spec.poses:
+        cloud = PointCloud(points=cloud.points, units="mm", source_format="virtual-scanner")
+    prepared = prepare_input(cloud, ReconstructOptions(method="grid-prior"), get_method("grid-prior"))
+    unit = prepared.unit
+    terms = LocalTerms(unit.points, unit.normals, config.hoppe_k, config.hoppe_bandwidth)
+    grid = grid_inputs(unit.points, unit.normals, prepared.params.sight, config, terms)
+
+    t = prepared.transform
+    vertices = (np.asarray(mesh.vertices) - t.center) * t.scale
+    n_near = queries // 2
+    surface, _ = _surface_samples(vertices, np.asarray(mesh.faces), n_near, rng)
+    sigma = np.where(rng.random(n_near) < 0.5, 0.01, 0.04)[:, None]
+    near = surface + rng.normal(size=surface.shape) * sigma
+    h = config.half_extent
+    uniform = rng.uniform(-h, h, (queries - n_near, 3))
+    q = np.clip(np.concatenate([near, uniform]), -h, h).astype(np.float32)
+    inside = inside_mesh(vertices, np.asarray(mesh.faces), q)
+    arrays = {
+        "grid": grid.astype(np.float16),
+        "queries": q.astype(np.float16),
+        "terms": query_terms(terms, q, config).astype(np.float16),
+        "inside": inside,
+        "spec": np.frombuffer(json.dumps(spec.__dict__).encode(), dtype=np.uint8),
+        "config": np.frombuffer(json.dumps(config.to_dict()).encode(), dtype=np.uint8),
+    }
+    return arrays, spec
+
+
+def _surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator):
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    pick = rng.choice(len(faces), n, p=area / area.sum())
+    u, v = rng.random((2, n))
+    flip = u + v > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    t = tri[pick]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0]), pick
+
+
+def example_path(folder: Path, split: str, index: int) -> Path:
+    return Path(folder) / split / f"{split}_{index:06d}.npz"
+
+
+def generate(folder: Path, split: str, start: int, count: int, preset: str = "small", step: int = 1) -> None:
+    """Write examples ``start, start + step, ...`` (``count`` of them), skipping existing files."""
+    config = get_grid_config(preset)
+    done = 0
+    for index in range(start, start + count * step, step):
+        path = example_path(folder, split, index)
+        if path.exists():
+            continue
+        path.parent.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        try:
+            arrays, spec = make_example(split, index, config)
+        except Exception as exc:  # a part or scan the pipeline rejects is skipped, not fatal
+            print(json.dumps({"index": index, "skipped": f"{type(exc).__name__}: {exc}"}), flush=True)
+            continue
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+        done += 1
+        print(
+            json.dumps(
+                {"index": index, "scanner": spec.scanner, "seconds": round(time.perf_counter() - t0, 2)}
+            ),
+            flush=True,
+        )
+
+
+def load_example(path: Path) -> dict:
+    with np.load(path) as z:
+        return {k: z[k] for k in ("grid", "queries", "terms", "inside")}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    preset: str = "small"
+    batch: int = 8
+    queries: int = 2048
+    lr: float = 1e-3
+    steps: int = 8_000
+    val_every: int = 250
+    lr_decay_at: tuple[int, ...] = (5_500, 7_200)
+    seed: int = 0
+
+
+class ExampleSet:
+    """The example files of one split; rescanned on ``refresh`` (generation may still run)."""
+
+    def __init__(self, folder: Path, split: str):
+        self.folder, self.split = Path(folder), split
+        self.paths: list[Path] = []
+        self.refresh()
+
+    def refresh(self) -> None:
+        self.paths = sorted(
+            p for p in (self.folder / self.split).glob(f"{self.split}_*.npz") if ".tmp" not in p.name
+        )
+
+
+def batch_of(examples: list[dict], queries: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
+    grids, qs, ts, ys = [], [], [], []
+    for e in examples:
+        pick = rng.choice(len(e["queries"]), queries, replace=len(e["queries"]) < queries)
+        grids.append(e["grid"].astype(np.float32))
+        qs.append(e["queries"][pick].astype(np.float32))
+        ts.append(e["terms"][pick].astype(np.float32))
+        ys.append(e["inside"][pick].astype(np.float32))
+    return tuple(torch.from_numpy(np.stack(a)) for a in (grids, qs, ts, ys))
+
+
+def hoppe_iou(examples: list[dict]) -> float:
+    """Query IoU of the sign of the scan's own Hoppe distance: the classical reference the
+    network's val IoU is read against."""
+    inter = union = 0
+    for e in examples:
+        pred, truth = e["terms"][:, 0].astype(np.float32) < 0, e["inside"]
+        inter += int((pred & truth).sum())
+        union += int((pred | truth).sum())
+    return inter / max(union, 1)
+
+
+def evaluate(net: GridPriorNet, examples: list[dict]) -> dict:
+    """Query IoU, accuracy and BCE over whole examples (every stored query)."""
+    net.eval()
+    inter = union = correct = total = 0
+    bce = 0.0
+    with torch.no_grad():
+        for e in examples:
+            g = torch.from_numpy(e["grid"].astype(np.float32))[None]
+            q = torch.from_numpy(e["queries"].astype(np.float32))[None]
+            t = torch.from_numpy(e["terms"].astype(np.float32))[None]
+            y = torch.from_numpy(e["inside"].astype(np.float32))[None]
+            logits = net(g, q, t)
+            bce += float(F.binary_cross_entropy_with_logits(logits, y, reduction="sum"))
+            p = logits > 0
+            yb = y > 0.5
+            inter += int((p & yb).sum())
+            union += int((p | yb).sum())
+            correct += int((p == yb).sum())
+            total += y.numel()
+    net.train()
+    return {"iou": inter / max(union, 1), "accuracy": correct / max(total, 1), "bce": bce / max(total, 1)}
+
+
+def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_val: int = 64) -> None:
+    """Train (or resume from ``run_dir/last.pt``) until ``config.steps``; every ``val_every``
+    steps the val split's IoU goes to ``run_dir/log.jsonl`` and the best weights to ``best.pt``."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    net_config = get_grid_config(config.preset)
+    torch.manual_seed(config.seed)
+    net = GridPriorNet(net_config)
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    step, best = 0, -1.0
+    last = run_dir / "last.pt"
+    if last.exists():
+        state = torch.load(last, map_location="cpu", weights_only=False)
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        step, best = state["step"], state["best_iou"]
+    rng = np.random.default_rng(config.seed + step)
+    train_set, val_set = ExampleSet(folder, "train"), ExampleSet(folder, "val")
+    val = [load_example(p) for p in val_set.paths[:max_val]]
+    reference = hoppe_iou(val) if val else None
+    cache: dict[Path, dict] = {}
+    log = (run_dir / "log.jsonl").open("a")
+    t_start = time.perf_counter()
+    while step < config.steps:
+        if step % 100 == 0:
+            train_set.refresh()
+        for group in opt.param_groups:
+            group["lr"] = config.lr * 0.3 ** sum(step >= s for s in config.lr_decay_at)
+        paths = [train_set.paths[i] for i in rng.choice(len(train_set.paths), config.batch)]
+        examples = []
+        for p in paths:
+            if p not in cache:
+                cache[p] = load_example(p)
+            examples.append(cache[p])
+        grid, queries, terms, labels = batch_of(examples, config.queries, rng)
+        loss = F.binary_cross_entropy_with_logits(net(grid, queries, terms), labels)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        if step % 50 == 0:
+            seconds = time.perf_counter() - t_start
+            print(
+                json.dumps(
+                    {"step": step, "loss": round(float(loss.detach()), 4), "seconds": round(seconds, 1)}
+                ),
+                flush=True,
+            )
+        if step % config.val_every == 0 or step == config.steps:
+            metrics = evaluate(net, val) if val else {}
+            row = {
+                "step": step,
+                "loss": float(loss.detach()),
+                "train_examples": len(train_set.paths),
+                "val_examples": len(val),
+                "seconds": round(time.perf_counter() - t_start, 1),
+                **{f"val_{k}": v for k, v in metrics.items()},
+                "val_hoppe_iou": reference,
+            }
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            print(json.dumps(row), flush=True)
+            state = {
+                "model": net.state_dict(),
+                "optimizer": opt.state_dict(),
+                "step": step,
+                "best_iou": best,
+                "config": net_config.to_dict(),
+                "train": config.__dict__,
+            }
+            if metrics and metrics["iou"] > best:
+                best = state["best_iou"] = metrics["iou"]
+                torch.save(
+                    {"model": net.state_dict(), "config": net_config.to_dict(), "step": step, "val": metrics},
+                    run_dir / "best.pt",
+                )
+            torch.save(state, run_dir / "last.tmp")
+            os.replace(run_dir / "last.tmp", last)
+
+
+def export(run_dir: Path, checkpoint_dir: Path) -> dict:
+    """``run_dir/best.pt`` -> the shipped weights and record, with the run's provenance."""
+    from models.nets.grid_method import save_grid_weights
+    from models.versions import library_versions
+
+    run_dir = Path(run_dir)
+    best = torch.load(run_dir / "best.pt", map_location="cpu", weights_only=False)
+    net = GridPriorNet(GridPriorConfig.from_dict(best["config"]))
+    net.load_state_dict(best["model"])
+    rows = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines() if line.strip()]
+    at_best = next((r for r in rows if r["step"] == best["step"]), rows[-1])
+    provenance = {
+        "step": best["step"],
+        "train_seconds": at_best["seconds"],
+        "train_examples": at_best["train_examples"],
+        "val_examples": at_best["val_examples"],
+        "val": best["val"],
+        "data": "models.train.grid_prior examples of the synthetic train split; val split disjoint",
+        "libraries": library_versions(),
+    }
+    return save_grid_weights(net, checkpoint_dir, provenance)
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m models.train.grid_prior")
+    sub = parser.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="write examples")
+    g.add_argument("--folder", type=Path, default=Path("data/grid_prior"))
+    g.add_argument("--split", default="train")
+    g.add_argument("--start", type=int, default=0)
+    g.add_argument("--count", type=int, default=1000)
+    g.add_argument("--step", type=int, default=1)
+    g.add_argument("--preset", default="small")
+    t = sub.add_parser("train", help="train or resume")
+    t.add_argument("--folder", type=Path, default=Path("data/grid_prior"))
+    t.add_argument("--run", type=Path, default=Path("runs/grid_prior"))
+    t.add_argument("--preset", default="small")
+    t.add_argument("--steps", type=int, default=TrainConfig.steps)
+    t.add_argument("--batch", type=int, default=TrainConfig.batch)
+    t.add_argument("--threads", type=int, default=1)
+    t.add_argument(
+        "--decay", default=",".join(map(str, TrainConfig.lr_decay_at)), help="steps where lr x 0.3"
+    )
+    e = sub.add_parser("export", help="best checkpoint -> shipped weights")
+    e.add_argument("--run", type=Path, default=Path("runs/grid_prior"))
+    e.add_argument("--to", type=Path, default=Path("models/weights"))
+    args = parser.parse_args(argv)
+    if args.command == "export":
+        print(json.dumps(export(args.run, args.to), indent=2))
+    elif args.command == "generate":
+        torch.set_num_threads(1)
+        generate(args.folder, args.split, args.start, args.count, args.preset, args.step)
+    else:
+        torch.set_num_threads(args.threads)
+        decay = tuple(int(s) for s in args.decay.split(",") if s)
+        config = TrainConfig(preset=args.preset, steps=args.steps, batch=args.batch, lr_decay_at=decay)
+        train(args.folder, args.run, config)
+
+
+if __name__ == "__main__":
+    main()
