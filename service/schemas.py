@@ -14,6 +14,7 @@ from models.errors import InvalidInput
 from models.methods import MAX_VIEWS
 from models.pipeline import DEFAULT_METHOD
 from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_numbers, scene_options_from
+from worker.jobs import TERMINAL
 from worker.submit import OUTPUTS, JobRequest
 
 #: outputs written when the caller names none: small and fast (no LOD, no USD)
@@ -375,7 +376,9 @@ class JobPublic(BaseModel):
 
     @classmethod
     def from_row(cls, job, base: str = "") -> JobPublic:
-        links = {"self": f"{base}/jobs/{job.id}", "cancel": f"{base}/jobs/{job.id}/cancel"}
+        # only the actions the job's state allows: cancel while it can still run, restart after
+        action = "restart" if job.status in TERMINAL else "cancel"
+        links = {"self": f"{base}/jobs/{job.id}", action: f"{base}/jobs/{job.id}/{action}"}
         artifacts = [
             ArtifactPublic(
                 name=name,

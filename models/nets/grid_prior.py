@@ -4,8 +4,8 @@ The oriented points (and the scanners' lines of sight, where the scan has poses)
 into a dense ``R^3`` grid over the meshing box ``[-h, h]^3`` of the unit sphere; a small 3-D U-Net
 turns that grid into a feature grid; a query's occupancy logit is a small MLP of the features
 trilinearly sampled at the query (full and half resolution) and of two local terms measured at
-the query itself: the smoothed Hoppe signed distance of the scan and the distance to its
-nearest point. Grid encoders that decode by trilinear lookup are what Convolutional Occupancy
+the query itself: the smoothed Hoppe signed distance of the scan, the distance to its nearest
+point and the signed distance to its bounding box. Grid encoders that decode by trilinear lookup are what Convolutional Occupancy
 Networks (grid variant) and IF-Net use; the known / seen-empty input channels are 3D-EPN's.
 
 The local terms are what keep the result on the scan where the scan saw the surface (the
@@ -19,6 +19,9 @@ Input channels per cell (``GRID_CHANNELS``), all dimensionless:
 - ``normal_x/y/z``: mean outward normal of the cell's points (0 where empty);
 - ``hoppe``: Hoppe signed distance at the cell centre in cells, clipped to +-``clip``;
 - ``distance``: distance from the cell centre to the nearest point in cells, clipped to ``clip``;
+- ``box``: signed distance to the points' bounding box grown by one point spacing (negative
+  inside), in cells, clipped to +-``clip`` (``implicit-hoppe`` intersects its field with that box;
+  here it is evidence, since a learned prior must also fill in beyond it, behind a one-sided scan);
 - ``free``: a scanner looked through the cell centre; ``near``: the centre lies in a seen
   depth bin's band; ``posed``: 1 everywhere when lines of sight were given (0: unknown, not free).
 """
@@ -44,12 +47,13 @@ GRID_CHANNELS = (
     "normal_z",
     "hoppe",
     "distance",
+    "box",
     "free",
     "near",
     "posed",
 )
 #: per-query local terms fed to the decoder beside the sampled features
-QUERY_TERMS = ("hoppe", "distance")
+QUERY_TERMS = ("hoppe", "distance", "box")
 
 
 @dataclass(frozen=True)
@@ -102,7 +106,8 @@ def get_grid_config(name: str) -> GridPriorConfig:
 
 class LocalTerms:
     """The scan's local geometry at any query: smoothed Hoppe signed distance (negative inside,
-    normals outward) and nearest-point distance, both in the unit sphere's units.
+    normals outward), nearest-point distance and signed distance to the points' bounding box
+    grown by one spacing, all in the unit sphere's units.
 
     points: (N, 3) float32 unit sphere; normals: (N, 3) outward unit normals.
     """
@@ -115,11 +120,13 @@ class LocalTerms:
         self.index = KnnIndex(self.points)
         self.k = min(k, len(self.points))
         sample = self.points[:: max(1, len(self.points) // 20_000)]
-        spacing = float(np.median(self.index.query(sample, min(2, len(self.points))).dists[:, -1]))
-        self.h2 = max(bandwidth * spacing, 1e-6) ** 2
+        spacing = max(float(np.median(self.index.query(sample, min(2, len(self.points))).dists[:, -1])), 1e-6)
+        self.h2 = (bandwidth * spacing) ** 2
+        lo, hi = self.points.min(axis=0), self.points.max(axis=0)
+        self.box_centre, self.box_half = (lo + hi) / 2, (hi - lo) / 2 + spacing
 
-    def __call__(self, query: Float[np.ndarray, "M 3"]) -> tuple[np.ndarray, np.ndarray]:
-        """query (M, 3) -> (hoppe (M,), distance (M,)) float32."""
+    def __call__(self, query: Float[np.ndarray, "M 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """query (M, 3) -> (hoppe (M,), distance (M,), box (M,)) float32."""
         q = np.ascontiguousarray(query, dtype=np.float32)
         res = self.index.query(q, self.k)
         d2 = res.dists.astype(np.float32) ** 2
@@ -127,15 +134,16 @@ class LocalTerms:
         diff = q[:, None, :] - self.points[res.idx]
         s = np.einsum("mkc,mkc->mk", diff, self.normals[res.idx])
         hoppe = (w * s).sum(axis=1) / w.sum(axis=1)
-        return hoppe.astype(np.float32), res.dists[:, 0].astype(np.float32)
+        box = (np.abs(q - self.box_centre) - self.box_half).max(axis=1)
+        return hoppe.astype(np.float32), res.dists[:, 0].astype(np.float32), box.astype(np.float32)
 
 
 def query_terms(terms: LocalTerms, query: np.ndarray, config: GridPriorConfig) -> np.ndarray:
-    """(M, 3) unit-sphere queries -> (M, 2) float32 decoder terms in cells, clipped."""
-    hoppe, dist = terms(query)
-    c = config.cell
+    """(M, 3) unit-sphere queries -> (M, len(QUERY_TERMS)) float32 decoder terms in cells, clipped."""
+    hoppe, dist, box = terms(query)
+    c, clip = config.cell, config.clip
     return np.stack(
-        [np.clip(hoppe / c, -config.clip, config.clip), np.clip(dist / c, 0.0, config.clip)], axis=1
+        [np.clip(hoppe / c, -clip, clip), np.clip(dist / c, 0.0, clip), np.clip(box / c, -clip, clip)], axis=1
     ).astype(np.float32)
 
 
@@ -170,14 +178,15 @@ def grid_inputs(
         out[2 + a] = np.bincount(flat, weights=n[:, a], minlength=r**3) / np.maximum(count, 1.0)
     terms = terms or LocalTerms(p, n, config.hoppe_k, config.hoppe_bandwidth)
     centres = cell_centres(config)
-    out[5:7] = query_terms(terms, centres, config).T
+    first = GRID_CHANNELS.index("hoppe")
+    out[first : first + len(QUERY_TERMS)] = query_terms(terms, centres, config).T
     if sight is not None:
         from models.preprocess.sight import FREE, NEAR
 
         label = sight.classify(centres)
-        out[7] = label == FREE
-        out[8] = label == NEAR
-        out[9] = 1.0
+        out[GRID_CHANNELS.index("free")] = label == FREE
+        out[GRID_CHANNELS.index("near")] = label == NEAR
+        out[GRID_CHANNELS.index("posed")] = 1.0
     return out.reshape(len(GRID_CHANNELS), r, r, r)
 
 
@@ -194,7 +203,8 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class GridPriorNet(nn.Module):
-    """grid (B, C, R, R, R) + queries (B, M, 3) unit sphere + terms (B, M, 2) -> logits (B, M)."""
+    """grid (B, C, R, R, R) + queries (B, M, 3) unit sphere + terms (B, M, T) -> logits (B, M),
+    C = len(GRID_CHANNELS), T = len(QUERY_TERMS)."""
 
     def __init__(self, config: GridPriorConfig = GridPriorConfig()):
         super().__init__()
@@ -226,7 +236,7 @@ class GridPriorNet(nn.Module):
         self,
         features: tuple[torch.Tensor, torch.Tensor],
         queries: Float[torch.Tensor, "B M 3"],
-        terms: Float[torch.Tensor, "B M 2"],
+        terms: Float[torch.Tensor, "B M T"],
     ) -> torch.Tensor:
         """-> (B, M) occupancy logits (inside > 0)."""
         # grid_sample's last coordinate indexes the first spatial axis after (B, C): (x, y, z)

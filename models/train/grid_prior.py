@@ -9,7 +9,7 @@ service. Stored per example (``.npz``, float16 where lossless enough):
 
 - ``grid``: (C, R, R, R) the rasterised input (``grid_inputs``);
 - ``queries``: (Q, 3) unit sphere, half near the true surface, half uniform in the box;
-- ``terms``: (Q, 2) the decoder's local terms at the queries;
+- ``terms``: (Q, T) the decoder's local terms at the queries (``QUERY_TERMS``);
 - ``inside``: (Q,) bool labels by winding number on the part's mesh in the unit frame.
 
 Examples are written by ``python -m models.train.grid_prior generate`` (one part index each,
@@ -36,6 +36,8 @@ from models.data.generate import part_of
 from models.data.parts import make_part
 from models.data.scanner import SCANNER_PRESETS, ScannerConfig, scan_mesh_detailed
 from models.nets.grid_prior import (
+    GRID_CHANNELS,
+    QUERY_TERMS,
     GridPriorConfig,
     GridPriorNet,
     LocalTerms,
@@ -194,8 +196,15 @@ def generate(folder: Path, split: str, start: int, count: int, preset: str = "sm
 
 
 def load_example(path: Path) -> dict:
+    """The arrays of one example file; ValueError when it was written for other inputs."""
     with np.load(path) as z:
-        return {k: z[k] for k in ("grid", "queries", "terms", "inside")}
+        example = {k: z[k] for k in ("grid", "queries", "terms", "inside")}
+    if example["grid"].shape[0] != len(GRID_CHANNELS) or example["terms"].shape[1] != len(QUERY_TERMS):
+        raise ValueError(
+            f"{path} holds {example['grid'].shape[0]} channels and {example['terms'].shape[1]} "
+            f"terms, the grid prior takes {len(GRID_CHANNELS)} and {len(QUERY_TERMS)}: regenerate it"
+        )
+    return example
 
 
 @dataclass(frozen=True)
@@ -236,11 +245,13 @@ def batch_of(examples: list[dict], queries: int, rng: np.random.Generator) -> tu
 
 
 def hoppe_iou(examples: list[dict]) -> float:
-    """Query IoU of the sign of the scan's own Hoppe distance: the classical reference the
-    network's val IoU is read against."""
+    """Query IoU of ``implicit-hoppe``'s inside test (Hoppe distance intersected with the points'
+    box): the classical reference the network's val IoU is read against."""
     inter = union = 0
+    hoppe, box = QUERY_TERMS.index("hoppe"), QUERY_TERMS.index("box")
     for e in examples:
-        pred, truth = e["terms"][:, 0].astype(np.float32) < 0, e["inside"]
+        t = e["terms"].astype(np.float32)
+        pred, truth = np.maximum(t[:, hoppe], t[:, box]) < 0, e["inside"]
         inter += int((pred & truth).sum())
         union += int((pred | truth).sum())
     return inter / max(union, 1)

@@ -342,3 +342,14 @@ def test_subsample_keeps_a_seeded_ordered_subset_and_small_clouds_whole():
     rows = [int(np.flatnonzero((cloud.points == p).all(axis=1))[0]) for p in a.points]
     assert rows == sorted(rows)  # the original order is kept
     assert not np.array_equal(subsample(cloud, ReconstructOptions(max_points=100, seed=4)).points, a.points)
+
+
+@pytest.mark.parametrize("method", ["poisson", "implicit-hoppe"])
+def test_every_method_marks_each_vertex_observed_or_inferred_in_scan_units(method, scan_mm):
+    result = reconstruct(scan_mm, ReconstructOptions(method=method, **FAST))
+    attributes = result.mesh.vertex_attributes
+    assert set(attributes) >= {"distance_to_scan", "observed"}
+    assert len(attributes["observed"]) == len(result.mesh.vertices)
+    # a complete sphere scan: the surface is observed nearly everywhere, within a millimetre or so
+    assert result.metrics["provenance"]["observed_surface_share"] > 0.9
+    assert np.median(attributes["distance_to_scan"]) < 2.0

@@ -117,3 +117,25 @@ def test_reconstruct_create_stores_views_only_when_given_and_bounds_them():
     assert JobRestart.model_validate({"views": 2}).options() == {"views": 2}
     # views has no default, so an explicit null on restart resets it to the method's own
     assert JobRestart.model_validate({"views": None}).options() == {"views": None}
+
+
+@pytest.mark.parametrize(
+    ("status", "offered", "withheld"),
+    [("queued", "cancel", "restart"), ("running", "cancel", "restart"), ("succeeded", "restart", "cancel"),
+     ("failed", "restart", "cancel"), ("cancelled", "restart", "cancel")],
+)  # fmt: skip
+def test_job_links_offer_only_the_actions_its_state_allows(status, offered, withheld):
+    from types import SimpleNamespace
+
+    from service.schemas import JobPublic
+
+    now = 1_700_000_000.0
+    job = SimpleNamespace(
+        id="j1", status=status, stage="load", progress=0.0, method="poisson", options={}, meta={},
+        batch_id=None, input_name="a.ply", input_format="ply", input_bytes=1, input_sha256="0" * 64,
+        attempts=0, cancel_requested=False, error_code=None, error_message=None, error_details=None,
+        estimate={}, timings={}, metrics={}, artifacts={}, callback_url=None, webhook_status=None,
+        webhook_attempts=0, created_at=now, started_at=None, finished_at=None,
+    )  # fmt: skip
+    links = JobPublic.from_row(job, base="/v1").links
+    assert links[offered] == f"/v1/jobs/j1/{offered}" and withheld not in links

@@ -4,6 +4,7 @@ import torch
 
 from models.nets.grid_prior import (
     GRID_CHANNELS,
+    QUERY_TERMS,
     GridPriorConfig,
     GridPriorNet,
     LocalTerms,
@@ -89,13 +90,21 @@ def test_query_terms_are_clipped_cell_distances():
     points, normals = _sphere()
     terms = LocalTerms(points, normals, SMALL.hoppe_k, SMALL.hoppe_bandwidth)
     t = query_terms(terms, np.array([[0, 0, 0], [1.0, 0, 0], [0.6, 0, 0]], np.float32), SMALL)
-    assert t[0, 0] == -SMALL.clip and t[0, 1] == SMALL.clip
-    assert 0 < t[1, 0] <= SMALL.clip and abs(t[2, 0]) < 0.5 and t[2, 1] < 0.5
+    assert t.shape == (3, len(QUERY_TERMS))
+    hoppe, distance, box = (QUERY_TERMS.index(n) for n in ("hoppe", "distance", "box"))
+    assert t[0, hoppe] == -SMALL.clip and t[0, distance] == SMALL.clip and t[0, box] == -SMALL.clip
+    assert 0 < t[1, hoppe] <= SMALL.clip and abs(t[2, hoppe]) < 0.5 and t[2, distance] < 0.5
+    # the box of a sphere of radius 0.6 ends one spacing beyond 0.6 on the x axis
+    assert 0 < t[1, box] <= SMALL.clip and -0.5 < t[2, box] < 0
 
 
 def test_net_maps_grids_and_queries_to_one_logit_per_query():
     net = GridPriorNet(SMALL)
-    out = net(torch.zeros(2, len(GRID_CHANNELS), 16, 16, 16), torch.zeros(2, 7, 3), torch.zeros(2, 7, 2))
+    out = net(
+        torch.zeros(2, len(GRID_CHANNELS), 16, 16, 16),
+        torch.zeros(2, 7, 3),
+        torch.zeros(2, 7, len(QUERY_TERMS)),
+    )
     assert out.shape == (2, 7)
 
 
@@ -112,7 +121,7 @@ def test_decode_samples_the_feature_of_the_cell_that_holds_the_query():
     net.head.register_forward_hook(lambda module, args, out: captured.setdefault("x", args[0]))
     centres = torch.from_numpy(cell_centres(SMALL)).reshape(r, r, r, 3)
     q = torch.stack([centres[3, 7, 11], centres[12, 0, 5]])[None]
-    net.decode((full, half), q, torch.zeros(1, 2, 2))
+    net.decode((full, half), q, torch.zeros(1, 2, len(QUERY_TERMS)))
     assert torch.allclose(captured["x"][0, :, :3], torch.tensor([[3.0, 7.0, 11.0], [12.0, 0.0, 5.0]]))
 
 

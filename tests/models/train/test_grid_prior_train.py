@@ -7,7 +7,7 @@ import torch
 from models.errors import WeightsUnavailable
 from models.methods import MethodParams
 from models.nets.grid_method import GRID_RECORD, load_grid_prior, reconstruct_grid_prior, save_grid_weights
-from models.nets.grid_prior import GRID_CHANNELS, GridPriorNet, get_grid_config
+from models.nets.grid_prior import GRID_CHANNELS, QUERY_TERMS, GridPriorNet, get_grid_config
 from models.structures import PointCloud
 from models.train.grid_prior import (
     TrainConfig,
@@ -42,7 +42,7 @@ def test_example_is_the_same_every_time_it_is_made():
 def test_example_holds_the_prepared_scan_and_labelled_queries(examples):
     e = load_example(example_path(examples, "train", 0))
     assert e["grid"].shape == (len(GRID_CHANNELS), 16, 16, 16)
-    assert e["queries"].shape == (6000, 3) and e["terms"].shape == (6000, 2)
+    assert e["queries"].shape == (6000, 3) and e["terms"].shape == (6000, len(QUERY_TERMS))
     assert np.abs(e["queries"].astype(np.float32)).max() <= TINY.half_extent + 1e-3
     # a part fills a real share of its own box, and the uniform half is mostly outside
     assert 0.05 < e["inside"].mean() < 0.7
@@ -93,7 +93,7 @@ def _hoppe_following_net():
                 layer.weight.zero_()
                 layer.bias.zero_()
         first, second, last = [m for m in net.head if isinstance(m, torch.nn.Linear)]
-        hoppe = first.in_features - 2
+        hoppe = first.in_features - len(QUERY_TERMS) + QUERY_TERMS.index("hoppe")
         first.weight[0, hoppe] = -1.0  # relu(-hoppe): inside
         first.weight[1, hoppe] = 1.0  # relu(hoppe): outside
         second.weight[0, 0] = 1.0
