@@ -29,6 +29,7 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
     case,
+    delete,
     func,
     select,
     update,
@@ -348,8 +349,19 @@ def restart_job(
 
 
 def delete_job(session: Session, tenant: str, job_id: str) -> Job:
-    """Remove the row (a running worker loses its lease and discards its attempt); returns the row."""
+    """Remove the row (a running worker loses its lease and discards its attempt); returns the row.
+
+    The idempotency keys that created the job are freed with it: the client deleted the job on
+    purpose, so the same request with the same key afterwards makes a new job instead of
+    replaying a 404 for the one that is gone."""
     job = get_job(session, tenant, job_id)
+    session.execute(
+        delete(IdempotencyRecord).where(
+            IdempotencyRecord.tenant == job.tenant,
+            IdempotencyRecord.kind == "job",
+            IdempotencyRecord.resource_id == job.id,
+        )
+    )
     session.delete(job)
     session.commit()
     return job

@@ -189,3 +189,16 @@ async def test_batch_manifest_of_uploads(client, sender, tmp_path):
     r = await client.post("/batches", json={"items": [{"upload_id": u, "method": "poisson"} for u in ids]})
     assert r.status_code == 202, r.text
     assert r.json()["total"] == 2 and len(sender.sent) == 2
+
+
+async def test_same_idempotency_key_after_delete_makes_a_new_job(client, sender, scan_bytes):
+    headers = {"Idempotency-Key": "retry-after-delete"}
+    first = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
+    assert first.status_code == 202
+    assert (await client.delete(f"/jobs/{first.json()['id']}")).status_code in (200, 204)
+    again = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
+    assert again.status_code == 202 and again.json()["id"] != first.json()["id"]
+    assert (await client.get(f"/jobs/{again.json()['id']}")).status_code == 200
+    # the key now belongs to the new job: replayed again, not a third job
+    third = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
+    assert third.json()["id"] == again.json()["id"] and len(sender.sent) == 2
