@@ -223,4 +223,14 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
         min_bytes_per_second=settings.body_min_bytes_per_second,
     )
     app.add_middleware(_RequestCounter, counter=requests)
+    if settings.cors_origins:
+        from fastapi.middleware.cors import CORSMiddleware
+
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["Authorization", "X-API-Key", "Idempotency-Key", "Content-Type", "Range"],
+            expose_headers=["Location", "Retry-After", "Content-Range"],
+        )
     return app

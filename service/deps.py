@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 from worker import tenants
 from worker.artifacts import ArtifactStore
 from worker.db import session_scope
-from worker.errors import RateLimited, Unauthorized
+from worker.errors import HostNotAllowed, RateLimited, Unauthorized
 from worker.settings import Settings
 from worker.submit import TaskSender
 
@@ -80,9 +80,26 @@ def get_tenant(request: Request, settings: SettingsDep, session: SessionDep) -> 
     if required is None:
         host = request.client.host if request.client else ""
         required = host not in LOOPBACK or tenants.any_keys(session)
+        if not required:
+            check_loopback_host(request, settings.loopback_hosts)
     if required:
         raise Unauthorized("an API key is required: 'Authorization: Bearer <key>' or 'X-API-Key: <key>'")
     return settings.local_tenant
+
+
+def request_host(request: Request) -> str:
+    """The Host header's name without port or IPv6 brackets, lower-case."""
+    host = request.headers.get("host", "").strip().lower()
+    if host.startswith("["):
+        return host[1 : host.find("]")] if "]" in host else host[1:]
+    return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+
+
+def check_loopback_host(request: Request, allowed: list[str]) -> None:
+    """``HostNotAllowed`` unless the request names one of the ``allowed`` hosts."""
+    host = request_host(request)
+    if host not in {h.lower() for h in allowed}:
+        raise HostNotAllowed(host, allowed)
 
 
 TenantDep = Annotated[str, Depends(get_tenant)]

@@ -110,6 +110,19 @@ class Unauthorized(C2R3DError):
     code = "unauthorized"
 
 
+class HostNotAllowed(C2R3DError):
+    """A key-less loopback request named a host other than a loopback one (DNS rebinding)."""
+
+    code = "host_not_allowed"
+
+    def __init__(self, host: str, allowed: list[str]):
+        super().__init__(
+            f"Host {host!r} is not a loopback name; key-less access answers only "
+            f"{', '.join(allowed)} (create an API key, or set C2R3D_LOOPBACK_HOSTS)",
+            details={"host": host, "allowed": list(allowed)},
+        )
+
+
 class UploadTooLarge(C2R3DError):
     code = "upload_too_large"
 

@@ -102,6 +102,12 @@ class Settings(BaseSettings):
     """None: keys needed unless the client is on loopback and no key exists; True/False forces it"""
     local_tenant: str = "local"
     """tenant of unauthenticated loopback requests"""
+    loopback_hosts: list[str] = ["localhost", "127.0.0.1", "::1"]
+    """Host header names (without port) that key-less loopback access answers: a web page that
+    rebinds its own domain to 127.0.0.1 still sends its domain, and is refused 403"""
+    cors_origins: list[str] = []
+    """origins allowed to call the API from a browser (CORS); empty: none, the web page of
+    ``/`` is same-origin and needs none"""
     rate_limit_per_minute: int = 120
     """submissions (POSTs) per tenant per minute, per API process"""
     poll_rate_per_second: float = 20.0

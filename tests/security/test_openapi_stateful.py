@@ -34,7 +34,7 @@ from tests.reliability.harness import scan_bytes  # noqa: E402
 from worker.db import Base, init_db, session_scope  # noqa: E402
 from worker.settings import Settings  # noqa: E402
 
-SCENARIOS, STEPS = 40, 8
+SCENARIOS, STEPS = 80, 8
 """hypothesis scenarios and steps per scenario (bounded: ~30 s on the loaded 2-core machine)"""
 
 CHECKS = [
