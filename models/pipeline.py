@@ -63,7 +63,7 @@ from models.preprocess import (
     validate_geometry,
 )
 from models.preprocess.clean import CleanReport
-from models.preprocess.sight import SightLines, build_sight_lines, sight_report
+from models.preprocess.sight import SightLines, build_sight_lines, implausible_viewpoint, sight_report
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
@@ -285,10 +285,11 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
     tripod or hand-held scan of an industrial part is taken from outside it. Two rules were
     measured and rejected: "most scanner-oriented normals disagree with the outward ones" threw
     away genuine poses on one-sided scans of brackets, where the outward propagation is the one
-    that is wrong (IoU 0.60 -> 0.00), and hidden-point removal called 68 % of a real Kinect view
-    (``samples/milk.pcd``) invisible from its own sensor. Known limits: a placeholder pose
-    outside the box (``samples/bunnyInt32.e57``: identity pose just below the bunny) is still
-    trusted, and a scan taken from inside (a room) is oriented outward; pass ``scanner`` there.
+    that is wrong, and hidden-point removal called most of a real Kinect view (``samples/milk.pcd``)
+    invisible from its own sensor. A pose outside the box is also ignored when many of its returns
+    lie behind nearer returns along the same ray (``models.preprocess.sight.implausible_viewpoint``:
+    ``samples/bunnyInt32.e57``'s identity pose just below the bunny). Known limit: a scan taken from
+    inside (a room) is oriented outward; pass ``scanner`` there.
     """
     if len(cloud) < 3:
         raise InvalidInput(f"{len(cloud)} points, at least 3 are needed for normals", code="too_few_points")
@@ -300,10 +301,12 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
     if has_poses and orient != "outward":
         lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
         inside = bool(((poses >= lo) & (poses <= hi)).all(axis=1).any())
-        if orient == "scanner" or not inside:
+        implausible = None if orient == "scanner" or inside else implausible_viewpoint(cloud)
+        if orient == "scanner" or not (inside or implausible):
             towards = orient_towards_viewpoints(cloud.points, normals, poses, cloud.scan_index)
             return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
-        note = "estimated, outward (a scanner pose inside the scan's bounding box was ignored)"
+        why = "a scanner pose inside the scan's bounding box" if inside else implausible
+        note = f"estimated, outward ({why} was ignored)"
         return cloud.with_points(cloud.points, normals=orient_consistently(cloud.points, normals)), note
     outward = orient_consistently(cloud.points, normals)
     return cloud.with_points(cloud.points, normals=outward), "estimated, outward"

@@ -80,6 +80,9 @@ class SightConfig:
     gnomonic_max_deg: float = 35.0
     """a view whose returns all lie within this angle of their mean direction is binned on its
     tangent plane (cheaper per query than azimuth and elevation); wider views spherically"""
+    max_layered_share: float = 0.15
+    """a pose is no viewpoint when more than this share of its returns lie far behind another
+    return of their own bin (``layered_share``): a scanner sees only the first surface along a ray"""
 
 
 @dataclass
@@ -195,7 +198,57 @@ def usable_poses(cloud: PointCloud) -> tuple[bool, str]:
         si = np.asarray(cloud.scan_index)
         if len(si) != len(cloud) or si.min(initial=0) < 0 or si.max(initial=0) >= len(poses):
             return False, "scan index does not match the scanner poses"
+    reason = implausible_viewpoint(cloud)
+    if reason is not None:
+        return False, reason
     return True, "scanner poses"
+
+
+def implausible_viewpoint(cloud: PointCloud, config: SightConfig | None = None) -> str | None:
+    """Why one of the cloud's scanner poses cannot be where its returns were seen from
+    (``layered_share`` above ``max_layered_share``), or None. The cloud has poses; several poses
+    need a scan index (views without one are not checked)."""
+    config = config or SightConfig()
+    poses = np.asarray(cloud.scanner_positions, dtype=np.float64).reshape(-1, 3)
+    if len(poses) > 1 and cloud.scan_index is None:
+        return None
+    points = np.asarray(cloud.points, dtype=np.float64)
+    scan_index = np.zeros(len(points), np.int64) if cloud.scan_index is None else np.asarray(cloud.scan_index)
+    for s, origin in enumerate(poses):
+        own = points[scan_index == s]
+        if len(own) >= config.min_view_points and (share := layered_share(own, origin, config)) > (
+            config.max_layered_share
+        ):
+            return (
+                f"scanner pose {s} sees {share:.0%} of its returns behind nearer ones along the same "
+                "ray (not a viewpoint: a placeholder pose?)"
+            )
+    return None
+
+
+def layered_share(points: np.ndarray, origin: np.ndarray, config: SightConfig | None = None) -> float:
+    """Share of a view's returns (N, 3) that lie behind another return of their own range-image
+    bin by more than a tenth of the view's extent. A scanner returns the first surface along each
+    ray, so a genuine view has almost none (a few at silhouette edges); a pose that is no viewpoint
+    (an identity pose under the part, say) bins front and back surfaces together."""
+    config = config or SightConfig()
+    p = np.asarray(points, dtype=np.float64)
+    d32 = (p - np.asarray(origin, np.float64)).astype(np.float32)
+    r = np.sqrt(np.einsum("ij,ij->i", d32, d32))
+    centre = d32.mean(axis=0)
+    basis = _narrow_view_basis(d32, r, config.gnomonic_max_deg)
+    az, el = _image_coords(d32, r, float(np.arctan2(centre[1], centre[0])), basis)
+    pick = np.random.default_rng(0).choice(len(p), min(len(p), config.spacing_sample), replace=False)
+    image = np.stack([az, el, np.zeros_like(az)], axis=1).astype(np.float32)
+    r8 = KnnIndex(image).query(image[pick], min(9, len(p))).dists[:, -1].astype(np.float64)
+    step = max(config.bin_steps * float(np.median(r8)) * np.sqrt(np.pi / 8.0), 1e-9)
+    i = np.floor((el - el.min()) / step).astype(np.int64)
+    j = np.floor((az - az.min()) / step).astype(np.int64)
+    flat = i * (int(j.max()) + 1) + j
+    nearest = np.full(int(flat.max()) + 1, np.inf)
+    np.minimum.at(nearest, flat, r)
+    extent = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    return float(np.mean(r - nearest[flat] > 0.1 * extent))
 
 
 def build_sight_lines(cloud: PointCloud, config: SightConfig = SightConfig()) -> SightLines | None:

@@ -353,3 +353,13 @@ def test_every_method_marks_each_vertex_observed_or_inferred_in_scan_units(metho
     # a complete sphere scan: the surface is observed nearly everywhere, within a millimetre or so
     assert result.metrics["provenance"]["observed_surface_share"] > 0.9
     assert np.median(attributes["distance_to_scan"]) < 2.0
+
+
+def test_estimate_oriented_normals_ignores_a_placeholder_pose_below_the_part(samples_dir):
+    from models.io import read_cloud
+
+    # libE57's bunny: an identity pose just below the bunny, outside its bounding box; trusting it
+    # turns the normals of the bunny's top towards its base
+    bunny = read_cloud(samples_dir / "bunnyInt32.e57")
+    _, note = estimate_oriented_normals(bunny)
+    assert note.startswith("estimated, outward") and "behind nearer ones" in note

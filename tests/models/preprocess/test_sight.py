@@ -185,3 +185,29 @@ def test_removed_volume_is_zero_for_a_field_that_stays_inside_the_observed_solid
 
 def test_labels_are_the_three_channels():
     assert {UNKNOWN, NEAR, FREE} == {0, 1, 2}
+
+
+def test_a_placeholder_pose_below_the_part_is_no_viewpoint(samples_dir):
+    from models.io import read_cloud
+
+    bunny = read_cloud(samples_dir / "bunnyInt32.e57")
+    ok, reason = usable_poses(bunny)
+    assert not ok and "behind nearer ones" in reason
+    assert build_sight_lines(bunny) is None
+
+
+@pytest.mark.parametrize("preset", ["single-view", "tripod-2-views", "noisy"])
+def test_genuine_scanner_views_see_almost_nothing_behind_nearer_returns(preset):
+    from models.preprocess.sight import layered_share
+
+    family, seed = part_of("test", 3)
+    cloud = scan_mesh_detailed(make_part(family, seed), preset, 0, units="mm").cloud
+    for s, origin in enumerate(cloud.scanner_positions):
+        assert layered_share(cloud.points[cloud.scan_index == s], origin) < 0.08
+    assert usable_poses(cloud)[0]
+
+
+def test_a_real_depth_camera_view_keeps_its_pose(samples_dir):
+    from models.io import read_cloud
+
+    assert usable_poses(read_cloud(samples_dir / "milk.pcd")) == (True, "scanner poses")
