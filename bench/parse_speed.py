@@ -7,7 +7,7 @@ subprocess, so that the peak resident set size of that child (``VmHWM``, which u
 ``ru_maxrss`` does not inherit the parent's peak across ``exec``) measures the read alone:
 interpreter + imports + the read; laspy is imported before the clock starts. Throughput = points / wall seconds of the ``read_cloud`` call (best of
 ``--repeats`` runs, each in its own process; the file is in the page cache after writing, so this
-is parse speed, not disk speed). Goals from issue 2: >= 20 M points/s, <= 1.5 GB peak.
+is parse speed, not disk speed). Goals: >= 20 M points/s, <= 1.5 GB peak.
 
 Prints a markdown table and writes ``bench/results/parse_speed.json`` with the machine named.
 """

@@ -56,7 +56,7 @@ ORDER = (
 OWN_FIGURES: dict[str, tuple[str, ...]] = {
     "reliability_chaos": ("reliability_kills.png", "reliability_broker.png"),
 }
-#: the methods issue 7 asks the quality bench to compare (the report names those not registered)
+#: the methods the quality bench compares (the report names those not registered)
 ISSUE_METHODS = (
     "c2r3d",
     "c2r3d-nocomplete",
@@ -67,7 +67,7 @@ ISSUE_METHODS = (
     "ball-pivoting",
     "alpha",
 )
-#: the paper's speed figure (issue 7): the number to beat, quoted with its card
+#: the paper's speed figure: the number to beat, quoted with its card
 PAPER_SECONDS = "13.2 s per object on an RTX 4070 (the paper)"
 
 
@@ -634,7 +634,7 @@ def render_parse_speed(r: Result, figures: Path) -> Section:
     goals = d.get("goals", {})
     return Section(
         "I/O: parse speed and peak memory",
-        f"Goals (issue 2): >= {goals.get('points_per_s', 0) / 1e6:.0f} M points/s, <= "
+        f"Goals: >= {goals.get('points_per_s', 0) / 1e6:.0f} M points/s, <= "
         f"{goals.get('peak_rss_bytes', 0) / 1e9:.1f} GB peak.\n\n" + table(rows),
     )
 

@@ -2,7 +2,7 @@
 
 ``run_job`` is what the Celery task calls and what unit tests call directly. The lease decides
 everything: no lease, no work; a lost lease (expired and re-claimed elsewhere, job deleted)
-means this attempt's outputs are discarded, never published. A heartbeat thread renews the
+means this attempt's outputs are discarded, never published. A forked heartbeat process renews the
 lease while the pipeline computes; the progress callback raises at the next stage boundary
 when the job was cancelled or the lease lost. Failures are recorded on the row as a typed
 ``error_code`` + message; nothing is returned to the broker (``ignore_result``).
