@@ -19,7 +19,7 @@ def read_log(run: Path) -> tuple[list[dict], list[dict]]:
     for line in (run / "log.jsonl").read_text().splitlines():
         e = json.loads(line)
         if "val_iou" in e:  # a grid prior row: its training loss and its validation together
-            train.append({"step": e["step"], "loss": e["loss"], "wall_s": e["seconds"]})
+            train.append({"step": e["step"], "loss": e["loss"], "wall_s": e["seconds"], "batch": True})
             val.append({"step": e["step"], "iou": e["val_iou"], "reference": e.get("val_hoppe_iou")})
         elif e.get("kind") == "train":
             train.append(e)
@@ -38,7 +38,10 @@ def main(run: Path = Path("runs/occ-light"), out: Path = Path("docs/training_los
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     ax[0].plot([e["step"] for e in train], [e["loss"] for e in train], lw=1)
     ax[0].set_xlabel("step")
-    ax[0].set_ylabel("BCE (training, mean per log interval)")
+    single = bool(train) and train[0].get("batch")
+    ax[0].set_ylabel(
+        "BCE (training batch at each validation)" if single else "BCE (training, mean per log interval)"
+    )
     ax[0].set_yscale("log")
     ax[0].grid(alpha=0.3)
     ax[1].plot([e["step"] for e in val], [e["iou"] for e in val], "o-", ms=3, label="network")

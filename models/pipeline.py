@@ -70,10 +70,10 @@ from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud, Transform
 
-#: the method used when none is named: the watertight classical field, by the rule of
-#: docs/adr/0002 (a learned method becomes the default only where it beats screened Poisson on
-#: both the synthetic split and the real-mesh set); ``c2r3d`` is one option away
-DEFAULT_METHOD = "implicit-hoppe"
+#: the method used when none is named: the learned grid prior, by the rule of docs/adr/0004
+#: (it beat the watertight classical field on both the synthetic split and the real-mesh set);
+#: ``implicit-hoppe`` needs no weights and no torch and is one option away
+DEFAULT_METHOD = "grid-prior"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
 STAGES = (

@@ -232,11 +232,12 @@ def test_get_method_unknown_name_lists_the_valid_ones():
     assert {"poisson", "ball-pivoting", "alpha"} <= set(info.value.details["valid"])
 
 
-def test_available_methods_start_with_the_baselines_and_default_to_the_watertight_classical_field():
+def test_available_methods_start_with_the_baselines_and_default_to_the_grid_prior():
     names = [m.name for m in available_methods()]
     assert names[:4] == ["poisson", "poisson-hull", "ball-pivoting", "alpha"]
-    assert DEFAULT_METHOD == "implicit-hoppe" == ReconstructOptions().method and DEFAULT_METHOD in names
-    assert not get_method(DEFAULT_METHOD).learned and "c2r3d" in names
+    assert DEFAULT_METHOD == "grid-prior" == ReconstructOptions().method and DEFAULT_METHOD in names
+    spec = get_method(DEFAULT_METHOD)
+    assert spec.learned and spec.needs_normals and spec.uses_sight_lines and "c2r3d" in names
     assert get_method("poisson") is BASELINES["poisson"]
 
 

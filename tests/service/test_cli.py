@@ -197,7 +197,7 @@ def test_methods_lists_the_baselines_and_marks_the_default():
     assert result.exit_code == 0
     lines = {line.split()[0]: line for line in result.stdout.splitlines()}
     assert {"poisson", "ball-pivoting", "alpha"} <= set(lines)
-    assert "[default]" in lines["implicit-hoppe"] and "default" not in lines["c2r3d"]
+    assert "default" in lines["grid-prior"] and "default" not in lines["implicit-hoppe"]
 
 
 def test_progress_bar_accepts_every_step_and_method_substages():

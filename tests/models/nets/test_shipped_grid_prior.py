@@ -10,10 +10,11 @@ from models.nets.grid_method import GridPriorField, load_grid_prior
 from models.nets.grid_prior import QUERY_TERMS, GridPriorNet
 from models.train.data import inside_mesh
 
-#: query IoU the shipped weights must exceed on the part below (docs/benchmarks.md, "grid prior")
-SHIPPED_MIN_IOU = 0.75
+#: query IoU the shipped weights must exceed on the part below, with a margin on both sides of the
+#: trained and untrained figures (docs/grid_prior.md, "Tests")
+SHIPPED_MIN_IOU = 0.7
 #: ... and the margin by which they must beat their own field without the grid or the local terms
-INPUT_MARGIN = 0.05
+INPUT_MARGIN = 0.1
 
 
 @pytest.fixture(scope="module")
