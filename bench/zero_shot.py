@@ -130,8 +130,8 @@ def plot(result: dict, methods: tuple[str, ...], out: Path) -> Path:
         centre = p.mean(axis=0)
         _, _, vt = np.linalg.svd(p[:: max(1, len(p) // 5000)] - centre, full_matrices=False)
         basis = vt
-        lo, hi = (p - centre) @ basis.T, None
-        lo, hi = lo.min(axis=0), lo.max(axis=0)
+        local = (p - centre) @ basis.T
+        lo, hi = local.min(axis=0), local.max(axis=0)
         radius = float((hi - lo).max()) / 2 * 1.1
         mid = (lo + hi) / 2
 
@@ -144,11 +144,15 @@ def plot(result: dict, methods: tuple[str, ...], out: Path) -> Path:
 
         ax = fig.add_subplot(len(names), len(methods) + 1, i * (len(methods) + 1) + 1, projection="3d")
         q = (p[np.random.default_rng(0).permutation(len(p))[:8000]] - centre) @ basis.T
-        ax.scatter(q[:, 0], q[:, 1], q[:, 2], s=0.3, c=q[:, 2], cmap="viridis", depthshade=False, linewidths=0)
+        ax.scatter(
+            q[:, 0], q[:, 1], q[:, 2], s=0.3, c=q[:, 2], cmap="viridis", depthshade=False, linewidths=0
+        )
         frame(ax)
         ax.set_title(f"{name}\n{len(p)} points", fontsize=8)
         for j, method in enumerate(methods):
-            ax = fig.add_subplot(len(names), len(methods) + 1, i * (len(methods) + 1) + j + 2, projection="3d")
+            ax = fig.add_subplot(
+                len(names), len(methods) + 1, i * (len(methods) + 1) + j + 2, projection="3d"
+            )
             mesh = result["meshes"].get((name, method))
             row = next(r for r in result["rows"] if r["input"] == name and r["method"] == method)
             if mesh is not None:
@@ -184,7 +188,12 @@ def main(argv: list[str] | None = None) -> dict:
     if not result["rows"]:
         parser.error(f"no input found under {args.data_root}")
     figure = plot(result, methods, args.figure)
-    payload = {"env": stamp(), "methods": list(methods), "resolution": args.resolution, "rows": result["rows"]}
+    payload = {
+        "env": stamp(),
+        "methods": list(methods),
+        "resolution": args.resolution,
+        "rows": result["rows"],
+    }
     write_json(args.out, payload)
     for row in result["rows"]:
         print(row)
