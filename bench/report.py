@@ -31,6 +31,10 @@ from bench.env import FIGURES, RESULTS, ROOT, pyplot
 DOC = ROOT / "docs" / "benchmarks.md"
 #: bench name -> the order of sections in the document (unknown names follow, sorted)
 ORDER = (
+    "real_meshes_grid",
+    "real_meshes_grid_noposes",
+    "quality_grid",
+    "quality_grid_refine",
     "quality",
     "quality_network",
     "real_meshes",
@@ -305,6 +309,10 @@ QUALITY_TITLES = {
     "real_meshes": "Real part meshes scanned like a tripod scanner: every classical method, with and without poses",
     "real_meshes_default": "Real part meshes: the default-method decision (tripod-2 with poses, ADR 0002)",
     "real_meshes_sight": "Lines of sight on the real-mesh set (scanner poses): with and without",
+    "real_meshes_grid": "Real part meshes with poses: grid-prior against the baselines (ADR 0004)",
+    "real_meshes_grid_noposes": "Real part meshes without poses: grid-prior against the baselines (ADR 0004)",
+    "quality_grid": "Synthetic test split: grid-prior against the baselines (ADR 0004, refine off)",
+    "quality_grid_refine": "Synthetic test split: grid-prior with its default refinement",
 }
 #: headline metrics against Poisson (which way is better: ``bench.quality.LOWER_IS_BETTER``)
 HEADLINE_METRICS = ("cd_l1", "f@1%", "nc", "iou")
