@@ -100,7 +100,7 @@ GRID_SETTINGS = [("small", 4, 4096), ("small", 8, 2048), ("fine", 4, 4096), ("wi
 
 
 def time_grid_steps(preset: str, b: int, q: int, steps: int) -> dict:
-    from models.nets.grid_prior import GRID_CHANNELS, GridPriorNet, get_grid_config
+    from models.nets.grid_prior import GRID_CHANNELS, QUERY_TERMS, GridPriorNet, get_grid_config
     from models.nets.grid_prior import count_parameters as grid_parameters
 
     cfg = get_grid_config(preset)
@@ -110,7 +110,7 @@ def time_grid_steps(preset: str, b: int, q: int, steps: int) -> dict:
     r = cfg.resolution
     grid = torch.rand(b, len(GRID_CHANNELS), r, r, r)
     queries = torch.rand(b, q, 3) * 2 - 1
-    terms = torch.randn(b, q, 2)
+    terms = torch.randn(b, q, len(QUERY_TERMS))
     labels = (queries.norm(dim=-1) < 0.7).float()
     times, losses = [], []
     for _ in range(steps + 1):
