@@ -101,3 +101,6 @@ class MethodSpec:
     uses_sight_lines: bool = False
     """takes ``MethodParams.sight``: an occupancy field it keeps empty where a scanner looked
     through, or a mesh it clips there"""
+    ready: Callable[[], object] | None = None
+    """loads what the method needs to run (its weights) or raises ``WeightsUnavailable``; the
+    service's readiness check calls it for the default method"""

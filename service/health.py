@@ -63,9 +63,10 @@ def check_storage(store: LocalArtifactStore) -> str:
 
 
 def check_weights(settings: Settings) -> str:
-    """Learned methods' weights, through the method registry; raises WeightsUnavailable when missing."""
+    """Learned methods' weights, through the method registry: the default method's are loaded
+    (``MethodSpec.ready``); raises WeightsUnavailable when they cannot be and weights are required."""
     from models.errors import WeightsUnavailable
-    from models.pipeline import available_methods
+    from models.pipeline import DEFAULT_METHOD, available_methods, get_method
 
     learned = [m.name for m in available_methods() if m.learned]
     if not learned:
@@ -73,7 +74,15 @@ def check_weights(settings: Settings) -> str:
         if settings.require_weights:
             raise WeightsUnavailable(message)
         return message
-    return "registered: " + ", ".join(learned)
+    default = get_method(DEFAULT_METHOD)
+    if default.ready is not None:
+        try:
+            default.ready()
+        except WeightsUnavailable as exc:
+            if settings.require_weights:
+                raise
+            return f"default method {default.name} cannot run: {exc}"
+    return f"registered: {', '.join(learned)}; default {default.name} ready"
 
 
 def readiness(settings: Settings, store: LocalArtifactStore) -> dict[str, tuple[bool, str]]:

@@ -138,5 +138,6 @@ GRID_METHODS: dict[str, MethodSpec] = {
         needs_normals=True,
         learned=True,
         uses_sight_lines=True,
+        ready=load_grid_prior,
     ),
 }

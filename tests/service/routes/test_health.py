@@ -110,3 +110,22 @@ async def test_openapi_documents_every_call_with_examples(client):
     body = spec["paths"]["/reconstruct"]["post"]["requestBody"]["content"]["multipart/form-data"]["schema"]
     assert {"file", "method", "resolution", "callback_url"} <= set(body["properties"])
     assert "422" in spec["paths"]["/reconstruct"]["post"]["responses"]
+
+
+def test_weights_check_loads_the_default_methods_weights(settings, monkeypatch):
+    from dataclasses import replace
+
+    from models.errors import WeightsUnavailable
+    from models.pipeline import DEFAULT_METHOD, get_method
+    from service import health
+
+    assert health.check_weights(settings).endswith(f"default {DEFAULT_METHOD} ready")
+
+    def missing():
+        raise WeightsUnavailable("grid prior weights missing in /nowhere")
+
+    broken = replace(get_method(DEFAULT_METHOD), ready=missing)
+    monkeypatch.setattr("models.pipeline.get_method", lambda name: broken)
+    assert "cannot run" in health.check_weights(settings)
+    with pytest.raises(WeightsUnavailable):
+        health.check_weights(settings.model_copy(update={"require_weights": True}))
