@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from models.io import read_cloud, read_glb_metadata, read_mesh
 from models.metrics import mesh_quality
+from models.pipeline import DEFAULT_METHOD
 from service.cli import _STEPS, EXIT_USER_ERROR, app, progress_bar
 
 runner = CliRunner()
@@ -103,7 +104,7 @@ def test_reconstruct_real_quickstart_scan_gives_a_watertight_glb_in_the_scan_fra
     mesh = trimesh.load(glb, force="mesh", process=False)
     # trimesh's own check, independent of the project's metrics, and the JSON agrees with it
     assert mesh.is_watertight and mesh.volume > 0
-    assert metrics["mesh"]["watertight"] is True and metrics["method"] == "implicit-hoppe"
+    assert metrics["mesh"]["watertight"] is True and metrics["method"] == DEFAULT_METHOD == "grid-prior"
     lo, hi = _bbox(read_cloud(samples_dir / "milk.pcd").points)
     margin = 0.1 * float(np.linalg.norm(hi - lo))
     # the sensor frame (metres) is kept: the mesh covers the scan, and does not balloon past it
