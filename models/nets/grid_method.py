@@ -8,6 +8,7 @@ Weights ship as ``models/weights/grid_prior.pt`` (a float32 ``state_dict``) with
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
 from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
 from models.nets.methods import LearnedMesh
+from models.scene.implicit import meshing_config
 from models.structures import Mesh, PointCloud
 
 GRID_FILE = "grid_prior.pt"
@@ -95,10 +97,8 @@ class GridPriorField:
 
 
 def grid_meshing_config(resolution: int) -> MeshingConfig:
-    base = resolution
-    while base % 2 == 0 and base // 2 >= 32:
-        base //= 2
-    return MeshingConfig(resolution=resolution, base_resolution=base, chunk_size=131_072)
+    """``implicit-hoppe``'s coarse-to-fine levels, decoded in larger chunks (one network pass each)."""
+    return replace(meshing_config(resolution), chunk_size=131_072)
 
 
 def reconstruct_grid_prior(
