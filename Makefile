@@ -16,7 +16,12 @@ $(BIN)/c2r3d: pyproject.toml requirements/lock.txt
 	$(BIN)/python -m pip check
 	touch $(BIN)/c2r3d
 
-setup: $(BIN)/c2r3d
+# the Khronos glTF-Validator that the export tests run (versions locked in package-lock.json)
+GLTF_VALIDATOR := tools/gltf-validator/node_modules/.package-lock.json
+$(GLTF_VALIDATOR): tools/gltf-validator/package-lock.json $(BIN)/c2r3d
+	npm ci --prefix tools/gltf-validator --no-audit --no-fund --silent
+
+setup: $(BIN)/c2r3d $(GLTF_VALIDATOR)
 
 ## demo: set everything up, then reconstruct the shipped sample scan (no server): GLB + PLY + metrics JSON
 demo: setup

@@ -49,6 +49,7 @@ import numpy as np
 
 from models.baselines import BASELINES
 from models.errors import InvalidInput, UnknownComponent
+from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.methods import MethodParams, MethodSpec, ProgressFn, check_anchor, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
@@ -64,6 +65,7 @@ from models.preprocess import (
 )
 from models.preprocess.clean import CleanReport
 from models.preprocess.sight import SightLines, build_sight_lines, implausible_viewpoint, sight_report
+from models.preprocess.up import infer_up
 from models.scene.implicit import IMPLICIT_METHODS
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
@@ -269,6 +271,9 @@ class ReconstructionResult:
     objects: tuple = ()
     """``models.scene.run.ObjectResult`` per object when ``options.scene.mode == "all"`` (then
     ``mesh`` is their union); empty otherwise"""
+    up: UpFrame = DEFAULT_FRAME
+    """the scan's up direction and its evidence (``models.preprocess.up``); the exports stand
+    the mesh on it (``ExportOptions.up``)"""
 
 
 def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "auto") -> tuple[PointCloud, str]:
@@ -530,6 +535,7 @@ def reconstruct(
         from models.scene.run import reconstruct_scene
 
         return reconstruct_scene(cloud, options, progress)
+    up = infer_up(cloud, options.scene.clean.up)
     clock = StageClock(progress)
     prepared = prepare_input(cloud, options, method, clock)
     unit, transform, params = prepared.unit, prepared.transform, prepared.params
@@ -590,6 +596,7 @@ def reconstruct(
         "tiling": tiling,
         "refine": refine_report,
         "sight_lines": sight_lines,
+        "up": up.to_dict(),
         "mesh": mesh_quality(local),
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }
@@ -607,7 +614,9 @@ def reconstruct(
     inference = getattr(unit_mesh, "inference", None)  # learned methods: views, queries, anchor
     if inference:
         result_metrics["inference"] = dict(inference)
-    return ReconstructionResult(mesh=mesh, metrics=result_metrics, completed=completed, timings=timings)
+    return ReconstructionResult(
+        mesh=mesh, metrics=result_metrics, completed=completed, timings=timings, up=up
+    )
 
 
 __all__ = [

@@ -132,6 +132,29 @@ def _export_outputs(
     return written, result.report
 
 
+def _export_scene_outputs(
+    result, out: Path, *, formats: list[str], options: dict, metadata: dict, floor_node: bool
+) -> list[Path]:
+    """A scene's per-object files under OUT_scene/ and, when OUT is a GLB, the scene GLB as OUT
+    itself (replacing the merged mesh written there)."""
+    import os
+
+    from models.export import ExportOptions
+    from models.scene.export import export_scene, floor_mesh
+
+    scene_dir = out.parent / f"{out.stem}_scene"
+    floor = floor_mesh(result.metrics, result.objects) if floor_node else None
+    exported = export_scene(
+        result.objects, scene_dir, ExportOptions(formats=tuple(formats), **options), metadata, floor=floor
+    )
+    scene_glb = exported.artifacts.pop("scene.glb")
+    if out.suffix.lower() == ".glb":
+        os.replace(scene_glb, out)
+    else:
+        exported.artifacts["scene.glb"] = scene_glb
+    return sorted(exported.artifacts.values())
+
+
 @app.command()
 def reconstruct(
     scan: Annotated[
@@ -207,7 +230,13 @@ def reconstruct(
     remove_walls: Annotated[
         bool, typer.Option("--remove-walls", help="also drop large vertical planes")
     ] = False,
-    up: Annotated[str | None, typer.Option(help="the scan's up vector X,Y,Z for floor detection")] = None,
+    up: Annotated[
+        str | None,
+        typer.Option(
+            help="the scan's up direction: +z, -y, ... or X,Y,Z (default: from the floor, the format or "
+            "the sensor frame); GLB/USD stand it upright, floor detection looks along it"
+        ),
+    ] = None,
     plane_threshold: Annotated[
         float | None,
         typer.Option(help="floor/wall inlier distance in scan units (default 0.5 % of the diagonal)"),
@@ -235,8 +264,15 @@ def reconstruct(
         float | None, typer.Option(help="target cell size in scan units (tiles when needed)")
     ] = None,
     tile_cells: Annotated[int, typer.Option(help="lattice cells per tile edge")] = 64,
+    floor_node: Annotated[
+        bool, typer.Option("--floor-node", help="mode all: add the removed floor to the scene GLB as a node")
+    ] = False,
 ) -> None:
-    """Reconstruct a watertight mesh from a scan and write it (with metrics)."""
+    """Reconstruct a watertight mesh from a scan and write it (with metrics).
+
+    With ``--mode all`` and a ``.glb`` OUT, OUT is the scene (one named node per object, its
+    metrics in the node's extras); per-object files go to OUT_scene/objects/NN/, and the other
+    formats of OUT (.ply, ...) hold the objects merged into one mesh."""
     from models.io import read_cloud, read_mesh
     from models.pipeline import reconstruct as run_pipeline
     from models.scene.options import scene_options_from
@@ -303,23 +339,18 @@ def reconstruct(
                 result.mesh,
                 out,
                 formats=_output_formats(out, ply, formats),
-                options=dict(faces=faces, lod=lod, smooth=smooth, center=center),
+                options=dict(faces=faces, lod=lod, smooth=smooth, center=center, up=result.up),
                 metadata={"source": scan.name, "method": summary["method"], "metrics": result.metrics},
             )
             if result.objects:
-                from models.export import ExportOptions
-                from models.scene.export import export_scene
-
-                scene_dir = out.parent / f"{out.stem}_scene"
-                scene_export = export_scene(
-                    result.objects,
-                    scene_dir,
-                    ExportOptions(
-                        formats=tuple(_output_formats(out, ply, formats)), faces=faces, lod=lod, smooth=smooth
-                    ),
-                    {"source": scan.name, "method": summary["method"]},
+                written += _export_scene_outputs(
+                    result,
+                    out,
+                    formats=_output_formats(out, ply, formats),
+                    options=dict(faces=faces, lod=lod, smooth=smooth, up=result.up),
+                    metadata={"source": scan.name, "method": summary["method"]},
+                    floor_node=floor_node,
                 )
-                written += sorted(scene_export.artifacts.values())
             report = {
                 **result.metrics,
                 "source": {"path": str(scan), "format": cloud.source_format, "load_seconds": load_seconds},

@@ -13,7 +13,7 @@ from pydantic_core import PydanticCustomError
 from models.errors import InvalidInput
 from models.methods import MAX_VIEWS
 from models.pipeline import DEFAULT_METHOD
-from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_numbers, scene_options_from
+from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, scene_options_from
 from worker.jobs import TERMINAL
 from worker.submit import OUTPUTS, JobRequest
 
@@ -67,7 +67,7 @@ def _scene_vector(value, name: str):
     if isinstance(value, list) and len(value) == 1 and isinstance(value[0], str):
         value = value[0]
     try:
-        return parse_numbers(value, VECTOR_COUNTS[name], name)
+        return parse_vector(value, name)
     except InvalidInput as exc:
         raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
 
@@ -167,7 +167,13 @@ class ReconstructCreate(BaseModel):
     )
     remove_floor: bool = Field(False, description="drop the floor/table plane (RANSAC)")
     remove_walls: bool = Field(False, description="also drop large vertical planes (needs remove_floor)")
-    up: list[float] | None = Field(None, examples=["0,0,1"], description="the scan's up vector x,y,z")
+    up: list[float] | None = Field(
+        None,
+        examples=["+z", "0,0,1"],
+        description="the scan's up direction: an axis (+z, -y, ...) or a vector x,y,z; default: from "
+        "the floor, the format or the sensor frame (models.preprocess.up). Floor detection looks along "
+        "it and GLB/USD outputs stand it upright",
+    )
     plane_threshold: float | None = Field(
         None, **_POSITIVE, description="floor/wall inlier distance (scan units)"
     )

@@ -17,3 +17,14 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 def samples_dir() -> Path:
     """The repository's shipped ``samples/`` folder (licensed real files; see samples/README.md)."""
     return REPO_ROOT / "samples"
+
+
+@pytest.fixture
+def conforming_outputs(tmp_path):
+    """After the test, every GLB/USD/USDZ it wrote under ``tmp_path`` must pass the Khronos
+    glTF-Validator and usd-core's validators (``tests/conformance.py``). Suites that write
+    exports make it autouse in their conftest."""
+    yield
+    from tests.conformance import assert_conforming, written_files
+
+    assert_conforming(written_files(tmp_path))

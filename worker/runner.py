@@ -28,6 +28,7 @@ import numpy as np
 
 from models.errors import C2R3DError
 from models.export import EXPORTERS, ExportOptions, export, media_type
+from models.export.frame import DEFAULT_FRAME
 from models.io import read_cloud, read_mesh, write_cloud
 from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
@@ -258,7 +259,8 @@ def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scr
     timings = jsonable(getattr(result, "timings", {}) or {})
     files: dict[str, Path] = {}
     export_report: dict | None = None
-    options = export_options_for(job.options)
+    # GLB/USD stand the mesh on the scan's up direction the pipeline found
+    options = dataclasses.replace(export_options_for(job.options), up=getattr(result, "up", DEFAULT_FRAME))
     if options.formats:
         # carried inside every file that can hold it (GLB extras, USD customData, PLY/OBJ comments)
         metadata = {

@@ -7,7 +7,9 @@ format, and ``mesh.glb`` additionally embeds the coarser levels as ``MSFT_lod`` 
 Units: GLB and USD/USDZ in metres (scaled exactly from the scan's unit, recorded as
 ``original_units``); PLY, OBJ and STL in the scan's own units. Frame: the scan's, unless
 ``center=True``, which subtracts the bounding-box centre (recorded as ``center_offset`` in
-the scan's units: ``scan = exported_in_scan_units + center_offset``).
+the scan's units: ``scan = exported_in_scan_units + center_offset``). GLB and USD add one root
+rotation that stands the scan's up direction on the viewer's up axis (``ExportOptions.up``,
+recorded as ``up`` with its inverse); vertices stay in the scan's frame beneath it.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from models.errors import InvalidInput, UnknownComponent
+from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.export.gltf import write_glb
 from models.export.metadata import GENERATOR, check_user_metadata, json_safe
 from models.export.obj_stl import write_obj, write_stl
@@ -45,16 +48,19 @@ class Exporter:
     """the format is in metres (the mesh is scaled); otherwise it keeps the scan's units"""
     media_type: str
     """IANA media type, for HTTP responses"""
+    oriented: bool = False
+    """the format has a scene graph that takes the up rotation (``write(..., frame=UpFrame)``);
+    the others keep the scan's frame as it is"""
 
 
 #: output format name -> exporter
 EXPORTERS: dict[str, Exporter] = {
-    "glb": Exporter(write_glb, "glb", metres=True, media_type="model/gltf-binary"),
+    "glb": Exporter(write_glb, "glb", metres=True, media_type="model/gltf-binary", oriented=True),
     "ply": Exporter(write_ply, "ply", metres=False, media_type="application/x-ply"),
     "obj": Exporter(write_obj, "obj", metres=False, media_type="model/obj"),
     "stl": Exporter(write_stl, "stl", metres=False, media_type="model/stl"),
-    "usdz": Exporter(write_usdz, "usdz", metres=True, media_type="model/vnd.usdz+zip"),
-    "usd": Exporter(write_usd, "usd", metres=True, media_type="model/vnd.usd"),
+    "usdz": Exporter(write_usdz, "usdz", metres=True, media_type="model/vnd.usdz+zip", oriented=True),
+    "usd": Exporter(write_usd, "usd", metres=True, media_type="model/vnd.usd", oriented=True),
 }
 
 
@@ -83,6 +89,9 @@ class ExportOptions:
     """move the bounding-box centre to the origin instead of keeping the scan frame"""
     lod_fractions: tuple[float, ...] = DEFAULT_LOD_FRACTIONS
     """face share of each level relative to LOD 0 (100 %, 25 %, 5 %)"""
+    up: UpFrame = DEFAULT_FRAME
+    """the scan's up direction (``models.preprocess.up.infer_up``): GLB and USD stand it on the
+    viewer's up axis with one root rotation; PLY, OBJ and STL keep the scan's frame"""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "formats", tuple(self.formats))
@@ -112,12 +121,16 @@ def validate_options(options: ExportOptions) -> None:
         raise InvalidInput(f"smooth must be an integer >= 0, got {options.smooth!r}", code="invalid_option")
 
 
-def _atomic_write(exporter: Exporter, mesh: Mesh, path: Path, metadata: dict, lower: Sequence[Mesh]) -> None:
+def _atomic_write(
+    exporter: Exporter, mesh: Mesh, path: Path, metadata: dict, lower: Sequence[Mesh], frame: UpFrame
+) -> None:
     # write beside the target and rename, so a reader never sees half a file
     # the extension stays last: usd-core picks the layer format from it
     tmp = path.with_name(f".tmp{os.getpid()}-{path.name}")
     try:
-        exporter.write(mesh, tmp, metadata, lower_levels=lower)
+        exporter.write(
+            mesh, tmp, metadata, lower_levels=lower, **({"frame": frame} if exporter.oriented else {})
+        )
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -197,6 +210,7 @@ def export(
                 "scale_to_metres": 1.0 if exporter.metres else factor,
                 "frame": "centered" if options.center else "scan",
                 "center_offset": json_safe(offset),
+                "up": options.up.to_dict(),
                 "lod": {
                     "level": k,
                     "levels": len(levels),
@@ -209,7 +223,7 @@ def export(
             lower = chosen[1:] if (k == 0 and fmt == "glb") else ()
             path = out_dir / name
             t = time.perf_counter()
-            _atomic_write(exporter, level, path, file_meta, lower)
+            _atomic_write(exporter, level, path, file_meta, lower, options.up)
             write_seconds[name] = time.perf_counter() - t
             artifacts[name] = path
             sizes[name] = path.stat().st_size
@@ -219,6 +233,7 @@ def export(
             "units": {"original": mesh.units, "scale_to_metres": factor},
             "frame": "centered" if options.center else "scan",
             "center_offset": offset,
+            "up": options.up.to_dict(),
             "bytes": sizes,
             "seconds": {"postprocess": t_post, "write": write_seconds, "total": time.perf_counter() - t0},
         }

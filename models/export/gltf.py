@@ -3,8 +3,11 @@
 Written directly (json + numpy) rather than through trimesh because trimesh's exporter keeps
 no LOD structure and no custom vertex attributes. The layout:
 
-- node 0 carries LOD 0 and is the scene's only root, so every viewer shows the full mesh;
-- with LODs, the coarser meshes are nodes listed only in node 0's ``MSFT_lod`` extension
+- node 0, ``scan_frame``, is the scene's only root: its matrix rotates the scan's up direction
+  onto glTF's +Y (``models.export.frame``) and its ``extras.up`` holds the inverse, so viewers
+  show the part upright while every vertex stays in the scan's frame;
+- node 1, its child, carries LOD 0, so every viewer shows the full mesh;
+- with LODs, the coarser meshes are nodes listed only in node 1's ``MSFT_lod`` extension
   (``extensionsUsed``, not ``Required``): viewers that know it (Babylon.js, Unity/Unreal
   importers) switch levels by ``MSFT_screencoverage``; the others ignore them;
 - the top-level ``extras`` (what ``models.io.read_glb_metadata`` and ``read_mesh`` read, units
@@ -27,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from models.errors import InvalidInput
+from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.export.units import float32_origin
 from models.structures import Mesh
 
@@ -82,12 +86,47 @@ def _primitive(builder: _Builder, mesh: Mesh, origin: np.ndarray) -> dict:
     return {"attributes": attributes, "indices": indices, "mode": 4}
 
 
-def write_glb(mesh: Mesh, path: Path, metadata: dict, *, lower_levels: Sequence[Mesh] = ()) -> None:
-    """Write ``mesh`` (in metres) and optional coarser ``lower_levels`` to one GLB at ``path``."""
+def root_node(frame: UpFrame, children: list[int]) -> dict:
+    """The scene's one root: a rotation taking the scan's up direction to glTF's +Y (none when the
+    scan is Y-up), over ``children`` in the scan's frame; its ``extras`` say how to undo it."""
+    node: dict = {"name": "scan_frame", "children": children, "extras": {"up": frame.to_dict()}}
+    if frame.axis != "+y":
+        # glTF matrices are column-major
+        node["matrix"] = [float(x) for x in frame.to_y_up.T.reshape(-1)]
+    return node
+
+
+def write_document(path: Path, gltf: dict, builder: _Builder) -> None:
+    """Serialise ``gltf`` (with ``builder``'s accessors and views) as one GLB at ``path``."""
+    gltf["accessors"], gltf["bufferViews"] = builder.accessors, builder.views
+    while len(builder.blob) % 4:
+        builder.blob.append(0)
+    gltf["buffers"] = [{"byteLength": len(builder.blob)}]
+    text = json.dumps(gltf, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    total = 12 + 8 + len(text) + 8 + len(builder.blob)
+    with open(path, "wb") as fh:
+        fh.write(struct.pack("<4sII", b"glTF", 2, total))
+        fh.write(struct.pack("<I4s", len(text), b"JSON"))
+        fh.write(text)
+        fh.write(struct.pack("<I4s", len(builder.blob), b"BIN\x00"))
+        fh.write(bytes(builder.blob))
+
+
+def write_glb(
+    mesh: Mesh,
+    path: Path,
+    metadata: dict,
+    *,
+    lower_levels: Sequence[Mesh] = (),
+    frame: UpFrame = DEFAULT_FRAME,
+) -> None:
+    """Write ``mesh`` (in metres, the scan's frame) and optional coarser ``lower_levels`` to one
+    GLB at ``path``, under a root node that stands the scan's ``frame.up`` on glTF's +Y."""
     builder = _Builder()
     levels = [mesh, *lower_levels]
     origin = float32_origin(np.asarray(mesh.vertices, dtype=np.float64))
-    meshes, nodes = [], []
+    meshes, nodes = [], [root_node(frame, [1])]
     for k, level in enumerate(levels):
         meshes.append(
             {
@@ -107,27 +146,13 @@ def write_glb(mesh: Mesh, path: Path, metadata: dict, *, lower_levels: Sequence[
         "scenes": [{"name": "c2r3d", "nodes": [0], "extras": metadata}],
         "nodes": nodes,
         "meshes": meshes,
-        "accessors": builder.accessors,
-        "bufferViews": builder.views,
-        "buffers": [{"byteLength": 0}],
     }
     if lower_levels:
-        nodes[0]["extensions"] = {"MSFT_lod": {"ids": list(range(1, len(levels)))}}
+        nodes[1]["extensions"] = {"MSFT_lod": {"ids": list(range(2, len(levels) + 1))}}
         coverage = list(_SCREEN_COVERAGE[: len(levels) - 1]) + [0.0]
-        nodes[0]["extras"] = {"MSFT_screencoverage": coverage}
+        nodes[1]["extras"] = {"MSFT_screencoverage": coverage}
         gltf["extensionsUsed"] = ["MSFT_lod"]
-    while len(builder.blob) % 4:
-        builder.blob.append(0)
-    gltf["buffers"][0]["byteLength"] = len(builder.blob)
-    text = json.dumps(gltf, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
-    text += b" " * (-len(text) % 4)
-    total = 12 + 8 + len(text) + 8 + len(builder.blob)
-    with open(path, "wb") as fh:
-        fh.write(struct.pack("<4sII", b"glTF", 2, total))
-        fh.write(struct.pack("<I4s", len(text), b"JSON"))
-        fh.write(text)
-        fh.write(struct.pack("<I4s", len(builder.blob), b"BIN\x00"))
-        fh.write(bytes(builder.blob))
+    write_document(path, gltf, builder)
 
 
 def read_glb_json(path: Path) -> dict:

@@ -1,10 +1,14 @@
 """USD / USDZ writer (Pixar's ``usd-core``, ``pxr``).
 
-The stage declares ``metersPerUnit = 1`` and ``upAxis = Z`` (scanners and CAD are Z-up; the
-scan's frame is kept, not rotated) and points are written in metres. Layout::
+The stage declares ``metersPerUnit = 1`` and the scan's up axis (``ExportOptions.up``): a Z-up
+scan gets ``upAxis = Z``, a Y-up scan ``upAxis = Y``, both with points exactly in the scan's
+frame; any other up direction (a Y-down camera frame, a tilted scan) gets ``upAxis = Y`` and a
+rotation on ``/Root`` that stands it upright (``models.export.frame``). Points are in metres.
+Layout::
 
-    /Root            Xform, the default prim; customData = the metadata; a float64
-                     translate op when the mesh is far from the origin (see units.py)
+    /Root            Xform, the default prim; customData = the metadata; the up rotation
+                     when needed, then a float64 translate op when the mesh is far from the
+                     origin (see units.py)
     /Root/mesh       Mesh, subdivisionScheme "none" (a scanned part is not a subdivision
                      cage), normals, one ``primvars:<name>`` per vertex attribute
 
@@ -23,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.export.units import float32_origin
 from models.structures import Mesh
 
@@ -35,17 +40,20 @@ def _usd_value(value):
     return value
 
 
-def _write_stage(mesh: Mesh, path: Path, metadata: dict) -> None:
+def _write_stage(mesh: Mesh, path: Path, metadata: dict, frame: UpFrame) -> None:
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
     stage = Usd.Stage.CreateNew(str(path))
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if frame.axis == "+z" else UsdGeom.Tokens.y)
     text = json.dumps(metadata, separators=(",", ":"), sort_keys=True)
     stage.GetRootLayer().customLayerData = {"c2r3d_json": text}
     root = UsdGeom.Xform.Define(stage, "/Root")
     stage.SetDefaultPrim(root.GetPrim())
     root.GetPrim().SetCustomData({"c2r3d": _usd_value(metadata), "c2r3d_json": text})
+    if frame.axis not in ("+z", "+y"):
+        # USD composes row vectors (p' = p M), so the column-vector rotation goes in transposed
+        root.AddTransformOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Matrix4d(frame.to_y_up.T.tolist()))
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     origin = float32_origin(vertices)
     if np.any(origin != 0.0):
@@ -76,18 +84,22 @@ def _write_stage(mesh: Mesh, path: Path, metadata: dict) -> None:
     stage.GetRootLayer().Save()
 
 
-def write_usd(mesh: Mesh, path: Path, metadata: dict, *, lower_levels=()) -> None:
+def write_usd(
+    mesh: Mesh, path: Path, metadata: dict, *, lower_levels=(), frame: UpFrame = DEFAULT_FRAME
+) -> None:
     """A binary USD (``.usd``, crate format) at ``path``; ``mesh`` in metres."""
-    _write_stage(mesh, Path(path), metadata)
+    _write_stage(mesh, Path(path), metadata, frame)
 
 
-def write_usdz(mesh: Mesh, path: Path, metadata: dict, *, lower_levels=()) -> None:
+def write_usdz(
+    mesh: Mesh, path: Path, metadata: dict, *, lower_levels=(), frame: UpFrame = DEFAULT_FRAME
+) -> None:
     """A USDZ package at ``path`` holding one crate layer; ``mesh`` in metres."""
     from pxr import UsdUtils
 
     with tempfile.TemporaryDirectory(prefix="c2r3d-usd-") as tmp:
         layer = Path(tmp) / "mesh.usdc"
-        _write_stage(mesh, layer, metadata)
+        _write_stage(mesh, layer, metadata, frame)
         packaged = Path(tmp) / "mesh.usdz"
         if not UsdUtils.CreateNewUsdzPackage(str(layer), str(packaged)):
             raise OSError(f"usd-core could not package {layer}")

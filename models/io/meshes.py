@@ -21,6 +21,7 @@ import struct
 import numpy as np
 
 from models.errors import InvalidInput
+from models.export.frame import UpFrame
 from models.io.builder import CloudBuilder, normalise_unit, resolve_units
 from models.io.source import Source
 from models.structures import Mesh, PointCloud
@@ -63,6 +64,21 @@ def read_glb_metadata(buffer) -> dict:
     return extras if isinstance(extras, dict) else {}
 
 
+def _glb_frame(source: Source, fmt: str) -> tuple[str | None, UpFrame | None]:
+    """A GLB's declared units and, for one that c2r3d wrote, the up frame whose root rotation
+    trimesh applied (undone by the readers, so the mesh comes back in the scan's frame)."""
+    if fmt != "glb":
+        return None, None
+    extras = read_glb_metadata(source.buffer)
+    units = normalise_unit(str(extras.get("units", "m"))) or "m"
+    up = extras.get("up")
+    try:
+        frame = UpFrame.from_dict(up) if isinstance(up, dict) else None
+    except (InvalidInput, KeyError, TypeError, ValueError):
+        frame = None
+    return units, frame
+
+
 def read_mesh_trimesh(source: Source, fmt: str, *, units=None) -> Mesh:
     mesh = _load(source, fmt)
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
@@ -73,9 +89,9 @@ def read_mesh_trimesh(source: Source, fmt: str, *, units=None) -> Mesh:
         raise InvalidInput(f"{fmt.upper()}: no faces (use read_cloud for point clouds)", code="no_faces")
     if not np.isfinite(vertices).all():
         raise InvalidInput(f"{fmt.upper()}: non-finite vertex coordinates", code="corrupt_file")
-    file_units = None
-    if fmt == "glb":
-        file_units = normalise_unit(str(read_glb_metadata(source.buffer).get("units", "m"))) or "m"
+    file_units, frame = _glb_frame(source, fmt)
+    if frame is not None:
+        vertices = frame.points_to_scan_frame(vertices)
     return Mesh(vertices=vertices, faces=faces, units=resolve_units(file_units, units))
 
 
@@ -87,13 +103,14 @@ def read_mesh_vertices(source: Source, fmt: str, *, max_points=None, units=None,
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if len(vertices) == 0:
         raise InvalidInput(f"{fmt.upper()}: no vertices", code="no_points")
+    file_units, frame = _glb_frame(source, fmt)
+    meta: dict = {"faces": int(len(getattr(mesh, "faces", [])))}
+    if frame is not None:
+        vertices = frame.points_to_scan_frame(vertices)
+        meta["up"] = list(frame.up)
     builder = CloudBuilder(max_points=max_points, seed=seed)
     builder.add(vertices)
-    file_units = None
-    if fmt == "glb":
-        file_units = normalise_unit(str(read_glb_metadata(source.buffer).get("units", "m"))) or "m"
-    return builder.build(source_format=fmt, units=resolve_units(file_units, units),
-                         meta={"faces": int(len(getattr(mesh, "faces", [])))})  # fmt: skip
+    return builder.build(source_format=fmt, units=resolve_units(file_units, units), meta=meta)
 
 
 def _obj_vertices(source: Source, *, max_points, units, seed) -> PointCloud:

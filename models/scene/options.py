@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from models.errors import InvalidInput
+from models.export.frame import parse_up
 from models.scene.cleanup import SceneCleanConfig
 from models.scene.cluster import ClusterConfig
 from models.scene.region import Ball, Box
@@ -66,6 +67,14 @@ def parse_numbers(value, counts: tuple[int, ...], name: str) -> list[float] | No
     return numbers
 
 
+def parse_vector(value, name: str) -> list[float] | None:
+    """A vector option (a key of ``VECTOR_COUNTS``) as numbers; ``up`` also takes an axis name
+    (``+z``, ``-y``, ...; ``models.export.frame.parse_up``) and comes back as a unit vector."""
+    if name == "up" and value is not None and not (isinstance(value, str) and not value.strip()):
+        return list(parse_up(value))
+    return parse_numbers(value, VECTOR_COUNTS[name], name)
+
+
 def scene_options_from(values: Mapping) -> dict:
     """Scene options (keys of ``SCENE_DEFAULTS``; other keys ignored, missing/None = default;
     vectors as ``"x,y,z"`` strings or number lists) -> ``{"crop": Box | None, "roi": Ball | None,
@@ -76,7 +85,7 @@ def scene_options_from(values: Mapping) -> dict:
     value the configs refuse.
     """
     v = {k: (SCENE_DEFAULTS[k] if values.get(k) is None else values[k]) for k in SCENE_DEFAULTS}
-    vectors = {name: parse_numbers(v[name], counts, name) for name, counts in VECTOR_COUNTS.items()}
+    vectors = {name: parse_vector(v[name], name) for name in VECTOR_COUNTS}
     if vectors["crop"] is not None and vectors["crop_box"] is not None:
         raise InvalidInput(
             "give crop or crop_box, not both", code="invalid_option", details={"field": "crop_box"}

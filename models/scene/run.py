@@ -28,6 +28,7 @@ import numpy as np
 from models.errors import InvalidInput
 from models.methods import ProgressFn, no_progress
 from models.metrics import mesh_quality
+from models.preprocess.up import infer_up
 from models.scene.cleanup import SceneCleanConfig, clean_scene
 from models.scene.cluster import ClusterConfig, SceneObject, segment_objects
 from models.scene.region import apply_region
@@ -145,17 +146,19 @@ def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_prog
 
     start = time.perf_counter()
     parts, report = prepare_scene(cloud, options, progress)
+    floors = [p["normal"] for p in report.get("clean", {}).get("planes", []) if p["kind"] == "floor"]
+    up = infer_up(cloud, options.scene.clean.up, floors[0] if floors else None)
     single = replace(options, crop=None, roi=None, scene=SceneConfig())
     if options.scene.mode != "all":
         record, part = parts[0]
         result = reconstruct(part, single, progress)
         if record is not None:
             report["selected"] = record.to_dict()
-        metrics = {**result.metrics, "scene": report}
+        metrics = {**result.metrics, "scene": report, "up": up.to_dict()}
         timings = {**result.timings, "scene": time.perf_counter() - start - result.timings["total"]}
         timings["total"] = time.perf_counter() - start
         metrics["timings"] = timings
-        return replace(result, metrics=metrics, timings=timings)
+        return replace(result, metrics=metrics, timings=timings, up=up)
     # one reconstruction per object; the reference (one mesh of one part) cannot apply to each
     per_object = replace(single, reference=None)
     objects: list[ObjectResult] = []
@@ -189,9 +192,10 @@ def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_prog
         "input_points": len(cloud),
         "mesh": mesh_quality(local),
         "scene": report,
+        "up": up.to_dict(),
         "objects": [{"name": o.record.name, **o.record.to_dict(), "metrics": o.metrics} for o in objects],
         "timings": timings,
     }
     return ReconstructionResult(
-        mesh=mesh, metrics=metrics, completed=None, timings=timings, objects=tuple(objects)
+        mesh=mesh, metrics=metrics, completed=None, timings=timings, objects=tuple(objects), up=up
     )

@@ -280,9 +280,17 @@ async function showJob(job) {
     const mesh = await viewer.showMesh(await api.fetchArtifact(glb.url));
     if (state.shown !== job.id) return; // another job was selected meanwhile
     const factor = METRES_PER_UNIT[job.metrics?.units] ?? 1;
+    // scan frame and units -> the mesh's centred, upright metre frame
+    const [r0, r1, r2, r3, r4, r5, r6, r7, r8] = mesh.toViewer;
+    const [cx, cy, cz] = mesh.centre;
     const centred = (points) => {
       const out = new Float64Array(points.length);
-      for (let i = 0; i < points.length; i++) out[i] = points[i] * factor - mesh.centre[i % 3];
+      for (let i = 0; i < points.length; i += 3) {
+        const x = points[i] * factor, y = points[i + 1] * factor, z = points[i + 2] * factor;
+        out[i] = r0 * x + r1 * y + r2 * z - cx;
+        out[i + 1] = r3 * x + r4 * y + r5 * z - cy;
+        out[i + 2] = r6 * x + r7 * y + r8 * z - cz;
+      }
       return out;
     };
     const notes = [];

@@ -1,9 +1,10 @@
 // The 3D view: mesh.glb with orbit controls, the input and the completed points as overlays.
 //
-// Frames: glTF is in metres, so the overlays (in the scan's units, `metrics.units`) are scaled
-// to metres before drawing. Everything is drawn relative to the mesh's bounding-box centre,
-// computed in float64, so georeferenced coordinates (hundreds of km) stay precise in float32
-// GPU buffers.
+// Frames: glTF is in metres and Y-up. A c2r3d GLB keeps the scan's frame under a root node
+// `scan_frame` whose matrix stands the scan's up direction on +Y, so the overlays (scan frame,
+// scan units, `metrics.units`) are scaled to metres and given the same rotation (`toViewer`)
+// before drawing. Everything is drawn relative to the mesh's bounding-box centre, computed in
+// float64, so georeferenced coordinates (hundreds of km) stay precise in float32 GPU buffers.
 
 import * as THREE from "./vendor/three/three.module.min.js";
 import { OrbitControls } from "./vendor/three/addons/controls/OrbitControls.js";
@@ -60,7 +61,8 @@ export class Viewer {
 
   /**
    * Show a GLB; returns its triangles in the centred metre frame (for distances):
-   * { vertices: Float64Array (V*3), faces: Uint32Array (F*3), centre: [x, y, z] metres }.
+   * { vertices: Float64Array (V*3), faces: Uint32Array (F*3), centre: [x, y, z] metres,
+   *   toViewer: row-major 3x3 rotation, scan frame -> the viewer's Y-up frame }.
    */
   async showMesh(buffer) {
     this.clear();
@@ -87,7 +89,7 @@ export class Viewer {
     this.#add("mesh", group);
     this.meshes = meshes;
     this.#frame(box);
-    return { ...this.#triangles(meshes), centre: this.centre.toArray() };
+    return { ...this.#triangles(meshes), centre: this.centre.toArray(), toViewer: upRotation(scene) };
   }
 
   /** A per-vertex scalar the GLB carries (e.g. `_distance_to_scan`), or null. */
@@ -190,4 +192,13 @@ export class Viewer {
   has(name) {
     return !!this.layers[name];
   }
+}
+
+/** The rotation of a c2r3d GLB's `scan_frame` root (row-major 3x3); identity for other GLBs. */
+function upRotation(scene) {
+  const root = scene.getObjectByName("scan_frame");
+  if (!root) return [1, 0, 0, 0, 1, 0, 0, 0, 1];
+  root.updateMatrix();
+  const e = root.matrix.elements; // column-major
+  return [e[0], e[4], e[8], e[1], e[5], e[9], e[2], e[6], e[10]];
 }

@@ -370,6 +370,102 @@ def test_ui_georeferenced_mesh_with_per_vertex_distances(page, tmp_path):
     assert changed_share(settled_pixels(page), plain) > 0.01
 
 
+def _column_scan(positions: np.ndarray):
+    """A standing column (8 x 8 x 30 cm on a 20 x 8 cm foot), Z-up, scanned from ``positions``."""
+    from dataclasses import replace as dc_replace
+
+    from models.data.scanner import SCANNER_PRESETS, scan_mesh_detailed
+
+    column = trimesh.util.concatenate(
+        [
+            trimesh.creation.box(
+                (0.08, 0.08, 0.30), trimesh.transformations.translation_matrix((0, 0, 0.17))
+            ),
+            trimesh.creation.box(
+                (0.20, 0.08, 0.02), trimesh.transformations.translation_matrix((0.04, 0, 0.01))
+            ),
+        ]
+    )
+    config = dc_replace(SCANNER_PRESETS["tripod-2-views"], floor=False, max_rays=20_000, min_rays=10_000)
+    return scan_mesh_detailed(column, config, seed=0, units="m", scanner_positions=positions).cloud
+
+
+def _z_up_e57(path: Path) -> None:
+    import pye57
+
+    positions = np.array([[0.0, -1.0, 0.4], [0.9, 0.6, 0.4]])
+    cloud = _column_scan(positions)
+    with pye57.E57(str(path), mode="w") as e57:
+        for k, origin in enumerate(positions):
+            local = cloud.points[cloud.scan_index == k].astype(np.float64) - origin
+            data = {f"cartesian{a}": local[:, i].copy() for i, a in enumerate("XYZ")}
+            e57.write_scan_raw(data, rotation=np.array([1.0, 0, 0, 0]), translation=origin.astype(float))
+
+
+def _y_down_camera_pcd(path: Path) -> None:
+    camera = np.array([0.0, -0.8, 0.17])
+    cloud = _column_scan(camera[None])
+    p = cloud.points.astype(np.float64) - camera
+    # optical frame: x right, y down, z forward (the camera looks along world +y)
+    optical = np.stack([p[:, 0], -p[:, 2], p[:, 1]], axis=1)
+    body = "\n".join(f"{x:.5f} {y:.5f} {z:.5f}" for x, y, z in optical)
+    path.write_text(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+        f"WIDTH {len(optical)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(optical)}\nDATA ascii\n{body}\n"
+    )
+
+
+def _silhouette(pixels: np.ndarray, border: int = 8) -> tuple[float, float]:
+    """(height, width) in pixels of what differs from the viewer's clear colour 0x20242c, inside
+    a ``border`` (the canvas's rounded corners show the page behind), stray pixels ignored."""
+    inner = pixels[border:-border, border:-border]
+    drawn = np.abs(inner - np.array([0x20, 0x24, 0x2C], dtype=np.float32)).max(axis=2) > 24
+    rows, cols = np.nonzero(drawn)
+    (top, bottom), (left, right) = np.percentile(rows, [0.5, 99.5]), np.percentile(cols, [0.5, 99.5])
+    return float(bottom - top), float(right - left)
+
+
+@pytest.mark.parametrize(
+    "name,write,up,source",
+    [
+        ("column.e57", _z_up_e57, [0.0, 0.0, 1.0], "format"),
+        ("column_camera.pcd", _y_down_camera_pcd, [0.0, -1.0, 0.0], "camera"),
+    ],
+)
+def test_ui_z_up_e57_and_y_down_camera_pcd_open_upright(
+    page, server, artifacts_dir, tmp_path, name, write, up, source
+):
+    scan = tmp_path / name
+    write(scan)
+    page.select_option("#method", "poisson")
+    page.fill("#resolution", "48")
+    page.set_input_files("#file-input", str(scan))
+    page.click("#submit-button")
+    page.wait_for_selector(f'.job[data-status=succeeded]:has-text("{name}")', timeout=JOB_TIMEOUT_MS)
+    page.locator(f'.job:has-text("{name}")').first.click()
+    page.wait_for_selector("#viewer[data-state=ready]", timeout=60_000)
+    job = httpx.get(f"{server}/jobs/{page.get_attribute('#viewer', 'data-job-id')}").json()
+    assert job["input"]["filename"] == name
+    assert (job["metrics"]["up"]["up"], job["metrics"]["up"]["source"]) == (up, source)
+    overlay = page.is_enabled("#show-input")  # the page parses PCD, not E57
+    if overlay:
+        page.uncheck("#show-input")
+    page.evaluate("() => { document.querySelector('#legend').style.visibility = 'hidden'; }")
+    height, width = _silhouette(settled_pixels(page))
+    page.evaluate("() => { document.querySelector('#legend').style.visibility = ''; }")
+    if overlay:
+        page.check("#show-input")
+    save_screenshot(
+        page.locator("#viewer-canvas").screenshot(), f"ui-upright-{scan.suffix[1:]}.png", artifacts_dir
+    )
+    # a 30 cm column on an 8 cm base: upright it is much taller than wide on screen
+    assert height > 1.5 * width, (height, width)
+    if overlay:
+        # the overlay was rotated with the mesh: the page's distances agree with the service's
+        mean_m = float(page.get_attribute("#distance-table", "data-mean-m"))
+        assert 0.5 < mean_m / job["metrics"]["input_fidelity"]["mean"] < 2.0
+
+
 # last in the module on purpose: once a key exists, the shared server refuses key-less calls
 def test_ui_with_api_keys_lists_jobs_only_after_the_key_is_entered(page, served):
     base, data_dir = served

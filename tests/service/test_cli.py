@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
+from models.export.frame import UpFrame
 from models.io import read_cloud, read_glb_metadata, read_mesh
 from models.metrics import mesh_quality
 from models.pipeline import DEFAULT_METHOD
@@ -107,9 +108,13 @@ def test_reconstruct_real_quickstart_scan_gives_a_watertight_glb_in_the_scan_fra
     assert metrics["mesh"]["watertight"] is True and metrics["method"] == DEFAULT_METHOD == "grid-prior"
     lo, hi = _bbox(read_cloud(samples_dir / "milk.pcd").points)
     margin = 0.1 * float(np.linalg.norm(hi - lo))
-    # the sensor frame (metres) is kept: the mesh covers the scan, and does not balloon past it
+    # the sensor frame (metres) is kept under the root that stands the Kinect's -Y on glTF's +Y:
+    # undone, the mesh covers the scan and does not balloon past it
     # (one view: the closed surface may bulge a little where the scanner saw nothing)
-    assert (np.abs(mesh.bounds[0] - lo) <= margin).all() and (np.abs(mesh.bounds[1] - hi) <= margin).all()
+    assert metrics["up"]["source"] == "camera" and metrics["up"]["up"] == [0.0, -1.0, 0.0]
+    scan_frame = UpFrame.from_dict(trimesh.load(glb).metadata["up"]).points_to_scan_frame(mesh.vertices)
+    got_lo, got_hi = _bbox(scan_frame)
+    assert (np.abs(got_lo - lo) <= margin).all() and (np.abs(got_hi - hi) <= margin).all()
     assert metrics["units"] == "m" and metrics["used_points"] == 3000
     assert metrics["input_fidelity"]["share_within@1cm"] > 0.99
 

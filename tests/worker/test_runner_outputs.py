@@ -12,6 +12,7 @@ import pytest
 import trimesh
 
 from models.export import media_type
+from models.export.frame import UpFrame
 from models.pipeline import ReconstructionResult
 from models.structures import Mesh
 from tests.worker.helpers import write_scan
@@ -107,7 +108,9 @@ def test_run_job_glb_and_usd_in_metres_stl_in_scan_units_with_job_metadata(setti
     assert glb.metadata["job_id"] == job.id and glb.metadata["job_metadata"] == {"asset_id": "PUMP-0042"}
     assert glb.metadata["source"] == "scan.ply" and glb.metadata["metrics"]["points"] == 300
     glb_mesh = trimesh.load(local(store, job, "mesh.glb"), file_type="glb", force="mesh")
-    assert np.allclose(glb_mesh.bounds.mean(axis=0), CENTRE_MM * 1e-3, atol=1e-6)  # metres, scan frame
+    scan_frame = UpFrame.from_dict(glb.metadata["up"]).points_to_scan_frame(glb_mesh.vertices)
+    centre = (scan_frame.min(axis=0) + scan_frame.max(axis=0)) / 2
+    assert np.allclose(centre, CENTRE_MM * 1e-3, atol=1e-6)  # metres, scan frame under the up root
     stl = trimesh.load(local(store, job, "mesh.stl"), file_type="stl")
     assert np.allclose(stl.bounds.mean(axis=0), CENTRE_MM, atol=1e-3)  # the scan's millimetres
     stage = Usd.Stage.Open(str(local(store, job, "mesh.usdz")))

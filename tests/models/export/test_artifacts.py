@@ -9,7 +9,10 @@ import trimesh
 
 from models.errors import InvalidInput, UnknownComponent
 from models.export import ExportOptions, export, export_artifacts, media_type
+from models.export.frame import UpFrame
+from models.export.gltf import read_glb_json
 from models.structures import Mesh
+from tests.conformance import assert_conforming, gltf_problems, usd_problems
 from tests.models.postprocess.shapes import mc_bracket
 
 META = {
@@ -18,6 +21,13 @@ META = {
     "model_version": "c2r3d-0.1.0+abc123",
     "metrics": {"chamfer_l1": 0.0123, "watertight": True, "iou": None},
 }
+
+
+def glb_in_scan_frame(path):
+    """A GLB's vertices (float64, root rotation undone through its ``extras.up``) and its trimesh."""
+    metadata = trimesh.load(path).metadata
+    mesh = trimesh.load(path, force="mesh", process=False)
+    return UpFrame.from_dict(metadata["up"]).points_to_scan_frame(mesh.vertices), mesh
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +45,25 @@ def exported(scan_mesh, tmp_path_factory):
     out = tmp_path_factory.mktemp("artifacts")
     options = ExportOptions(formats=("glb", "ply", "obj", "stl", "usdz", "usd"))
     return export(scan_mesh, out, options, META)
+
+
+def test_export_every_file_passes_the_format_validators(exported):
+    assert_conforming(exported.artifacts.values())
+
+
+def test_validators_fail_a_glb_and_a_usd_that_break_their_specs(exported, tmp_path):
+    broken = tmp_path / "broken.glb"
+    data = bytearray(exported.artifacts["mesh.glb"].read_bytes())
+    data[8:12] = (len(data) + 4).to_bytes(4, "little")  # header length disagrees with the file
+    broken.write_bytes(bytes(data))
+    assert gltf_problems([broken])[str(broken)]
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "no_metadata.usda"))
+    UsdGeom.Mesh.Define(stage, "/mesh")
+    stage.GetRootLayer().Save()
+    assert usd_problems(tmp_path / "no_metadata.usda")  # no upAxis, metersPerUnit or default prim
+    broken.unlink()
 
 
 def test_export_names_one_artifact_per_format(exported):
@@ -57,9 +86,9 @@ def test_export_glb_is_in_metres_scaled_exactly_with_extras(exported, scan_mesh)
     assert scene.metadata["scale_to_metres"] == 1.0
     for key in ("source", "method", "model_version", "metrics"):
         assert scene.metadata[key] == META[key]
-    mesh = trimesh.load(exported.artifacts["mesh.glb"], force="mesh", process=False)
+    vertices, mesh = glb_in_scan_frame(exported.artifacts["mesh.glb"])
     expected = (scan_mesh.vertices * 1e-3).astype(np.float32)
-    assert np.array_equal(np.asarray(mesh.vertices, dtype=np.float32), expected)
+    assert np.array_equal(vertices.astype(np.float32), expected)
     assert np.array_equal(mesh.faces, scan_mesh.faces)
     assert mesh.is_watertight
 
@@ -158,7 +187,8 @@ def test_export_lod_writes_levels_and_msft_lod_nodes(scan_mesh, tmp_path):
     ]
     assert abs(faces[0] - 4000) <= 400 and abs(faces[1] - 1000) <= 100 and abs(faces[2] - 200) <= 20
     gltf = read_glb_json(result.artifacts["mesh.glb"])
-    assert gltf["nodes"][0]["extensions"]["MSFT_lod"]["ids"] == [1, 2]
+    assert gltf["nodes"][0]["children"] == [1]
+    assert gltf["nodes"][1]["extensions"]["MSFT_lod"]["ids"] == [2, 3]
     assert gltf["scenes"][0]["nodes"] == [0]  # viewers without MSFT_lod show LOD 0 only
     assert "MSFT_lod" in gltf["extensionsUsed"] and "extensionsRequired" not in gltf
     lod2 = trimesh.load(result.artifacts["mesh_lod2.glb"])
@@ -182,8 +212,8 @@ def test_export_far_from_origin_keeps_precision_with_a_float64_origin(tmp_path):
     m = mc_bracket(32)
     m = replace(m, vertices=m.vertices * 1e-3 + np.array([512_345.0, 4_123_456.0, 210.0]), units="m")
     result = export(m, tmp_path, ExportOptions(formats=("glb", "usdz")), {})
-    glb = trimesh.load(result.artifacts["mesh.glb"], force="mesh", process=False)
-    assert np.abs(np.asarray(glb.vertices) - m.vertices).max() < 1e-5
+    vertices, _ = glb_in_scan_frame(result.artifacts["mesh.glb"])
+    assert np.abs(vertices - m.vertices).max() < 1e-5
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(result.artifacts["mesh.usdz"]))
@@ -199,8 +229,8 @@ def test_export_feet_scan_comes_out_in_metres(tmp_path):
     path = export_artifacts(m, tmp_path, formats=("glb",), metadata={})["mesh.glb"]
     scene = trimesh.load(path)
     assert scene.metadata["original_units"] == "ft"
-    mesh = trimesh.load(path, force="mesh", process=False)
-    assert np.array_equal(np.asarray(mesh.vertices, np.float32), (m.vertices * 0.3048).astype(np.float32))
+    vertices, _ = glb_in_scan_frame(path)
+    assert np.array_equal(vertices.astype(np.float32), (m.vertices * 0.3048).astype(np.float32))
 
 
 def test_export_artifacts_keyword_form_smooths_and_budgets(tmp_path):
@@ -257,3 +287,29 @@ def test_media_type_by_artifact_extension():
     assert media_type("mesh.glb") == "model/gltf-binary"
     with pytest.raises(UnknownComponent):
         media_type("mesh.fbx")
+
+
+@pytest.mark.parametrize(
+    "up,usd_axis",
+    [((0.0, 0.0, 1.0), "Z"), ((0.0, 1.0, 0.0), "Y"), ((0.0, -1.0, 0.0), "Y"), ((1.0, 0.0, 0.0), "Y")],
+)
+def test_export_glb_and_usd_stand_the_scan_up_on_the_viewers_up(tmp_path, up, usd_axis):
+    from pxr import Usd, UsdGeom
+
+    # a column 4x taller along the scan's up than across
+    column = trimesh.creation.box(extents=np.where(np.abs(up) > 0, 0.4, 0.1))
+    mesh = Mesh(vertices=column.vertices, faces=column.faces.astype(np.int64), units="m")
+    frame = UpFrame(up, "option")
+    result = export(mesh, tmp_path, ExportOptions(formats=("glb", "usd"), up=frame), {})
+    glb = trimesh.load(result.artifacts["mesh.glb"])
+    assert np.allclose(glb.extents, [0.1, 0.4, 0.1])  # glTF: +Y is up
+    assert read_glb_json(result.artifacts["mesh.glb"])["nodes"][0]["extras"]["up"]["up"] == list(up)
+    vertices, _ = glb_in_scan_frame(result.artifacts["mesh.glb"])
+    assert np.allclose(vertices.min(axis=0), column.bounds[0]) and np.allclose(
+        vertices.max(axis=0), column.bounds[1]
+    )
+    stage = Usd.Stage.Open(str(result.artifacts["mesh.usd"]))
+    assert UsdGeom.GetStageUpAxis(stage) == usd_axis
+    box = UsdGeom.BBoxCache(Usd.TimeCode.Default(), ["default"]).ComputeWorldBound(stage.GetPseudoRoot())
+    size = np.asarray(box.ComputeAlignedRange().GetSize())
+    assert np.isclose(size["XYZ".index(usd_axis)], 0.4) and np.isclose(size.sum(), 0.6)

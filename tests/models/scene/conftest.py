@@ -52,3 +52,9 @@ def build_scene(
 @pytest.fixture(scope="session")
 def three_part_scene() -> SyntheticScene:
     return build_scene(["flange", "bearing_block", "shaft"])
+
+
+@pytest.fixture(autouse=True)
+def _outputs_conform(conforming_outputs):
+    """Every file these tests export is checked by the format validators."""
+    yield

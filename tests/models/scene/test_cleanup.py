@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from models.errors import InvalidInput
-from models.scene.cleanup import SceneCleanConfig, clean_scene, radius_outliers, ransac_plane
+from models.preprocess.planes import ransac_plane
+from models.scene.cleanup import SceneCleanConfig, clean_scene, radius_outliers
 from models.structures import PointCloud
 
 

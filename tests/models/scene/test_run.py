@@ -144,26 +144,35 @@ def test_autzen_tile_crop_and_mode_all_stay_georeferenced(samples_dir):
     assert np.linalg.norm(centre[:2] - [636600.0, 849200.0]) < 300.0  # metres-in-metres-out: offsets kept
 
 
-def test_cli_mode_all_writes_objects_and_scene_glb(samples_dir, tmp_path):
+def test_cli_mode_all_writes_the_scene_as_the_named_glb(samples_dir, tmp_path):
     import json
 
     import trimesh
 
+    from models.export.gltf import read_glb_json
     from service.cli import app
 
     out = tmp_path / "mug.glb"
     args = [
         "reconstruct", str(samples_dir / "table_scene_mug_stereo_textured.pcd"), "-o", str(out), "--method",
         "ball-pivoting", "--mode", "all", "--remove-floor", "--max-range", "1.5", "--min-object-size", "0.03",
-        "--metrics", str(tmp_path / "m.json"), "-q",
+        "--metrics", str(tmp_path / "m.json"), "-q", "--floor-node", "--ply",
     ]  # fmt: skip
     done = CliRunner().invoke(app, args)
     assert done.exit_code == 0, done.output
     assert (tmp_path / "mug_scene" / "objects" / "00" / "mesh.glb").exists()
-    scene = trimesh.load(tmp_path / "mug_scene" / "scene.glb")
+    assert not (tmp_path / "mug_scene" / "scene.glb").exists()
+    nodes = {n["name"]: n for n in read_glb_json(out)["nodes"]}
+    assert set(nodes) == {"scan_frame", "object_00", "floor"}
+    assert nodes["object_00"]["extras"]["metrics"]["method"] == "ball-pivoting"
+    scene = trimesh.load(out)
     assert "object_00" in {scene.graph[n][1] for n in scene.graph.nodes_geometry} | set(scene.geometry)
     metrics = json.loads((tmp_path / "m.json").read_text())
     assert metrics["scene"]["cluster"]["objects"] == 1
+    # the table was removed as the floor: its normal is the scan's up, which the scene stands on +Y
+    assert metrics["up"]["source"] == "floor"
+    assert metrics["up"]["up_axis"] is None  # the camera looks down at the table: a tilted up
+    assert len(trimesh.load(tmp_path / "mug.ply").faces) > 0  # the merged mesh beside the scene
 
 
 def test_cli_bad_crop_is_a_one_line_error(samples_dir, tmp_path):
