@@ -15,6 +15,9 @@ from models.metrics import mesh_quality
 from models.pipeline import DEFAULT_METHOD
 from service.cli import _STEPS, EXIT_USER_ERROR, app, progress_bar
 
+# every GLB/USD written under tmp_path passes the format validators (tests/conformance.py)
+pytestmark = pytest.mark.usefixtures("conforming_outputs")
+
 runner = CliRunner()
 
 

@@ -20,6 +20,9 @@ from worker import jobs
 from worker.db import session_scope
 from worker.runner import artifact_media_type, export_options_for, run_job
 
+# every GLB/USD written under tmp_path passes the format validators (tests/conformance.py)
+pytestmark = pytest.mark.usefixtures("conforming_outputs")
+
 #: the stand-in's sphere: radius 50 mm around this centre (mm), 5120 faces
 CENTRE_MM = np.array([200.0, -30.0, 15.0])
 RADIUS_MM = 50.0

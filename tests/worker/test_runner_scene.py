@@ -22,6 +22,9 @@ from worker import jobs
 from worker.db import session_scope
 from worker.runner import _options_for, run_job
 
+# every GLB/USD written under tmp_path passes the format validators (tests/conformance.py)
+pytestmark = pytest.mark.usefixtures("conforming_outputs")
+
 #: the two spheres: centres (m) and radii (m); 0.4 m apart, far beyond any clustering gap
 CENTRES = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0]])
 RADII = (0.12, 0.08)
