@@ -22,8 +22,9 @@ from service.health import JobStoreCollector
 from service.routes import artifacts, batches, health, jobs, reconstruct, ui
 from service.submission import incoming_dir
 from service.uploads import BodyLimitMiddleware, FreeSpaceGuard
+from worker import uploads
 from worker.artifacts import get_store
-from worker.db import init_db
+from worker.db import init_db, session_scope
 from worker.settings import Settings, get_settings
 from worker.submit import TaskSender
 from worker.tenants import ReadLimiter
@@ -183,6 +184,8 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     async def lifespan(app: FastAPI):
         init_db(settings.resolved_database_url)
         sweep_staging(incoming_dir(settings), settings.staging_max_age_seconds)
+        with session_scope(settings.resolved_database_url) as session:
+            uploads.sweep_expired_uploads(session, app.state.store, settings.upload_expiry_seconds)
         yield
 
     app = FastAPI(title="C2R3D", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)

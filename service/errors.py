@@ -25,6 +25,7 @@ from worker.errors import (
     ArtifactNotFound,
     BatchNotFound,
     ExceedsCapacity,
+    ExceedsDeclaredSize,
     HostNotAllowed,
     IdempotencyConflict,
     JobNotFound,
@@ -75,6 +76,7 @@ STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     UploadStateConflict: 409,
     IdempotencyConflict: 409,
     UploadTooLarge: 413,
+    ExceedsDeclaredSize: 413,
     RequestBodyTimeout: 408,
     RateLimited: 429,
     InsufficientStorage: 507,
@@ -153,6 +155,9 @@ async def _domain(request: Request, exc: C2R3DError):
 
 async def _validation(request: Request, exc: RequestValidationError | ValidationError):
     errors = _jsonable_errors(exc.errors())
+    if any(e["type"] == "json_invalid" for e in errors):
+        # a body that is not JSON at all is a malformed request, not a field that failed validation
+        return error_response(400, "bad_request", "the request body is not valid JSON", {"errors": errors})
     return error_response(422, "validation_error", "the request is invalid", {"errors": errors})
 
 

@@ -11,9 +11,12 @@ from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from models.errors import InvalidInput
+from models.io.builder import normalise_unit
 from models.methods import MAX_VIEWS
 from models.pipeline import DEFAULT_METHOD
 from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, scene_options_from
+from models.structures import METRES_PER_UNIT
+from worker.jobs import STATUSES as JOB_STATUSES
 from worker.jobs import TERMINAL
 from worker.submit import OUTPUTS, JobRequest
 
@@ -72,7 +75,38 @@ def _scene_vector(value, name: str):
         raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
 
 
+def _flat_metadata(value: dict) -> dict[str, str]:
+    """Metadata values as the strings they are stored as: numbers and booleans as their JSON text
+    (``5``, ``true``); a nested object or list is refused (it has no one string form)."""
+    out = {}
+    for key, item in value.items():
+        if isinstance(item, dict | list):
+            raise PydanticCustomError(
+                "invalid_option",
+                "metadata values must be strings, numbers or booleans; '{key}' holds a nested {kind}",
+                {"key": str(key), "kind": type(item).__name__},
+            )
+        out[str(key)] = item if isinstance(item, str) else json.dumps(item)
+    return out
+
+
+def _known_unit(value: str | None) -> str | None:
+    """A unit spelling as its ``METRES_PER_UNIT`` key; an unknown one is refused at submission."""
+    if value is None or not str(value).strip():
+        return None
+    key = normalise_unit(str(value))
+    if key is None:
+        raise PydanticCustomError(
+            "invalid_option",
+            "unknown unit '{unit}'; valid: {valid}",
+            {"unit": str(value), "valid": ", ".join(sorted(METRES_PER_UNIT))},
+        )
+    return key
+
+
 _POSITIVE = dict(gt=0, allow_inf_nan=False)
+#: numpy's seed sequences take any non-negative integer; 32 bits is what every caller needs
+MAX_SEED = 2**32 - 1
 
 
 class ReconstructCreate(BaseModel):
@@ -142,8 +176,10 @@ class ReconstructCreate(BaseModel):
         False,
         description="move the bounding-box centre to the origin (recorded as center_offset) instead of the scan frame",
     )
-    units: str | None = Field(None, examples=["mm"], description="override the file's units")
-    seed: int = 0
+    units: str | None = Field(
+        None, examples=["mm"], description="override the file's units (m, mm, cm, in, ft, ...)"
+    )
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed for every random choice")
     max_points: int | None = Field(None, ge=16)
     callback_url: str | None = Field(None, examples=["https://twin.example.com/hooks/c2r3d"])
     metadata: dict[str, str] = Field(
@@ -235,6 +271,11 @@ class ReconstructCreate(BaseModel):
         value = _empty_is_unset(value)
         return cls.model_fields[info.field_name].default if value is None else value
 
+    @field_validator("units", mode="before")
+    @classmethod
+    def _units(cls, value):
+        return _known_unit(value)
+
     @field_validator("metadata", mode="before")
     @classmethod
     def _parse_metadata(cls, value):
@@ -244,7 +285,7 @@ class ReconstructCreate(BaseModel):
             except json.JSONDecodeError as exc:
                 raise ValueError("metadata must be a JSON object of strings") from exc
         if isinstance(value, dict):
-            return {str(k): str(v) for k, v in value.items()}
+            return _flat_metadata(value)
         return value
 
     def to_request(self) -> JobRequest:
@@ -290,7 +331,7 @@ class _JobRestartOptions(BaseModel):
     method: str | None = None
     completion: Literal["auto", "on", "off"] | None = None
     resolution: int | None = Field(None, ge=16, le=512)
-    seed: int | None = None
+    seed: int | None = Field(None, ge=0, le=MAX_SEED)
     outputs: list[str] | None = Field(None, examples=[["glb", "usdz", "metrics"]])
     faces: int | None = Field(None, ge=4, description="a new face budget; null = full resolution")
     lod: bool | None = None
@@ -456,6 +497,26 @@ class BatchCreate(BaseModel):
     metadata: dict[str, str] = Field(default_factory=dict)
 
 
+class EstimateInput(BaseModel):
+    filename: str
+    bytes: int
+    format: str
+    points: int = Field(description="points read (exact when parsed, estimated from the size otherwise)")
+    parsed: bool = Field(description="the whole file was parsed (files up to parse_check_max_bytes)")
+
+
+class EstimatePublic(BaseModel):
+    """What ``POST /reconstruct`` with the same form would check and estimate; nothing is stored."""
+
+    method: str
+    input: EstimateInput
+    estimate: dict = Field(
+        examples=[{"memory_bytes": 734003200, "seconds": 12.5, "basis": "points and resolution"}],
+        description="peak memory and run time on one worker (the cost model of docs/service.md)",
+    )
+    limits: dict[str, float] = Field(description="a worker's memory_bytes and seconds; beyond them: 422")
+
+
 class BatchPublic(BaseModel):
     id: str
     metadata: dict
@@ -522,12 +583,17 @@ class ReadyPublic(BaseModel):
     checks: dict[str, CheckPublic]
 
 
-def batch_public(batch, job_rows: list, counts: dict[str, int], base: str = "") -> BatchPublic:
+def batch_public(batch, job_rows: list, base: str = "") -> BatchPublic:
+    """The batch with counts per status taken from the same rows it lists, so the two agree even
+    while workers move jobs between the reads."""
+    counts = dict.fromkeys(JOB_STATUSES, 0)
+    for row in job_rows:
+        counts[row.status] += 1
     return BatchPublic(
         id=batch.id,
         metadata=batch.meta,
         counts=counts,
-        total=sum(counts.values()),
+        total=len(job_rows),
         jobs=[JobPublic.from_row(j, base) for j in job_rows],
         created_at=_ts(batch.created_at),
         links={"self": f"{base}/batches/{batch.id}", "jobs": f"{base}/jobs?batch_id={batch.id}"},

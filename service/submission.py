@@ -6,7 +6,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
-from service.schemas import BatchCreate, JobRestart, ReconstructCreate
+from service.schemas import BatchCreate, EstimateInput, EstimatePublic, JobRestart, ReconstructCreate
 from service.uploads import ParsedForm
 from worker import jobs, submit
 from worker.artifacts import ArtifactStore
@@ -65,6 +65,32 @@ def job_from_form(
         idempotency_key=idempotency_key,
     )
     return job
+
+
+def estimate_from_form(
+    form: ParsedForm, *, session: Session, store: ArtifactStore, settings: Settings, tenant: str
+) -> EstimatePublic:
+    """Every check of ``job_from_form`` and the pre-flight estimate, with nothing stored or sent."""
+    options = options_from_fields(form.fields)
+    if options.upload_id:
+        scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
+    else:
+        scan = _single_file(form, "file", required=True)
+    reference = _single_file(form, "reference", required=False)
+    request = options.to_request()
+    prepared = submit.prepare(request, scan, reference, store, settings)
+    return EstimatePublic(
+        method=request.method,
+        input=EstimateInput(
+            filename=scan.filename,
+            bytes=scan.size,
+            format=prepared.info.format,
+            points=prepared.info.points,
+            parsed=prepared.info.parsed,
+        ),
+        estimate=prepared.estimate.as_dict(),
+        limits={"memory_bytes": settings.worker_memory_bytes, "seconds": settings.task_time_limit},
+    )
 
 
 def batch_from_form(

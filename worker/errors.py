@@ -123,6 +123,18 @@ class HostNotAllowed(C2R3DError):
         )
 
 
+class ExceedsDeclaredSize(C2R3DError):
+    """The parts of a resumable upload would add up to more than its declared size."""
+
+    code = "exceeds_declared_size"
+
+    def __init__(self, upload_id: str, declared: int, would_hold: int):
+        super().__init__(
+            f"upload {upload_id} was declared {declared} bytes; with this part it would hold {would_hold}",
+            details={"upload_id": upload_id, "declared_bytes": declared, "would_hold_bytes": would_hold},
+        )
+
+
 class UploadTooLarge(C2R3DError):
     code = "upload_too_large"
 

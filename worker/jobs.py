@@ -617,6 +617,21 @@ def create_upload(session: Session, tenant: str, filename: str, size: int) -> Up
     return upload
 
 
+def open_uploads(session: Session, tenant: str) -> int:
+    query = select(func.count()).where(Upload.tenant == tenant, Upload.status == "open")
+    return int(session.scalar(query) or 0)
+
+
+def open_uploads_before(session: Session, cutoff: float) -> list[Upload]:
+    """Every tenant's open uploads created before ``cutoff`` (epoch seconds)."""
+    return list(session.scalars(select(Upload).where(Upload.status == "open", Upload.created_at < cutoff)))
+
+
+def jobs_reading(session: Session, key: str) -> list[str]:
+    """Ids of the jobs whose input is the stored file ``key``."""
+    return list(session.scalars(select(Job.id).where(Job.input_key == key)))
+
+
 def get_upload(session: Session, tenant: str, upload_id: str) -> Upload:
     upload = session.scalars(select(Upload).where(Upload.id == upload_id, Upload.tenant == tenant)).first()
     if upload is None:

@@ -46,6 +46,11 @@ class Settings(BaseSettings):
     """largest part of a resumable upload"""
     max_resumable_bytes: int = 64 * 1024**3
     """largest file assembled by a resumable upload"""
+    upload_expiry_seconds: float = 7 * 24 * 3600.0
+    """an open (never committed) resumable upload older than this is deleted with its parts, at API
+    start and whenever a tenant creates an upload"""
+    max_open_uploads: int = 100
+    """open resumable uploads a tenant may hold at once (429 ``too_many_open_uploads`` beyond)"""
     max_decoded_bytes: int = 512 * 1024**2
     """compressed inputs (NPZ, PCD binary_compressed) whose declared decompressed size exceeds this
     are refused before anything is allocated, in the API's pre-flight and in the worker"""

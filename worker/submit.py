@@ -142,6 +142,11 @@ def inspect_input(path: Path, filename: str, size: int, settings: Settings) -> I
     )
     if len(cloud) == 0:
         raise InvalidInput("the file holds no points", code="no_points")
+    from models.pipeline import ReconstructOptions
+    from models.preprocess import validate_geometry
+
+    # what the worker's pipeline would refuse (one point, a line, a plane) is refused before the 202
+    validate_geometry(cloud.points, min_points=ReconstructOptions.min_points)
     return InputInfo(format=fmt, points=len(cloud), parsed=True)
 
 

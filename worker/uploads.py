@@ -4,11 +4,16 @@ A dropped connection costs at most one part: the client asks which parts are sto
 (``GET /uploads/{id}``) and sends only the missing ones. Parts live under
 ``uploads/<id>/parts/<n>``; commit streams them in order into ``uploads/<id>/<filename>`` and
 deletes them. A committed upload is used by ``POST /reconstruct`` / ``/batches`` via ``upload_id``.
+
+Parts never add up to more than the declared size (413 ``exceeds_declared_size``); ``DELETE
+/uploads/{id}`` removes an upload unless a job still reads its file; an open upload expires
+after ``Settings.upload_expiry_seconds``, and a tenant holds at most ``Settings.max_open_uploads``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import time
 from pathlib import PurePosixPath
 
 from sqlalchemy.orm import Session
@@ -16,7 +21,7 @@ from sqlalchemy.orm import Session
 from models.errors import InvalidInput
 from worker import jobs
 from worker.artifacts import LocalArtifactStore, iter_file, safe_name, upload_prefix
-from worker.errors import UploadStateConflict
+from worker.errors import ExceedsDeclaredSize, RateLimited, UploadStateConflict
 from worker.submit import StagedFile
 
 MAX_PARTS = 10_000
@@ -39,6 +44,50 @@ def check_part(upload: jobs.Upload, number: int) -> None:
         raise UploadStateConflict(f"upload {upload.id} is {upload.status}", details={"upload_id": upload.id})
     if not 1 <= number <= MAX_PARTS:
         raise InvalidInput(f"part numbers run from 1 to {MAX_PARTS}", code="invalid_part")
+
+
+def check_part_fits(store: LocalArtifactStore, upload: jobs.Upload, number: int, part_bytes: int) -> None:
+    """``ExceedsDeclaredSize`` when the stored parts (part ``number`` replaced by ``part_bytes``)
+    would hold more than the upload's declared size."""
+    others = sum(size for n, size in parts_of(store, upload.id).items() if n != number)
+    if others + part_bytes > upload.size:
+        raise ExceedsDeclaredSize(upload.id, upload.size, others + part_bytes)
+
+
+def delete_upload(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> None:
+    """Remove the upload, its parts and its assembled file. A committed upload whose file a job
+    still reads is ``UploadStateConflict(upload_in_use)``: deleting it would lose that job's input."""
+    if upload.key is not None:
+        users = jobs.jobs_reading(session, upload.key)
+        if users:
+            raise UploadStateConflict(
+                f"upload {upload.id} is the input of {len(users)} job(s); delete them first",
+                code="upload_in_use",
+                details={"upload_id": upload.id, "job_ids": users[:100]},
+            )
+    store.delete_prefix(upload_prefix(upload.id))
+    session.delete(upload)
+    session.commit()
+
+
+def check_open_quota(session: Session, tenant: str, limit: int) -> None:
+    """``RateLimited(too_many_open_uploads)`` when ``tenant`` already holds ``limit`` open uploads."""
+    if jobs.open_uploads(session, tenant) >= limit:
+        raise RateLimited(
+            f"tenant {tenant!r} holds {limit} open uploads: commit or delete some first",
+            retry_after=60,
+            code="too_many_open_uploads",
+        )
+
+
+def sweep_expired_uploads(session: Session, store: LocalArtifactStore, max_age_seconds: float) -> int:
+    """Delete open uploads older than ``max_age_seconds`` with their parts; returns how many."""
+    expired = jobs.open_uploads_before(session, time.time() - max_age_seconds)
+    for upload in expired:
+        store.delete_prefix(upload_prefix(upload.id))
+        session.delete(upload)
+    session.commit()
+    return len(expired)
 
 
 def commit_upload(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> jobs.Upload:

@@ -46,17 +46,17 @@ def parse_up(value: str | Sequence[float]) -> tuple[float, float, float]:
             text = "+" + text
         if text in AXES:
             return AXES[text]
-        parts = [p for p in text.replace(";", ",").split(",") if p.strip()]
-        try:
-            numbers = [float(p) for p in parts]
-        except ValueError:
-            raise InvalidInput(
-                f"up must be an axis ({', '.join(AXES)}) or three numbers x,y,z, got {value!r}",
-                code="invalid_option",
-                details={"field": "up"},
-            ) from None
+        items: Sequence = [p for p in text.replace(";", ",").split(",") if p.strip()]
     else:
-        numbers = [float(v) for v in value]
+        items = value
+    try:
+        numbers = [float(v) for v in items]
+    except (TypeError, ValueError):
+        raise InvalidInput(
+            f"up must be an axis ({', '.join(AXES)}) or three numbers x,y,z, got {value!r}",
+            code="invalid_option",
+            details={"field": "up"},
+        ) from None
     vector = np.asarray(numbers, dtype=np.float64)
     if vector.shape != (3,) or not np.isfinite(vector).all() or not np.linalg.norm(vector) > 0:
         raise InvalidInput(

@@ -16,6 +16,4 @@ router = APIRouter(tags=["batches"])
 def get_batch(batch_id: str, session: SessionDep, tenant: TenantDep) -> BatchPublic:
     """Counts per status and the batch's jobs."""
     batch = jobs.get_batch(session, tenant, batch_id)
-    return batch_public(
-        batch, jobs.batch_jobs(session, batch.id), jobs.counts_by_status(session, batch_id=batch.id)
-    )
+    return batch_public(batch, jobs.batch_jobs(session, batch.id))

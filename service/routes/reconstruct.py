@@ -11,6 +11,7 @@ from service.routes.common import IdempotencyKey, errors
 from service.schemas import (
     BatchCreate,
     BatchPublic,
+    EstimatePublic,
     JobPublic,
     ReconstructCreate,
     UploadCreate,
@@ -140,6 +141,32 @@ async def reconstruct(
 
 
 @router.post(
+    "/estimate",
+    response_model=EstimatePublic,
+    tags=["jobs"],
+    openapi_extra=MULTIPART_BODY,
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+)
+async def estimate(
+    request: Request, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: SubmitterDep
+) -> EstimatePublic:
+    """The same form as ``/reconstruct``: the same checks (4xx for what it would refuse) and the
+    job's estimated memory and time, without storing the file or creating a job."""
+    form = await parse_multipart(request, submission.incoming_dir(settings), max_files=2)
+    try:
+        return await run_in_threadpool(
+            submission.estimate_from_form,
+            form,
+            session=session,
+            store=store,
+            settings=settings,
+            tenant=tenant,
+        )
+    finally:
+        form.cleanup()
+
+
+@router.post(
     "/batches",
     status_code=202,
     response_model=BatchPublic,
@@ -176,9 +203,7 @@ async def create_batch(
         finally:
             form.cleanup()
     response.headers["Location"] = f"/batches/{batch.id}"
-    return batch_public(
-        batch, jobs.batch_jobs(session, batch.id), jobs.counts_by_status(session, batch_id=batch.id)
-    )
+    return batch_public(batch, jobs.batch_jobs(session, batch.id))
 
 
 @router.post(
@@ -186,13 +211,15 @@ async def create_batch(
     status_code=201,
     response_model=UploadPublic,
     tags=["uploads"],
-    responses=errors(401, 413, 422),
+    responses=errors(401, 413, 422, 429),
 )
 def create_upload(
-    body: UploadCreate, settings: SettingsDep, session: SessionDep, tenant: TenantDep
+    body: UploadCreate, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: TenantDep
 ) -> UploadPublic:
     """Start a resumable upload for a scan of several GB."""
     uploads.check_size(body.size, settings.max_resumable_bytes)
+    uploads.sweep_expired_uploads(session, store, settings.upload_expiry_seconds)
+    uploads.check_open_quota(session, tenant, settings.max_open_uploads)
     upload = jobs.create_upload(session, tenant, body.filename, body.size)
     return upload_public(upload, {}, settings.max_part_bytes)
 
@@ -220,8 +247,33 @@ async def put_part(
     """Store part ``number`` (1-based, raw body); sending a part again replaces it."""
     upload = jobs.get_upload(session, tenant, upload_id)
     uploads.check_part(upload, number)
-    await receive_raw(request, store.local_path(uploads.part_key(upload_id, number)))
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit():  # refuse before the body is read when its length is declared
+        uploads.check_part_fits(store, upload, number, int(declared))
+    # received beside the parts under a hidden name, kept only when it fits (a chunked body
+    # declares no length)
+    target = store.local_path(uploads.part_key(upload_id, number))
+    staged = target.with_name(f".{target.name}.incoming")
+    try:
+        received, _ = await receive_raw(request, staged)
+        uploads.check_part_fits(store, upload, number, received)
+        staged.replace(target)
+    finally:
+        staged.unlink(missing_ok=True)
     return upload_public(upload, uploads.parts_of(store, upload_id), settings.max_part_bytes)
+
+
+@router.delete(
+    "/uploads/{upload_id}",
+    status_code=204,
+    response_class=Response,
+    tags=["uploads"],
+    responses=errors(401, 404, 409),
+)
+def delete_upload(upload_id: str, session: SessionDep, store: StoreDep, tenant: TenantDep) -> Response:
+    """Remove an upload with its parts or its assembled file (409 ``upload_in_use`` while a job reads it)."""
+    uploads.delete_upload(session, store, jobs.get_upload(session, tenant, upload_id))
+    return Response(status_code=204)
 
 
 @router.get("/uploads/{upload_id}", response_model=UploadPublic, tags=["uploads"], responses=errors(401, 404))

@@ -49,3 +49,9 @@ def test_parse_up_refuses_what_is_no_direction(bad):
 def test_nearest_axis_snaps_only_within_the_angle():
     assert nearest_axis((0.05, 0.0, -1.0), 10.0) == "-z"
     assert nearest_axis((1.0, 1.0, 0.0), 10.0) is None
+
+
+@pytest.mark.parametrize("bad", [[None, None], ["a", 1, 2], 5, [1.0, 2.0]])
+def test_parse_up_refuses_non_numeric_sequences_with_a_typed_error(bad):
+    with pytest.raises(InvalidInput):
+        parse_up(bad)

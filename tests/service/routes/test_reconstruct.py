@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from sqlalchemy import select
 
 from tests.service.conftest import assert_error
 from tests.worker.helpers import write_scan
+from worker.db import session_scope
 
 pytestmark = pytest.mark.anyio
 
@@ -202,3 +204,156 @@ async def test_same_idempotency_key_after_delete_makes_a_new_job(client, sender,
     # the key now belongs to the new job: replayed again, not a third job
     third = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, headers=headers)
     assert third.json()["id"] == again.json()["id"] and len(sender.sent) == 2
+
+
+async def test_upload_parts_never_hold_more_than_the_declared_size(client):
+    upload = (await client.post("/uploads", json={"filename": "a.ply", "size": 100})).json()
+    assert (await client.put(f"/uploads/{upload['id']}/parts/1", content=b"a" * 60)).status_code == 200
+    err = assert_error(
+        await client.put(f"/uploads/{upload['id']}/parts/2", content=b"b" * 41), 413, "exceeds_declared_size"
+    )
+    assert err["details"] == {"upload_id": upload["id"], "declared_bytes": 100, "would_hold_bytes": 101}
+
+    async def chunked():  # no Content-Length: refused once received, nothing kept
+        yield b"c" * 30
+        yield b"c" * 30
+
+    assert_error(
+        await client.put(f"/uploads/{upload['id']}/parts/3", content=chunked()), 413, "exceeds_declared_size"
+    )
+    assert (await client.get(f"/uploads/{upload['id']}")).json()["parts"] == [1]
+    # re-sending a part replaces it, so its old size does not count
+    assert (await client.put(f"/uploads/{upload['id']}/parts/1", content=b"a" * 100)).status_code == 200
+    assert (await client.post(f"/uploads/{upload['id']}/commit")).json()["status"] == "committed"
+
+
+async def test_delete_upload_removes_an_open_one_and_refuses_one_a_job_reads(client, sender, app, tmp_path):
+    store = app.state.store
+    opened = (await client.post("/uploads", json={"filename": "a.ply", "size": 10})).json()
+    await client.put(f"/uploads/{opened['id']}/parts/1", content=b"x" * 5)
+    assert (await client.delete(f"/uploads/{opened['id']}")).status_code == 204
+    assert_error(await client.get(f"/uploads/{opened['id']}"), 404, "upload_not_found")
+    assert store.list(f"uploads/{opened['id']}") == []
+    data = write_scan(tmp_path / "s.ply", n=300).read_bytes()
+    used = (await client.post("/uploads", json={"filename": "s.ply", "size": len(data)})).json()
+    await client.put(f"/uploads/{used['id']}/parts/1", content=data)
+    await client.post(f"/uploads/{used['id']}/commit")
+    job = (
+        await client.post("/reconstruct", files={"unused": ("x", b"")}, data={"upload_id": used["id"]})
+    ).json()
+    err = assert_error(await client.delete(f"/uploads/{used['id']}"), 409, "upload_in_use")
+    assert err["details"]["job_ids"] == [job["id"]]
+    assert (await client.delete(f"/jobs/{job['id']}")).status_code == 204
+    assert (await client.delete(f"/uploads/{used['id']}")).status_code == 204
+
+
+async def test_open_uploads_expire_and_are_capped_per_tenant(client, settings):
+    import time
+
+    from worker import jobs
+
+    old = (await client.post("/uploads", json={"filename": "old.ply", "size": 10})).json()
+    with session_scope(settings.resolved_database_url) as session:
+        session.get(jobs.Upload, old["id"]).created_at = time.time() - settings.upload_expiry_seconds - 1
+        session.commit()
+    fresh = [
+        (await client.post("/uploads", json={"filename": f"{i}.ply", "size": 10})).json() for i in range(2)
+    ]
+    assert_error(await client.get(f"/uploads/{old['id']}"), 404, "upload_not_found")  # swept on create
+    settings.max_open_uploads = 2
+    err = assert_error(
+        await client.post("/uploads", json={"filename": "x.ply", "size": 10}), 429, "too_many_open_uploads"
+    )
+    assert "retry_after" in err["details"]
+    await client.delete(f"/uploads/{fresh[0]['id']}")
+    assert (await client.post("/uploads", json={"filename": "x.ply", "size": 10})).status_code == 201
+
+
+async def test_a_body_that_is_not_json_is_400_bad_request(client):
+    r = await client.post("/uploads", content=b"{not json", headers={"Content-Type": "application/json"})
+    err = assert_error(r, 400, "bad_request")
+    assert err["details"]["errors"][0]["type"] == "json_invalid"
+    assert_error(await client.post("/uploads", json={"filename": "a.ply"}), 422, "validation_error")
+
+
+async def test_batch_counts_agree_with_the_jobs_it_lists(client, sender, tmp_path, settings):
+    from worker import jobs
+
+    files = [
+        ("files", (f"s{i}.ply", write_scan(tmp_path / f"s{i}.ply", n=300, seed=i).read_bytes()))
+        for i in range(3)
+    ]
+    batch = (await client.post("/batches", files=files)).json()
+    with session_scope(settings.resolved_database_url) as session:  # a worker takes one job
+        row = session.scalars(select(jobs.Job).where(jobs.Job.id == batch["jobs"][0]["id"])).one()
+        row.status = "running"
+        session.commit()
+    got = (await client.get(f"/batches/{batch['id']}")).json()
+    listed = {}
+    for job in got["jobs"]:
+        listed[job["status"]] = listed.get(job["status"], 0) + 1
+    assert {k: v for k, v in got["counts"].items() if v} == listed == {"queued": 2, "running": 1}
+    assert got["total"] == 3
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("units", "furlong"), ("seed", "-1"), ("metadata", '{"asset": {"id": 7}}'), ("up", "sideways")],
+)
+async def test_options_the_worker_would_refuse_are_422_before_the_202(
+    client, sender, scan_bytes, field, value
+):
+    r = await client.post("/reconstruct", files={"file": ("part.ply", scan_bytes)}, data={field: value})
+    err = assert_error(r, 422, "validation_error")
+    assert [e["loc"][-1] for e in err["details"]["errors"]] == [field]
+    assert sender.sent == []
+
+
+async def test_metadata_numbers_and_booleans_are_stored_as_json_text(client, scan_bytes):
+    r = await client.post(
+        "/reconstruct", files={"file": ("part.ply", scan_bytes)}, data={"metadata": '{"n": 5, "ok": true}'}
+    )
+    assert r.status_code == 202, r.text
+    assert r.json()["metadata"] == {"n": "5", "ok": "true"}
+
+
+@pytest.mark.parametrize(
+    "rows,code",
+    [
+        ("1 2 3\n", "too_few_points"),
+        ("".join(f"{i} {2 * i} {3 * i}\n" for i in range(40)), "collinear_points"),
+    ],
+)
+async def test_a_scan_the_pipeline_cannot_use_is_422_at_submission(client, sender, rows, code):
+    r = await client.post("/reconstruct", files={"file": ("line.xyz", rows.encode())})
+    assert_error(r, 422, code)
+    assert sender.sent == []
+
+
+async def test_estimate_answers_what_reconstruct_would_and_stores_nothing(client, sender, app, scan_bytes):
+    r = await client.post(
+        "/estimate", files={"file": ("part.ply", scan_bytes)}, data={"method": "poisson", "resolution": "64"}
+    )
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["method"] == "poisson" and body["input"]["format"] == "ply" and body["input"]["points"] == 400
+    assert body["input"]["parsed"] is True and body["estimate"]["memory_bytes"] > 0
+    assert set(body["limits"]) == {"memory_bytes", "seconds"}
+    assert sender.sent == [] and (await client.get("/jobs")).json()["count"] == 0
+    assert app.state.store.list("inputs") == [] and app.state.store.list("uploads") == []
+    assert not list((app.state.settings.data_dir / "incoming").glob("*"))
+
+
+async def test_estimate_refuses_what_reconstruct_would_refuse(client, sender, settings, scan_bytes):
+    files = {"file": ("part.ply", scan_bytes)}
+    assert_error(
+        await client.post("/estimate", files=files, data={"method": "nope"}), 422, "unknown_component"
+    )
+    assert_error(
+        await client.post("/estimate", files=files, data={"units": "furlong"}), 422, "validation_error"
+    )
+    assert_error(await client.post("/estimate", files={"file": ("x.bin", b"\x00" * 64)}), 415)
+    settings.worker_memory_bytes = 1024  # no job fits
+    err = assert_error(await client.post("/estimate", files=files), 422, "exceeds_worker_capacity")
+    assert err["details"]["limits"]["memory_bytes"] == 1024
+    assert sender.sent == []
