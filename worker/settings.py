@@ -52,7 +52,7 @@ class Settings(BaseSettings):
     max_open_uploads: int = 100
     """open resumable uploads a tenant may hold at once (429 ``too_many_open_uploads`` beyond)"""
     max_decoded_bytes: int = 512 * 1024**2
-    """compressed inputs (NPZ, PCD binary_compressed) whose declared decompressed size exceeds this
+    """compressed inputs (NPZ, PCD binary_compressed, LAZ, E57, a GLB's accessors) whose declared decoded size exceeds this
     are refused before anything is allocated, in the API's pre-flight and in the worker"""
     parse_check_max_bytes: int = 256 * 1024**2
     """inputs up to this size are fully parsed before the 202; larger ones only have their header checked"""

@@ -96,7 +96,7 @@ CLOUD_READERS: dict[str, Callable[..., PointCloud]] = {
     "glb": _mesh_vertices("glb"),
 }
 #: readers that also enforce ``max_bytes`` on decompressed sizes
-_DECOMPRESSING = {"pcd", "npz"}
+_DECOMPRESSING = {"pcd", "npz", "las", "laz", "e57", "glb"}
 
 MESH_FORMATS = ("ply", "obj", "stl", "off", "glb")
 #: format -> reader(source, *, units) -> Mesh
@@ -174,8 +174,9 @@ def read_cloud(
 
     format: force a reader (else detected from content); max_points: uniform random subsample
     of at most this many points, deterministic for ``seed``; units: override the unit label;
-    max_bytes: refuse larger inputs (``too_large``); max_decoded_bytes: refuse compressed PCD/NPZ
-    data that would decompress to more than this, before allocating it (default ``max_bytes``).
+    max_bytes: refuse larger inputs (``too_large``); max_decoded_bytes: refuse compressed data
+    (PCD binary_compressed, NPZ, LAZ, E57, a GLB's accessors) that would decode to more than this,
+    before allocating it (default ``max_bytes``).
     Returns ``points: (N, 3) float32`` in the file's frame minus ``offset``; rows with
     non-finite coordinates are dropped and counted in ``meta["dropped_non_finite"]``.
     """

@@ -22,7 +22,7 @@ import numpy as np
 
 from models.errors import InvalidInput
 from models.io.builder import CloudBuilder, resolve_units
-from models.io.source import Source
+from models.io.source import Source, check_size
 from models.structures import PointCloud
 
 _HEADER = struct.Struct("<8sIIQQQQ")  # signature, major, minor, length, xml offset, xml length, page size
@@ -82,8 +82,14 @@ def check_xml(xml: bytes) -> None:
         raise _bad(f"the XML section is not well-formed ({exc})") from exc
 
 
-def read_e57(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
-    """All scans of an E57 file, poses applied."""
+#: bytes pye57 allocates per point (float64 x, y, z, intensity and three colour channels)
+E57_DECODED_BYTES_PER_POINT = 7 * 8
+
+
+def read_e57(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
+    """All scans of an E57 file, poses applied. ``max_bytes``: refuse a file whose scans declare
+    more points than fit in this many decoded bytes, before any scan is read (E57's binary
+    sections are bit-packed: a small file can declare billions of points)."""
     check_xml(extract_xml(source.buffer))
     import pye57
 
@@ -95,13 +101,13 @@ def read_e57(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             f.write(bytes(source.buffer))
         path = temporary = Path(name)
     try:
-        return _read(pye57, path, max_points=max_points, units=units, seed=seed)
+        return _read(pye57, path, max_points=max_points, units=units, seed=seed, max_bytes=max_bytes)
     finally:
         if temporary is not None:
             temporary.unlink(missing_ok=True)
 
 
-def _read(pye57, path: Path, *, max_points, units, seed) -> PointCloud:
+def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> PointCloud:
     builder = CloudBuilder(max_points=max_points, seed=seed)
     positions = []
     try:
@@ -109,6 +115,8 @@ def _read(pye57, path: Path, *, max_points, units, seed) -> PointCloud:
             scans = e57.scan_count
             if scans == 0:
                 raise InvalidInput("E57: the file holds no scans", code="no_points")
+            declared = sum(int(e57.get_header(i).point_count) for i in range(scans))
+            check_size(declared * E57_DECODED_BYTES_PER_POINT, max_bytes, "decoded E57 data")
             for index in range(scans):
                 data = e57.read_scan(
                     index, intensity=True, colors=True, ignore_missing_fields=True, transform=True

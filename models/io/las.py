@@ -25,7 +25,7 @@ import numpy as np
 
 from models.errors import InvalidInput
 from models.io.builder import RECENTRE_ABOVE, CloudBuilder, resolve_units
-from models.io.source import Source
+from models.io.source import Source, check_size
 from models.structures import PointCloud
 
 LAZ_CHUNK = 1_000_000
@@ -183,8 +183,9 @@ def _integer_recentring(header, scales, offsets, recentre):
     return centre.astype(np.int32), scales.astype(np.float32), residual.astype(np.float32)
 
 
-def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
-    """LAS or LAZ (decided by the header's compression bit)."""
+def read_las(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
+    """LAS or LAZ (decided by the header's compression bit). ``max_bytes``: refuse a LAZ whose
+    header declares more decompressed point records than this, before decoding any."""
     import laspy
 
     precheck_header(source.buffer)
@@ -253,6 +254,7 @@ def read_las(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             add(rows)
             del rows
         else:
+            check_size(count * record, max_bytes, "decompressed LAZ data")
             if count * 2 > source.size * 200:  # LAZ rarely beats 10:1; 400:1 is a lie
                 raise InvalidInput(
                     f"LAZ: {count} points cannot be in {source.size} bytes", code="header_mismatch"

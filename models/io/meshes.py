@@ -23,15 +23,17 @@ import numpy as np
 from models.errors import InvalidInput
 from models.export.frame import UpFrame
 from models.io.builder import CloudBuilder, normalise_unit, resolve_units
-from models.io.source import Source
+from models.io.source import Source, check_size
 from models.structures import Mesh, PointCloud
 
 _TRIMESH_TYPES = {"obj": "obj", "stl": "stl", "off": "off", "glb": "glb"}
 
 
-def _load(source: Source, fmt: str):
+def _load(source: Source, fmt: str, max_bytes: int | None = None):
     import trimesh
 
+    if fmt == "glb":
+        check_glb_geometry(source.buffer, max_bytes)
     try:
         loaded = trimesh.load(
             io.BytesIO(bytes(source.buffer)),
@@ -48,8 +50,8 @@ def _load(source: Source, fmt: str):
     return loaded
 
 
-def read_glb_metadata(buffer) -> dict:
-    """The top-level ``extras`` of a GLB (empty when absent); ``corrupt_file`` if not a GLB."""
+def _glb_json(buffer) -> dict:
+    """The JSON chunk of a GLB; ``corrupt_file`` / ``truncated_file`` when it is not readable."""
     data = bytes(buffer[:20])
     if len(data) < 20 or data[:4] != b"glTF":
         raise InvalidInput("not a GLB file", code="corrupt_file")
@@ -60,8 +62,47 @@ def read_glb_metadata(buffer) -> dict:
         tree = json.loads(bytes(buffer[20 : 20 + length]))
     except ValueError as exc:
         raise InvalidInput(f"GLB: bad JSON chunk ({exc})", code="corrupt_file") from exc
-    extras = tree.get("extras")
+    if not isinstance(tree, dict):
+        raise InvalidInput("GLB: the JSON chunk is not an object", code="corrupt_file")
+    return tree
+
+
+def read_glb_metadata(buffer) -> dict:
+    """The top-level ``extras`` of a GLB (empty when absent); ``corrupt_file`` if not a GLB."""
+    extras = _glb_json(buffer).get("extras")
     return extras if isinstance(extras, dict) else {}
+
+
+#: glTF accessor component type -> bytes, and element type -> components
+_COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+_TYPE_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+#: compression extensions trimesh cannot decode: a typed refusal instead of an empty mesh
+_UNDECODABLE = frozenset({"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression"})
+
+
+def check_glb_geometry(buffer, max_bytes: int | None) -> None:
+    """Refuse a GLB whose accessors declare more decoded data than ``max_bytes`` (an accessor
+    without a buffer view is ``count`` zeros: a few bytes of JSON can declare gigabytes), or
+    that needs a compression extension we cannot decode."""
+    tree = _glb_json(buffer)
+    required = set(tree.get("extensionsRequired") or ()) & _UNDECODABLE
+    if required:
+        raise InvalidInput(
+            f"GLB: compressed with {', '.join(sorted(required))}, which this reader cannot decode",
+            code="unsupported_format",
+            details={"extensions": sorted(required)},
+        )
+    total = 0
+    for accessor in tree.get("accessors") or ():
+        try:
+            count = int(accessor.get("count", 0))
+            element = _COMPONENT_BYTES[accessor.get("componentType")] * _TYPE_COMPONENTS[accessor.get("type")]
+        except (AttributeError, KeyError, TypeError, ValueError):
+            raise InvalidInput("GLB: an accessor is malformed", code="corrupt_file") from None
+        if count < 0:
+            raise InvalidInput("GLB: an accessor has a negative count", code="corrupt_file")
+        total += count * element
+    check_size(total, max_bytes, "decoded GLB geometry")
 
 
 def _glb_frame(source: Source, fmt: str) -> tuple[str | None, UpFrame | None]:
@@ -79,8 +120,8 @@ def _glb_frame(source: Source, fmt: str) -> tuple[str | None, UpFrame | None]:
     return units, frame
 
 
-def read_mesh_trimesh(source: Source, fmt: str, *, units=None) -> Mesh:
-    mesh = _load(source, fmt)
+def read_mesh_trimesh(source: Source, fmt: str, *, units=None, max_bytes=None) -> Mesh:
+    mesh = _load(source, fmt, max_bytes)
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
     if len(vertices) == 0:
@@ -95,11 +136,14 @@ def read_mesh_trimesh(source: Source, fmt: str, *, units=None) -> Mesh:
     return Mesh(vertices=vertices, faces=faces, units=resolve_units(file_units, units))
 
 
-def read_mesh_vertices(source: Source, fmt: str, *, max_points=None, units=None, seed=0) -> PointCloud:
-    """The vertices of a mesh file as a cloud (vertex colours kept when the file has them)."""
+def read_mesh_vertices(
+    source: Source, fmt: str, *, max_points=None, units=None, seed=0, max_bytes=None
+) -> PointCloud:
+    """The vertices of a mesh file as a cloud (vertex colours kept when the file has them);
+    ``max_bytes`` caps a GLB's declared decoded geometry (``check_glb_geometry``)."""
     if fmt == "obj":
         return _obj_vertices(source, max_points=max_points, units=units, seed=seed)
-    mesh = _load(source, fmt)
+    mesh = _load(source, fmt, max_bytes)
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if len(vertices) == 0:
         raise InvalidInput(f"{fmt.upper()}: no vertices", code="no_points")

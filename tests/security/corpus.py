@@ -6,6 +6,7 @@ memory, deterministic, a few kB each (the "header promises 10^9 points" files ca
 
 from __future__ import annotations
 
+import json
 import struct
 
 import numpy as np
@@ -68,6 +69,29 @@ LAUGHS = (
 )
 
 
+def _glb(document: dict, blob: bytes = b"") -> bytes:
+    """A GLB container around ``document`` (and a BIN chunk when ``blob`` is given)."""
+    text = json.dumps(document).encode()
+    text += b" " * (-len(text) % 4)
+    blob += b"\0" * (-len(blob) % 4)
+    chunks = struct.pack("<I4s", len(text), b"JSON") + text
+    if blob:
+        chunks += struct.pack("<I4s", len(blob), b"BIN\x00") + blob
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
+
+
+#: a triangle whose positions accessor declares 2**31 vertices with no buffer view (zeros)
+GLB_ZERO_ACCESSOR_BOMB = {
+    "asset": {"version": "2.0"},
+    "scenes": [{"nodes": [0]}],
+    "nodes": [{"mesh": 0}],
+    "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+    "accessors": [
+        {"componentType": 5126, "count": 2**31, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 1]}
+    ],
+}
+
+
 def corpus() -> dict[str, bytes]:
     rng = np.random.default_rng(7)
     good = scan_bytes(400)
@@ -114,6 +138,10 @@ def corpus() -> dict[str, bytes]:
         )
         + b"\n"
         + b"\x80\x04\x95",
+        "glb_zero_accessor_bomb.glb": _glb(GLB_ZERO_ACCESSOR_BOMB),
+        "glb_draco_required.glb": _glb(
+            {**GLB_ZERO_ACCESSOR_BOMB, "accessors": [], "extensionsRequired": ["KHR_draco_mesh_compression"]}
+        ),
         "xyz_text_garbage.xyz": b"1 2 three\n4 5\n\x00\x01\x02\n" * 20,
     }
     for ext in ("ply", "pcd", "xyz", "pts", "ptx", "las", "laz", "e57", "npy", "bin"):

@@ -112,3 +112,12 @@ def test_e57_header_only_is_truncated():
     with pytest.raises(InvalidInput) as err:
         read_cloud(b"ASTM-E57" + b"\0" * 20)
     assert err.value.code == "truncated_file"
+
+
+def test_e57_declaring_more_points_than_the_decoded_cap_is_too_large(tmp_path):
+    path = tmp_path / "two.e57"
+    _write_two_scans(path)  # 6 points
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(path, max_decoded_bytes=5 * 56)
+    assert err.value.code == "too_large" and "decoded E57" in err.value.message
+    assert len(read_cloud(path, max_decoded_bytes=6 * 56)) == 6

@@ -134,3 +134,14 @@ def test_las_wide_extent_takes_the_float64_route_and_stays_exact(tmp_path):
     back = read_cloud(tmp_path / "w.las")
     # float32 at +-15 km keeps ~1 mm; the 1 mm grid of the file is the limit
     np.testing.assert_allclose(back.points.astype(np.float64) + back.offset, true, atol=3e-3)
+
+
+def test_laz_declaring_more_decoded_bytes_than_the_cap_is_too_large(tmp_path):
+    cloud, _ = _georeferenced(500)
+    write_las(cloud, tmp_path / "c.laz", compress=True)
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(tmp_path / "c.laz", max_decoded_bytes=500 * 10)  # 500 records of > 10 bytes
+    assert err.value.code == "too_large" and "decompressed LAZ" in err.value.message
+    assert len(read_cloud(tmp_path / "c.laz", max_decoded_bytes=10**6)) == 500
+    write_las(cloud, tmp_path / "c.las")  # uncompressed: memory-mapped, nothing to decode
+    assert len(read_cloud(tmp_path / "c.las", max_decoded_bytes=10)) == 500

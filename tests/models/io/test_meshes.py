@@ -112,3 +112,15 @@ def test_glb_written_stream_is_a_valid_gltf(tmp_path, box):
     write_mesh(box, tmp_path / "m.glb", metadata={"a": 1})
     scene = trimesh.load(io.BytesIO((tmp_path / "m.glb").read_bytes()), file_type="glb")
     assert len(scene.geometry) == 1
+
+
+def test_glb_accessors_declaring_more_than_the_cap_are_too_large_before_decoding():
+    from tests.security.corpus import corpus
+
+    files = corpus()
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(files["glb_zero_accessor_bomb.glb"], max_decoded_bytes=512 * 1024**2)
+    assert err.value.code == "too_large" and "decoded GLB geometry" in err.value.message
+    with pytest.raises(InvalidInput) as err:
+        read_cloud(files["glb_draco_required.glb"])
+    assert err.value.code == "unsupported_format"
