@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     Float,
     Integer,
@@ -88,7 +89,7 @@ class Job(Base):
     input_key: Mapped[str] = mapped_column(String(256))
     input_name: Mapped[str] = mapped_column(String(256), default="")
     input_format: Mapped[str] = mapped_column(String(16))
-    input_bytes: Mapped[int] = mapped_column(Integer, default=0)
+    input_bytes: Mapped[int] = mapped_column(BigInteger, default=0)
     input_sha256: Mapped[str] = mapped_column(String(64), default="")
     reference_key: Mapped[str | None] = mapped_column(String(256), default=None)
     reference_format: Mapped[str | None] = mapped_column(String(16), default=None)
@@ -139,7 +140,7 @@ class Upload(Base):
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     tenant: Mapped[str] = mapped_column(String(64), index=True)
     filename: Mapped[str] = mapped_column(String(256))
-    size: Mapped[int] = mapped_column(Integer)
+    size: Mapped[int] = mapped_column(BigInteger)
     """declared total size in bytes"""
     status: Mapped[str] = mapped_column(String(16), default="open")
     """open | committed"""

@@ -8,6 +8,7 @@ links is ``test_openapi_stateful.py``."""
 from __future__ import annotations
 
 import atexit
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -15,7 +16,7 @@ from pathlib import Path
 import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
-from hypothesis import HealthCheck  # noqa: E402
+from hypothesis import HealthCheck, given  # noqa: E402
 from hypothesis import settings as hypothesis_settings  # noqa: E402
 from schemathesis.checks import (  # noqa: E402
     content_type_conformance,
@@ -29,16 +30,19 @@ from service.app import create_app  # noqa: E402
 from worker.db import init_db  # noqa: E402
 from worker.settings import Settings  # noqa: E402
 
-EXAMPLES = 15
-"""generated requests per operation (bounded: the whole module runs in ~20 s)"""
+EXAMPLES = int(os.environ.get("C2R3D_FUZZ_EXAMPLES", "15"))
+"""generated requests per operation and store (bounded: the whole module runs in ~30 s; a long run
+sets ``C2R3D_FUZZ_EXAMPLES``, e.g. 2000)"""
 
 
-def _app():
-    """The app on a throw-away data directory (removed at exit); the sender drops the tasks."""
+def _app(database_url: str | None = None):
+    """The app on a throw-away data directory (removed at exit) and job store (SQLite there, or
+    the given database); the sender drops the tasks."""
     folder = Path(tempfile.mkdtemp(prefix="c2r3d-openapi-"))
     atexit.register(shutil.rmtree, folder, True)
     settings = Settings(
         data_dir=folder,
+        database_url=database_url,
         max_upload_bytes=1024**2,
         rate_limit_per_minute=100_000,
         poll_rate_per_second=100_000,
@@ -51,20 +55,49 @@ def _app():
 schema = schemathesis.openapi.from_asgi("/openapi.json", _app())
 
 
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_schema_conformance,
+    response_headers_conformance,
+]
+
+
 @schema.parametrize()
 @hypothesis_settings(
     max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck)
 )
 def test_generated_requests_get_no_5xx_and_documented_bodies(case):
-    case.call_and_validate(
-        checks=[
-            not_a_server_error,
-            status_code_conformance,
-            content_type_conformance,
-            response_schema_conformance,
-            response_headers_conformance,
-        ]
-    )
+    case.call_and_validate(checks=CHECKS)
+
+
+@pytest.fixture(scope="module")
+def postgresql_schema():
+    """The same app on a throw-away PostgreSQL job store (the machine's server on 127.0.0.1:5432):
+    the errors a store raises differ (a metadata filter, a cursor, a lock), so both are fuzzed."""
+    from tests.worker.helpers import postgres_database
+
+    with postgres_database() as url:
+        yield schemathesis.openapi.from_asgi("/openapi.json", _app(url))
+
+
+@pytest.mark.integration
+def test_generated_requests_on_postgresql_get_no_5xx_and_documented_bodies(postgresql_schema):
+    operations = [result.ok() for result in postgresql_schema.get_all_operations()]
+    assert len(operations) > 15
+    calls = []
+    for operation in operations:
+
+        @given(case=operation.as_strategy())
+        @hypothesis_settings(
+            max_examples=EXAMPLES, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck)
+        )
+        def generated(case):
+            calls.append(case.call_and_validate(checks=CHECKS).status_code)
+
+        generated()
+    assert len(calls) >= 5 * len(operations) and max(calls) < 500
 
 
 def test_a_405_allow_header_lists_every_method_of_the_path():
