@@ -131,7 +131,7 @@ def child_scan(n: int) -> dict:
         ),
     )
     t = time.perf_counter()
-    parts, report = prepare_scene(cloud, options)
+    parts, report, _ = prepare_scene(cloud, options)
     seconds = time.perf_counter() - t
     return {
         "points": n,

@@ -204,6 +204,10 @@ class ReconstructOptions:
     """auto | off: where the scan has usable scanner poses, space a scanner looked through is
     outside for every occupancy method and clips ``poisson-hull`` (``models.preprocess.sight``);
     ``metrics.sight_lines`` says whether it was used and what it removed"""
+    scene_sight: SightLines | None = None
+    """lines of sight the caller built in the cloud's frame (offset removed) from more returns
+    than the cloud holds: the scene layer builds them from the whole scan, floor and the other
+    objects included, before it separates one object; None: built here from the cloud"""
     refine_config: RefineConfig = field(default_factory=RefineConfig)
     """how ``observed`` refinement moves the mesh (radius, passes, smoothing, unseen shells)"""
     metric_points: int = 100_000
@@ -375,18 +379,30 @@ def subsample(cloud: PointCloud, options: ReconstructOptions) -> PointCloud:
     return cloud.select(np.sort(pick))
 
 
-def lines_of_sight(unit: PointCloud, mode: str, method: MethodSpec) -> tuple[SightLines | None, dict]:
+def lines_of_sight(
+    unit: PointCloud,
+    mode: str,
+    method: MethodSpec,
+    given: SightLines | None = None,
+    transform: Transform | None = None,
+) -> tuple[SightLines | None, dict]:
     """The scanners' lines of sight of the normalised cloud (None with ``mode`` off, for a method
     that does not take them, or without usable poses) and the start of ``metrics.sight_lines``:
-    used or why not, views, build seconds."""
+    used or why not, views, build seconds, and ``source`` (``scan``, or ``scene`` when ``given``,
+    built by the caller in the cloud's frame, is moved into the unit frame by ``transform``)."""
     if mode == "off":
         return None, sight_report(unit, None, mode)
     if not method.uses_sight_lines:
         return None, {"used": False, "reason": f"{method.name} does not take lines of sight"}
     t0 = time.perf_counter()
-    sight = build_sight_lines(unit)
+    if given is not None and transform is not None:
+        sight, source = given.transformed(transform.center, transform.scale), "scene"
+    else:
+        sight, source = build_sight_lines(unit), "scan"
     report = sight_report(unit, sight, mode)
     report["seconds"] = time.perf_counter() - t0
+    if sight is not None:
+        report["source"] = source
     return sight, report
 
 
@@ -506,7 +522,9 @@ def prepare_input(
     clock.end("normals")
 
     clock.begin("reconstruct")
-    sight, sight_lines = lines_of_sight(unit, options.sight_lines, method)
+    sight, sight_lines = lines_of_sight(
+        unit, options.sight_lines, method, given=options.scene_sight, transform=transform
+    )
     params = MethodParams(
         resolution=options.resolution,
         seed=options.seed,
@@ -556,8 +574,6 @@ def reconstruct(
     )
     if unit_mesh is None:
         unit_mesh = method.run(unit, params, method_progress)
-    elif sight is not None:
-        sight_lines["tiled"] = "not applied: tiled reconstruction does not take lines of sight"
     if sight is not None:
         sight_lines.update(_sight_usage(sight.usage, transform.scale, cloud.units))
     end("reconstruct")

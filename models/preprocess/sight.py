@@ -32,7 +32,7 @@ what a learned prior takes as input.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from jaxtyping import Float
@@ -107,6 +107,22 @@ class SightLines:
     usage: dict = field(default_factory=dict)
     """filled by the fields and meshes that applied the constraint (what the report says)"""
 
+    def transformed(self, center: np.ndarray, scale: float) -> SightLines:
+        """The same lines of sight in the frame ``(x - center) * scale`` (a uniform scale and a
+        shift keep every direction: only origins, depths and margins change)."""
+        c = np.asarray(center, dtype=np.float64)
+        views = [
+            replace(
+                view,
+                origin=(view.origin - c) * scale,
+                depth=(view.depth * np.float32(scale)).astype(np.float32),
+                own_depth=(view.own_depth * np.float32(scale)).astype(np.float32),
+                margin=view.margin * scale,
+            )
+            for view in self.views
+        ]
+        return SightLines(views=views, config=self.config)
+
     def classify(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
         """(M,) int8: ``FREE`` (2), ``NEAR`` (1) or ``UNKNOWN`` (0), the most informative over views
         (free wins over near: a point seen through by one scanner is empty whatever another saw)."""
@@ -179,8 +195,10 @@ def _angles(d: np.ndarray, r: np.ndarray, centre_azimuth: float) -> tuple[np.nda
     return az, el
 
 
-def usable_poses(cloud: PointCloud) -> tuple[bool, str]:
-    """Whether the cloud's scanner poses can be lines of sight, and why not."""
+def usable_poses(cloud: PointCloud, inside_allowed: bool = False) -> tuple[bool, str]:
+    """Whether the cloud's scanner poses can be lines of sight, and why not. ``inside_allowed``:
+    a pose inside the points' bounding box is no reason to refuse (a scanner standing in the room
+    it scanned; the layered-returns test still refuses a pose that is no viewpoint)."""
     poses = cloud.scanner_positions
     if poses is None or len(poses) == 0:
         return False, "no scanner poses"
@@ -190,7 +208,7 @@ def usable_poses(cloud: PointCloud) -> tuple[bool, str]:
     if len(poses) > 1 and np.allclose(poses, poses[0]):
         return False, "placeholder scanner poses (several views at one position)"
     lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
-    if ((poses >= lo) & (poses <= hi)).all(axis=1).any():
+    if not inside_allowed and ((poses >= lo) & (poses <= hi)).all(axis=1).any():
         return False, "a scanner pose lies inside the points' bounding box (not a viewpoint)"
     if len(poses) > 1 and cloud.scan_index is None:
         return False, "several scanner poses but no per-point scan index"
@@ -251,13 +269,15 @@ def layered_share(points: np.ndarray, origin: np.ndarray, config: SightConfig | 
     return float(np.mean(r - nearest[flat] > 0.1 * extent))
 
 
-def build_sight_lines(cloud: PointCloud, config: SightConfig = SightConfig()) -> SightLines | None:
-    """The range images of ``cloud``'s views; None when its poses cannot be used (``usable_poses``)
-    or no view has ``min_view_points`` returns.
+def build_sight_lines(
+    cloud: PointCloud, config: SightConfig = SightConfig(), inside_allowed: bool = False
+) -> SightLines | None:
+    """The range images of ``cloud``'s views; None when its poses cannot be used (``usable_poses``,
+    ``inside_allowed`` passed on) or no view has ``min_view_points`` returns.
 
     cloud: points (N, 3) with scanner_positions (S, 3) in the same frame, scan_index (N,) when S > 1.
     """
-    ok, _ = usable_poses(cloud)
+    ok, _ = usable_poses(cloud, inside_allowed)
     if not ok:
         return None
     poses = np.asarray(cloud.scanner_positions, dtype=np.float64).reshape(-1, 3)

@@ -28,6 +28,7 @@ import numpy as np
 from models.errors import InvalidInput
 from models.methods import ProgressFn, no_progress
 from models.metrics import mesh_quality
+from models.preprocess.sight import SightLines, build_sight_lines
 from models.preprocess.up import infer_up
 from models.scene.cleanup import SceneCleanConfig, clean_scene
 from models.scene.cluster import ClusterConfig, SceneObject, segment_objects
@@ -91,9 +92,11 @@ def combine_meshes(meshes: list[Mesh], units: str) -> Mesh:
 
 def prepare_scene(
     cloud: PointCloud, options, progress: ProgressFn = no_progress
-) -> tuple[list[tuple[SceneObject | None, PointCloud]], dict]:
-    """Region, clean-up and separation: [(record or None for mode single, object cloud)] and the
-    scene report. ``options`` is a ``models.pipeline.ReconstructOptions``."""
+) -> tuple[list[tuple[SceneObject | None, PointCloud]], dict, SightLines | None]:
+    """Region, clean-up and separation: [(record or None for mode single, object cloud)], the
+    scene report, and the lines of sight of every return in the region (floor, walls and the
+    other objects see space empty around each object too; None without usable poses or with
+    ``sight_lines=off``). ``options`` is a ``models.pipeline.ReconstructOptions``."""
     scene: SceneConfig = options.scene
     report: dict = {"mode": scene.mode}
     t = time.perf_counter()
@@ -102,13 +105,17 @@ def prepare_scene(
     report["seconds"] = {"region": time.perf_counter() - t}
     progress("region", 1.0)
     if not scene.active:
-        return [(None, cloud)], report
+        return [(None, cloud)], report, None
     t = time.perf_counter()
     progress("scene", 0.0)
     if scene.max_points is not None and len(cloud) > scene.max_points:
         pick = np.random.default_rng(options.seed).choice(len(cloud), scene.max_points, replace=False)
         cloud = cloud.select(np.sort(pick))
     report["scene_points"] = len(cloud)
+    # before clean-up drops the floor: its returns say where space above it was seen empty; a
+    # scanner standing inside the scene's bounding box is the normal case here
+    sight = build_sight_lines(cloud, inside_allowed=True) if options.sight_lines != "off" else None
+    report["sight_lines"] = {"built": sight is not None, "views": len(sight.views) if sight else 0}
     cloud, clean_report = clean_scene(cloud, scene.clean)
     report["clean"] = clean_report.to_dict()
     report["seconds"]["clean"] = time.perf_counter() - t
@@ -121,7 +128,7 @@ def prepare_scene(
         )
     if scene.mode == "single":
         progress("scene", 1.0)
-        return [(None, cloud)], report
+        return [(None, cloud)], report, sight
     t = time.perf_counter()
     records, index, cluster_report = segment_objects(cloud, scene.cluster)
     report["cluster"] = cluster_report
@@ -135,7 +142,7 @@ def prepare_scene(
             details=cluster_report,
         )
     chosen = records[:1] if scene.mode == "largest" else records
-    return [(r, cloud.select(np.flatnonzero(index == r.index))) for r in chosen], report
+    return [(r, cloud.select(np.flatnonzero(index == r.index))) for r in chosen], report, sight
 
 
 def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_progress):
@@ -145,10 +152,10 @@ def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_prog
     from models.pipeline import ReconstructionResult, reconstruct
 
     start = time.perf_counter()
-    parts, report = prepare_scene(cloud, options, progress)
+    parts, report, sight = prepare_scene(cloud, options, progress)
     floors = [p["normal"] for p in report.get("clean", {}).get("planes", []) if p["kind"] == "floor"]
     up = infer_up(cloud, options.scene.clean.up, floors[0] if floors else None)
-    single = replace(options, crop=None, roi=None, scene=SceneConfig())
+    single = replace(options, crop=None, roi=None, scene=SceneConfig(), scene_sight=sight)
     if options.scene.mode != "all":
         record, part = parts[0]
         result = reconstruct(part, single, progress)

@@ -48,6 +48,7 @@ from models.meshing import Occupancy, clean_mesh
 from models.methods import ProgressFn, no_progress
 from models.ops.grid import cell_points_mask, straddling_cells, upsample_linear
 from models.ops.topology import merge_vertices, signed_volume
+from models.preprocess.sight import SightLines
 from models.structures import Mesh, PointCloud
 
 OccupancyProvider = Callable[[PointCloud], Occupancy]
@@ -245,8 +246,17 @@ def _smoothstep(t: np.ndarray) -> np.ndarray:
 class _Tiles:
     """Lazily built tile providers and the blended occupancy over scan-frame points."""
 
-    def __init__(self, cloud: PointCloud, provider: OccupancyProvider, plan: TilePlan, config: TilingConfig):
+    def __init__(
+        self,
+        cloud: PointCloud,
+        provider: OccupancyProvider,
+        plan: TilePlan,
+        config: TilingConfig,
+        sight: SightLines | None = None,
+    ):
         self.cloud, self.provider, self.plan, self.config = cloud, provider, plan, config
+        self.sight = sight
+        self.free_queries = 0
         self.width = plan.cell * config.tile_cells
         self.margin = config.overlap * self.width
         self.origin = np.asarray(plan.origin)
@@ -350,7 +360,15 @@ def _block_values(
     def evaluate(index: np.ndarray, step: int) -> np.ndarray:
         lattice = start + index * step
         x = origin + lattice * plan.cell
-        values = tiles.occupancy(x, block)
+        if tiles.sight is None:
+            values = tiles.occupancy(x, block)
+        else:
+            # space a scanner looked through is outside; the providers are not asked there
+            free = tiles.sight.free(x.astype(np.float32))
+            tiles.free_queries += int(free.sum())
+            values = np.full(len(x), level - 1.0, dtype=np.float32)
+            if (~free).any():
+                values[~free] = tiles.occupancy(x[~free], block)
         # the lattice boundary (and beyond) is outside: the surface closes there
         out_of = ((lattice <= 0) | (lattice >= lattice_cells)).any(axis=1)
         values[out_of] = level - 1.0
@@ -389,14 +407,17 @@ def tiled_mesh(
     plan: TilePlan,
     config: TilingConfig = TilingConfig(),
     progress: ProgressFn = no_progress,
+    sight: SightLines | None = None,
 ) -> tuple[Mesh, dict]:
     """Mesh ``cloud`` (points (N, 3) in any frame; normals if the provider needs them) tile by tile.
 
-    Returns the welded, cleaned, outward-wound mesh in the cloud's frame and a report
-    {"plan", "blocks_meshed", "providers_built", "queries", "seconds"}.
+    ``sight``: the scanners' lines of sight in the cloud's frame; every lattice point a scanner
+    looked through is outside (``models.preprocess.sight``). Returns the welded, cleaned,
+    outward-wound mesh in the cloud's frame and a report {"plan", "blocks_meshed",
+    "providers_built", "queries", "free_queries", "seconds"}.
     """
     t0 = time.perf_counter()
-    tiles = _Tiles(cloud, provider, plan, config)
+    tiles = _Tiles(cloud, provider, plan, config, sight)
     blocks = plan.blocks
     lattice_cells = np.asarray(blocks) * config.tile_cells
     axes = tuple(int(a) for a in np.argsort(-np.asarray(blocks), kind="stable"))  # longest axis outermost
@@ -474,6 +495,7 @@ def tiled_mesh(
         "blocks_meshed": meshed,
         "providers_built": tiles.built,
         "queries": int(queries),
+        "free_queries": tiles.free_queries,
         "seconds": time.perf_counter() - t0,
     }
     return mesh, report

@@ -94,3 +94,42 @@ def test_sight_lines_option_is_validated():
 
     with pytest.raises(InvalidInput, match="sight_lines"):
         ReconstructOptions(sight_lines="sometimes")
+
+
+@pytest.mark.slow
+def test_tiled_reconstruction_takes_lines_of_sight_too(tless_scan):
+    from models.preprocess.sight import build_sight_lines
+    from models.scene.tiling import TilingConfig
+
+    cloud, reference = tless_scan
+    sight = build_sight_lines(cloud)
+    tiled = TilingConfig(mode="on", tile_cells=32, detail=0.003)
+    results = {
+        mode: reconstruct(
+            cloud,
+            ReconstructOptions(
+                method="implicit-hoppe",
+                reference=reference,
+                sight_lines=mode,
+                tiling=tiled,
+                metric_points=30_000,
+            ),
+        )
+        for mode in ("auto", "off")
+    }
+    on, off = results["auto"].metrics, results["off"].metrics
+    assert on["tiling"]["tiled"] and off["tiling"]["tiled"]
+    assert on["sight_lines"]["applied"] and on["sight_lines"]["free_queries"] > 0
+    assert (
+        on["tiling"]["free_queries"] == on["sight_lines"]["free_queries"]
+        and off["tiling"]["free_queries"] == 0
+    )
+
+    def free_share(result):
+        return sight.free(result.mesh.vertices[result.mesh.faces].mean(axis=1)).mean()
+
+    print("faces in free space, tiled on/off:", free_share(results["auto"]), free_share(results["off"]))
+    assert free_share(results["off"]) > 0.005 and free_share(results["auto"]) < 0.5 * free_share(
+        results["off"]
+    )
+    assert on["reference"]["chamfer_l1"] <= off["reference"]["chamfer_l1"] * 1.02

@@ -182,3 +182,34 @@ def test_cli_bad_crop_is_a_one_line_error(samples_dir, tmp_path):
         app, ["reconstruct", str(samples_dir / "milk.pcd"), "-o", str(tmp_path / "x.glb"), "--crop", "1,2,3"]
     )
     assert done.exit_code == 2 and "invalid_option" in done.output
+
+
+def test_scene_objects_take_the_whole_scans_lines_of_sight_floor_included(three_part_scene, monkeypatch):
+    import models.scene.run as run
+    from models.preprocess.sight import build_sight_lines
+
+    cloud = three_part_scene.scan.cloud
+    options = ReconstructOptions(
+        method="implicit-hoppe",
+        resolution=48,
+        scene=SceneConfig(mode="all", clean=SceneCleanConfig(remove_floor=True)),
+    )
+    with_scene = reconstruct(cloud, options).metrics
+    monkeypatch.setattr(run, "build_sight_lines", lambda *a, **k: None)  # each object's own returns only
+    own = reconstruct(cloud, options).metrics
+    assert with_scene["scene"]["sight_lines"] == {"built": True, "views": 2}
+    removed = {o["name"]: o["metrics"]["sight_lines"] for o in with_scene["objects"]}
+    alone = {o["name"]: o["metrics"]["sight_lines"] for o in own["objects"]}
+    assert {r["source"] for r in removed.values()} == {"scene"} and {r["source"] for r in alone.values()} == {
+        "scan"
+    }
+    assert sum(r["removed_volume"] for r in removed.values()) > 2 * sum(
+        r["removed_volume"] for r in alone.values()
+    )
+    # and the floor's lines of sight never cut into a part
+    sight = build_sight_lines(cloud, inside_allowed=True)
+    rng = np.random.default_rng(0)
+    for part in three_part_scene.parts:
+        q = rng.uniform(part.bounds[0], part.bounds[1], (20_000, 3))
+        inside = q[part.contains(q)]
+        assert sight.free(inside.astype(np.float32)).mean() <= 0.001
