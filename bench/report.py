@@ -33,6 +33,7 @@ DOC = ROOT / "docs" / "benchmarks.md"
 ORDER = (
     "real_meshes_grid",
     "real_meshes_grid_noposes",
+    "real_meshes_grid_sight",
     "quality_grid",
     "quality_grid_refine",
     "quality",
@@ -311,6 +312,7 @@ QUALITY_TITLES = {
     "real_meshes_sight": "Lines of sight on the real-mesh set (scanner poses): with and without",
     "real_meshes_grid": "Real part meshes with poses: grid-prior against the baselines (ADR 0004)",
     "real_meshes_grid_noposes": "Real part meshes without poses: grid-prior against the baselines (ADR 0004)",
+    "real_meshes_grid_sight": "Real part meshes with poses: grid-prior with and without lines of sight (ADR 0003)",
     "quality_grid": "Synthetic test split: grid-prior against the baselines (ADR 0004, refine off)",
     "quality_grid_refine": "Synthetic test split: grid-prior with its default refinement",
 }
