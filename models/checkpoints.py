@@ -14,7 +14,6 @@ file, a hash mismatch, an unreadable record or weights that do not fit the archi
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,19 +24,10 @@ from torch import nn
 from models.errors import UnknownComponent, WeightsUnavailable
 from models.nets.config import NetConfig
 from models.nets.occupancy import build_network
+from models.nets.weights import DEFAULT_CHECKPOINT_DIR, sha256_file
 
 OCCUPANCY_FILE = "occupancy.pt"
 OCCUPANCY_RECORD = "occupancy.json"
-#: the directory of the weights that ship with the package
-DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "weights"
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def save_weights(

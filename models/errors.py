@@ -55,6 +55,12 @@ class ReconstructionFailed(C2R3DError):
     code = "reconstruction_failed"
 
 
+class MethodUnavailable(C2R3DError):
+    """A registered method's module cannot be imported here (a missing or broken torch, open3d)."""
+
+    code = "method_unavailable"
+
+
 class WeightsUnavailable(C2R3DError):
     """Network weights are missing, corrupt (hash mismatch) or do not fit the architecture."""
 

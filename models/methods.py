@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING, Protocol
 
-from models.errors import InvalidInput
+from models.errors import InvalidInput, MethodUnavailable
 from models.structures import Mesh, PointCloud
 
 if TYPE_CHECKING:
@@ -86,6 +87,41 @@ class MethodParams(MethodOptions):
     ``poisson-hull`` clips by it; methods record what it removed in ``sight.usage``"""
 
 
+class LazyCallable:
+    """A callable named by ``"package.module:attribute"`` (with keyword arguments bound), imported
+    on its first call: the registry lists every method without importing torch or open3d, so an
+    API process that only validates and queues never loads them. An import that fails is
+    ``MethodUnavailable`` naming the module and the reason."""
+
+    def __init__(self, target: str, **bound):
+        module, _, attribute = target.partition(":")
+        if not module or not attribute:
+            raise ValueError(f"a lazy target is 'module:attribute', got {target!r}")
+        self.target, self.module, self.attribute, self.bound = target, module, attribute, bound
+        self._resolved: Callable | None = None
+
+    def resolve(self) -> Callable:
+        if self._resolved is None:
+            import importlib
+
+            try:
+                function = getattr(importlib.import_module(self.module), self.attribute)
+            except ImportError as exc:
+                raise MethodUnavailable(
+                    f"{self.module} cannot be imported ({type(exc).__name__}: {exc})",
+                    details={"module": self.module},
+                ) from exc
+            self._resolved = partial(function, **self.bound) if self.bound else function
+        return self._resolved
+
+    def __call__(self, *args, **kwargs):
+        return self.resolve()(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        bound = "".join(f", {k}={v!r}" for k, v in self.bound.items())
+        return f"LazyCallable({self.target!r}{bound})"
+
+
 @dataclass(frozen=True)
 class MethodSpec:
     """A registered reconstruction method."""
@@ -102,5 +138,6 @@ class MethodSpec:
     """takes ``MethodParams.sight``: an occupancy field it keeps empty where a scanner looked
     through, or a mesh it clips there"""
     ready: Callable[[], object] | None = None
-    """loads what the method needs to run (its weights) or raises ``WeightsUnavailable``; the
-    service's readiness check calls it for the default method"""
+    """checks what the method needs to run (its weights: present and matching their SHA-256) or
+    raises ``WeightsUnavailable``, without importing the method; the service's readiness check
+    calls it for the default method"""

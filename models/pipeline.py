@@ -41,13 +41,11 @@ Conventions, decided here once:
 
 from __future__ import annotations
 
-import importlib
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from models.baselines import BASELINES
 from models.errors import InvalidInput, UnknownComponent
 from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.methods import MethodParams, MethodSpec, ProgressFn, check_anchor, check_views, no_progress
@@ -66,7 +64,7 @@ from models.preprocess import (
 from models.preprocess.clean import CleanReport
 from models.preprocess.sight import SightLines, build_sight_lines, implausible_viewpoint, sight_report
 from models.preprocess.up import infer_up
-from models.scene.implicit import IMPLICIT_METHODS
+from models.registry import METHODS, missing_requirement
 from models.scene.region import Ball, Box
 from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
@@ -96,13 +94,6 @@ RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
 #: tolerances in metres for scans whose units are known: label -> metres
 METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 
-#: the module that registers the learned methods
-NETWORK_MODULE = "models.nets.methods"
-#: the module that registers the two-stage methods (completion, then occupancy)
-COMPLETION_MODULE = "models.completion.method"
-#: the module that registers the grid prior
-GRID_MODULE = "models.nets.grid_method"
-
 COMPLETION_MODES = ("auto", "on", "off")
 
 #: how estimated normals are oriented (see ``estimate_oriented_normals``)
@@ -118,46 +109,28 @@ REFINE_MODES = ("auto", "off", "observed")
 
 
 def available_methods() -> list[MethodSpec]:
-    """Every registered method: the baselines, then the networks when their module imports."""
-    return list(_registry().values())
+    """Every registered method (``models.registry``), in listing order; none is imported."""
+    return list(METHODS.values())
 
 
 def get_method(name: str) -> MethodSpec:
     """The method registered as ``name``; ``UnknownComponent`` (listing the valid names) otherwise."""
-    registry = _registry()
-    if name not in registry:
-        raise UnknownComponent("method", name, list(registry))
-    return registry[name]
+    if name not in METHODS:
+        raise UnknownComponent("method", name, list(METHODS))
+    return METHODS[name]
 
 
 def unavailable_methods() -> list[dict]:
-    """The method modules that failed to import: ``{"module", "reason"}`` each (a broken torch
-    install, say). Their methods are missing from ``available_methods``; the CLI's ``methods``
-    and the service's ``GET /methods`` list these so that a missing method is never silent."""
-    return [{"module": m, "reason": r} for m, r in _load_networks()[1].items()]
-
-
-def _load_networks() -> tuple[dict[str, MethodSpec], dict[str, str]]:
-    # imported on demand: the network modules pull in torch, which `c2r3d info` should not pay for
-    networks: dict[str, MethodSpec] = {}
-    failed: dict[str, str] = {}
-    for module, attribute in (
-        (NETWORK_MODULE, "NETWORK_METHODS"),
-        (GRID_MODULE, "GRID_METHODS"),
-        (COMPLETION_MODULE, "COMPLETION_METHODS"),
-    ):
-        try:
-            networks.update(getattr(importlib.import_module(module), attribute))
-        except ImportError as exc:
-            failed[module] = f"{type(exc).__name__}: {exc}"
-    return networks, failed
-
-
-def _registry() -> dict[str, MethodSpec]:
-    networks, _ = _load_networks()
-    # a network can never shadow a baseline of the same name
-    classical = {**BASELINES, **IMPLICIT_METHODS}
-    return {**classical, **{k: v for k, v in networks.items() if k not in classical}}
+    """The registered methods that cannot run in this process: ``{"method", "reason"}`` each (torch
+    or open3d missing, say), found without importing them. The CLI's ``methods`` and the
+    service's ``GET /methods`` list them so that a missing method is never silent; running one is
+    ``MethodUnavailable``."""
+    out = []
+    for spec in METHODS.values():
+        reason = missing_requirement(spec)
+        if reason is not None:
+            out.append({"method": spec.name, "reason": reason})
+    return out
 
 
 @dataclass(frozen=True)

@@ -446,7 +446,7 @@ def methods() -> None:
         )
         typer.echo(f"{spec.name:<18} {spec.description}{f'  [{flags}]' if flags else ''}")
     for missing in unavailable_methods():
-        typer.echo(f"unavailable: the methods of {missing['module']} ({missing['reason']})")
+        typer.echo(f"unavailable: {missing['method']} ({missing['reason']})")
 
 
 # the service commands (serve, worker, keys, submit, submit-batch) live with the service

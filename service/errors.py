@@ -20,7 +20,14 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from models.errors import C2R3DError, InvalidInput, ReconstructionFailed, UnknownComponent, WeightsUnavailable
+from models.errors import (
+    C2R3DError,
+    InvalidInput,
+    MethodUnavailable,
+    ReconstructionFailed,
+    UnknownComponent,
+    WeightsUnavailable,
+)
 from worker.errors import (
     ArtifactNotFound,
     BatchNotFound,
@@ -82,6 +89,7 @@ STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     InsufficientStorage: 507,
     NotReady: 503,
     WeightsUnavailable: 503,
+    MethodUnavailable: 503,
 }
 
 #: InvalidInput codes that mean something more specific than 422

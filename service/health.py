@@ -63,8 +63,9 @@ def check_storage(store: LocalArtifactStore) -> str:
 
 
 def check_weights(settings: Settings) -> str:
-    """Learned methods' weights, through the method registry: the default method's are loaded
-    (``MethodSpec.ready``); raises WeightsUnavailable when they cannot be and weights are required."""
+    """Learned methods' weights, through the method registry: the default method's are checked
+    (``MethodSpec.ready``: present and matching their SHA-256, without importing torch); raises
+    WeightsUnavailable when they are not and weights are required."""
     from models.errors import WeightsUnavailable
     from models.pipeline import DEFAULT_METHOD, available_methods, get_method
 

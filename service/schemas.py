@@ -557,8 +557,8 @@ class MethodPublic(BaseModel):
 
 
 class UnavailablePublic(BaseModel):
-    module: str
-    reason: str = Field(description="why its methods could not be loaded (e.g. a broken torch install)")
+    method: str
+    reason: str = Field(description="why it cannot run in this process (e.g. torch is not installed)")
 
 
 class MethodList(BaseModel):

@@ -67,3 +67,22 @@ def test_this_environment_runs_exactly_the_locked_versions():
         if installed != version:
             drift[name] = (version, installed)
     assert not drift, f"locked vs installed: {drift} (run make setup)"
+
+
+def test_the_api_lock_subset_drops_torch_and_open3d_and_keeps_every_other_entry_exactly():
+    import subprocess
+    import sys
+
+    lock = (ROOT / "requirements" / "lock.txt").read_text()
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "lock_subset.py"), "torch", "open3d"],
+        input=lock, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    subset = done.stdout
+    assert "\ntorch==" not in subset and "\nopen3d==" not in subset
+    kept = [
+        line for line in lock.splitlines() if "==" in line and not line.startswith(("torch==", "open3d=="))
+    ]
+    assert [line for line in subset.splitlines() if "==" in line] == kept
+    assert set(subset.splitlines()) <= set(lock.splitlines())  # hashes and annotations kept as they are
+    assert subset.count("--hash=sha256:") > 0.95 * lock.count("--hash=sha256:")

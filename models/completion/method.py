@@ -33,7 +33,7 @@ from models.completion.complete import CompletionOptions, complete, use_completi
 from models.completion.outputs import completion_outputs
 from models.completion.provenance import annotate
 from models.errors import InvalidInput
-from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodParams, ProgressFn, no_progress
 from models.nets.completion import CompletionNetwork, load_completion
 from models.nets.methods import LearnedMesh
 from models.structures import PointCloud
@@ -158,29 +158,7 @@ def reconstruct_two_stage_adaptive(
     return reconstruct_two_stage(cloud, params, progress, **{"options": ADAPTIVE_OPTIONS, **kwargs})
 
 
-COMPLETION_METHODS: dict[str, MethodSpec] = {
-    "c2r3d": MethodSpec(
-        name="c2r3d",
-        run=reconstruct_two_stage,
-        description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "
-        "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
-        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
-        learned=True,
-        uses_sight_lines=True,
-    ),
-    "c2r3d-adaptive": MethodSpec(
-        name="c2r3d-adaptive",
-        run=reconstruct_two_stage_adaptive,
-        description="c2r3d with adaptive completion density: the completed cloud has as many points as "
-        "the part's estimated area needs at the scan's own spacing (2048-8192) instead of at most 3000",
-        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
-        learned=True,
-        uses_sight_lines=True,
-    ),
-}
-
 __all__ = [
-    "COMPLETION_METHODS",
     "CompletedMesh",
     "clear_completion_cache",
     "completion_outputs",

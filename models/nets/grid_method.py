@@ -15,17 +15,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models.checkpoints import DEFAULT_CHECKPOINT_DIR, sha256_file
 from models.errors import ReconstructionFailed, WeightsUnavailable
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodParams, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
 from models.nets.methods import LearnedMesh
+from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
 from models.scene.implicit import meshing_config
 from models.structures import Mesh, PointCloud
-
-GRID_FILE = "grid_prior.pt"
-GRID_RECORD = "grid_prior.json"
 
 
 def save_grid_weights(net: GridPriorNet, checkpoint_dir: Path, provenance: dict) -> dict:
@@ -50,17 +47,12 @@ def save_grid_weights(net: GridPriorNet, checkpoint_dir: Path, provenance: dict)
 def load_grid_prior(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> GridPriorNet:
     """The shipped network in eval mode; ``WeightsUnavailable`` when missing, altered or unfit."""
     checkpoint_dir = Path(checkpoint_dir)
-    record_path, path = checkpoint_dir / GRID_RECORD, checkpoint_dir / GRID_FILE
-    hint = "train with `python -m models.train.grid_prior` and export with `export`"
-    if not record_path.is_file() or not path.is_file():
-        raise WeightsUnavailable(f"grid prior weights missing in {checkpoint_dir} ({hint})")
+    record = grid_prior_record(checkpoint_dir)
+    path = checkpoint_dir / GRID_FILE
     try:
-        record = json.loads(record_path.read_text())
         config = GridPriorConfig.from_dict(record["config"])
     except (ValueError, KeyError, TypeError) as exc:
-        raise WeightsUnavailable(f"{record_path} is unreadable: {exc}") from exc
-    if sha256_file(path) != record.get("sha256"):
-        raise WeightsUnavailable(f"{path} does not match the SHA-256 in {record_path} ({hint})")
+        raise WeightsUnavailable(f"{checkpoint_dir / GRID_RECORD} is unreadable: {exc}") from exc
     net = GridPriorNet(config)
     try:
         net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
@@ -127,17 +119,3 @@ def reconstruct_grid_prior(
         params.sight.usage.update(occupancy.report())
     info = {"network": "grid-prior", "queries": field.queries}
     return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
-
-
-GRID_METHODS: dict[str, MethodSpec] = {
-    "grid-prior": MethodSpec(
-        name="grid-prior",
-        run=reconstruct_grid_prior,
-        description="learned grid prior: oriented points and lines of sight rasterised to a 3-D U-Net, "
-        "trilinear features plus the scan's local Hoppe distance decoded by a small MLP",
-        needs_normals=True,
-        learned=True,
-        uses_sight_lines=True,
-        ready=load_grid_prior,
-    ),
-}

@@ -1,4 +1,4 @@
-"""The learned reconstruction methods, registered for the pipeline (``NETWORK_METHODS``).
+"""The learned reconstruction methods (registered in ``models.registry``).
 
 ``c2r3d-nocomplete``: stage 2 of the paper alone. The cloud (already in the unit sphere) is
 resampled to the network's trained input size by farthest-point sampling, encoded once, and its
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field, replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,7 @@ from jaxtyping import Float
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
+from models.methods import MethodParams, ProgressFn, check_views, no_progress
 from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
@@ -316,34 +315,12 @@ def reconstruct_network(
 #: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)
 ABLATION_DIR = DEFAULT_CHECKPOINT_DIR / "ablations"
 
-_ABLATION_TEXT = {
-    "no_dc": "without the deformable convolution and its gate (FKAConv only)",
-    "no_lsa": "without local self-attention",
-    "no_ba": "without the boundary-aware modulation of the decoder",
-}
 
-NETWORK_METHODS: dict[str, MethodSpec] = {
-    "c2r3d-nocomplete": MethodSpec(
-        name="c2r3d-nocomplete",
-        run=reconstruct_network,
-        description="C2R3D occupancy network (FKAConv-LSA-DC encoder, boundary-aware decoder) without "
-        "the completion stage; coarse-to-fine marching cubes",
-        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
-        learned=True,
-        uses_sight_lines=True,
-    ),
-    **{
-        f"ablation-{flag}": MethodSpec(
-            name=f"ablation-{flag}",
-            run=partial(reconstruct_network, checkpoint_dir=ABLATION_DIR / flag),
-            description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
-            needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
-            learned=True,
-            uses_sight_lines=True,
-        )
-        for flag, text in _ABLATION_TEXT.items()
-    },
-}
+def reconstruct_ablation(
+    cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, *, flag: str
+) -> LearnedMesh:
+    """``reconstruct_network`` with the ablated weights of ``flag`` (``ABLATION_DIR / flag``)."""
+    return reconstruct_network(cloud, params, progress, checkpoint_dir=ABLATION_DIR / flag)
 
 
 def weights_ready(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> bool:
@@ -360,7 +337,7 @@ def weights_ready(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> bool:
 
 __all__ = [
     "ABLATION_DIR",
-    "NETWORK_METHODS",
+    "reconstruct_ablation",
     "InferenceConfig",
     "AveragedOccupancy",
     "LearnedMesh",

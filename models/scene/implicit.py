@@ -25,7 +25,7 @@ from jaxtyping import Float
 
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodParams, ProgressFn, no_progress
 from models.ops.knn import KnnIndex
 from models.structures import Mesh, PointCloud
 
@@ -130,13 +130,3 @@ def reconstruct_hoppe(cloud: PointCloud, params: MethodParams, progress: Progres
 
 
 #: classical occupancy methods, registered beside the baselines
-IMPLICIT_METHODS: dict[str, MethodSpec] = {
-    "implicit-hoppe": MethodSpec(
-        name="implicit-hoppe",
-        run=reconstruct_hoppe,
-        description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
-        "(the classical occupancy field behind tiled reconstruction)",
-        needs_normals=True,
-        uses_sight_lines=True,
-    ),
-}

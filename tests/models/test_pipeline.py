@@ -6,7 +6,6 @@ import pytest
 import trimesh
 
 from models import pipeline
-from models.baselines import BASELINES
 from models.errors import InvalidInput, ReconstructionFailed, UnknownComponent
 from models.methods import MethodSpec
 from models.pipeline import (
@@ -18,6 +17,7 @@ from models.pipeline import (
     get_method,
     reconstruct,
 )
+from models.registry import METHODS
 from models.structures import Mesh, PointCloud
 
 #: a georeferenced origin far from zero: float32 would lose ~0.5 m here, float64 keeps it exact
@@ -167,7 +167,7 @@ def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_
         return Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64))
 
     monkeypatch.setitem(
-        BASELINES, "shrunken", MethodSpec(name="shrunken", run=shrunken_hull, description="2 % inside")
+        METHODS, "shrunken", MethodSpec(name="shrunken", run=shrunken_hull, description="2 % inside")
     )
     options = ReconstructOptions(method="shrunken", **FAST)
     plain = reconstruct(scan_mm, options)  # refine=auto: off for a classical method
@@ -199,7 +199,7 @@ def test_refine_measures_the_provenance_again_on_the_moved_vertices(monkeypatch,
         return annotate(mesh, cloud.points, scale=scale)
 
     monkeypatch.setitem(
-        BASELINES,
+        METHODS,
         "annotated",
         MethodSpec(name="annotated", run=annotated_shrunken_hull, description="4 % inside, with provenance"),
     )
@@ -221,7 +221,7 @@ def test_reconstruct_method_failure_surfaces_as_reconstruction_failed(monkeypatc
     def fail(cloud, params, progress):
         raise ReconstructionFailed("nothing usable")
 
-    monkeypatch.setitem(BASELINES, "broken", MethodSpec(name="broken", run=fail, description="always fails"))
+    monkeypatch.setitem(METHODS, "broken", MethodSpec(name="broken", run=fail, description="always fails"))
     with pytest.raises(ReconstructionFailed):
         reconstruct(scan_mm, ReconstructOptions(method="broken", **FAST))
 
@@ -238,24 +238,47 @@ def test_available_methods_start_with_the_baselines_and_default_to_the_grid_prio
     assert DEFAULT_METHOD == "grid-prior" == ReconstructOptions().method and DEFAULT_METHOD in names
     spec = get_method(DEFAULT_METHOD)
     assert spec.learned and spec.needs_normals and spec.uses_sight_lines and "c2r3d" in names
-    assert get_method("poisson") is BASELINES["poisson"]
+    assert get_method("poisson") is METHODS["poisson"]
 
 
-def test_available_methods_without_the_network_modules_are_the_baselines_and_say_why(monkeypatch):
-    monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
-    monkeypatch.setattr(pipeline, "COMPLETION_MODULE", "models.completion.no_such_module")
-    monkeypatch.setattr(pipeline, "GRID_MODULE", "models.nets.no_such_grid_module")
-    # the classical occupancy method of models.scene (implicit-hoppe) registers beside the baselines
-    from models.scene.implicit import IMPLICIT_METHODS
+def test_methods_whose_packages_are_missing_are_listed_as_unavailable_and_say_why(monkeypatch):
+    import importlib.util
 
-    assert [m.name for m in available_methods()] == list(BASELINES) + list(IMPLICIT_METHODS)
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "torch" else real_find_spec(name, *a)
+    )
     missing = pipeline.unavailable_methods()
-    assert [m["module"] for m in missing] == [
-        "models.nets.no_such_module",
-        "models.nets.no_such_grid_module",
-        "models.completion.no_such_module",
-    ]
-    assert all("ModuleNotFoundError" in m["reason"] for m in missing)
+    learned = [m.name for m in available_methods() if m.learned]
+    assert [m["method"] for m in missing] == learned and "grid-prior" in learned
+    assert all(m["reason"] == "torch is not installed" for m in missing)
+    # every method stays listed: a worker elsewhere may have what this process lacks
+    assert len(available_methods()) == len(METHODS)
+
+
+def test_a_method_whose_module_cannot_be_imported_is_method_unavailable(monkeypatch):
+    from models.errors import MethodUnavailable
+    from models.methods import LazyCallable
+
+    spec = MethodSpec(name="gone", run=LazyCallable("models.no_such_module:run"), description="t")
+    monkeypatch.setitem(METHODS, "gone", spec)
+    cloud = PointCloud(points=np.random.default_rng(0).normal(size=(200, 3)).astype(np.float32))
+    with pytest.raises(MethodUnavailable) as err:
+        reconstruct(cloud, ReconstructOptions(method="gone"))
+    assert err.value.code == "method_unavailable" and "models.no_such_module" in err.value.message
+
+
+def test_listing_and_checking_methods_imports_neither_torch_nor_open3d():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from models.pipeline import available_methods, get_method, unavailable_methods; "
+        "[get_method(m.name) for m in available_methods()]; unavailable_methods(); "
+        "get_method('grid-prior').ready(); print(sorted({'torch', 'open3d'} & set(sys.modules)))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr
 
 
 def test_every_method_module_loads_here():
@@ -320,9 +343,9 @@ def test_refine_auto_refines_learned_methods_only(monkeypatch, scan_mm):
         return Mesh.from_trimesh(trimesh.convex.convex_hull(np.asarray(cloud.points, np.float64)))
 
     monkeypatch.setitem(
-        BASELINES, "learned-hull", MethodSpec(name="learned-hull", run=hull, description="t", learned=True)
+        METHODS, "learned-hull", MethodSpec(name="learned-hull", run=hull, description="t", learned=True)
     )
-    monkeypatch.setitem(BASELINES, "plain-hull", MethodSpec(name="plain-hull", run=hull, description="t"))
+    monkeypatch.setitem(METHODS, "plain-hull", MethodSpec(name="plain-hull", run=hull, description="t"))
     learned = reconstruct(scan_mm, ReconstructOptions(method="learned-hull", **FAST))
     classical = reconstruct(scan_mm, ReconstructOptions(method="plain-hull", **FAST))
     forced_off = reconstruct(scan_mm, ReconstructOptions(method="learned-hull", refine="off", **FAST))

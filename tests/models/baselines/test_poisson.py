@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from models.baselines import BASELINES, PoissonConfig, depth_for_resolution, reconstruct_poisson
+from models.baselines import PoissonConfig, depth_for_resolution, reconstruct_poisson
 from models.methods import MethodParams, no_progress
 from models.metrics import compare_meshes, mesh_quality
+from models.registry import METHODS
 from models.structures import PointCloud
 from tests.models.baselines.conftest import as_mesh
 
@@ -31,7 +32,7 @@ def test_poisson_sphere_is_watertight_and_close_to_the_true_sphere(sphere, spher
 
 
 def test_poisson_box_is_watertight_with_the_right_volume(box_cloud):
-    mesh = BASELINES["poisson"].run(box_cloud, MethodParams(resolution=128), no_progress)
+    mesh = METHODS["poisson"].run(box_cloud, MethodParams(resolution=128), no_progress)
     quality = mesh_quality(mesh)
     assert quality["watertight"]
     # Poisson rounds the box's edges, so its volume is a little under 1.2 * 0.8 * 0.5

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.completion.method import COMPLETION_METHODS, CompletedMesh, reconstruct_two_stage
+from models.completion.method import CompletedMesh, reconstruct_two_stage, reconstruct_two_stage_adaptive
 from models.completion.outputs import completion_outputs
 from models.errors import InvalidInput, WeightsUnavailable
 from models.methods import MethodParams
@@ -21,7 +21,7 @@ def test_c2r3d_is_registered_in_the_pipeline():
     from models.pipeline import get_method
 
     spec = get_method("c2r3d")
-    assert spec is COMPLETION_METHODS["c2r3d"] and spec.learned
+    assert spec.run.resolve() is reconstruct_two_stage and spec.learned
 
 
 def test_reconstruct_two_stage_rejects_unknown_completion_mode():
@@ -107,7 +107,7 @@ def test_c2r3d_adaptive_is_registered_with_adaptive_density():
     from models.pipeline import get_method
 
     spec = get_method("c2r3d-adaptive")
-    assert spec is COMPLETION_METHODS["c2r3d-adaptive"] and spec.learned
+    assert spec.run.resolve() is reconstruct_two_stage_adaptive and spec.learned
     assert ADAPTIVE_OPTIONS.density == "adaptive" and DEFAULT_OPTIONS.density == "fixed"
     assert ADAPTIVE_OPTIONS.max_output > DEFAULT_OPTIONS.n_output
 

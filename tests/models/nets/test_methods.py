@@ -6,7 +6,6 @@ import pytest
 from models.errors import WeightsUnavailable
 from models.methods import MethodParams
 from models.nets.methods import (
-    NETWORK_METHODS,
     NetworkOccupancy,
     clear_network_cache,
     get_networks,
@@ -20,7 +19,9 @@ from .conftest import sphere_points
 
 
 def test_network_methods_registry_asks_for_normals_to_anchor_to():
-    spec = NETWORK_METHODS["c2r3d-nocomplete"]
+    from models.registry import METHODS
+
+    spec = METHODS["c2r3d-nocomplete"]
     assert spec.learned and spec.needs_normals and spec.name == "c2r3d-nocomplete"
 
 
@@ -87,11 +88,12 @@ def test_reconstruct_network_runs_end_to_end(tiny_weights):
 
 
 def test_ablation_methods_are_registered_with_their_own_weights():
-    from models.nets.methods import ABLATION_DIR, NETWORK_METHODS
+    from models.nets.methods import ABLATION_DIR
+    from models.registry import METHODS
 
     for flag in ("no_dc", "no_lsa", "no_ba"):
-        spec = NETWORK_METHODS[f"ablation-{flag}"]
-        assert spec.learned and spec.run.keywords["checkpoint_dir"] == ABLATION_DIR / flag
+        spec = METHODS[f"ablation-{flag}"]
+        assert spec.learned and spec.run.resolve().keywords == {"flag": flag}
         assert (ABLATION_DIR / flag / "occupancy.json").is_file()
 
 

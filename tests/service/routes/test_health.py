@@ -75,14 +75,17 @@ async def test_methods_lists_registry_with_option_schemas(client):
     assert "resolution" in body["data"][0]["options"]["properties"]
 
 
-async def test_methods_lists_method_modules_that_failed_to_load(client, monkeypatch):
-    from models import pipeline
+async def test_methods_lists_the_methods_this_process_cannot_run(client, monkeypatch):
+    import importlib.util
 
-    monkeypatch.setattr(pipeline, "NETWORK_MODULE", "models.nets.no_such_module")
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "open3d" else real_find_spec(name, *a)
+    )
     body = (await client.get("/methods")).json()
-    assert body["unavailable"][0]["module"] == "models.nets.no_such_module"
-    assert "ModuleNotFoundError" in body["unavailable"][0]["reason"]
-    assert "c2r3d-nocomplete" not in [m["name"] for m in body["data"]]
+    assert {m["method"] for m in body["unavailable"]} == {"poisson", "poisson-hull", "ball-pivoting", "alpha"}
+    assert body["unavailable"][0]["reason"] == "open3d is not installed"
+    assert "poisson" in [m["name"] for m in body["data"]]  # listed still: a worker may have it
 
 
 async def test_unknown_route_and_wrong_method_use_the_error_shape(client):

@@ -1,0 +1,134 @@
+"""Every reconstruction method, declared once, imported only when it runs.
+
+Each ``MethodSpec`` names its implementation as ``"module:function"`` (``LazyCallable``), so
+listing, validating and describing methods (the CLI's ``methods``, the service's ``GET
+/methods``, the pre-flight's ``check_method``) imports neither torch nor open3d. A method whose
+module cannot be imported here is ``unavailable_methods`` (found without importing it) or, when
+it is run, ``MethodUnavailable``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+from models.methods import LazyCallable, MethodSpec
+
+_ABLATIONS = {
+    "no_dc": "without the deformable convolution and its gate (FKAConv only)",
+    "no_lsa": "without local self-attention",
+    "no_ba": "without the boundary-aware modulation of the decoder",
+}
+
+_SPECS = (
+    MethodSpec(
+        name="poisson",
+        run=LazyCallable("models.baselines.poisson:reconstruct_poisson"),
+        description="screened Poisson (open3d), octree depth log2(resolution), low-density vertices trimmed",
+        needs_normals=True,
+    ),
+    MethodSpec(
+        name="poisson-hull",
+        run=LazyCallable("models.baselines.poisson:reconstruct_poisson_hull"),
+        description="screened Poisson clipped by the scanners' depth hull: faces in space a scanner "
+        "saw empty are removed (needs scanner poses; plain poisson without them)",
+        needs_normals=True,
+        uses_sight_lines=True,
+    ),
+    MethodSpec(
+        name="ball-pivoting",
+        run=LazyCallable("models.baselines.ball_pivoting:reconstruct_ball_pivoting"),
+        description="ball pivoting (open3d), radii 1.5/3/6 x point spacing; interpolates, leaves holes",
+        needs_normals=True,
+    ),
+    MethodSpec(
+        name="alpha",
+        run=LazyCallable("models.baselines.alpha:reconstruct_alpha"),
+        description="alpha shapes (open3d), smallest alpha of a ladder that closes the surface",
+        needs_normals=False,
+    ),
+    MethodSpec(
+        name="implicit-hoppe",
+        run=LazyCallable("models.scene.implicit:reconstruct_hoppe"),
+        description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
+        "(the classical occupancy field behind tiled reconstruction)",
+        needs_normals=True,
+        uses_sight_lines=True,
+    ),
+    MethodSpec(
+        name="c2r3d-nocomplete",
+        run=LazyCallable("models.nets.methods:reconstruct_network"),
+        description="C2R3D occupancy network (FKAConv-LSA-DC encoder, boundary-aware decoder) without "
+        "the completion stage; coarse-to-fine marching cubes",
+        needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
+        learned=True,
+        uses_sight_lines=True,
+    ),
+    *(
+        MethodSpec(
+            name=f"ablation-{flag}",
+            run=LazyCallable("models.nets.methods:reconstruct_ablation", flag=flag),
+            description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
+            needs_normals=True,
+            learned=True,
+            uses_sight_lines=True,
+        )
+        for flag, text in _ABLATIONS.items()
+    ),
+    MethodSpec(
+        name="grid-prior",
+        run=LazyCallable("models.nets.grid_method:reconstruct_grid_prior"),
+        description="learned grid prior: oriented points and lines of sight rasterised to a 3-D U-Net, "
+        "trilinear features plus the scan's local Hoppe distance decoded by a small MLP",
+        needs_normals=True,
+        learned=True,
+        uses_sight_lines=True,
+        ready=LazyCallable("models.nets.weights:grid_prior_record"),
+    ),
+    MethodSpec(
+        name="c2r3d",
+        run=LazyCallable("models.completion.method:reconstruct_two_stage"),
+        description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "
+        "completion=auto|on|off) then the occupancy network; vertices flagged observed/inferred",
+        needs_normals=True,
+        learned=True,
+        uses_sight_lines=True,
+    ),
+    MethodSpec(
+        name="c2r3d-adaptive",
+        run=LazyCallable("models.completion.method:reconstruct_two_stage_adaptive"),
+        description="c2r3d with adaptive completion density: the completed cloud has as many points as "
+        "the part's estimated area needs at the scan's own spacing (2048-8192) instead of at most 3000",
+        needs_normals=True,
+        learned=True,
+        uses_sight_lines=True,
+    ),
+)
+
+#: method name -> spec, in the order the CLI and ``GET /methods`` list them
+METHODS: dict[str, MethodSpec] = {spec.name: spec for spec in _SPECS}
+
+#: what a learned method's module needs beyond the package itself
+LEARNED_REQUIRES = ("torch",)
+#: what a classical method's module needs (open3d for the baselines that wrap it)
+OPEN3D_METHODS = frozenset({"poisson", "poisson-hull", "ball-pivoting", "alpha"})
+
+
+def requirements(spec: MethodSpec) -> tuple[str, ...]:
+    """The third-party packages ``spec``'s implementation imports that may be missing here (the
+    package's own modules always are; finding one of them would import its parent package)."""
+    needs = list(LEARNED_REQUIRES) if spec.learned else []
+    if spec.name in OPEN3D_METHODS:
+        needs.append("open3d")
+    return tuple(needs)
+
+
+def missing_requirement(spec: MethodSpec) -> str | None:
+    """Why ``spec`` cannot run here (a module that cannot be found), or None; nothing is imported."""
+    for module in requirements(spec):
+        try:
+            found = importlib.util.find_spec(module)
+        except (ImportError, ValueError) as exc:
+            return f"{module}: {exc}"
+        if found is None:
+            return f"{module} is not installed"
+    return None
