@@ -26,12 +26,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from models.baselines import BASELINES
 from models.data.parts import make_part
 from models.data.scanner import scan_mesh
 from models.errors import C2R3DError
 from models.io import read_cloud, read_mesh
 from models.pipeline import ReconstructOptions, reconstruct
+from models.registry import METHODS, OPEN3D_METHODS
 from models.structures import Mesh, PointCloud
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -140,7 +140,7 @@ def markdown(rows: list[dict]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--methods", nargs="+", default=list(BASELINES))
+    parser.add_argument("--methods", nargs="+", default=[name for name in METHODS if name in OPEN3D_METHODS])
     parser.add_argument("--parts", type=int, default=3, help="how many part families (in registry order)")
     parser.add_argument("--presets", nargs="+", default=["clean", "single-view"])
     parser.add_argument("--resolution", type=int, default=128)

@@ -30,12 +30,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models.baselines import BASELINES
 from models.data.dataset import load_part
 from models.methods import MethodParams, no_progress
 from models.metrics import compare_meshes, mesh_quality
 from models.nets.methods import clear_network_cache, get_networks, reconstruct_network
 from models.preprocess import estimate_normals, normalize_unit_sphere
+from models.registry import METHODS as REGISTRY
 from models.structures import Mesh, PointCloud
 from models.train.export import cpu_model
 
@@ -67,14 +67,13 @@ def _ablation(flag: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
 
 
 def run_two_stage(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
-    from models.completion.method import COMPLETION_METHODS
 
-    return COMPLETION_METHODS["c2r3d"].run(cloud, replace(params, completion="on"), no_progress)
+    return REGISTRY["c2r3d"].run(cloud, replace(params, completion="on"), no_progress)
 
 
 def _baseline(name: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
     def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
-        return BASELINES[name].run(estimate_normals(cloud), params, no_progress)
+        return REGISTRY[name].run(estimate_normals(cloud), params, no_progress)
 
     return run
 

@@ -217,6 +217,9 @@ class TrainConfig:
     val_every: int = 250
     lr_decay_at: tuple[int, ...] = (5_500, 7_200)
     seed: int = 0
+    init: Path | None = None
+    """start a new run from these weights (a ``grid_prior.pt`` state dict: fine-tuning the
+    shipped prior on more examples) instead of from scratch; ignored when the run resumes"""
 
 
 class ExampleSet:
@@ -296,6 +299,8 @@ def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_
         net.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         step, best = state["step"], state["best_iou"]
+    elif config.init is not None:
+        net.load_state_dict(torch.load(config.init, map_location="cpu", weights_only=True))
     rng = np.random.default_rng(config.seed + step)
     train_set, val_set = ExampleSet(folder, "train"), ExampleSet(folder, "val")
     val = [load_example(p) for p in val_set.paths[:max_val]]
@@ -405,6 +410,10 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument(
         "--decay", default=",".join(map(str, TrainConfig.lr_decay_at)), help="steps where lr x 0.3"
     )
+    t.add_argument("--lr", type=float, default=TrainConfig.lr)
+    t.add_argument(
+        "--init", type=Path, help="weights to start from (fine-tuning), e.g. models/weights/grid_prior.pt"
+    )
     e = sub.add_parser("export", help="best checkpoint -> shipped weights")
     e.add_argument("--run", type=Path, default=Path("runs/grid_prior"))
     e.add_argument("--to", type=Path, default=Path("models/weights"))
@@ -417,7 +426,14 @@ def main(argv: list[str] | None = None) -> None:
     else:
         torch.set_num_threads(args.threads)
         decay = tuple(int(s) for s in args.decay.split(",") if s)
-        config = TrainConfig(preset=args.preset, steps=args.steps, batch=args.batch, lr_decay_at=decay)
+        config = TrainConfig(
+            preset=args.preset,
+            steps=args.steps,
+            batch=args.batch,
+            lr_decay_at=decay,
+            lr=args.lr,
+            init=args.init,
+        )
         train(args.folder, args.run, config)
 
 
