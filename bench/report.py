@@ -313,6 +313,12 @@ QUALITY_TITLES = {
     "real_meshes_grid": "Real part meshes with poses: grid-prior against the baselines (ADR 0004)",
     "real_meshes_grid_noposes": "Real part meshes without poses: grid-prior against the baselines (ADR 0004)",
     "real_meshes_grid_sight": "Real part meshes with poses: grid-prior with and without lines of sight (ADR 0003)",
+    "real_meshes_grid_shipped": "Fine-tuning check, real meshes with poses: the shipped grid-prior weights (ADR 0004)",
+    "real_meshes_grid_candidate": "Fine-tuning check, real meshes with poses: the fine-tuned candidate (ADR 0004)",
+    "real_meshes_noposes_grid_shipped": "Fine-tuning check, real meshes without poses: the shipped weights (ADR 0004)",
+    "real_meshes_noposes_grid_candidate": "Fine-tuning check, real meshes without poses: the candidate (ADR 0004)",
+    "quality_grid_shipped": "Fine-tuning check, synthetic split: the shipped grid-prior weights (ADR 0004)",
+    "quality_grid_candidate": "Fine-tuning check, synthetic split: the fine-tuned candidate (ADR 0004)",
     "quality_grid": "Synthetic test split: grid-prior against the baselines (ADR 0004, refine off)",
     "quality_grid_refine": "Synthetic test split: grid-prior with its default refinement",
 }
