@@ -12,7 +12,8 @@ $(BIN)/c2r3d: pyproject.toml requirements/lock.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	# exactly the locked versions, hash-checked (torch: the CPU wheel); then the project itself, no deps
 	$(BIN)/python -m pip install -q --require-hashes --no-deps -r requirements/lock.txt
-	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	# the editable install's "folders named like the package" notice is setuptools' own, not ours
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
 	$(BIN)/python -m pip check
 	touch $(BIN)/c2r3d
 
