@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
 import threading
 import time
 
@@ -15,7 +16,7 @@ from typer.testing import CliRunner
 
 from service.app import create_app
 from service.cli import app as cli
-from tests.worker.helpers import free_port, standin_reconstruct, write_scan
+from tests.worker.helpers import standin_reconstruct, write_scan
 from worker.artifacts import LocalArtifactStore
 from worker.db import dispose_all, init_db
 from worker.runner import run_job
@@ -36,11 +37,14 @@ def server(tmp_path):
             kwargs={"settings": settings, "store": store, "reconstruct": standin_reconstruct},
         ).start()
 
-    port = free_port()
+    # the server gets a socket bound here: no window in which another process can take its port
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
     server = uvicorn.Server(
         uvicorn.Config(create_app(settings, sender=send), host="127.0.0.1", port=port, log_level="warning")
     )
-    thread = threading.Thread(target=server.run, daemon=True)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
     while not server.started and time.monotonic() < deadline:
@@ -50,6 +54,7 @@ def server(tmp_path):
     finally:
         server.should_exit = True
         thread.join(timeout=10)
+        sock.close()
         dispose_all()
 
 
