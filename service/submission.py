@@ -37,6 +37,19 @@ def _single_file(form: ParsedForm, name: str, required: bool) -> submit.StagedFi
     return files[0] if files else None
 
 
+def _one_scan(
+    form: ParsedForm, session: Session, tenant: str
+) -> tuple[ReconstructCreate, submit.StagedFile, submit.StagedFile | None]:
+    """The form's options, its scan (a ``file`` part, or the committed upload it names) and its
+    optional ``reference`` mesh: what ``/reconstruct`` and ``/estimate`` both take."""
+    options = options_from_fields(form.fields)
+    if options.upload_id:
+        scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
+    else:
+        scan = _single_file(form, "file", required=True)
+    return options, scan, _single_file(form, "reference", required=False)
+
+
 def job_from_form(
     form: ParsedForm,
     *,
@@ -47,12 +60,7 @@ def job_from_form(
     tenant: str,
     idempotency_key: str | None,
 ) -> jobs.Job:
-    options = options_from_fields(form.fields)
-    if options.upload_id:
-        scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
-    else:
-        scan = _single_file(form, "file", required=True)
-    reference = _single_file(form, "reference", required=False)
+    options, scan, reference = _one_scan(form, session, tenant)
     job, _created = submit.submit_job(
         session,
         store,
@@ -71,12 +79,7 @@ def estimate_from_form(
     form: ParsedForm, *, session: Session, store: ArtifactStore, settings: Settings, tenant: str
 ) -> EstimatePublic:
     """Every check of ``job_from_form`` and the pre-flight estimate, with nothing stored or sent."""
-    options = options_from_fields(form.fields)
-    if options.upload_id:
-        scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
-    else:
-        scan = _single_file(form, "file", required=True)
-    reference = _single_file(form, "reference", required=False)
+    options, scan, reference = _one_scan(form, session, tenant)
     request = options.to_request()
     prepared = submit.prepare(request, scan, reference, store, settings)
     return EstimatePublic(

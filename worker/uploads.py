@@ -65,9 +65,14 @@ def delete_upload(session: Session, store: LocalArtifactStore, upload: jobs.Uplo
                 code="upload_in_use",
                 details={"upload_id": upload.id, "job_ids": users[:100]},
             )
+    _remove(session, store, upload)
+    session.commit()
+
+
+def _remove(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> None:
+    """The upload's parts or assembled file, and its row (the caller commits)."""
     store.delete_prefix(upload_prefix(upload.id))
     session.delete(upload)
-    session.commit()
 
 
 def check_open_quota(session: Session, tenant: str, limit: int) -> None:
@@ -84,8 +89,7 @@ def sweep_expired_uploads(session: Session, store: LocalArtifactStore, max_age_s
     """Delete open uploads older than ``max_age_seconds`` with their parts; returns how many."""
     expired = jobs.open_uploads_before(session, time.time() - max_age_seconds)
     for upload in expired:
-        store.delete_prefix(upload_prefix(upload.id))
-        session.delete(upload)
+        _remove(session, store, upload)
     session.commit()
     return len(expired)
 
