@@ -203,9 +203,10 @@ def test_scene_objects_take_the_whole_scans_lines_of_sight_floor_included(three_
     assert {r["source"] for r in removed.values()} == {"scene"} and {r["source"] for r in alone.values()} == {
         "scan"
     }
-    assert sum(r["removed_volume"] for r in removed.values()) > 2 * sum(
-        r["removed_volume"] for r in alone.values()
-    )
+    scene_volume = sum(r["removed_volume"] for r in removed.values())
+    own_volume = sum(r["removed_volume"] for r in alone.values())
+    print(f"volume the lines of sight removed: scene {scene_volume:.0f}, own returns {own_volume:.0f} mm^3")
+    assert scene_volume > 2 * own_volume
     # and the floor's lines of sight never cut into a part
     sight = build_sight_lines(cloud, inside_allowed=True)
     rng = np.random.default_rng(0)
