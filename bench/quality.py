@@ -118,6 +118,9 @@ class QualityConfig:
     """method names; None: every registered method (``models.pipeline.available_methods``)"""
     samples: bool = True
     """also the real samples (T-LESS obj_06 vs CAD, milk.pcd fidelity)"""
+    rescan: bool = False
+    """scan the test parts again instead of reading the stored scans (the same scans, plus the
+    sweeps' no-return directions, which the stored scans do not keep)"""
     resolution: int = 128
     """marching-cubes resolution / Poisson depth 2^d, the same for every method"""
     metric_points: int = 100_000
@@ -179,7 +182,7 @@ def _manifest_parts(indices: tuple[int, ...] | None, split: str = "test") -> lis
     return [by_index[i] for i in indices]
 
 
-def _scan_cloud(points, scan_index, positions, is_floor, seed: int) -> PointCloud:
+def _scan_cloud(points, scan_index, positions, is_floor, seed: int, no_returns=None) -> PointCloud:
     keep = ~np.asarray(is_floor, bool)
     return PointCloud(
         points=np.asarray(points, np.float32)[keep],
@@ -187,7 +190,9 @@ def _scan_cloud(points, scan_index, positions, is_floor, seed: int) -> PointClou
         scanner_positions=np.asarray(positions, np.float32),
         scan_index=np.asarray(scan_index, np.int32)[keep],
         source_format="virtual-scanner",
-        meta={"seed": int(seed)},
+        meta={"seed": int(seed), "no_return_model": "spherical"},
+        no_return_directions=None if no_returns is None else no_returns[0],
+        no_return_scan_index=None if no_returns is None else no_returns[1],
     )
 
 
@@ -203,7 +208,7 @@ def synthetic_cases(config: QualityConfig) -> list[Case]:
         family, seed = part_of(config.split, entry["index"])
         shard = folder / entry["file"]
         name = f"{entry['index']:02d} {family}"
-        if shard.exists():
+        if shard.exists() and not config.rescan:
             ps = load_part(shard)
             reference = Mesh(
                 np.asarray(ps.mesh_vertices, np.float64), np.asarray(ps.mesh_faces, np.int64), units="mm"
@@ -224,7 +229,14 @@ def synthetic_cases(config: QualityConfig) -> list[Case]:
                     name,
                     preset,
                     family,
-                    _scan_cloud(c.points, c.scan_index, c.scanner_positions, r.is_floor, s),
+                    _scan_cloud(
+                        c.points,
+                        c.scan_index,
+                        c.scanner_positions,
+                        r.is_floor,
+                        s,
+                        (c.no_return_directions, c.no_return_scan_index),
+                    ),
                     reference,
                 )
             )

@@ -38,15 +38,15 @@ def _lattice(lo: np.ndarray, hi: np.ndarray, n: int, pad: float = 0.15) -> np.nd
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
 
 
-def measure(case, lattice: int) -> dict:
-    """One input's carved share, free share and timings."""
+def measure(case, lattice: int, config=None) -> dict:
+    """One input's carved share, free share and timings (``config``: a ``SightConfig``)."""
     import trimesh
 
-    from models.preprocess.sight import FREE, build_sight_lines
+    from models.preprocess.sight import FREE, SightConfig, build_sight_lines
 
     row = {"case": case.name, "group": case.group, "family": case.family, "points": len(case.cloud)}
     t0 = time.perf_counter()
-    sight = build_sight_lines(case.cloud)
+    sight = build_sight_lines(case.cloud, config or SightConfig())
     row["build_seconds"] = time.perf_counter() - t0
     if sight is None:
         row["status"] = "no usable poses"
@@ -64,6 +64,8 @@ def measure(case, lattice: int) -> dict:
     sight.free(timing_grid)
     row["free_128_seconds"] = time.perf_counter() - t0
     row["views"] = len(sight.views)
+    row["no_return_bins"] = sum(v.no_return_bins for v in sight.views)
+    row["empty_ray_bins"] = sum(v.empty_ray_bins for v in sight.views)
     row["status"] = "ok"
     return row
 
@@ -117,6 +119,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--lattice", type=int, default=64, help="grid points per axis for the carve check")
     parser.add_argument("--data-root", type=Path, default=DATA_ROOT)
+    parser.add_argument(
+        "--no-return-rays",
+        action="store_true",
+        help="a sweep's no-return directions far from every return are empty along the whole ray",
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
     args = parser.parse_args(argv)
@@ -125,14 +132,17 @@ def main(argv: list[str] | None = None) -> dict:
     parts = (0, 9) if args.quick else tuple(range(16))
     synthetic = [
         replace(c, group=f"synthetic {c.group}")
-        for c in synthetic_cases(QualityConfig(parts=parts, samples=False))
+        for c in synthetic_cases(QualityConfig(parts=parts, samples=False, rescan=True))
     ]
     presets = ("tripod-2", "single-view") if args.quick else tuple(REAL_PRESETS)
     real, missing = real_cases(QUICK_MESHES if args.quick else None, presets, (True,), args.data_root)
     real = [replace(c, group=f"real {c.group}") for c in real]
+    from models.preprocess.sight import SightConfig
+
+    config = SightConfig(no_return_rays=args.no_return_rays)
     rows = []
     for case in synthetic + real:
-        row = measure(case, args.lattice)
+        row = measure(case, args.lattice, config)
         rows.append(row)
         carved = row.get("carved")
         print(
@@ -143,7 +153,12 @@ def main(argv: list[str] | None = None) -> dict:
         "bench": "sight_lines",
         **run_stamp,
         "wall_seconds": time.perf_counter() - t0,
-        "config": {"lattice": args.lattice, "parts": list(parts), "missing_meshes": missing},
+        "config": {
+            "lattice": args.lattice,
+            "parts": list(parts),
+            "missing_meshes": missing,
+            "no_return_rays": args.no_return_rays,
+        },
         "convention": "shares of grid points over the reference's bounding box grown 15 % per side; "
         "synthetic parts in mm, real meshes in metres; seconds on this machine",
         "rows": rows,

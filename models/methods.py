@@ -15,6 +15,7 @@ from functools import partial
 from typing import TYPE_CHECKING, Protocol
 
 from models.errors import InvalidInput, MethodUnavailable
+from models.modes import AnchorMode, checked
 from models.structures import Mesh, PointCloud
 
 if TYPE_CHECKING:
@@ -34,16 +35,9 @@ def check_views(views: int | None) -> None:
         )
 
 
-#: auto: anchor when the scan's noise estimate is below ``models.nets.anchor.AnchorConfig.max_noise``; on; off
-ANCHOR_MODES = ("auto", "on", "off")
-
-
 def check_anchor(mode: str) -> None:
-    """``InvalidInput(invalid_option)`` unless ``mode`` is one of ``ANCHOR_MODES``."""
-    if mode not in ANCHOR_MODES:
-        raise InvalidInput(
-            f"anchor must be one of {', '.join(ANCHOR_MODES)}, got {mode!r}", code="invalid_option"
-        )
+    """``InvalidInput(invalid_option)`` unless ``mode`` is an ``AnchorMode``."""
+    checked(AnchorMode, mode, "anchor")
 
 
 class ProgressFn(Protocol):

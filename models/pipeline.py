@@ -48,9 +48,10 @@ import numpy as np
 
 from models.errors import InvalidInput, UnknownComponent
 from models.export.frame import DEFAULT_FRAME, UpFrame
-from models.methods import MethodParams, MethodSpec, ProgressFn, check_anchor, check_views, no_progress
+from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
+from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, checked, values
 from models.postprocess.refine import RefineConfig
 from models.preprocess import (
     CleanConfig,
@@ -62,7 +63,13 @@ from models.preprocess import (
     validate_geometry,
 )
 from models.preprocess.clean import CleanReport
-from models.preprocess.sight import SightLines, build_sight_lines, implausible_viewpoint, sight_report
+from models.preprocess.sight import (
+    SightLines,
+    build_sight_lines,
+    config_for,
+    implausible_viewpoint,
+    sight_report,
+)
 from models.preprocess.up import infer_up
 from models.registry import METHODS, missing_requirement
 from models.scene.region import Ball, Box
@@ -94,18 +101,19 @@ RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
 #: tolerances in metres for scans whose units are known: label -> metres
 METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 
-COMPLETION_MODES = ("auto", "on", "off")
+COMPLETION_MODES = values(CompletionMode)
+ORIENT_MODES = values(OrientMode)
+SIGHT_MODES = values(SightMode)
+REFINE_MODES = values(RefineMode)
 
-#: how estimated normals are oriented (see ``estimate_oriented_normals``)
-ORIENT_MODES = ("auto", "scanner", "outward")
-
-#: auto | off: the scanners' lines of sight constrain the method where the scan has usable poses
-#: (``models.preprocess.sight``)
-SIGHT_MODES = ("auto", "off")
-
-#: auto | off | observed: move the mesh onto the scan where the scan saw it
-#: (``models.postprocess.refine``); auto = observed for learned methods, off for classical ones
-REFINE_MODES = ("auto", "off", "observed")
+#: the ReconstructOptions fields that take a mode, and its type
+_MODE_FIELDS = {
+    "completion": CompletionMode,
+    "anchor": AnchorMode,
+    "refine": RefineMode,
+    "sight_lines": SightMode,
+    "orient": OrientMode,
+}
 
 
 def available_methods() -> list[MethodSpec]:
@@ -171,12 +179,13 @@ class ReconstructOptions:
     refine: str = "auto"
     """auto | off | observed: after the method, move vertices near the scan onto its local tangent
     planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
-    observed for the learned methods (measured better on every metric, docs/decisions.md 23), off
-    for the classical ones (they already pass through the points)"""
+    observed for the learned methods, off for the classical ones (they already pass through the
+    points)"""
     sight_lines: str = "auto"
-    """auto | off: where the scan has usable scanner poses, space a scanner looked through is
-    outside for every occupancy method and clips ``poisson-hull`` (``models.preprocess.sight``);
-    ``metrics.sight_lines`` says whether it was used and what it removed"""
+    """auto | returns | off (``models.modes.SightMode``): where the scan has usable scanner poses,
+    space a scanner looked through is outside for every occupancy method and clips
+    ``poisson-hull`` (``models.preprocess.sight``); ``metrics.sight_lines`` says whether it was
+    used and what it removed"""
     scene_sight: SightLines | None = None
     """lines of sight the caller built in the cloud's frame (offset removed) from more returns
     than the cloud holds: the scene layer builds them from the whole scan, floor and the other
@@ -202,30 +211,14 @@ class ReconstructOptions:
             raise InvalidInput(
                 f"resolution must be in [8, 1024], got {self.resolution}", code="invalid_option"
             )
-        if self.completion not in COMPLETION_MODES:
-            raise InvalidInput(
-                f"completion must be one of {', '.join(COMPLETION_MODES)}, got {self.completion!r}",
-                code="invalid_option",
-            )
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
             )
         check_views(self.views)
-        check_anchor(self.anchor)
-        if self.refine not in REFINE_MODES:
-            raise InvalidInput(
-                f"refine must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}", code="invalid_option"
-            )
-        if self.sight_lines not in SIGHT_MODES:
-            raise InvalidInput(
-                f"sight_lines must be one of {', '.join(SIGHT_MODES)}, got {self.sight_lines!r}",
-                code="invalid_option",
-            )
-        if self.orient not in ORIENT_MODES:
-            raise InvalidInput(
-                f"orient must be one of {', '.join(ORIENT_MODES)}, got {self.orient!r}", code="invalid_option"
-            )
+        # frozen: the validated members replace the strings given
+        for name, mode_type in _MODE_FIELDS.items():
+            object.__setattr__(self, name, checked(mode_type, getattr(self, name), name))
         if self.metric_points < 1000:
             raise InvalidInput(
                 f"metric_points must be >= 1000, got {self.metric_points}", code="invalid_option"
@@ -371,7 +364,7 @@ def lines_of_sight(
     if given is not None and transform is not None:
         sight, source = given.transformed(transform.center, transform.scale), "scene"
     else:
-        sight, source = build_sight_lines(unit), "scan"
+        sight, source = build_sight_lines(unit, config_for(mode)), "scan"
     report = sight_report(unit, sight, mode)
     report["seconds"] = time.perf_counter() - t0
     if sight is not None:

@@ -39,6 +39,9 @@ class PointCloud:
     scan_index: (N,) int32 which scanner position saw each point, or None
     source_format: the reader that produced it, e.g. ``"ply"``
     meta: free-form facts from the header (counts dropped, CRS text, ...)
+    no_return_directions: (K, 3) float32 unit vectors: directions a gridded scan fired into and
+        got no return from (PTX ``0 0 0``, an empty E57 cell, a PCD ``NaN``), or None
+    no_return_scan_index: (K,) int32 the scanner position each of those was fired from
     """
 
     points: np.ndarray
@@ -51,6 +54,8 @@ class PointCloud:
     scan_index: np.ndarray | None = None
     source_format: str = "unknown"
     meta: dict = field(default_factory=dict)
+    no_return_directions: np.ndarray | None = None
+    no_return_scan_index: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.points.ndim != 2 or self.points.shape[1] != 3:
@@ -64,6 +69,14 @@ class PointCloud:
             value = getattr(self, name)
             if value is not None and value.shape != (n,):
                 raise ValueError(f"{name} must be ({n},), got {value.shape}")
+        directions, index = self.no_return_directions, self.no_return_scan_index
+        if (directions is None) != (index is None):
+            raise ValueError("no_return_directions and no_return_scan_index come together")
+        if directions is not None and (directions.ndim != 2 or directions.shape[1] != 3
+                                       or index.shape != (len(directions),)):  # fmt: skip
+            raise ValueError(
+                f"no-return directions (K, 3) and index (K,), got {directions.shape}, {index.shape}"
+            )
 
     def __len__(self) -> int:
         return len(self.points)

@@ -28,10 +28,18 @@ from typing import Annotated
 import typer
 
 from models.errors import C2R3DError, InvalidInput
+from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, values
 from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods, unavailable_methods
 
 #: exit status for every error the user can fix (bad file, bad option, failed method)
 EXIT_USER_ERROR = 2
+
+
+def _choices(mode_type) -> str:
+    """``auto | on | off``: a mode option's values for its help text (validated by the pipeline,
+    so that a wrong one is the CLI's one-line ``invalid_option`` error)."""
+    return " | ".join(values(mode_type))
+
 
 app = typer.Typer(
     name="c2r3d",
@@ -182,14 +190,20 @@ def reconstruct(
     center: Annotated[
         bool, typer.Option("--center", help="centre the mesh instead of keeping the scan frame")
     ] = False,
-    completion: Annotated[str, typer.Option(help="auto | on | off (learned methods)")] = "auto",
+    completion: Annotated[
+        str, typer.Option(help=f"{_choices(CompletionMode)}: completion network first (learned methods)")
+    ] = "auto",
     orient: Annotated[
-        str, typer.Option(help="normals: auto | scanner | outward (auto ignores placeholder scanner poses)")
+        str,
+        typer.Option(
+            help=f"{_choices(OrientMode)}: how normals are oriented (auto ignores placeholder scanner poses)"
+        ),
     ] = "auto",
     refine: Annotated[
         str,
         typer.Option(
-            help="auto | off | observed: move the mesh onto the scan where the scan saw the surface "
+            help=f"{_choices(RefineMode)}: "
+            "observed: move the mesh onto the scan where the scan saw the surface "
             "(auto: observed for learned methods)"
         ),
     ] = "auto",
@@ -200,16 +214,19 @@ def reconstruct(
     anchor: Annotated[
         str,
         typer.Option(
-            help="auto | on | off: learned methods take the scan's own field where it saw the surface "
-            "(auto: unless the scan is noisy) and stop at the base a standing part stood on (scans "
-            "with scanner poses); off: the network alone"
+            help=f"{_choices(AnchorMode)}: "
+            "learned methods take the scan's own field where it saw the surface (auto: unless "
+            "the scan is noisy) and stop at the base a standing part stood on (scans with scanner "
+            "poses); off: the network alone"
         ),
     ] = "auto",
     sight_lines: Annotated[
         str,
         typer.Option(
-            help="auto | off: where the scan has scanner poses, space a scanner looked through stays "
-            "empty (every occupancy method; poisson-hull clips by it)"
+            help=f"{_choices(SightMode)}: "
+            "where the scan has scanner poses, space a scanner looked through stays empty (every "
+            "occupancy method; poisson-hull clips by it); auto also along a gridded scan's no-return "
+            "directions, returns only in front of the returns"
         ),
     ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,

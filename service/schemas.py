@@ -13,6 +13,7 @@ from pydantic_core import PydanticCustomError
 from models.errors import InvalidInput
 from models.io.builder import normalise_unit
 from models.methods import MAX_VIEWS
+from models.modes import AnchorMode, CompletionMode, RefineMode, SightMode
 from models.pipeline import DEFAULT_METHOD
 from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, scene_options_from
 from models.structures import METRES_PER_UNIT
@@ -122,22 +123,23 @@ class ReconstructCreate(BaseModel):
     method: str = Field(
         DEFAULT_METHOD, examples=[DEFAULT_METHOD, "poisson"], description="a name from GET /methods"
     )
-    completion: Literal["auto", "on", "off"] = "auto"
-    refine: Literal["auto", "off", "observed"] = Field(
-        "auto",
+    completion: CompletionMode = CompletionMode.AUTO
+    refine: RefineMode = Field(
+        RefineMode.AUTO,
         description="observed: move the mesh onto the scan where the scan saw the surface; "
         "auto: observed for the learned methods, off for the classical ones",
     )
-    anchor: Literal["auto", "on", "off"] = Field(
-        "auto",
+    anchor: AnchorMode = Field(
+        AnchorMode.AUTO,
         description="learned methods: the scan's own field where the scan saw the surface, the "
         "network's elsewhere (auto: unless the scan is noisy), cut at the base a standing part stood "
         "on (scans with scanner poses); off: the network alone",
     )
-    sight_lines: Literal["auto", "off"] = Field(
-        "auto",
+    sight_lines: SightMode = Field(
+        SightMode.AUTO,
         description="auto: where the scan has scanner poses, space a scanner looked through is kept "
-        "empty by every occupancy method and clips poisson-hull; off: not used",
+        "empty by every occupancy method and clips poisson-hull (a gridded scan's no-return "
+        "directions included); returns: only the space in front of the returns; off: not used",
     )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(
@@ -329,7 +331,7 @@ class _JobRestartOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     method: str | None = None
-    completion: Literal["auto", "on", "off"] | None = None
+    completion: CompletionMode | None = None
     resolution: int | None = Field(None, ge=16, le=512)
     seed: int | None = Field(None, ge=0, le=MAX_SEED)
     outputs: list[str] | None = Field(None, examples=[["glb", "usdz", "metrics"]])

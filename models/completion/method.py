@@ -32,13 +32,11 @@ from models.checkpoints import DEFAULT_CHECKPOINT_DIR
 from models.completion.complete import CompletionOptions, complete, use_completion
 from models.completion.outputs import completion_outputs
 from models.completion.provenance import annotate
-from models.errors import InvalidInput
 from models.methods import MethodParams, ProgressFn, no_progress
+from models.modes import CompletionMode, checked
 from models.nets.completion import CompletionNetwork, load_completion
 from models.nets.methods import LearnedMesh
 from models.structures import PointCloud
-
-COMPLETION_MODES = ("auto", "on", "off")
 
 #: merge and auto settings of the registered method ``c2r3d`` (3000 points at most)
 DEFAULT_OPTIONS = CompletionOptions()
@@ -95,11 +93,7 @@ def reconstruct_two_stage(
 
     from models.nets.methods import reconstruct_network
 
-    if params.completion not in COMPLETION_MODES:
-        raise InvalidInput(
-            f"completion must be one of {', '.join(COMPLETION_MODES)}, got {params.completion!r}",
-            code="invalid_option",
-        )
+    checked(CompletionMode, params.completion, "completion")
     info: dict = {
         "mode": params.completion,
         "ran": False,

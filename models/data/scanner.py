@@ -24,7 +24,7 @@ All parameters are in metres or degrees; the mesh and the returned cloud are in 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
@@ -101,6 +101,11 @@ class ScanResult:
     is_floor: (N,) bool, returns from the floor plane
     face_index: (N,) int64, the mesh face each point came from (-1 for outliers and floor)
     true_normals: (N, 3) float32 normal of that face (zeros for outliers; +z for the floor)
+    grids: per view (columns, rows) of its sweep: columns step azimuth, rows elevation
+    cell_index: (N,) int64 each return's cell ``column * rows + row`` in its view's sweep (the
+        order a PTX file lists them); -1 for outliers
+    The cloud's ``no_return_directions`` are the sweep's rays that brought nothing back (they
+    missed, or dropped out at grazing incidence or range), as a gridded format records them.
     """
 
     cloud: PointCloud
@@ -108,6 +113,8 @@ class ScanResult:
     is_floor: np.ndarray
     face_index: np.ndarray
     true_normals: np.ndarray
+    grids: list[tuple[int, int]] = field(default_factory=list)
+    cell_index: np.ndarray | None = None
 
 
 def get_preset(config: ScannerConfig | str) -> ScannerConfig:
@@ -149,7 +156,8 @@ def place_scanners(
 def sweep_directions(
     origin: np.ndarray, lo: np.ndarray, hi: np.ndarray, config: ScannerConfig, rng: np.random.Generator
 ) -> np.ndarray:
-    """Unit ray directions (R, 3) float64 of an equal-angle sweep covering the box [lo, hi]."""
+    """Unit ray directions (columns, rows, 3) float64 of an equal-angle sweep covering the box
+    [lo, hi]: columns step azimuth, rows elevation."""
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     # the box point nearest the scanner bounds the elevation when the scanner is above the box
     v = np.vstack([corners, np.clip(origin, lo, hi)]) - origin
@@ -171,7 +179,7 @@ def sweep_directions(
     e = np.arange(el.min() - step + ph_el, el.max() + step, step)
     A, E = np.meshgrid(a, e, indexing="ij")
     ce = np.cos(E)
-    return np.stack([ce * np.cos(A), ce * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)
+    return np.stack([ce * np.cos(A), ce * np.sin(A), np.sin(E)], axis=-1)
 
 
 def scan_mesh_detailed(
@@ -204,9 +212,12 @@ def scan_mesh_detailed(
     tri_origin = mesh.triangles[:, 0, :]
 
     pts, idx, face, nrm, floor_flag, intens = [], [], [], [], [], []
+    grids, cells, missed, missed_index = [], [], [], []
     for s, origin in enumerate(positions):
         # the sweep covers the part's box only: the floor is seen just around the part
-        dirs = sweep_directions(origin, lo, hi, cfg, rng)
+        sweep = sweep_directions(origin, lo, hi, cfg, rng)
+        grids.append((sweep.shape[0], sweep.shape[1]))
+        dirs = sweep.reshape(-1, 3)
         origins = np.broadcast_to(origin, dirs.shape)
         tri = np.asarray(mesh.ray.intersects_first(origins, dirs), dtype=np.int64)
         hit = tri >= 0
@@ -243,6 +254,9 @@ def scan_mesh_detailed(
             keep_p *= np.exp(-((np.where(valid, r_m, 0.0) / cfg.range_falloff_m) ** 2))
         u = rng.random(len(dirs))
         keep = valid & (u < keep_p)
+        cells.append(np.flatnonzero(keep))
+        missed.append(dirs[~keep].astype(np.float32))
+        missed_index.append(np.full(int((~keep).sum()), s, dtype=np.int32))
         sigma_units = (cfg.sigma_m + cfg.sigma_per_m * r_m[keep]) / mpu
         noise = rng.standard_normal(int(keep.sum())) * sigma_units
         p = origin + dirs[keep] * (t[keep] + noise)[:, None]
@@ -261,6 +275,7 @@ def scan_mesh_detailed(
     is_floor = np.concatenate(floor_flag)
     intensity = np.concatenate(intens)
     is_outlier = np.zeros(len(points), dtype=bool)
+    cell_index = np.concatenate(cells).astype(np.int64) if cells else np.zeros(0, np.int64)
 
     n_true = len(points)
     if cfg.outlier_share > 0 and n_true > 0:
@@ -282,6 +297,7 @@ def scan_mesh_detailed(
         is_floor = np.concatenate([is_floor, np.zeros(n_out, dtype=bool)])
         is_outlier = np.concatenate([is_outlier, np.ones(n_out, dtype=bool)])
         intensity = np.concatenate([intensity, rng.uniform(0, 0.2, size=n_out)])
+        cell_index = np.concatenate([cell_index, np.full(n_out, -1, dtype=np.int64)])
 
     cloud = PointCloud(
         points=np.ascontiguousarray(points, dtype=np.float32),
@@ -290,7 +306,14 @@ def scan_mesh_detailed(
         scanner_positions=positions.astype(np.float32),
         scan_index=scan_index.astype(np.int32),
         source_format="virtual-scanner",
-        meta={"seed": int(seed), "views": int(len(positions)), "outliers": int(is_outlier.sum())},
+        meta={
+            "seed": int(seed),
+            "views": int(len(positions)),
+            "outliers": int(is_outlier.sum()),
+            "no_return_model": "spherical",
+        },
+        no_return_directions=np.concatenate(missed) if missed else None,
+        no_return_scan_index=np.concatenate(missed_index) if missed else None,
     )
     return ScanResult(
         cloud=cloud,
@@ -298,6 +321,8 @@ def scan_mesh_detailed(
         is_floor=is_floor,
         face_index=face_index,
         true_normals=true_normals.astype(np.float32),
+        grids=grids,
+        cell_index=cell_index,
     )
 
 

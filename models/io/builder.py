@@ -218,8 +218,10 @@ class CloudBuilder:
         units: str,
         scanner_positions: np.ndarray | None = None,
         meta: dict | None = None,
+        no_returns: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> PointCloud:
-        """The finished cloud; raises ``no_points`` / ``all_non_finite`` when nothing is left."""
+        """The finished cloud; raises ``no_points`` / ``all_non_finite`` when nothing is left.
+        ``no_returns``: a gridded scan's no-return directions (K, 3) and their scan index (K,)."""
         meta = dict(meta or {})
         if self.rows_read == 0:
             raise InvalidInput("the file holds no points", code="no_points")
@@ -266,6 +268,8 @@ class CloudBuilder:
             scan_index=arrays.get("scan_index"),
             source_format=source_format,
             meta=meta,
+            no_return_directions=None if no_returns is None else np.asarray(no_returns[0], np.float32),
+            no_return_scan_index=None if no_returns is None else np.asarray(no_returns[1], np.int32),
         )
 
 

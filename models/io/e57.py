@@ -8,7 +8,8 @@ is handed to pye57. A file whose XML declares a DTD or entity is ``unsafe_file``
 E57 is metres by definition (ASTM E2807). Each scan's pose (rotation quaternion + translation)
 maps its points into the common frame; the pose translation is that scan's scanner position and
 ``scan_index`` records which scan saw each point. Invalid points (``cartesianInvalidState``)
-are skipped by pye57; spherical scans are converted to cartesian by pye57.
+are skipped by pye57; spherical scans are converted to cartesian by pye57. A gridded scan (row
+and column indices) has its empty cells recovered as no-return directions (``models.io.grid``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from models.errors import InvalidInput
 from models.io.builder import CloudBuilder, resolve_units
+from models.io.grid import MAX_GRID_CELLS, NoReturnCollector
 from models.io.source import Source, check_size
 from models.structures import PointCloud
 
@@ -109,6 +111,7 @@ def read_e57(source: Source, *, max_points=None, units=None, seed=0, max_bytes=N
 
 def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> PointCloud:
     builder = CloudBuilder(max_points=max_points, seed=seed)
+    grid = NoReturnCollector("spherical")
     positions = []
     try:
         with pye57.E57(str(path)) as e57:
@@ -118,10 +121,19 @@ def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> Poin
             declared = sum(int(e57.get_header(i).point_count) for i in range(scans))
             check_size(declared * E57_DECODED_BYTES_PER_POINT, max_bytes, "decoded E57 data")
             for index in range(scans):
+                header = e57.get_header(index)
+                gridded = {"rowIndex", "columnIndex"} <= set(header.point_fields)
                 data = e57.read_scan(
-                    index, intensity=True, colors=True, ignore_missing_fields=True, transform=True
+                    index,
+                    intensity=True,
+                    colors=True,
+                    row_column=gridded,
+                    ignore_missing_fields=True,
+                    transform=True,
                 )
                 xyz = np.stack([data["cartesianX"], data["cartesianY"], data["cartesianZ"]], axis=1)
+                if gridded:
+                    _collect_empty_cells(grid, index, header, data, xyz)
                 colours = None
                 if all(k in data for k in ("colorRed", "colorGreen", "colorBlue")):
                     colours = np.stack([data["colorRed"], data["colorGreen"], data["colorBlue"]], axis=1)
@@ -143,8 +155,40 @@ def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> Poin
         source_format="e57",
         units=resolve_units("m", units),
         scanner_positions=np.array(positions),
-        meta={"scans": len(positions)},
+        meta={"scans": len(positions), **grid.meta()},
+        no_returns=grid.result(),
     )
+
+
+def _collect_empty_cells(grid: NoReturnCollector, index: int, header, data: dict, xyz: np.ndarray) -> None:
+    """A gridded scan's cells within its index bounds that hold no valid point are its no-returns
+    (the valid points fix the sweep, in the scan's own frame: the pose undone)."""
+    rows = np.asarray(data["rowIndex"], np.int64)
+    cols = np.asarray(data["columnIndex"], np.int64)
+    try:
+        r0, r1 = int(header.rowMinimum), int(header.rowMaximum)
+        c0, c1 = int(header.columnMinimum), int(header.columnMaximum)
+    except Exception:  # no index bounds stored: the valid points' own
+        r0, r1, c0, c1 = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+    n_rows, n_cols = r1 - r0 + 1, c1 - c0 + 1
+    if len(rows) == 0 or n_rows < 2 or n_cols < 2 or n_rows * n_cols > MAX_GRID_CELLS:
+        return
+    grid.start_scan(n_rows, n_cols)
+    stride = grid.stride
+    present = np.zeros((-(-n_rows // stride), -(-n_cols // stride)), dtype=bool)
+    cells = np.stack([rows - r0, cols - c0], axis=1)
+    on_lattice = (cells % stride == 0).all(axis=1) & (cells >= 0).all(axis=1)
+    on_lattice &= (cells[:, 0] < n_rows) & (cells[:, 1] < n_cols)
+    present[cells[on_lattice, 0] // stride, cells[on_lattice, 1] // stride] = True
+    rotation = np.asarray(header.rotation_matrix, np.float64) if header.has_pose() else np.eye(3)
+    translation = np.asarray(header.translation, np.float64).reshape(3) if header.has_pose() else np.zeros(3)
+    # global = R @ local + t, so local = (global - t) @ R
+    local = (np.asarray(xyz, np.float64) - translation) @ rotation
+    grid.add(cells[on_lattice], local[on_lattice], np.ones(int(on_lattice.sum()), bool))
+    empty = np.argwhere(~present) * stride
+    grid.add(empty, np.zeros((len(empty), 3)), np.zeros(len(empty), bool))
+    # directions back into the common frame: d_global = R @ d_local = d_local @ R^T
+    grid.end_scan(index, rotation.T)
 
 
 def _colour_to_u8(colours: np.ndarray, e57, index: int) -> np.ndarray:

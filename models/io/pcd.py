@@ -5,7 +5,8 @@ Legacy (.5) files may omit COUNT (all 1), VIEWPOINT (identity) and POINTS (WIDTH
 ``binary`` stores rows (array of structs); ``binary_compressed`` stores two uint32 (compressed,
 uncompressed size) then LZF data that decodes to one column per field (struct of arrays).
 Organised clouds (HEIGHT > 1) keep their NaN "no return" pixels in the file; they are dropped and
-counted like every non-finite row, and ``meta["organized"]`` keeps (width, height).
+counted like every non-finite row, and ``meta["organized"]`` keeps (width, height). With a
+VIEWPOINT their directions are recovered as a camera's no-returns (``models.io.grid``).
 
 Colour: a packed ``rgb`` (F 4) or ``rgba`` (U 4) field holds 0x00RRGGBB in its 32 bits.
 Units: PCD has no unit field; PCL works in metres, so metres unless ``units=`` says otherwise.
@@ -19,6 +20,7 @@ import numpy as np
 
 from models.errors import InvalidInput
 from models.io.builder import CloudBuilder, add_structured, resolve_units
+from models.io.grid import NoReturnCollector
 from models.io.lzf import lzf_decompress
 from models.io.source import Source, check_size
 from models.io.text import TEXT_CHUNK_LINES, _parse_rows
@@ -121,6 +123,8 @@ def read_pcd(source: Source, *, max_points=None, units=None, seed=0, max_bytes=N
     normals = (
         ("normal_x", "normal_y", "normal_z") if {"normal_x", "normal_y", "normal_z"} <= present else None
     )
+    viewpoint = _viewpoint(fields)
+    no_returns = _organised_no_returns(rows, width, height, viewpoint) if height > 1 else None
     builder = CloudBuilder(max_points=max_points, seed=seed)
     colour_field = next((n for n in ("rgb", "rgba") if n in present and dtype[n].shape == ()), None)
     if colour_field:
@@ -138,18 +142,38 @@ def read_pcd(source: Source, *, max_points=None, units=None, seed=0, max_bytes=N
     meta = {"pcd_data": mode, "fields": names, "version": (fields.get("VERSION") or ["?"])[0]}
     if height > 1:
         meta["organized"] = [width, height]
-    viewpoint = _viewpoint(fields)
+    if no_returns is not None:
+        meta.update(no_returns.meta())
     cloud = builder.build(
         source_format="pcd",
         units=resolve_units(None, units),
         scanner_positions=viewpoint,
         meta=meta,
+        no_returns=None if no_returns is None else no_returns.result(),
     )
     if viewpoint is not None and cloud.scan_index is None:
         from dataclasses import replace
 
         cloud = replace(cloud, scan_index=np.zeros(len(cloud), dtype=np.int32))
     return cloud
+
+
+def _organised_no_returns(rows: np.ndarray, width: int, height: int, viewpoint) -> NoReturnCollector | None:
+    """The ``NaN`` pixels of an organised cloud as a camera's no-return directions (row-major
+    pixels; the camera at the viewpoint), or None without a viewpoint."""
+    if viewpoint is None or len(rows) != width * height:
+        return None
+    collector = NoReturnCollector("pinhole")
+    collector.start_scan(height, width)
+    stride = collector.stride
+    lattice = (np.arange(0, height, stride)[:, None] * width + np.arange(0, width, stride)[None, :]).ravel()
+    xyz = np.stack([rows[name][lattice] for name in ("x", "y", "z")], axis=1).astype(np.float64)
+    hit = np.isfinite(xyz).all(axis=1)
+    cells = np.stack([lattice // width, lattice % width], axis=1)
+    origin = np.asarray(viewpoint, np.float64).reshape(1, 3)
+    collector.add(cells, np.where(hit[:, None], xyz - origin, 0.0), hit)
+    collector.end_scan(0)
+    return collector
 
 
 def _ascii_rows(source: Source, start: int, dtype: np.dtype, points: int) -> np.ndarray:

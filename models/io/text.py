@@ -33,6 +33,7 @@ import numpy as np
 
 from models.errors import InvalidInput
 from models.io.builder import CloudBuilder, normalise_unit, resolve_units
+from models.io.grid import NoReturnCollector
 from models.io.source import Source
 from models.structures import PointCloud
 
@@ -339,6 +340,7 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
     builder = CloudBuilder(max_points=max_points, seed=seed)
     positions: list[np.ndarray] = []
     no_return = 0
+    grid = NoReturnCollector("spherical")
     with _text_stream(source) as stream:
         lines = (ln for ln in stream if ln.strip())
         for first in lines:
@@ -356,6 +358,7 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 return p @ r + t
 
             remaining, layout, ncols = count, None, None
+            grid.start_scan(rows, cols)
             while remaining:
                 chunk = list(itertools.islice(lines, min(remaining, TEXT_CHUNK_LINES)))
                 if not chunk:
@@ -371,6 +374,9 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 values = _parse_rows(chunk, None, False, ncols, len(chunk) < min(remaining, TEXT_CHUNK_LINES))
                 hit = ~(values[:, :3] == 0).all(axis=1)
                 no_return += int((~hit).sum())
+                # column-major: a PTX scan is written one vertical sweep line after another
+                cell = np.arange(count - remaining, count - remaining + len(values))
+                grid.add(np.stack([cell % rows, cell // rows], axis=1), values[:, :3], hit)
                 # count no-returns in rows_read too, so the builder's meta stays a row count
                 _add(builder, values[hit], layout, scan=scan, transform=transform)
                 remaining -= len(chunk)
@@ -379,6 +385,7 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                     f"PTX: scan {scan} promises {count} points, {count - remaining} are present",
                     code=_end_code(source),
                 )
+            grid.end_scan(scan, rotation)
     if not positions:
         raise InvalidInput("PTX: empty file", code="no_points")
     if builder.rows_read == 0 and no_return:
@@ -387,5 +394,6 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
         source_format="ptx",
         units=resolve_units(None, units),
         scanner_positions=np.array(positions),
-        meta={"scans": len(positions), "dropped_no_return": no_return},
+        meta={"scans": len(positions), "dropped_no_return": no_return, **grid.meta()},
+        no_returns=grid.result(),
     )

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from jaxtyping import Float
 
+from models.modes import SightMode
 from models.ops.knn import KnnIndex
 from models.preprocess.normals import noise_estimate
 from models.structures import PointCloud
@@ -72,7 +73,22 @@ class SightConfig:
     dropout leaves holes many bins wide on the part itself, which no gap threshold tells from the
     part's silhouette (docs/adr/0003-lines-of-sight.md)"""
     gap_bins: float = 3.0
-    """with ``empty_rays``: only bins farther than this many bins from every return count"""
+    """with ``empty_rays`` or ``no_return_rays``: only bins farther than this many bins from every
+    return count"""
+    no_return_rays: bool = False
+    """a gridded scan's no-return directions (``PointCloud.no_return_directions``: the scanner
+    fired there and nothing came back) that lie more than ``no_return_gap_bins`` from every
+    return are empty along the whole ray"""
+    no_return_gap_bins: float = 10.0
+    """with ``no_return_rays``: the bins nearer a return than this may be a grazing dropout on the
+    part (docs/adr/0003-lines-of-sight.md)"""
+    no_return_models: tuple[str, ...] = ("spherical",)
+    """whose no-returns count (``meta["no_return_model"]``): a scanner's sweep, whose beam leaves
+    and returns on one axis; not a structured-light camera's (``pinhole``), whose no-returns are
+    also the projector's shadows on surfaces the camera sees"""
+    no_return_pad_bins: int = 8
+    """the range image reaches this many bins beyond ``no_return_gap_bins`` from the returns when
+    no-return directions are known (the space beside the part's silhouette they say is empty)"""
     min_view_points: int = 50
     """a view with fewer returns is not used"""
     spacing_sample: int = 4096
@@ -96,6 +112,8 @@ class _View:
     depth: np.ndarray  # (H, W) float32 dilated minimum range; inf where no return
     own_depth: np.ndarray  # (H, W) float32 the bin's own farthest return; inf where none
     margin: float
+    no_return_bins: int = 0  # bins the scanner fired into without a return
+    empty_ray_bins: int = 0  # bins whose whole ray counts as empty
 
 
 @dataclass
@@ -283,18 +301,24 @@ def build_sight_lines(
     poses = np.asarray(cloud.scanner_positions, dtype=np.float64).reshape(-1, 3)
     points = np.asarray(cloud.points, dtype=np.float64)
     scan_index = np.zeros(len(points), np.int64) if cloud.scan_index is None else np.asarray(cloud.scan_index)
+    no_returns = cloud.no_return_directions
+    if cloud.meta.get("no_return_model") not in config.no_return_models:
+        no_returns = None
     views = []
     for s, origin in enumerate(poses):
         p = points[scan_index == s]
         if len(p) < config.min_view_points:
             continue
-        views.append(_build_view(p, origin, config, seed=s))
+        missed = None if no_returns is None else no_returns[cloud.no_return_scan_index == s]
+        views.append(_build_view(p, origin, config, seed=s, no_returns=missed))
     if not views:
         return None
     return SightLines(views=views, config=config)
 
 
-def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: int) -> _View:
+def _build_view(
+    p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: int, no_returns: np.ndarray | None = None
+) -> _View:
     d = p - origin
     centre = d.mean(axis=0)
     centre_az = float(np.arctan2(centre[1], centre[0]))
@@ -315,10 +339,13 @@ def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: in
     step = max(config.bin_steps * image_step, 1e-6)
     sigma = noise_estimate(p.astype(np.float32), sample=config.spacing_sample, seed=seed) * spacing
     margin = config.noise_sigmas * sigma + config.spacing_margin * spacing
-    # one bin of slack around the returns so that lookups at the window's edge land inside
-    az0, el0 = float(az.min()) - step, float(el.min()) - step
-    w = int(np.floor((az.max() - az0) / step)) + 2
-    h = int(np.floor((el.max() - el0) / step)) + 2
+    # one bin of slack around the returns so that lookups at the window's edge land inside; more
+    # where the scan says which directions beside the returns came back empty
+    known_empty = no_returns is not None and len(no_returns) > 0
+    pad = int(np.ceil(config.no_return_gap_bins)) + config.no_return_pad_bins if known_empty else 1
+    az0, el0 = float(az.min()) - pad * step, float(el.min()) - pad * step
+    w = int(np.floor((az.max() - az0) / step)) + 1 + pad
+    h = int(np.floor((el.max() - el0) / step)) + 1 + pad
     i = ((el - np.float32(el0)) / np.float32(step)).astype(np.int64)
     j = ((az - np.float32(az0)) / np.float32(step)).astype(np.int64)
     depth = np.full((h, w), np.inf, dtype=np.float64)
@@ -344,14 +371,29 @@ def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: in
         # that hides part of this bin's cone: its depth is not trusted for free space
         trusted = binary_erosion(observed, np.ones((2 * config.hole_bins + 1,) * 2, bool), border_value=0)
         depth = np.where(trusted, depth, np.inf)
-    if config.empty_rays:
+    fired_empty = np.zeros((h, w), dtype=bool)
+    if known_empty:
+        nd = np.asarray(no_returns, np.float32)
+        naz, nel = _image_coords(nd, np.ones(len(nd), np.float32), centre_az, basis)
+        ni = np.floor((nel - np.float32(el0)) / np.float32(step))
+        nj = np.floor((naz - np.float32(az0)) / np.float32(step))
+        inside = (ni >= 0) & (ni < h) & (nj >= 0) & (nj < w)
+        fired_empty[ni[inside].astype(np.int64), nj[inside].astype(np.int64)] = True
+        fired_empty &= counts == 0
+    empty = np.zeros((h, w), dtype=bool)
+    if config.empty_rays or (config.no_return_rays and known_empty):
         from scipy.ndimage import distance_transform_edt
 
-        # the window's own edge bins are padding: only bins between returns count as looked at
         gap = distance_transform_edt(~observed)
-        empty = (~observed) & (gap > config.gap_bins)
-        empty[[0, -1], :] = False
-        empty[:, [0, -1]] = False
+        if config.no_return_rays and known_empty:
+            empty |= fired_empty & (gap > config.no_return_gap_bins)
+        if config.empty_rays:
+            # without a grid the window's own edge bins are padding: only bins between returns
+            # count as looked at
+            inferred = (~observed) & (gap > config.gap_bins)
+            inferred[[0, -1], :] = False
+            inferred[:, [0, -1]] = False
+            empty |= inferred
         depth[empty] = EMPTY_RAY
     return _View(
         origin=np.asarray(origin, np.float64),
@@ -363,6 +405,8 @@ def _build_view(p: np.ndarray, origin: np.ndarray, config: SightConfig, seed: in
         depth=depth.astype(np.float32),
         own_depth=own.astype(np.float32),
         margin=float(margin),
+        no_return_bins=int(fired_empty.sum()),
+        empty_ray_bins=int(empty.sum()),
     )
 
 
@@ -420,6 +464,12 @@ class CarvedOccupancy:
         return report
 
 
+def config_for(mode: str) -> SightConfig:
+    """The ``SightConfig`` of a ``models.modes.SightMode``: ``auto`` also takes a gridded scan's
+    no-return directions, ``returns`` only the space in front of the returns."""
+    return SightConfig(no_return_rays=mode == SightMode.AUTO)
+
+
 def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict:
     """What ``metrics.sight_lines`` says: whether lines of sight were used, from how many views,
     and (filled in by the method) how much they removed."""
@@ -432,6 +482,8 @@ def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict
         "used": True,
         "views": len(sight.views),
         "margins": [round(v.margin, 6) for v in sight.views],
+        "no_return_bins": sum(v.no_return_bins for v in sight.views),
+        "empty_ray_bins": sum(v.empty_ray_bins for v in sight.views),
     }
 
 

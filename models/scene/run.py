@@ -28,7 +28,7 @@ import numpy as np
 from models.errors import InvalidInput
 from models.methods import ProgressFn, no_progress
 from models.metrics import mesh_quality
-from models.preprocess.sight import SightLines, build_sight_lines
+from models.preprocess.sight import SightLines, build_sight_lines, config_for
 from models.preprocess.up import infer_up
 from models.scene.cleanup import SceneCleanConfig, clean_scene
 from models.scene.cluster import ClusterConfig, SceneObject, segment_objects
@@ -114,7 +114,11 @@ def prepare_scene(
     report["scene_points"] = len(cloud)
     # before clean-up drops the floor: its returns say where space above it was seen empty; a
     # scanner standing inside the scene's bounding box is the normal case here
-    sight = build_sight_lines(cloud, inside_allowed=True) if options.sight_lines != "off" else None
+    sight = (
+        build_sight_lines(cloud, config_for(options.sight_lines), inside_allowed=True)
+        if options.sight_lines != "off"
+        else None
+    )
     report["sight_lines"] = {"built": sight is not None, "views": len(sight.views) if sight else 0}
     cloud, clean_report = clean_scene(cloud, scene.clean)
     report["clean"] = clean_report.to_dict()
