@@ -121,3 +121,32 @@ def test_e57_declaring_more_points_than_the_decoded_cap_is_too_large(tmp_path):
         read_cloud(path, max_decoded_bytes=5 * 56)
     assert err.value.code == "too_large" and "decoded E57" in err.value.message
     assert len(read_cloud(path, max_decoded_bytes=6 * 56)) == 6
+
+
+def test_gridded_e57_empty_cells_become_no_return_directions_in_the_common_frame(tmp_path):
+    step = np.radians(0.5)
+    az = np.radians(-5) + step * np.arange(30)
+    el = np.radians(-6) + step * np.arange(20)
+    a, e = np.meshgrid(az, el, indexing="ij")
+    col, row = np.meshgrid(np.arange(30), np.arange(20), indexing="ij")
+    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
+    local = d * (2.0 / d[:, :1])  # a wall at x = 2 with a window the scanner saw nothing through
+    hit = ~((np.abs(local[:, 1]) < 0.05) & (np.abs(local[:, 2]) < 0.04))
+    data = {
+        "cartesianX": local[hit, 0].copy(),
+        "cartesianY": local[hit, 1].copy(),
+        "cartesianZ": local[hit, 2].copy(),
+        "rowIndex": row.ravel()[hit].astype(np.int32),
+        "columnIndex": col.ravel()[hit].astype(np.int32),
+    }
+    path = tmp_path / "gridded.e57"
+    with pye57.E57(str(path), mode="w") as e57:
+        e57.write_scan_raw(data, rotation=_quaternion_z(np.pi / 2), translation=np.array([5.0, 0, 1]))
+    c = read_cloud(path)
+    assert c.meta["no_return_model"] == "spherical"
+    missing = ~hit
+    assert 0 < c.meta["no_return_directions"] == int(missing.sum())
+    turn = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # +90 degrees about z, column vectors
+    got = {tuple(np.round(x, 4)) for x in c.no_return_directions.astype(np.float64)}
+    want = {tuple(np.round(x, 4)) for x in d[missing] @ turn.T}
+    assert got == want

@@ -170,3 +170,19 @@ def test_pcd_unknown_data_mode_is_unsupported():
     with pytest.raises(InvalidInput) as err:
         read_cloud(data)
     assert err.value.code == "unsupported_format"
+
+
+def test_pcd_organised_cloud_with_a_viewpoint_keeps_its_nan_pixels_as_camera_directions():
+    w, h, f = 32, 24, 30.0
+    u, v = np.meshgrid(np.arange(w), np.arange(h))  # row-major pixels
+    rays = np.stack([(u.ravel() - 15.5) / f, (v.ravel() - 11.5) / f, np.ones(w * h)], axis=1)
+    xyz = rays * 1.5  # a wall at z = 1.5 ...
+    hole = (u.ravel() > 20) & (v.ravel() < 8)  # ... with a hole the camera saw nothing through
+    xyz[hole] = np.nan
+    rows = np.zeros(w * h, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    for j, n in enumerate("xyz"):
+        rows[n] = xyz[:, j]
+    back = read_cloud(_compressed(rows, height=h))
+    assert back.meta["no_return_model"] == "pinhole" and back.meta["no_return_directions"] == int(hole.sum())
+    expected = rays[hole] / np.linalg.norm(rays[hole], axis=1, keepdims=True)
+    np.testing.assert_allclose(back.no_return_directions, expected, atol=1e-4)

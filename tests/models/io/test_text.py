@@ -205,3 +205,32 @@ def test_ptx_all_no_return_is_no_points():
     with pytest.raises(InvalidInput) as err:
         read_cloud(data, format="ptx")
     assert err.value.code == "no_points"
+
+
+def test_ptx_no_return_rows_become_the_directions_the_scanner_fired_into():
+    # a 40 x 30 sweep (columns step azimuth, rows elevation) at a wall x = 2 that ends at y = 0.3
+    step = np.radians(0.5)
+    az = np.radians(-5) + step * np.arange(40)
+    el = np.radians(-7) + step * np.arange(30)
+    a, e = np.meshgrid(az, el, indexing="ij")  # column-major, as a PTX lists its points
+    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
+    t = 2.0 / d[:, 0]
+    local = d * t[:, None]
+    hit = local[:, 1] < 0.3
+    rows = np.zeros((len(d), 4))
+    rows[hit, :3] = local[hit]
+    rows[:, 3] = 0.5
+    turn = np.array([[0.0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 1, 0], [10, 20, 30, 1]])
+    c = read_cloud(write_ptx([(40, 30, np.array([10.0, 20, 30]), turn, rows)]))
+    assert len(c) == int(hit.sum()) and c.meta["no_return_directions"] == int((~hit).sum())
+    assert c.meta["no_return_model"] == "spherical"
+    np.testing.assert_allclose(c.no_return_directions, d[~hit] @ turn[:3, :3], atol=1e-4)
+    assert (c.no_return_scan_index == 0).all()
+
+
+def test_ptx_grid_the_returns_do_not_fit_gives_no_directions():
+    rng = np.random.default_rng(0)
+    rows = np.zeros((400, 4))
+    rows[:300, :3] = rng.normal(size=(300, 3))  # not a sweep: directions in no order
+    c = read_cloud(write_ptx([(20, 20, np.zeros(3), np.eye(4), rows)]))
+    assert c.no_return_directions is None and c.meta["no_return_grid_refused"] == [0]

@@ -14,6 +14,7 @@ from models.preprocess.sight import (
     CarvedOccupancy,
     SightConfig,
     build_sight_lines,
+    config_for,
     removed_volume,
     usable_poses,
 )
@@ -70,7 +71,8 @@ def test_sight_lines_carve_at_most_a_thousandth_of_a_test_part(part, preset):
     family, seed = part_of("test", part)
     mesh = make_part(family, seed)
     cloud = scan_mesh_detailed(mesh, preset, seed, units="mm").cloud
-    sight = build_sight_lines(cloud)
+    assert cloud.no_return_directions is not None  # the default mode takes the sweep's no-returns
+    sight = build_sight_lines(cloud, config_for("auto"))
     lattice = _lattice(mesh, n=48)
     inside = mesh.contains(lattice)
     carved = (sight.classify(lattice)[inside] == FREE).mean()
@@ -87,8 +89,14 @@ def test_a_dropout_among_returns_stays_unknown_not_free():
     centre_az, centre_el = np.median(az), np.median(el)
     hole = (np.abs(az - centre_az) < 0.01) & (np.abs(el - centre_el) < 0.01)
     assert hole.sum() > 20
-    holed = cloud.select(~hole)
-    sight = build_sight_lines(holed)
+    # the sticker's directions are no-returns, as a gridded scan records them
+    missed = d[hole] / np.linalg.norm(d[hole], axis=1, keepdims=True)
+    holed = replace(
+        cloud.select(~hole),
+        no_return_directions=np.concatenate([cloud.no_return_directions, missed]).astype(np.float32),
+        no_return_scan_index=np.concatenate([cloud.no_return_scan_index, np.zeros(len(missed), np.int32)]),
+    )
+    sight = build_sight_lines(holed, config_for("auto"))
     # points just behind the missing patch, inside the box
     behind = cloud.points[hole] + 5.0 * (cloud.points[hole] - origin) / np.linalg.norm(
         cloud.points[hole] - origin, axis=1, keepdims=True
@@ -211,3 +219,26 @@ def test_a_real_depth_camera_view_keeps_its_pose(samples_dir):
     from models.io import read_cloud
 
     assert usable_poses(read_cloud(samples_dir / "milk.pcd")) == (True, "scanner poses")
+
+
+def test_a_sweeps_no_returns_beside_the_part_are_free_along_the_ray_and_the_part_is_not():
+    family, seed = part_of("test", 5)  # an elbow: the sweep sees past its bend
+    box = make_part(family, seed)
+    cloud = scan_mesh_detailed(box, "tripod-2-views", seed, units="mm").cloud
+    with_misses = build_sight_lines(cloud, config_for("auto"))
+    returns_only = build_sight_lines(cloud, config_for("returns"))
+    assert sum(v.empty_ray_bins for v in with_misses.views) > 0
+    assert sum(v.empty_ray_bins for v in returns_only.views) == 0
+    lattice = _lattice(box)
+    inside = box.contains(lattice)
+    labels = with_misses.classify(lattice)
+    assert not (labels[inside] == FREE).any()
+    assert (labels[~inside] == FREE).mean() > 1.5 * (returns_only.classify(lattice)[~inside] == FREE).mean()
+
+
+def test_a_cameras_no_returns_are_not_taken_as_empty_space():
+    # a structured-light camera's no-returns include its projector's shadows on visible surfaces
+    box, cloud = _box_scan(views=1)
+    camera = replace(cloud, meta={**cloud.meta, "no_return_model": "pinhole"})
+    sight = build_sight_lines(camera, config_for("auto"))
+    assert sum(v.empty_ray_bins for v in sight.views) == 0 and sight.views[0].no_return_bins == 0
