@@ -17,8 +17,8 @@ queries.
 
 Mode ``auto`` anchors only scans whose noise estimate (``models.preprocess.view_noise_estimate``:
 in point spacings, measured per scanner view) is below ``AnchorConfig.max_noise``: the Hoppe
-field of a scan with ranging noise is unreliable (``implicit-hoppe`` IoU 0.12 on the ``noisy``
-preset, docs/decisions.md 24), and there the network alone is better. ``on`` anchors every scan,
+field of a scan with ranging noise is unreliable, and there the network alone is better
+(docs/benchmarks.md). ``on`` anchors every scan,
 ``off`` none (the network's field as the paper defines it). Known limit: tiled reconstruction
 (``models.scene.providers``) does not anchor its tiles yet.
 """
@@ -47,8 +47,7 @@ class AnchorConfig:
     """grid cells beyond which the network alone decides (linear blend in between)"""
     max_noise: float = 0.4
     """``auto`` anchors scans whose noise estimate (per view) is below this, in point spacings:
-    between the scanner presets without extra ranging noise and most ``noisy`` scans
-    (docs/decisions.md 28)"""
+    between the scanner presets without extra ranging noise and most ``noisy`` scans"""
 
     def __post_init__(self) -> None:
         if not 0 <= self.near < self.far:

@@ -76,9 +76,8 @@ class InferenceConfig:
     views: int = 4
     """test-time views averaged: view 0 is the input as given, view i > 0 a fixed random rotation
     (a mirror for odd i) of it with its own farthest-point subset; the occupancy is the mean of
-    the views' probabilities (each view decodes every query, so the time grows with ``views``).
-    4: validation IoU at the shipped level 0.297 / 0.314 / 0.330 / 0.342 with 1 / 2 / 4 / 8 views,
-    at 1 / 2 / 4 / 8 times the decoding (docs/decisions.md 23)"""
+    the views' probabilities (each view decodes every query, so the time grows with ``views``;
+    the accuracy gained per view is in docs/benchmarks.md)"""
     anchor: AnchorConfig = AnchorConfig()
     """where the scan's own field replaces the network's (``MethodParams.anchor``, models.nets.anchor)"""
     support: SupportConfig = SupportConfig()

@@ -1,10 +1,8 @@
 """Support-plane prior: a part scanned standing on a table or floor has nothing below its base.
 
 Scanners around a standing part never see its underside, and the occupancy network closes it
-where it guesses: on a validation flange most of the learned mesh's area that was more than 1 %
-of the part from the truth bulged below the part's true base (docs/decisions.md 28). Where the
-scan says the part stood on a
-plane, the learned field is intersected with the half-space above it:
+where it guesses, often with a bulge below the part's true base. Where the scan says the part
+stood on a plane, the learned field is intersected with the half-space above it:
 
     occ'(x) = min(occ(x), sigmoid((x_z - height) / cell + logit(level)))
 

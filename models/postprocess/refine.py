@@ -52,8 +52,8 @@ class RefineConfig:
     smooth_iterations: int = 5
     """Taubin passes (``models.postprocess.smooth``, volume kept) before the first pass: they
     remove the marching-cubes staircase where the scan saw nothing, the passes then put the seen
-    part back onto the scan; 0: none. 5: chosen on the validation split by the rule of
-    docs/decisions.md 25 (``bench.refine_variants``)"""
+    part back onto the scan; 0: none (the default is chosen on the validation split by
+    ``bench.refine_variants``)"""
     drop_unseen_enclosed: bool = True
     """first remove closed components enclosed by another one that the scan does not touch
     (``drop_unseen_enclosed``): a scanner outside a part cannot see an enclosed void"""
