@@ -55,10 +55,10 @@ def run(parts: tuple[int, ...], preset: str, resolution: int, metric_points: int
         reference_mesh = None
         for name, kwargs in SETTINGS.items():
             t0 = time.perf_counter()
-            mesh = reconstruct_network(unit, params, inference=InferenceConfig(**kwargs))
+            result = reconstruct_network(unit, params, inference=InferenceConfig(**kwargs))
             seconds = time.perf_counter() - t0
-            queries = mesh.inference["queries"]
-            mesh = transform.inverse_mesh(mesh, case.cloud.units)
+            queries = result.report["inference"]["queries"]
+            mesh = transform.inverse_mesh(result.mesh, case.cloud.units)
             m = compare_meshes(mesh, case.reference, n_samples=metric_points, iou_points=metric_points)
             row = {
                 "case": case.name,

@@ -54,26 +54,26 @@ def test_input(ps, preset: str) -> PointCloud:
 
 
 def run_network(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
-    return reconstruct_network(cloud, params, no_progress, checkpoint_dir=checkpoint_dir)
+    return reconstruct_network(cloud, params, no_progress, checkpoint_dir=checkpoint_dir).mesh
 
 
 def _ablation(flag: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
     def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
         return reconstruct_network(
             cloud, params, no_progress, checkpoint_dir=checkpoint_dir / "ablations" / flag
-        )
+        ).mesh
 
     return run
 
 
 def run_two_stage(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
 
-    return REGISTRY["c2r3d"].run(cloud, replace(params, completion="on"), no_progress)
+    return REGISTRY["c2r3d"].run(cloud, replace(params, completion="on"), no_progress).mesh
 
 
 def _baseline(name: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
     def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
-        return REGISTRY[name].run(estimate_normals(cloud), params, no_progress)
+        return REGISTRY[name].run(estimate_normals(cloud), params, no_progress).mesh
 
     return run
 

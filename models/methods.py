@@ -3,14 +3,17 @@ network and the classical baselines alike.
 
 A method receives a cleaned cloud already normalised into the unit sphere (``points`` within
 radius 1, centre at the origin; normals present when the method ``needs_normals``) and returns
-a mesh in the same normalised frame. Loading, cleaning, normalising, de-normalising, export
-and metrics are the pipeline's job, identical for every method, so comparisons are fair.
+a ``MethodResult`` in the same normalised frame: the mesh, stage 1's completed cloud where it has
+one, and a report the pipeline puts into the metrics as it is. Loading, cleaning, normalising,
+de-normalising, export and metrics are the pipeline's job, identical for every method, so
+comparisons are fair. A classical surface function that returns a bare ``Mesh`` is registered
+through ``LazyMesh``, which wraps it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import TYPE_CHECKING, Protocol
 
@@ -117,12 +120,35 @@ class LazyCallable:
 
 
 @dataclass(frozen=True)
+class MethodResult:
+    """What a method returns, in the unit sphere's frame.
+
+    mesh: the watertight mesh; ``vertex_attributes`` it owns (e.g. ``distance_to_scan``)
+    completed: stage 1's completed cloud (normals set, ``meta["observed"]`` (N,) bool), or None
+    report: metrics entries, each a JSON-able dict: ``inference`` (a learned field: views,
+        queries, anchor, support), ``completion`` (stage 1: mode, ran, used, coverage, ...)
+    """
+
+    mesh: Mesh
+    completed: PointCloud | None = None
+    report: dict = field(default_factory=dict)
+
+
+class LazyMesh(LazyCallable):
+    """A ``LazyCallable`` for a surface function that returns a bare ``Mesh`` (the classical
+    baselines): called, it returns ``MethodResult(mesh)``."""
+
+    def __call__(self, *args, **kwargs) -> MethodResult:
+        return MethodResult(mesh=self.resolve()(*args, **kwargs))
+
+
+@dataclass(frozen=True)
 class MethodSpec:
     """A registered reconstruction method."""
 
     name: str
-    run: Callable[[PointCloud, MethodParams, ProgressFn], Mesh]
-    """(cloud in unit sphere, params, progress) -> mesh in the unit sphere's frame"""
+    run: Callable[[PointCloud, MethodParams, ProgressFn], MethodResult]
+    """(cloud in unit sphere, params, progress) -> ``MethodResult`` in the unit sphere's frame"""
     description: str
     needs_normals: bool = False
     """the pipeline estimates normals first when the scan has none"""

@@ -48,7 +48,7 @@ import numpy as np
 
 from models.errors import InvalidInput, UnknownComponent
 from models.export.frame import DEFAULT_FRAME, UpFrame
-from models.methods import MethodParams, MethodSpec, ProgressFn, check_views, no_progress
+from models.methods import MethodParams, MethodResult, MethodSpec, ProgressFn, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
 from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, checked, values
@@ -535,11 +535,13 @@ def reconstruct(
 
     from models.scene.providers import run_maybe_tiled
 
-    unit_mesh, tiling = run_maybe_tiled(
+    tiled_mesh, tiling = run_maybe_tiled(
         method, unit, params, options.tiling, transform.scale, method_progress
     )
-    if unit_mesh is None:
-        unit_mesh = method.run(unit, params, method_progress)
+    result = (
+        MethodResult(mesh=tiled_mesh) if tiled_mesh is not None else method.run(unit, params, method_progress)
+    )
+    unit_mesh = result.mesh
     if sight is not None:
         sight_lines.update(_sight_usage(sight.usage, transform.scale, cloud.units))
     end("reconstruct")
@@ -591,9 +593,9 @@ def reconstruct(
     # stage 1's completed cloud (scan frame) and the observed/inferred shares (models.completion)
     from models.completion.outputs import completion_outputs
 
-    completed, extra = completion_outputs(unit_mesh, local, transform, cloud)
+    completed, extra = completion_outputs(result, local, transform, cloud)
     result_metrics.update(extra)
-    inference = getattr(unit_mesh, "inference", None)  # learned methods: views, queries, anchor
+    inference = result.report.get("inference")  # learned methods: views, queries, anchor
     if inference:
         result_metrics["inference"] = dict(inference)
     return ReconstructionResult(

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 
-from models.methods import LazyCallable, MethodSpec
+from models.methods import LazyCallable, LazyMesh, MethodSpec
 
 _ABLATIONS = {
     "no_dc": "without the deformable convolution and its gate (FKAConv only)",
@@ -22,13 +22,13 @@ _ABLATIONS = {
 _SPECS = (
     MethodSpec(
         name="poisson",
-        run=LazyCallable("models.baselines.poisson:reconstruct_poisson"),
+        run=LazyMesh("models.baselines.poisson:reconstruct_poisson"),
         description="screened Poisson (open3d), octree depth log2(resolution), low-density vertices trimmed",
         needs_normals=True,
     ),
     MethodSpec(
         name="poisson-hull",
-        run=LazyCallable("models.baselines.poisson:reconstruct_poisson_hull"),
+        run=LazyMesh("models.baselines.poisson:reconstruct_poisson_hull"),
         description="screened Poisson clipped by the scanners' depth hull: faces in space a scanner "
         "saw empty are removed (needs scanner poses; plain poisson without them)",
         needs_normals=True,
@@ -36,19 +36,19 @@ _SPECS = (
     ),
     MethodSpec(
         name="ball-pivoting",
-        run=LazyCallable("models.baselines.ball_pivoting:reconstruct_ball_pivoting"),
+        run=LazyMesh("models.baselines.ball_pivoting:reconstruct_ball_pivoting"),
         description="ball pivoting (open3d), radii 1.5/3/6 x point spacing; interpolates, leaves holes",
         needs_normals=True,
     ),
     MethodSpec(
         name="alpha",
-        run=LazyCallable("models.baselines.alpha:reconstruct_alpha"),
+        run=LazyMesh("models.baselines.alpha:reconstruct_alpha"),
         description="alpha shapes (open3d), smallest alpha of a ladder that closes the surface",
         needs_normals=False,
     ),
     MethodSpec(
         name="implicit-hoppe",
-        run=LazyCallable("models.scene.implicit:reconstruct_hoppe"),
+        run=LazyMesh("models.scene.implicit:reconstruct_hoppe"),
         description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
         "(the classical occupancy field behind tiled reconstruction)",
         needs_normals=True,

@@ -13,9 +13,8 @@
 3. annotates every mesh vertex with ``distance_to_scan`` (scan units) and ``observed``
    (``models.completion.provenance``), measured against the full observed scan.
 
-It returns a ``CompletedMesh``: a ``Mesh`` that also carries the completed cloud (unit frame)
-and a ``completion`` info dict. The pipeline's de-normalisation (``dataclasses.replace``) keeps
-both; ``completion_outputs`` turns them into ``ReconstructionResult.completed`` (scan frame)
+It returns a ``MethodResult`` carrying the completed cloud (unit frame) and the ``completion``
+report; ``completion_outputs`` turns them into ``ReconstructionResult.completed`` (scan frame)
 and the metrics entry.
 
 Completion weights load lazily, hash-checked, once per process and device (the one cache of
@@ -25,17 +24,15 @@ network state the style guide allows); ``WeightsUnavailable`` when missing or co
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR
 from models.completion.complete import CompletionOptions, complete, use_completion
 from models.completion.outputs import completion_outputs
 from models.completion.provenance import annotate
-from models.methods import MethodParams, ProgressFn, no_progress
+from models.methods import MethodParams, MethodResult, ProgressFn, no_progress
 from models.modes import CompletionMode, checked
 from models.nets.completion import CompletionNetwork, load_completion
-from models.nets.methods import LearnedMesh
 from models.structures import PointCloud
 
 #: merge and auto settings of the registered method ``c2r3d`` (3000 points at most)
@@ -64,22 +61,6 @@ def clear_completion_cache() -> None:
         _CACHE.clear()
 
 
-@dataclass(frozen=True)
-class CompletedMesh(LearnedMesh):
-    """A mesh from ``c2r3d`` with what stage 1 did (and, as every ``LearnedMesh``, how stage 2's
-    field was queried: ``inference``).
-
-    completed: the completed cloud in the method's (unit-sphere) frame, normals set and
-    ``meta["observed"]`` (N,) bool, or None when completion did not run or was skipped;
-    completion: {"mode", "ran", "used", "coverage_estimate", "auto_coverage", "noise_estimate",
-    "auto_noise", "density", "target_points", "passes", "outliers_removed", "observed_points",
-    "inferred_points", "seconds"}.
-    """
-
-    completed: PointCloud | None = None
-    completion: dict = field(default_factory=dict)
-
-
 def reconstruct_two_stage(
     cloud: PointCloud,
     params: MethodParams,
@@ -87,8 +68,13 @@ def reconstruct_two_stage(
     *,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
     options: CompletionOptions = DEFAULT_OPTIONS,
-) -> CompletedMesh:
-    """cloud in the unit sphere -> ``CompletedMesh`` in the same frame (see module docstring)."""
+) -> MethodResult:
+    """cloud in the unit sphere -> ``MethodResult`` in the same frame (see module docstring):
+    ``completed`` the completed cloud (normals set, ``meta["observed"]`` (N,) bool) or None when
+    completion did not run or was not used; ``report["completion"]``: {"mode", "ran", "used",
+    "coverage_estimate", "auto_coverage", "noise_estimate", "auto_noise", "density",
+    "target_points", "passes", "outliers_removed", "observed_points", "inferred_points",
+    "seconds"}; ``report["inference"]`` as ``reconstruct_network``'s."""
     import time
 
     from models.nets.methods import reconstruct_network
@@ -130,30 +116,20 @@ def reconstruct_two_stage(
         progress("completion", 1.0)
     # the occupancy method (c2r3d-nocomplete) with the same checkpoint directory, anchored to the
     # scan itself (the completed cloud's inferred points were never seen)
-    mesh = reconstruct_network(stage_input, params, progress, checkpoint_dir=checkpoint_dir, observed=cloud)
+    stage2 = reconstruct_network(stage_input, params, progress, checkpoint_dir=checkpoint_dir, observed=cloud)
     scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
-    mesh = annotate(mesh, cloud.points, scale=scale)
-    return CompletedMesh(
-        vertices=mesh.vertices,
-        faces=mesh.faces,
-        vertex_normals=mesh.vertex_normals,
-        vertex_attributes=mesh.vertex_attributes,
-        units=mesh.units,
-        inference=mesh.inference,
-        completed=completed,
-        completion=info,
-    )
+    mesh = annotate(stage2.mesh, cloud.points, scale=scale)
+    return MethodResult(mesh=mesh, completed=completed, report={**stage2.report, "completion": info})
 
 
 def reconstruct_two_stage_adaptive(
     cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, **kwargs
-) -> CompletedMesh:
+) -> MethodResult:
     """``c2r3d`` with ``ADAPTIVE_OPTIONS``: the completed cloud's size follows the part."""
     return reconstruct_two_stage(cloud, params, progress, **{"options": ADAPTIVE_OPTIONS, **kwargs})
 
 
 __all__ = [
-    "CompletedMesh",
     "clear_completion_cache",
     "completion_outputs",
     "get_completion_network",

@@ -1,4 +1,4 @@
-"""What the pipeline takes from a method's mesh after de-normalisation: the completed cloud and
+"""What the pipeline takes from a method's result after de-normalisation: the completed cloud and
 the completion / provenance metrics. Torch-free, so the pipeline can call it for every method."""
 
 from __future__ import annotations
@@ -6,23 +6,25 @@ from __future__ import annotations
 import numpy as np
 
 from models.completion.provenance import provenance_summary
+from models.methods import MethodResult
 from models.structures import Mesh, PointCloud, Transform
 
 
 def completion_outputs(
-    unit_mesh: Mesh, local: Mesh, transform: Transform, cloud: PointCloud
+    result: MethodResult, local: Mesh, transform: Transform, cloud: PointCloud
 ) -> tuple[PointCloud | None, dict]:
     """For the pipeline: (the completed cloud in the scan's frame and units with the scan's
     ``offset``, or None; metrics entries ``{"completion": ..., "provenance": ...}`` (empty when the
-    mesh carries neither)). ``unit_mesh``: what the method returned; ``local``: de-normalised."""
+    method reports neither)). ``result``: what the method returned; ``local``: its mesh
+    de-normalised."""
     metrics: dict = {}
-    info = getattr(unit_mesh, "completion", None)
+    info = result.report.get("completion")
     if info:
         metrics["completion"] = dict(info)
     summary = provenance_summary(local)
     if summary is not None:
         metrics["provenance"] = summary
-    unit_cloud = getattr(unit_mesh, "completed", None)
+    unit_cloud = result.completed
     if unit_cloud is None:
         return None, metrics
     observed = np.asarray(unit_cloud.meta.get("observed", np.zeros(len(unit_cloud), bool)))

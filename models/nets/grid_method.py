@@ -17,9 +17,8 @@ import torch
 
 from models.errors import ReconstructionFailed, WeightsUnavailable
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, ProgressFn, no_progress
+from models.methods import MethodParams, MethodResult, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
-from models.nets.methods import LearnedMesh
 from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
 from models.scene.implicit import meshing_config
 from models.structures import Mesh, PointCloud
@@ -118,4 +117,4 @@ def reconstruct_grid_prior(
     if params.sight is not None:
         params.sight.usage.update(occupancy.report())
     info = {"network": "grid-prior", "queries": field.queries}
-    return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
+    return MethodResult(mesh=mesh, report={"inference": info})

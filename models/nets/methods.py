@@ -6,7 +6,7 @@ occupancy field is meshed coarse-to-fine (``models.meshing.extract_coarse_to_fin
 batched decoder queries under ``torch.inference_mode``, at the iso-level recorded with the
 weights (calibrated on validation parts, see ``models.train.export``; 0.5 by default). Where
 the scan saw the surface the field is anchored to the scan's own (``models.nets.anchor``,
-``MethodParams.anchor``); the mesh comes back as a ``LearnedMesh`` that says how it was queried.
+``MethodParams.anchor``); the ``MethodResult``'s report says how the field was queried.
 
 Weights load lazily, once per process and device, from ``models/weights/`` through
 ``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
@@ -19,7 +19,7 @@ Table 6 ablations, for the benchmarks; each loads its own weights from
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ from jaxtyping import Float
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, ProgressFn, check_views, no_progress
+from models.methods import MethodParams, MethodResult, ProgressFn, check_views, no_progress
 from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
@@ -37,7 +37,7 @@ from models.nets.support import SupportConfig, SupportedOccupancy, support_plane
 from models.ops.knn import KnnIndex
 from models.preprocess import farthest_point_sample
 from models.preprocess.sight import CarvedOccupancy
-from models.structures import Mesh, PointCloud
+from models.structures import PointCloud
 
 _CACHE: dict[tuple[str, str], LoadedNetworks] = {}
 _LOCK = threading.Lock()
@@ -231,17 +231,6 @@ def iso_level(loaded: LoadedNetworks) -> float:
     return float(loaded.record.get("iso_level", 0.5))
 
 
-@dataclass(frozen=True)
-class LearnedMesh(Mesh):
-    """A mesh from the occupancy network, with how the field was queried.
-
-    inference: {"views", "iso_level", "queries" (network decodings, all views), "anchor":
-    ``models.nets.anchor.should_anchor``'s report, "support": ``models.nets.support.support_plane``'s}.
-    """
-
-    inference: dict = field(default_factory=dict)
-
-
 def reconstruct_network(
     cloud: PointCloud,
     params: MethodParams,
@@ -250,8 +239,10 @@ def reconstruct_network(
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
     inference: InferenceConfig = InferenceConfig(),
     observed: PointCloud | None = None,
-) -> LearnedMesh:
-    """``c2r3d-nocomplete``: cloud in the unit sphere -> watertight mesh in the same frame.
+) -> MethodResult:
+    """``c2r3d-nocomplete``: cloud in the unit sphere -> watertight mesh in the same frame, with
+    ``report["inference"]``: {"views", "iso_level", "queries" (network decodings, all views),
+    "anchor": ``models.nets.anchor.should_anchor``'s report, "support": ``support_plane``'s}.
 
     ``observed``: the scan the field is anchored to (``params.anchor``, ``models.nets.anchor``;
     outward normals needed, else nothing is anchored); None: ``cloud`` itself. The two-stage
@@ -308,7 +299,7 @@ def reconstruct_network(
         "anchor": anchor_report,
         "support": support_report,
     }
-    return LearnedMesh(vertices=mesh.vertices, faces=mesh.faces, units=mesh.units, inference=info)
+    return MethodResult(mesh=mesh, report={"inference": info})
 
 
 #: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)
@@ -317,7 +308,7 @@ ABLATION_DIR = DEFAULT_CHECKPOINT_DIR / "ablations"
 
 def reconstruct_ablation(
     cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, *, flag: str
-) -> LearnedMesh:
+) -> MethodResult:
     """``reconstruct_network`` with the ablated weights of ``flag`` (``ABLATION_DIR / flag``)."""
     return reconstruct_network(cloud, params, progress, checkpoint_dir=ABLATION_DIR / flag)
 
@@ -339,7 +330,6 @@ __all__ = [
     "reconstruct_ablation",
     "InferenceConfig",
     "AveragedOccupancy",
-    "LearnedMesh",
     "NetworkOccupancy",
     "clear_network_cache",
     "get_networks",

@@ -7,7 +7,7 @@ import trimesh
 
 from models import pipeline
 from models.errors import InvalidInput, ReconstructionFailed, UnknownComponent
-from models.methods import MethodSpec
+from models.methods import MethodResult, MethodSpec
 from models.pipeline import (
     DEFAULT_METHOD,
     STAGES,
@@ -164,7 +164,7 @@ def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_
         centre = np.asarray(cloud.points, np.float64).mean(axis=0)
         radius = 0.98 * float(np.linalg.norm(cloud.points - centre, axis=1).mean())
         sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
-        return Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64))
+        return MethodResult(Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64)))
 
     monkeypatch.setitem(
         METHODS, "shrunken", MethodSpec(name="shrunken", run=shrunken_hull, description="2 % inside")
@@ -196,7 +196,7 @@ def test_refine_measures_the_provenance_again_on_the_moved_vertices(monkeypatch,
         sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
         mesh = Mesh(np.asarray(sphere.vertices) + centre, np.asarray(sphere.faces, np.int64))
         scale = float(cloud.meta.get("normalisation", {}).get("scale", 1.0))
-        return annotate(mesh, cloud.points, scale=scale)
+        return MethodResult(annotate(mesh, cloud.points, scale=scale))
 
     monkeypatch.setitem(
         METHODS,
@@ -340,7 +340,9 @@ def test_refine_auto_refines_learned_methods_only(monkeypatch, scan_mm):
     monkeypatch.setattr(pipeline, "refine_observed", counting_refine)
 
     def hull(cloud, params, progress):
-        return Mesh.from_trimesh(trimesh.convex.convex_hull(np.asarray(cloud.points, np.float64)))
+        return MethodResult(
+            Mesh.from_trimesh(trimesh.convex.convex_hull(np.asarray(cloud.points, np.float64)))
+        )
 
     monkeypatch.setitem(
         METHODS, "learned-hull", MethodSpec(name="learned-hull", run=hull, description="t", learned=True)

@@ -32,7 +32,7 @@ def test_poisson_sphere_is_watertight_and_close_to_the_true_sphere(sphere, spher
 
 
 def test_poisson_box_is_watertight_with_the_right_volume(box_cloud):
-    mesh = METHODS["poisson"].run(box_cloud, MethodParams(resolution=128), no_progress)
+    mesh = METHODS["poisson"].run(box_cloud, MethodParams(resolution=128), no_progress).mesh
     quality = mesh_quality(mesh)
     assert quality["watertight"]
     # Poisson rounds the box's edges, so its volume is a little under 1.2 * 0.8 * 0.5

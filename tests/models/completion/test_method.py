@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.completion.method import CompletedMesh, reconstruct_two_stage, reconstruct_two_stage_adaptive
+from models.completion.method import reconstruct_two_stage, reconstruct_two_stage_adaptive
 from models.completion.outputs import completion_outputs
 from models.errors import InvalidInput, WeightsUnavailable
-from models.methods import MethodParams
+from models.methods import MethodParams, MethodResult
 from models.structures import Mesh, PointCloud, Transform
 
 
@@ -41,37 +41,31 @@ def test_completion_outputs_maps_completed_cloud_to_scan_frame():
         normals=np.array([[1, 0, 0], [0, -1, 0]], np.float32),
         meta={"observed": np.array([True, False])},
     )
-    mesh = CompletedMesh(
+    mesh = Mesh(
         vertices=np.zeros((3, 3)),
         faces=np.array([[0, 1, 2]]),
         vertex_attributes={
             "observed": np.array([1, 0, 1], np.uint8),
             "distance_to_scan": np.zeros(3, np.float32),
         },
+    )
+    result = MethodResult(
+        mesh=mesh,
         completed=unit,
-        completion={"mode": "on", "ran": True, "used": True, "coverage_estimate": 0.4},
+        report={"completion": {"mode": "on", "ran": True, "used": True, "coverage_estimate": 0.4}},
     )
     tf = Transform(center=np.array([10.0, 0, 0]), scale=0.1)
     scan = PointCloud(points=np.zeros((1, 3), np.float32), units="mm", offset=np.array([1000.0, 0, 0]))
-    completed, metrics = completion_outputs(mesh, mesh, tf, scan)
+    completed, metrics = completion_outputs(result, mesh, tf, scan)
     assert np.allclose(completed.points, [[15, 0, 0], [10, -10, 0]])
     assert completed.units == "mm" and completed.offset[0] == 1000.0
     assert completed.meta["observed"].tolist() == [True, False]
     assert metrics["completion"]["coverage_estimate"] == 0.4 and "provenance" in metrics
 
 
-def test_completion_outputs_of_a_plain_mesh_is_empty():
+def test_completion_outputs_of_a_bare_mesh_result_is_empty():
     mesh = Mesh(vertices=np.zeros((3, 3)), faces=np.array([[0, 1, 2]]))
-    assert completion_outputs(mesh, mesh, Transform.identity(), _cloud()) == (None, {})
-
-
-def test_completed_mesh_survives_the_pipelines_denormalisation():
-    unit = PointCloud(points=np.zeros((2, 3), np.float32))
-    mesh = CompletedMesh(
-        vertices=np.ones((3, 3)), faces=np.array([[0, 1, 2]]), completed=unit, completion={"ran": True}
-    )
-    local = Transform(center=np.zeros(3), scale=2.0).inverse_mesh(mesh, "mm")
-    assert isinstance(local, CompletedMesh) and local.completed is unit and np.allclose(local.vertices, 0.5)
+    assert completion_outputs(MethodResult(mesh), mesh, Transform.identity(), _cloud()) == (None, {})
 
 
 def _weights_ready() -> bool:

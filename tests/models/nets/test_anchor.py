@@ -8,9 +8,9 @@ import pytest
 
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, extract_coarse_to_fine
-from models.methods import MethodParams, check_anchor
+from models.methods import MethodParams, MethodResult, check_anchor
 from models.nets.anchor import AnchorConfig, AnchoredOccupancy, anchored_field, should_anchor
-from models.nets.methods import LearnedMesh, reconstruct_network
+from models.nets.methods import reconstruct_network
 from models.structures import PointCloud
 
 
@@ -112,12 +112,12 @@ def test_reconstruct_network_reports_its_views_queries_and_anchor(tiny_weights, 
     cloud = PointCloud(points, normals=normals)
     params = MethodParams(resolution=32, anchor=mode, views=1)
     try:
-        mesh = reconstruct_network(cloud, params, checkpoint_dir=tiny_weights)
+        result = reconstruct_network(cloud, params, checkpoint_dir=tiny_weights)
     except ReconstructionFailed:  # the untrained network alone may have no surface at all
         assert mode == "off"
         return
-    assert isinstance(mesh, LearnedMesh)
-    info = mesh.inference
+    assert isinstance(result, MethodResult) and result.completed is None
+    mesh, info = result.mesh, result.report["inference"]
     assert info["views"] == 1 and info["queries"] > 0
     assert info["anchor"]["mode"] == mode and info["anchor"]["anchored"] is (mode == "auto")
     if mode == "auto":

@@ -81,7 +81,7 @@ def test_reconstruct_network_runs_end_to_end(tiny_weights):
     from models.errors import ReconstructionFailed
 
     try:
-        mesh = reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tiny_weights)
+        mesh = reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tiny_weights).mesh
     except ReconstructionFailed:
         return
     assert isinstance(mesh, Mesh) and mesh.vertices.shape[1] == 3

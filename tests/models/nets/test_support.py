@@ -113,10 +113,10 @@ def test_reconstruct_network_stops_at_the_base_of_a_standing_scan_and_reports_it
             )
         except ReconstructionFailed:  # the untrained network alone may have no surface at all
             assert mode == "off"
-    support = meshes["auto"].inference["support"]
+    support = meshes["auto"].report["inference"]["support"]
     assert support["applied"] and support["height"] == pytest.approx(-0.4, abs=0.02)
     cell = 2 * 1.05 / 32  # the learned methods' grid spans [-1.05, 1.05]^3
     # the base is cut flat at the plane (the untrained network's own bottom bulges 0.02 below it)
-    assert meshes["auto"].vertices[:, 2].min() >= support["height"] - 0.1 * cell
+    assert meshes["auto"].mesh.vertices[:, 2].min() >= support["height"] - 0.1 * cell
     if "off" in meshes:  # the network's field as the paper defines it: no prior
-        assert meshes["off"].inference["support"] == {"applied": False}
+        assert meshes["off"].report["inference"]["support"] == {"applied": False}

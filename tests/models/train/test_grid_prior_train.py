@@ -108,11 +108,11 @@ def test_method_meshes_the_scan_through_shipped_weights(tmp_path):
     save_grid_weights(_hoppe_following_net(), weights, {"step": 0})
     p = np.random.default_rng(0).normal(size=(4000, 3)).astype(np.float32)
     n = p / np.linalg.norm(p, axis=1, keepdims=True)
-    mesh = reconstruct_grid_prior(
+    result = reconstruct_grid_prior(
         PointCloud(0.7 * n, normals=n), MethodParams(resolution=64), checkpoint_dir=weights
     )
-    r = np.linalg.norm(mesh.vertices, axis=1)
-    assert abs(np.median(r) - 0.7) < 0.02 and mesh.inference["queries"] > 0
+    r = np.linalg.norm(result.mesh.vertices, axis=1)
+    assert abs(np.median(r) - 0.7) < 0.02 and result.report["inference"]["queries"] > 0
 
 
 def test_missing_or_altered_weights_raise_weights_unavailable(examples, tmp_path):
