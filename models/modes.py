@@ -38,11 +38,11 @@ class RefineMode(StrEnum):
 
 class SightMode(StrEnum):
     """The scanners' lines of sight as a constraint where the scan has usable poses. auto: the
-    space in front of every return, and along a gridded scan's no-return directions far from every
-    return; returns: the space in front of the returns only; off: not used."""
+    space in front of every return; misses: also the whole ray of a gridded scan's no-return
+    directions far from every return (opt-in: docs/adr/0003-lines-of-sight.md); off: not used."""
 
     AUTO = "auto"
-    RETURNS = "returns"
+    MISSES = "misses"
     OFF = "off"
 
 

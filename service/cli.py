@@ -225,8 +225,8 @@ def reconstruct(
         typer.Option(
             help=f"{_choices(SightMode)}: "
             "where the scan has scanner poses, space a scanner looked through stays empty (every "
-            "occupancy method; poisson-hull clips by it); auto also along a gridded scan's no-return "
-            "directions, returns only in front of the returns"
+            "occupancy method; poisson-hull clips by it); misses: also along a gridded scan's "
+            "no-return directions far from every return"
         ),
     ] = "auto",
     seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,

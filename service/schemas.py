@@ -138,8 +138,8 @@ class ReconstructCreate(BaseModel):
     sight_lines: SightMode = Field(
         SightMode.AUTO,
         description="auto: where the scan has scanner poses, space a scanner looked through is kept "
-        "empty by every occupancy method and clips poisson-hull (a gridded scan's no-return "
-        "directions included); returns: only the space in front of the returns; off: not used",
+        "empty by every occupancy method and clips poisson-hull; misses: also along a gridded scan's "
+        "no-return directions far from every return; off: not used",
     )
     resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
     views: int | None = Field(

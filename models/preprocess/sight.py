@@ -465,9 +465,9 @@ class CarvedOccupancy:
 
 
 def config_for(mode: str) -> SightConfig:
-    """The ``SightConfig`` of a ``models.modes.SightMode``: ``auto`` also takes a gridded scan's
-    no-return directions, ``returns`` only the space in front of the returns."""
-    return SightConfig(no_return_rays=mode == SightMode.AUTO)
+    """The ``SightConfig`` of a ``models.modes.SightMode``: ``misses`` also takes a gridded scan's
+    no-return directions as empty rays, ``auto`` only the space in front of the returns."""
+    return SightConfig(no_return_rays=mode == SightMode.MISSES)
 
 
 def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict:

@@ -89,6 +89,15 @@ def test_a_method_that_does_not_take_lines_of_sight_says_so(tless_scan):
     assert report == {"used": False, "reason": "poisson does not take lines of sight"}
 
 
+def test_misses_mode_takes_the_sweeps_no_returns_and_reports_them(tless_scan):
+    cloud, _ = tless_scan
+    auto = _run(cloud, None, sight_lines="auto")["sight_lines"]
+    misses = _run(cloud, None, sight_lines="misses")["sight_lines"]
+    assert auto["used"] and auto["empty_ray_bins"] == 0 and auto["no_return_bins"] > 0
+    assert misses["used"] and misses["empty_ray_bins"] > 0
+    assert misses["removed_volume"] >= auto["removed_volume"]
+
+
 def test_sight_lines_option_is_validated():
     from models.errors import InvalidInput
 

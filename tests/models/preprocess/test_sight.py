@@ -71,8 +71,8 @@ def test_sight_lines_carve_at_most_a_thousandth_of_a_test_part(part, preset):
     family, seed = part_of("test", part)
     mesh = make_part(family, seed)
     cloud = scan_mesh_detailed(mesh, preset, seed, units="mm").cloud
-    assert cloud.no_return_directions is not None  # the default mode takes the sweep's no-returns
-    sight = build_sight_lines(cloud, config_for("auto"))
+    assert cloud.no_return_directions is not None  # the opt-in mode takes the sweep's no-returns
+    sight = build_sight_lines(cloud, config_for("misses"))
     lattice = _lattice(mesh, n=48)
     inside = mesh.contains(lattice)
     carved = (sight.classify(lattice)[inside] == FREE).mean()
@@ -96,7 +96,7 @@ def test_a_dropout_among_returns_stays_unknown_not_free():
         no_return_directions=np.concatenate([cloud.no_return_directions, missed]).astype(np.float32),
         no_return_scan_index=np.concatenate([cloud.no_return_scan_index, np.zeros(len(missed), np.int32)]),
     )
-    sight = build_sight_lines(holed, config_for("auto"))
+    sight = build_sight_lines(holed, config_for("misses"))
     # points just behind the missing patch, inside the box
     behind = cloud.points[hole] + 5.0 * (cloud.points[hole] - origin) / np.linalg.norm(
         cloud.points[hole] - origin, axis=1, keepdims=True
@@ -225,8 +225,8 @@ def test_a_sweeps_no_returns_beside_the_part_are_free_along_the_ray_and_the_part
     family, seed = part_of("test", 5)  # an elbow: the sweep sees past its bend
     box = make_part(family, seed)
     cloud = scan_mesh_detailed(box, "tripod-2-views", seed, units="mm").cloud
-    with_misses = build_sight_lines(cloud, config_for("auto"))
-    returns_only = build_sight_lines(cloud, config_for("returns"))
+    with_misses = build_sight_lines(cloud, config_for("misses"))
+    returns_only = build_sight_lines(cloud, config_for("auto"))
     assert sum(v.empty_ray_bins for v in with_misses.views) > 0
     assert sum(v.empty_ray_bins for v in returns_only.views) == 0
     lattice = _lattice(box)
@@ -240,5 +240,5 @@ def test_a_cameras_no_returns_are_not_taken_as_empty_space():
     # a structured-light camera's no-returns include its projector's shadows on visible surfaces
     box, cloud = _box_scan(views=1)
     camera = replace(cloud, meta={**cloud.meta, "no_return_model": "pinhole"})
-    sight = build_sight_lines(camera, config_for("auto"))
+    sight = build_sight_lines(camera, config_for("misses"))
     assert sum(v.empty_ray_bins for v in sight.views) == 0 and sight.views[0].no_return_bins == 0
