@@ -34,6 +34,8 @@ ORDER = (
     "real_meshes_grid",
     "real_meshes_grid_noposes",
     "real_meshes_grid_sight",
+    "real_meshes_grid_misses",
+    "real_meshes_c2r3d_sight",
     "quality_grid",
     "quality_grid_refine",
     "quality",
@@ -42,6 +44,8 @@ ORDER = (
     "real_meshes_default",
     "real_meshes_sight",
     "sight_lines",
+    "sight_lines_misses",
+    "sight_lines_returns",
     "quality_sight",
     "baselines",
     "robustness",
@@ -313,6 +317,8 @@ QUALITY_TITLES = {
     "real_meshes_grid": "Real part meshes with poses: grid-prior against the baselines (ADR 0004)",
     "real_meshes_grid_noposes": "Real part meshes without poses: grid-prior against the baselines (ADR 0004)",
     "real_meshes_grid_sight": "Real part meshes with poses: grid-prior with and without lines of sight (ADR 0003)",
+    "real_meshes_grid_misses": "Real part meshes with poses: grid-prior with the sweep's no-return rays (sight_lines=misses, ADR 0003)",
+    "real_meshes_c2r3d_sight": "Real part meshes with poses: c2r3d (the paper's networks) with and without lines of sight (ADR 0003)",
     "real_meshes_grid_shipped": "Fine-tuning check, real meshes with poses: the shipped grid-prior weights (ADR 0004)",
     "real_meshes_grid_candidate": "Fine-tuning check, real meshes with poses: the fine-tuned candidate (ADR 0004)",
     "real_meshes_noposes_grid_shipped": "Fine-tuning check, real meshes without poses: the shipped weights (ADR 0004)",
@@ -373,8 +379,10 @@ def render_sight_lines(r: Result, figures: Path) -> Section:
         "inside the true solid that they label free (the bound is at most 0.1 %), the share outside it "
         f"that they label free, and their speed; {_runs_line(d)}. `python -m bench.sight_lines`."
     )
+    rays = d.get("config", {}).get("no_return_rays")
     return Section(
-        "Lines of sight: carved share of the true solid and speed",
+        "Lines of sight: carved share of the true solid and speed"
+        + (" (with the sweeps' no-return rays, sight_lines=misses)" if rays else ""),
         intro + "\n\n" + sight_lines.markdown(d),
         convention=d.get("convention", ""),
     )

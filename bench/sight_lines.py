@@ -2,9 +2,12 @@
 
     python -m bench.sight_lines --quick     # 2 synthetic parts x 5 presets + 3 real meshes x 2 presets
     python -m bench.sight_lines             # 16 test parts x 5 presets + 16 real meshes x 5 presets
+    python -m bench.sight_lines --no-return-rays --out bench/results/sight_lines_misses.json
+                                            # the same with the sweeps' no-return rays (misses)
 
-For every input with scanner poses (the synthetic test split's first scans, floor returns removed,
-in mm; the real-mesh set of ``bench.real_meshes`` with poses, in metres), lines of sight are built
+For every input with scanner poses (the synthetic test split's first scans, scanned again so that
+they carry the sweep's no-return directions, floor returns removed, in mm; the real-mesh set of
+``bench.real_meshes`` with poses, in metres), lines of sight are built
 from the scan (``models.preprocess.sight.build_sight_lines``) in the scan's frame and every point
 of a ``--lattice``^3 grid over the reference's bounding box (grown by 15 % per side) is labelled.
 Reported per input: ``carved`` = the share of the grid points inside the reference solid that are

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Re-resolve requirements/lock.txt from pyproject.toml's ranges (runtime + dev) and the build backend.
+# Re-resolve requirements/lock.txt from pyproject.toml's ranges (runtime, worker and dev) and the build backend.
 # torch is locked to the CPU wheel (pip finds it in /opt/wheels here; elsewhere add PyTorch's CPU index to pip),
 # never to the CUDA build that a plain range would pick. An existing lock's pins are kept where
 # the ranges allow them; pass uv's --upgrade-package NAME (or --upgrade) to move them.
@@ -14,7 +14,7 @@ if ! command -v "$UV" >/dev/null; then
 fi
 FIND_LINKS=()
 [ -d /opt/wheels ] && FIND_LINKS=(--find-links /opt/wheels)
-"$UV" pip compile pyproject.toml requirements/build.in --extra dev \
+"$UV" pip compile pyproject.toml requirements/build.in --extra worker --extra dev \
   --python-version 3.11 --python-platform x86_64-manylinux_2_35 \
   "${FIND_LINKS[@]}" \
   --override requirements/torch-cpu.txt \

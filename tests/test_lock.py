@@ -30,7 +30,8 @@ def _locked() -> dict[str, tuple[str, list[str]]]:
 def _project_requirements() -> list[Requirement]:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     reqs = [Requirement(r) for r in project["dependencies"]]
-    reqs += [Requirement(r) for r in project["optional-dependencies"]["dev"]]
+    for extra in project["optional-dependencies"].values():
+        reqs += [Requirement(r) for r in extra]
     return [r for r in reqs if r.marker is None or r.marker.evaluate()]
 
 
@@ -86,3 +87,13 @@ def test_the_api_lock_subset_drops_torch_and_open3d_and_keeps_every_other_entry_
     assert [line for line in subset.splitlines() if "==" in line] == kept
     assert set(subset.splitlines()) <= set(lock.splitlines())  # hashes and annotations kept as they are
     assert subset.count("--hash=sha256:") > 0.95 * lock.count("--hash=sha256:")
+
+
+def test_the_api_extra_installs_neither_torch_nor_open3d_and_the_worker_extra_both():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    base = {canonicalize_name(Requirement(r).name) for r in project["dependencies"]}
+    extras = project["optional-dependencies"]
+    api = base | {canonicalize_name(Requirement(r).name) for r in extras["api"]}
+    worker = api | {canonicalize_name(Requirement(r).name) for r in extras["worker"]}
+    assert not {"torch", "open3d"} & api
+    assert {"torch", "open3d", "celery", "fastapi"} <= worker
