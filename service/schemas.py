@@ -19,10 +19,7 @@ from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, sc
 from models.structures import METRES_PER_UNIT
 from worker.jobs import STATUSES as JOB_STATUSES
 from worker.jobs import TERMINAL
-from worker.submit import OUTPUTS, JobRequest
-
-#: outputs written when the caller names none: small and fast (no LOD, no USD)
-DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
+from worker.submit import DEFAULT_OUTPUTS, OUTPUTS, JobRequest
 
 #: most Taubin iterations a job may ask for (each costs about one pass over the vertices)
 MAX_SMOOTH = 100

@@ -10,36 +10,29 @@ when the job was cancelled or the lease lost. Failures are recorded on the row a
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import json
 import logging
-import math
-import os
 import shutil
-import signal
 import tempfile
 import time
 import uuid
 from collections.abc import Callable
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 
 from models.errors import C2R3DError
-from models.export import EXPORTERS, ExportOptions, export, media_type
-from models.export.frame import DEFAULT_FRAME
-from models.io import read_cloud, read_mesh, write_cloud
+from models.io import read_cloud, read_mesh
 from models.pipeline import ReconstructOptions
 from models.pipeline import reconstruct as pipeline_reconstruct
-from models.scene.export import export_scene
 from models.scene.options import SCENE_DEFAULTS, scene_options_from
 from models.scene.region import apply_region
 from worker import jobs, stages
 from worker.artifacts import ArtifactStore, attempt_prefix, job_prefix
 from worker.db import session_scope
 from worker.errors import JobCancelled, LeaseLost
-from worker.preview import render_preview
+from worker.lease import Lease
+from worker.outputs import jsonable, publish, published_prefix, write_outputs
 from worker.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -47,188 +40,12 @@ log = logging.getLogger(__name__)
 ReconstructFn = Callable[..., object]
 """``models.pipeline.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
 
-#: stage name -> (start, end) of the job's overall progress; unknown stages keep the last value
-STAGE_SPAN: dict[str, tuple[float, float]] = {
-    "load": (0.0, 0.05),
-    "subsample": (0.05, 0.07),
-    "validate": (0.07, 0.08),
-    "clean": (0.08, 0.12),
-    "normalise": (0.12, 0.13),
-    "normals": (0.13, 0.25),
-    "complete": (0.25, 0.35),
-    "reconstruct": (0.35, 0.85),
-    "denormalise": (0.85, 0.86),
-    "metrics": (0.86, 0.96),
-    "write": (0.96, 1.0),
-}
-
 #: exception type name -> error code for failures that are not C2R3DErrors
 CODE_BY_EXCEPTION = {
     "SoftTimeLimitExceeded": "time_limit_exceeded",
     "TimeLimitExceeded": "time_limit_exceeded",
     "MemoryError": "out_of_memory",
 }
-
-#: media types of the artifacts that are not meshes; every other name goes by ``models.export.media_type``
-MEDIA_TYPES = {
-    "metrics.json": "application/json",
-    "preview.png": "image/png",
-}
-
-#: outputs of a job whose row names none (rows written before ``outputs`` existed)
-DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
-
-
-def artifact_media_type(name: str) -> str:
-    """``metrics.json`` -> application/json; ``mesh_lod1.usdz``, ``completed.ply`` by their extension."""
-    return MEDIA_TYPES.get(name) or media_type(name)
-
-
-def export_options_for(options: dict) -> ExportOptions:
-    """A job row's stored options as ``models.export.ExportOptions``: the mesh formats among its
-    ``outputs`` (in the caller's order) and ``faces``/``lod``/``smooth``/``center`` (defaults when a
-    row predates them)."""
-    outputs = options.get("outputs") or DEFAULT_OUTPUTS
-    return ExportOptions(
-        formats=tuple(name for name in outputs if name in EXPORTERS),
-        faces=options.get("faces"),
-        lod=bool(options.get("lod", False)),
-        smooth=int(options.get("smooth") or 0),
-        center=bool(options.get("center", False)),
-    )
-
-
-def jsonable(value):
-    """Metrics as plain JSON: numpy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    return str(value)
-
-
-def _heartbeat_main(fd: int, url: str, job_id: str, owner: str, lease_seconds: float, parent: int) -> None:
-    """Body of the forked heartbeat process: renew until told to stop, the parent dies, or the lease is lost.
-
-    Writes ``C`` to ``fd`` when the job's cancel flag is seen and ``L`` when the lease is lost.
-    """
-    from worker import db
-
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    db.reset_after_fork()  # never touch the parent's pooled connections
-    interval = max(0.2, lease_seconds / 3)
-    while True:
-        time.sleep(interval)
-        if os.getppid() != parent:  # the worker died: let the lease expire so the reaper recovers the job
-            return
-        try:
-            with session_scope(url) as session:
-                if jobs.renew_lease(session, job_id, owner, lease_seconds):
-                    os.write(fd, b"C")
-        except LeaseLost:
-            os.write(fd, b"L")
-            return
-        except Exception:  # a database hiccup: try again next beat (the lease has slack for two misses)
-            continue
-
-
-class _Lease:
-    """Heartbeat + progress writer for one claimed attempt.
-
-    The heartbeat runs in a forked process, not a thread: the pipeline's native calls (Open3D's
-    Poisson, normal estimation) hold the GIL for seconds to minutes, and a starved heartbeat
-    thread would let a healthy job's lease expire and be run twice.
-    """
-
-    def __init__(self, job_id: str, owner: str, settings: Settings):
-        self.job_id, self.owner, self.settings = job_id, owner, settings
-        self.url = settings.resolved_database_url
-        self.lost = False
-        self.cancelled = False
-        self.stage, self.progress = "starting", 0.0
-        self._last_write = 0.0
-        self._pid: int | None = None
-        self._fd: int | None = None
-
-    def start(self) -> None:
-        read_fd, write_fd = os.pipe()
-        parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:  # the heartbeat child
-            os.close(read_fd)
-            try:
-                _heartbeat_main(
-                    write_fd, self.url, self.job_id, self.owner, self.settings.lease_seconds, parent
-                )
-            finally:
-                os._exit(0)
-        os.close(write_fd)
-        os.set_blocking(read_fd, False)
-        self._pid, self._fd = pid, read_fd
-
-    def stop(self) -> None:
-        if self._pid is not None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self._pid, signal.SIGTERM)
-            with contextlib.suppress(ChildProcessError):
-                os.waitpid(self._pid, 0)
-            self._pid = None
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-
-    def _poll(self) -> None:
-        if self._fd is None:
-            return
-        try:
-            flags = os.read(self._fd, 64)
-        except BlockingIOError:
-            return
-        self.cancelled = self.cancelled or b"C" in flags
-        self.lost = self.lost or b"L" in flags
-
-    def _renew(self, stage: str | None = None, progress: float | None = None) -> None:
-        try:
-            with session_scope(self.url) as session:
-                if jobs.renew_lease(
-                    session,
-                    self.job_id,
-                    self.owner,
-                    self.settings.lease_seconds,
-                    stage=stage,
-                    progress=progress,
-                ):
-                    self.cancelled = True
-        except LeaseLost:
-            self.lost = True
-
-    def check(self) -> None:
-        self._poll()
-        if self.lost:
-            raise LeaseLost(f"lease on job {self.job_id} lost")
-        if self.cancelled:
-            raise JobCancelled("cancelled by the client")
-
-    def __call__(self, stage: str, fraction: float) -> None:
-        """The pipeline's ProgressFn: record progress, stop at a boundary if cancelled or lease lost."""
-        start, end = STAGE_SPAN.get(stage, (self.progress, self.progress))
-        overall = max(self.progress, start + (end - start) * min(max(fraction, 0.0), 1.0))
-        changed = stage != self.stage
-        self.stage, self.progress = stage, overall
-        now = time.monotonic()
-        if changed or fraction >= 1.0 or now - self._last_write > 0.5:
-            self._last_write = now
-            self._renew(stage=stage, progress=round(overall, 4))
-        self.check()
 
 
 def _options_for(job: jobs.Job, reference, settings: Settings):
@@ -251,72 +68,6 @@ def _options_for(job: jobs.Job, reference, settings: Settings):
     return ReconstructOptions(**values)
 
 
-def _write_outputs(job: jobs.Job, result, store: ArtifactStore, prefix: str, scratch: Path) -> dict:
-    """Export the mesh (``models.export.export`` into ``scratch``), add completed/preview/metrics,
-    and store every file under ``prefix`` (the attempt's ``write`` stage)."""
-    outputs = set(job.options.get("outputs") or DEFAULT_OUTPUTS)
-    metrics = jsonable(getattr(result, "metrics", {}) or {})
-    timings = jsonable(getattr(result, "timings", {}) or {})
-    files: dict[str, Path] = {}
-    export_report: dict | None = None
-    # GLB/USD stand the mesh on the scan's up direction the pipeline found
-    options = dataclasses.replace(export_options_for(job.options), up=getattr(result, "up", DEFAULT_FRAME))
-    if options.formats:
-        # carried inside every file that can hold it (GLB extras, USD customData, PLY/OBJ comments)
-        metadata = {
-            "generator": "c2r3d",
-            "job_id": job.id,
-            "method": job.method,
-            "source": job.input_name,
-            "job_metadata": dict(job.meta or {}),
-            "metrics": metrics,
-        }
-        exported = export(result.mesh, scratch / "export", options, metadata)
-        files.update(exported.artifacts)
-        export_report = exported.report
-        timings["export"] = round(export_report["seconds"]["total"], 3)
-        objects = getattr(result, "objects", ()) or ()
-        if objects:
-            # mode=all: objects/NN/mesh.<ext> (+ LODs) per object and scene.glb, in the scan's frame
-            # (no centring, as the CLI); mesh.<ext> above stays the union of all objects
-            started = time.perf_counter()
-            scene = export_scene(
-                objects,
-                scratch / "scene",
-                dataclasses.replace(options, center=False),
-                {k: v for k, v in metadata.items() if k != "metrics"},
-            )
-            files.update(scene.artifacts)
-            export_report = {**export_report, "scene": scene.report}
-            timings["export_scene"] = round(time.perf_counter() - started, 3)
-    completed = getattr(result, "completed", None)
-    if "completed" in outputs and completed is not None:
-        files["completed.ply"] = scratch / "completed.ply"
-        write_cloud(completed, files["completed.ply"], format="ply")
-    if "preview" in outputs:
-        files["preview.png"] = scratch / "preview.png"
-        render_preview(result.mesh.vertices, result.mesh.faces, files["preview.png"])
-    if "metrics" in outputs:
-        files["metrics.json"] = scratch / "metrics.json"
-        document = {
-            "job_id": job.id,
-            "method": job.method,
-            "options": job.options,
-            "input": job.input_name,
-            "metrics": metrics,
-            "timings": timings,
-            "export": export_report,
-            "artifacts": sorted(files),
-        }
-        files["metrics.json"].write_text(json.dumps(document, indent=2, sort_keys=True))
-    artifacts = {}
-    for name, path in files.items():
-        key = f"{prefix}/{name}"
-        size, sha = store.put_file(key, path, move=True)
-        artifacts[name] = {"key": key, "size": size, "sha256": sha, "media_type": artifact_media_type(name)}
-    return {"artifacts": artifacts, "metrics": metrics, "timings": timings}
-
-
 def _finish(url: str, job_id: str, owner: str, status: str, **values) -> bool:
     try:
         with session_scope(url) as session:
@@ -325,13 +76,6 @@ def _finish(url: str, job_id: str, owner: str, status: str, **values) -> bool:
     except LeaseLost:
         log.warning("job %s: lease lost before %s could be recorded; attempt discarded", job_id, status)
         return False
-
-
-def published_prefix(job_id: str, write_prefix: str) -> str:
-    """``jobs/<id>/published/<n>-<owner>``: where the attempt whose ``write`` stage is reused is
-    published (the same place for every attempt of the run that reuses it, so ``publish``'s
-    first-publisher-wins makes a repeated publish a no-op)."""
-    return f"{job_prefix(job_id)}/published/{PurePosixPath(write_prefix).parent.name}"
 
 
 class _Stages:
@@ -417,21 +161,6 @@ def _region_then_cap(cloud, crop, roi, cap: int, seed: int):
     return dataclasses.replace(cloud, meta={**cloud.meta, "worker_region": counts})
 
 
-def _publish(job_id: str, store: ArtifactStore, write: dict) -> dict:
-    """Copy the ``write`` stage's files to the published prefix (manifest last) and return the
-    row's artifact records, pointing at the published copies; the copies are checked against
-    the digests the ``write`` stage recorded."""
-    source = write["data"]["prefix"]
-    manifest = store.publish(source, published_prefix(job_id, source))
-    artifacts = {}
-    for name, produced in write["data"]["artifacts"].items():
-        copy = manifest.get(name)
-        if copy is None or (copy["size"], copy["sha256"]) != (produced["size"], produced["sha256"]):
-            raise RuntimeError(f"published {name!r} differs from the attempt's file (another publisher?)")
-        artifacts[name] = {**produced, "key": copy["key"]}
-    return artifacts
-
-
 def run_job(
     job_id: str,
     *,
@@ -455,7 +184,7 @@ def run_job(
         return None
     prefix = attempt_prefix(job_id, job.attempts, owner)
     run = _Stages(job, owner, store, settings, prefix)
-    lease = _Lease(job_id, owner, settings)
+    lease = Lease(job_id, owner, settings)
     lease.start()
     scratch = Path(tempfile.mkdtemp(prefix=f"c2r3d-{job_id[:8]}-", dir=_scratch_root(settings)))
     status: str | None = None
@@ -498,12 +227,12 @@ def run_job(
                     run.keep("reconstruct", "result.npz", stages.encode_result(result), reconstruct_fp)
             lease("write", 0.0)
             write_prefix = stages.stage_prefix(prefix, "write")
-            outputs = _write_outputs(job, result, store, write_prefix, scratch)
+            outputs = write_outputs(job, result, store, write_prefix, scratch)
             lease.check()
             write = stages.checkpoint(write_fp, outputs["artifacts"], {"prefix": write_prefix, **outputs})
             run.record("write", write)
         lease("write", 0.5)
-        artifacts = _publish(job_id, store, write)
+        artifacts = publish(job_id, store, write)
         lease.check()
         timings = {**write["data"]["timings"], "job_total": round(time.perf_counter() - started, 3)}
         if run.resumed:

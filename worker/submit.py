@@ -45,6 +45,10 @@ OUTPUTS = {
     "preview": "preview.png",
 }
 
+#: outputs written when the caller names none (and for a row stored without ``outputs``): small
+#: and fast, no LOD, no USD
+DEFAULT_OUTPUTS = ("glb", "ply", "metrics", "preview")
+
 #: reference-mesh formats accepted for evaluation
 MESH_FORMATS = frozenset({"ply", "obj", "stl", "off", "glb"})
 

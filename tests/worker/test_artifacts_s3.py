@@ -176,7 +176,7 @@ def test_run_job_on_s3_resumes_after_a_kill_and_publishes_with_the_manifest_last
 
     from sqlalchemy import update
 
-    from worker import jobs, runner
+    from worker import jobs, outputs, runner
     from worker.artifacts import MANIFEST
     from worker.db import dispose_all, init_db, session_scope
 
@@ -187,7 +187,7 @@ def test_run_job_on_s3_resumes_after_a_kill_and_publishes_with_the_manifest_last
         job_id = jobs.create_job(
             s, tenant="t", method="poisson", input_key="inputs/j/scan.ply", input_format="ply", max_attempts=2
         ).id
-    calls, export = [], runner.export
+    calls, export = [], outputs.export
 
     class Killed(BaseException):
         pass
@@ -204,7 +204,7 @@ def test_run_job_on_s3_resumes_after_a_kill_and_publishes_with_the_manifest_last
         pipeline.append(len(cloud))
         return standin_reconstruct(cloud, options, progress)
 
-    monkeypatch.setattr(runner, "export", export_once_then_die)
+    monkeypatch.setattr(outputs, "export", export_once_then_die)
     try:
         with pytest.raises(Killed):
             runner.run_job(job_id, settings=settings, store=store, reconstruct=reconstruct)

@@ -14,7 +14,8 @@ from models.errors import ReconstructionFailed
 from tests.worker.helpers import standin_reconstruct, write_scan
 from worker import jobs
 from worker.db import session_scope
-from worker.runner import jsonable, run_job
+from worker.outputs import jsonable
+from worker.runner import run_job
 
 
 @pytest.fixture

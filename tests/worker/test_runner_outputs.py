@@ -18,7 +18,8 @@ from models.structures import Mesh
 from tests.worker.helpers import write_scan
 from worker import jobs
 from worker.db import session_scope
-from worker.runner import artifact_media_type, export_options_for, run_job
+from worker.outputs import artifact_media_type, export_options_for
+from worker.runner import run_job
 
 # every GLB/USD written under tmp_path passes the format validators (tests/conformance.py)
 pytestmark = pytest.mark.usefixtures("conforming_outputs")

@@ -10,7 +10,7 @@ import pytest
 from sqlalchemy import update
 
 from tests.worker.helpers import standin_reconstruct, write_scan
-from worker import jobs, runner, stages
+from worker import jobs, outputs, runner, stages
 from worker.db import session_scope
 from worker.runner import run_job
 
@@ -57,7 +57,7 @@ class Calls:
     def __init__(self, monkeypatch, store, after: str | None):
         self.counts = {"parse": 0, "reconstruct": 0, "export": 0, "publish": 0}
         self.after = after
-        parse, export, publish = runner.read_cloud, runner.export, store.publish
+        parse, export, publish = runner.read_cloud, outputs.export, store.publish
 
         def counted_parse(*args, **kwargs):
             self.counts["parse"] += 1
@@ -74,7 +74,7 @@ class Calls:
             return publish(*args, **kwargs)
 
         monkeypatch.setattr(runner, "read_cloud", counted_parse)
-        monkeypatch.setattr(runner, "export", counted_export)
+        monkeypatch.setattr(outputs, "export", counted_export)
         monkeypatch.setattr(store, "publish", counted_publish)
 
     def _maybe_die(self, stage: str) -> None:
