@@ -30,7 +30,8 @@ from models.data.parts import make_part
 from models.data.scanner import scan_mesh
 from models.errors import C2R3DError
 from models.io import read_cloud, read_mesh
-from models.pipeline import ReconstructOptions, reconstruct
+from models.pipeline import ReconstructOptions
+from models.reconstruct import reconstruct
 from models.registry import METHODS, OPEN3D_METHODS
 from models.structures import Mesh, PointCloud
 

@@ -232,7 +232,8 @@ def summarise_density(rows: list[dict]) -> list[dict]:
 
 
 def reconstruction_rows(shards: list[Path], resolution: int) -> list[dict]:
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
     from models.structures import Mesh
 
     rows = []

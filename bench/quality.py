@@ -296,7 +296,8 @@ def run_case(
 ) -> dict:
     """One (input, method[, refine mode, views, anchor mode, sight-lines mode]): a row with every
     metric, or with ``status`` saying why there is none; its method is labelled by ``row_label``."""
-    from models.pipeline import ReconstructOptions, get_method, reconstruct
+    from models.pipeline import ReconstructOptions, get_method
+    from models.reconstruct import reconstruct
 
     row: dict = {
         "case": case.name,

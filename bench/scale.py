@@ -119,7 +119,8 @@ def child(
 
     torch.set_num_threads(threads)
     from models.io import read_cloud
-    from models.pipeline import ReconstructOptions, get_method, reconstruct
+    from models.pipeline import ReconstructOptions, get_method
+    from models.reconstruct import reconstruct
 
     get_method(method)  # registry imports (torch, open3d) before the clock
     import open3d  # noqa: F401 - imported before the clock: a one-time cost, not scaling

@@ -116,8 +116,9 @@ def synthetic_cell(n: int, seed: int = 0):
 def child_scan(n: int) -> dict:
     from models.pipeline import ReconstructOptions
     from models.scene.cleanup import SceneCleanConfig
+    from models.scene.config import SceneConfig
     from models.scene.region import Ball
-    from models.scene.run import SceneConfig, prepare_scene
+    from models.scene.run import prepare_scene
 
     cloud, n_floor = synthetic_cell(n)
     rss_input = _status("VmRSS")
@@ -151,9 +152,9 @@ def child_scan(n: int) -> dict:
 def child_rod(length: float) -> dict:
     import trimesh
 
+    from models.baselines.implicit import hoppe_provider
     from models.data.sampling import surface_samples
     from models.meshing import is_watertight
-    from models.scene.implicit import hoppe_provider
     from models.scene.tiling import TilingConfig, plan_tiles, tiled_mesh
     from models.structures import PointCloud
 
@@ -214,10 +215,11 @@ def separation(seed: int) -> dict:
     from dataclasses import replace
 
     from models.metrics import compare_meshes
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
     from models.scene.cleanup import SceneCleanConfig, clean_scene
     from models.scene.cluster import segment_objects
-    from models.scene.run import SceneConfig
+    from models.scene.config import SceneConfig
     from models.structures import Mesh
 
     rng = np.random.default_rng(seed)

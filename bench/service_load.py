@@ -128,7 +128,8 @@ def cli_job(scan_path: Path, out: Path) -> float:
 
 def in_process_job(scan_path: Path) -> float:
     from models.io import read_cloud, write_mesh
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
 
     t0 = time.perf_counter()
     result = reconstruct(read_cloud(scan_path), ReconstructOptions(method=METHOD))

@@ -84,7 +84,8 @@ def inputs(data_root: Path) -> list[tuple[str, PointCloud, object]]:
 
 
 def run(methods: tuple[str, ...], data_root: Path, resolution: int = 128) -> dict:
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
 
     rows, meshes = [], {}
     cases = inputs(data_root)

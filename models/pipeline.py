@@ -72,8 +72,8 @@ from models.preprocess.sight import (
 )
 from models.preprocess.up import infer_up
 from models.registry import METHODS, missing_requirement
+from models.scene.config import SceneConfig
 from models.scene.region import Ball, Box
-from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud, Transform
 
@@ -503,22 +503,19 @@ def prepare_input(
     return PreparedInput(n_input, cloud, cleaned, report, unit, transform, normals, params, sight_lines)
 
 
-def reconstruct(
+def reconstruct_object(
     cloud: PointCloud, options: ReconstructOptions = ReconstructOptions(), progress: ProgressFn = no_progress
 ) -> ReconstructionResult:
-    """cloud: points (N, 3) in the scan's frame and units (``offset`` removed) -> mesh in the same
-    units and true frame, with metrics and per-stage timings (see the module docstring).
+    """One object: cloud: points (N, 3) in the scan's frame and units (``offset`` removed) -> mesh
+    in the same units and true frame, with metrics and per-stage timings (see the module
+    docstring). ``options``' region and scene clean-up are the outer layer's
+    (``models.reconstruct.reconstruct``, ``models.scene.run``) and are not applied here.
 
     Raises ``UnknownComponent`` for an unknown method, ``InvalidInput`` for unusable input,
     ``ReconstructionFailed`` when the method yields no surface, ``WeightsUnavailable`` for a
     learned method without weights.
     """
     method = get_method(options.method)
-    if options.crop is not None or options.roi is not None or options.scene.active:
-        # region, clean-up and object separation first; each object comes back here without them
-        from models.scene.run import reconstruct_scene
-
-        return reconstruct_scene(cloud, options, progress)
     up = infer_up(cloud, options.scene.clean.up)
     clock = StageClock(progress)
     prepared = prepare_input(cloud, options, method, clock)
@@ -612,7 +609,7 @@ __all__ = [
     "estimate_oriented_normals",
     "get_method",
     "prepare_input",
-    "reconstruct",
+    "reconstruct_object",
     "reference_metrics",
     "refine_observed",
     "subsample",

@@ -48,7 +48,7 @@ _SPECS = (
     ),
     MethodSpec(
         name="implicit-hoppe",
-        run=LazyMesh("models.scene.implicit:reconstruct_hoppe"),
+        run=LazyMesh("models.baselines.implicit:reconstruct_hoppe"),
         description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
         "(the classical occupancy field behind tiled reconstruction)",
         needs_normals=True,

@@ -291,7 +291,7 @@ def reconstruct(
     metrics in the node's extras); per-object files go to OUT_scene/objects/NN/, and the other
     formats of OUT (.ply, ...) hold the objects merged into one mesh."""
     from models.io import read_cloud, read_mesh
-    from models.pipeline import reconstruct as run_pipeline
+    from models.reconstruct import reconstruct as run_pipeline
     from models.scene.options import scene_options_from
 
     with user_errors():

@@ -24,7 +24,7 @@ import numpy as np
 from models.errors import C2R3DError
 from models.io import read_cloud, read_mesh
 from models.pipeline import ReconstructOptions
-from models.pipeline import reconstruct as pipeline_reconstruct
+from models.reconstruct import reconstruct as pipeline_reconstruct
 from models.scene.options import SCENE_DEFAULTS, scene_options_from
 from models.scene.region import apply_region
 from worker import jobs, stages

@@ -3,26 +3,11 @@
 Every comparison with the learned network runs them through the same loader, normaliser,
 exporter and metrics (``models.pipeline``). Each receives a cloud in the unit sphere and returns
 a mesh in that frame; those that need normals estimate them when the cloud has none.
+
+- ``poisson``: screened Poisson, and ``poisson-hull`` clipped by the lines of sight (open3d)
+- ``ball_pivoting``, ``alpha``: interpolating meshers (open3d)
+- ``implicit``: the Hoppe signed distance of the oriented points, meshed by marching cubes
+  (numpy only; also the anchor field of the learned methods and a tile provider)
+
+The package imports none of them, so that importing one does not load open3d for the others.
 """
-
-from __future__ import annotations
-
-from models.baselines.alpha import AlphaConfig, reconstruct_alpha
-from models.baselines.ball_pivoting import BallPivotingConfig, reconstruct_ball_pivoting
-from models.baselines.poisson import (
-    PoissonConfig,
-    depth_for_resolution,
-    reconstruct_poisson,
-    reconstruct_poisson_hull,
-)
-
-__all__ = [
-    "AlphaConfig",
-    "BallPivotingConfig",
-    "PoissonConfig",
-    "depth_for_resolution",
-    "reconstruct_alpha",
-    "reconstruct_ball_pivoting",
-    "reconstruct_poisson",
-    "reconstruct_poisson_hull",
-]

@@ -8,7 +8,7 @@ and occupancy networks are needed where the scanner saw nothing. So the learned 
     occ(x) = w(x) h(x) + (1 - w(x)) f(x),   w(x) = clip((far - d(x)) / (far - near), 0, 1)
 
 with f the network's occupancy, d(x) the distance from x to the nearest observed point, and h
-the smoothed Hoppe field of the observed points (``models.scene.implicit.HoppeOccupancy``)
+the smoothed Hoppe field of the observed points (``models.baselines.implicit.HoppeOccupancy``)
 shifted so that it crosses the network's iso-level exactly at its own surface
 (``h = sigmoid(-sdf / width + logit(level))``). Near a seen wall (d < ``near`` grid cells) the
 surface is the scan's; beyond ``far`` cells it is the network's; between them the two blend, so
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 from jaxtyping import Float
 
+from models.baselines.implicit import HoppeOccupancy
 from models.methods import check_anchor
 from models.preprocess import view_noise_estimate
-from models.scene.implicit import HoppeOccupancy
 
 
 @dataclass(frozen=True)

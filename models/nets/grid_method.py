@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from models.baselines.implicit import meshing_config
 from models.errors import ReconstructionFailed, WeightsUnavailable
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
 from models.methods import MethodParams, MethodResult, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
 from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
-from models.scene.implicit import meshing_config
 from models.structures import Mesh, PointCloud
 
 

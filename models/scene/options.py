@@ -14,8 +14,8 @@ from models.errors import InvalidInput
 from models.export.frame import parse_up
 from models.scene.cleanup import SceneCleanConfig
 from models.scene.cluster import ClusterConfig
+from models.scene.config import SceneConfig
 from models.scene.region import Ball, Box
-from models.scene.run import SceneConfig
 from models.scene.tiling import TilingConfig
 
 #: every scene option -> its default (a missing key or None means the default)

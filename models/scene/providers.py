@@ -13,9 +13,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 
+from models.baselines.implicit import hoppe_provider
 from models.errors import InvalidInput, UnknownComponent
 from models.methods import MethodParams, MethodSpec, ProgressFn
-from models.scene.implicit import hoppe_provider
 from models.scene.tiling import OccupancyProvider, TilingConfig, plan_tiles, tiled_mesh
 from models.structures import Mesh, PointCloud
 

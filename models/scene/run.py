@@ -21,49 +21,21 @@ anything else, so a crop of a 50 M point scan costs one pass; then the scene sta
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from models.errors import InvalidInput
 from models.methods import ProgressFn, no_progress
 from models.metrics import mesh_quality
+from models.pipeline import ReconstructionResult, ReconstructOptions, reconstruct_object
 from models.preprocess.sight import SightLines, build_sight_lines, config_for
 from models.preprocess.up import infer_up
-from models.scene.cleanup import SceneCleanConfig, clean_scene
-from models.scene.cluster import ClusterConfig, SceneObject, segment_objects
+from models.scene.cleanup import clean_scene
+from models.scene.cluster import SceneObject, segment_objects
+from models.scene.config import SceneConfig
 from models.scene.region import apply_region
 from models.structures import Mesh, PointCloud
-
-SCENE_MODES = ("single", "largest", "all")
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    """What the scene stages do before per-object reconstruction."""
-
-    mode: str = "single"
-    """single: one mesh of everything kept; largest: the biggest object; all: one mesh per object"""
-    clean: SceneCleanConfig = field(default_factory=SceneCleanConfig)
-    """floor/wall/outlier/far-point removal"""
-    cluster: ClusterConfig = field(default_factory=ClusterConfig)
-    """object separation (modes largest and all)"""
-    max_points: int | None = 2_000_000
-    """the scene stages see at most this many points (seeded subsample); None: all"""
-
-    def __post_init__(self) -> None:
-        if self.mode not in SCENE_MODES:
-            raise InvalidInput(
-                f"mode must be one of {', '.join(SCENE_MODES)}, got {self.mode!r}", code="invalid_option"
-            )
-        if self.max_points is not None and self.max_points < 16:
-            raise InvalidInput(
-                f"scene max_points must be >= 16, got {self.max_points}", code="invalid_option"
-            )
-
-    @property
-    def active(self) -> bool:
-        return self.mode != "single" or self.clean.enabled
 
 
 @dataclass(frozen=True)
@@ -149,12 +121,12 @@ def prepare_scene(
     return [(r, cloud.select(np.flatnonzero(index == r.index))) for r in chosen], report, sight
 
 
-def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_progress):
-    """The scene path of ``models.pipeline.reconstruct`` (see the module docstring); returns a
-    ``models.pipeline.ReconstructionResult`` whose ``objects`` hold one ``ObjectResult`` per
-    object in mode ``all`` (empty otherwise)."""
-    from models.pipeline import ReconstructionResult, reconstruct
-
+def reconstruct_scene(
+    cloud: PointCloud, options: ReconstructOptions, progress: ProgressFn = no_progress
+) -> ReconstructionResult:
+    """The scene path of ``models.reconstruct.reconstruct`` (see the module docstring); returns a
+    ``ReconstructionResult`` whose ``objects`` hold one ``ObjectResult`` per object in mode
+    ``all`` (empty otherwise)."""
     start = time.perf_counter()
     parts, report, sight = prepare_scene(cloud, options, progress)
     floors = [p["normal"] for p in report.get("clean", {}).get("planes", []) if p["kind"] == "floor"]
@@ -162,7 +134,7 @@ def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_prog
     single = replace(options, crop=None, roi=None, scene=SceneConfig(), scene_sight=sight)
     if options.scene.mode != "all":
         record, part = parts[0]
-        result = reconstruct(part, single, progress)
+        result = reconstruct_object(part, single, progress)
         if record is not None:
             report["selected"] = record.to_dict()
         metrics = {**result.metrics, "scene": report, "up": up.to_dict()}
@@ -180,7 +152,7 @@ def reconstruct_scene(cloud: PointCloud, options, progress: ProgressFn = no_prog
             progress("reconstruct", (k + min(max(fraction, 0.0), 1.0) / 2) / len(parts))
 
         try:
-            result = reconstruct(part, per_object, sub_progress)
+            result = reconstruct_object(part, per_object, sub_progress)
         except InvalidInput as exc:  # a degenerate object (a flat sign, a pole) is skipped, not fatal
             failures.append({"object": record.name, "error": str(exc), "code": exc.code})
             continue

@@ -196,17 +196,18 @@ def test_sight_modes_label_rows_of_the_chosen_methods_that_take_lines_of_sight(t
 
 
 def test_run_case_passes_views_to_the_pipeline(monkeypatch):
-    import models.pipeline as pipeline
+    import models.reconstruct as entry
     from bench.quality import run_case
+    from models.errors import InvalidInput
 
     got = {}
 
     def fake_reconstruct(cloud, options):
         got["views"] = options.views
         got["anchor"] = options.anchor
-        raise pipeline.InvalidInput("stop here", code="invalid_option")
+        raise InvalidInput("stop here", code="invalid_option")
 
-    monkeypatch.setattr(pipeline, "reconstruct", fake_reconstruct)
+    monkeypatch.setattr(entry, "reconstruct", fake_reconstruct)
     case = Case("c", "g", "f", PointCloud(points=np.zeros((30, 3), np.float32)), None)
     row = run_case(case, "poisson", QualityConfig(resolution=32), "off", 3)
     assert (

@@ -11,16 +11,16 @@ ARGS = ["--quick", "--method", "implicit-hoppe", "--parts", "0", "--device", "cp
 
 
 def test_every_variant_scores_the_same_reconstruction_and_a_rerun_reuses_it(tmp_path, monkeypatch):
-    import models.pipeline as pipeline
+    import models.reconstruct as entry
 
     calls = []
-    original = pipeline.reconstruct
+    original = entry.reconstruct
 
     def counting(cloud, options, *args, **kwargs):
         calls.append((options.method, options.refine))
         return original(cloud, options, *args, **kwargs)
 
-    monkeypatch.setattr(pipeline, "reconstruct", counting)
+    monkeypatch.setattr(entry, "reconstruct", counting)
     paths = ["--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "rv.json")]
     result = rv.main(ARGS + paths)
     # one reconstruction for the variants (refine off) and one for the Poisson baseline

@@ -15,8 +15,8 @@ from models.pipeline import (
     available_methods,
     estimate_oriented_normals,
     get_method,
-    reconstruct,
 )
+from models.reconstruct import reconstruct
 from models.registry import METHODS
 from models.structures import Mesh, PointCloud
 

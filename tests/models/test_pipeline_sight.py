@@ -9,7 +9,8 @@ import trimesh
 
 from models.data.scanner import ScannerConfig, scan_mesh_detailed
 from models.io import read_mesh
-from models.pipeline import ReconstructOptions, reconstruct
+from models.pipeline import ReconstructOptions
+from models.reconstruct import reconstruct
 from models.structures import Mesh
 
 SAMPLES = Path(__file__).resolve().parents[2] / "samples"

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from models.pipeline import reconstruct as pipeline_reconstruct
+from models.reconstruct import reconstruct as pipeline_reconstruct
 from tests.security.corpus import corpus
 
 pytestmark = pytest.mark.anyio

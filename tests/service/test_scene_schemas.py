@@ -13,7 +13,7 @@ import trimesh
 from pydantic import ValidationError
 
 from models.io import write_cloud
-from models.pipeline import reconstruct as pipeline_reconstruct
+from models.reconstruct import reconstruct as pipeline_reconstruct
 from models.scene.options import scene_options_from
 from service.schemas import BatchManifestItem, ReconstructCreate
 from tests.service.conftest import assert_error

@@ -14,9 +14,10 @@ import trimesh
 
 from models.io import write_cloud
 from models.pipeline import ReconstructOptions
-from models.pipeline import reconstruct as pipeline_reconstruct
-from models.scene import Ball, Box, SceneConfig
+from models.reconstruct import reconstruct as pipeline_reconstruct
+from models.scene.config import SceneConfig
 from models.scene.options import scene_options_from
+from models.scene.region import Ball, Box
 from models.structures import PointCloud
 from worker import jobs
 from worker.db import session_scope

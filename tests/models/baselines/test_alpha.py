@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from models.baselines import AlphaConfig, reconstruct_alpha
+from models.baselines.alpha import AlphaConfig, reconstruct_alpha
 from models.errors import ReconstructionFailed
 from models.methods import MethodParams, no_progress
 from models.metrics import mesh_quality

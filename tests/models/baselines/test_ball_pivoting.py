@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from models.baselines import BallPivotingConfig, reconstruct_ball_pivoting
+from models.baselines.ball_pivoting import BallPivotingConfig, reconstruct_ball_pivoting
 from models.errors import ReconstructionFailed
 from models.methods import MethodParams, no_progress
 from models.metrics import compare_meshes, mesh_quality

@@ -1,11 +1,11 @@
 import numpy as np
 import trimesh
 
+from models.baselines.implicit import HoppeOccupancy, reconstruct_hoppe
 from models.data.sampling import surface_samples
 from models.meshing import is_watertight
 from models.methods import MethodParams
 from models.metrics import compare_meshes
-from models.scene.implicit import HoppeOccupancy, reconstruct_hoppe
 from models.structures import Mesh, PointCloud
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from models.baselines import PoissonConfig, depth_for_resolution, reconstruct_poisson
+from models.baselines.poisson import PoissonConfig, depth_for_resolution, reconstruct_poisson
 from models.methods import MethodParams, no_progress
 from models.metrics import compare_meshes, mesh_quality
 from models.registry import METHODS

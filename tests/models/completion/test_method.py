@@ -82,7 +82,8 @@ def test_pipeline_c2r3d_writes_completed_cloud_and_provenance():
     from models.data.generate import part_of
     from models.data.parts import make_part
     from models.data.scanner import scan_mesh
-    from models.pipeline import ReconstructOptions, reconstruct
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
 
     family, seed = part_of("test", 1)
     mesh = make_part(family, seed)

@@ -8,11 +8,12 @@ from typer.testing import CliRunner
 from models.errors import InvalidInput
 from models.io import read_cloud
 from models.metrics import compare_meshes
-from models.pipeline import ReconstructOptions, reconstruct
+from models.pipeline import ReconstructOptions
+from models.reconstruct import reconstruct
 from models.scene.cleanup import SceneCleanConfig, clean_scene
 from models.scene.cluster import ClusterConfig, segment_objects
+from models.scene.config import SceneConfig
 from models.scene.region import Ball, Box
-from models.scene.run import SceneConfig
 from models.structures import Mesh
 
 FLOOR = SceneCleanConfig(remove_floor=True)

@@ -7,14 +7,15 @@ import numpy as np
 import pytest
 import trimesh
 
+from models.baselines.implicit import hoppe_provider, reconstruct_hoppe
 from models.data.sampling import surface_samples
 from models.errors import InvalidInput
 from models.meshing import is_watertight
 from models.methods import MethodParams
 from models.metrics import compare_meshes
-from models.pipeline import ReconstructOptions, reconstruct
+from models.pipeline import ReconstructOptions
 from models.preprocess import normalize_unit_sphere
-from models.scene.implicit import hoppe_provider, reconstruct_hoppe
+from models.reconstruct import reconstruct
 from models.scene.tiling import TilingConfig, _Tiles, plan_tiles, tiled_mesh
 from models.structures import PointCloud
 
@@ -91,7 +92,7 @@ _MEMORY_PROBE = textwrap.dedent(
     import json, sys, tracemalloc
     sys.path.insert(0, {test_dir!r})
     import models.scene.tiling as T
-    from models.scene.implicit import hoppe_provider
+    from models.baselines.implicit import hoppe_provider
     from test_tiling import _rod
     marks = {{}}
     merge = T.merge_vertices
