@@ -20,6 +20,7 @@ shared: compare rows of one run. Writes ``bench/results/meshing.json`` and print
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import platform
@@ -58,7 +59,7 @@ class MlpBumpySphere:
         dims = [3, 64, 64, 64, 1]
         self.weights = [
             (torch.randn(a, b, generator=g) * (2.0 / a) ** 0.5, torch.randn(b, generator=g) * 0.1)
-            for a, b in zip(dims[:-1], dims[1:])
+            for a, b in itertools.pairwise(dims)
         ]
 
     @torch.no_grad()

@@ -116,7 +116,7 @@ def main() -> None:
             "cores": _cores(),
             "python": platform.python_version(),
             "numpy": np.__version__,
-        },  # fmt: skip
+        },
         "points": args.points,
         "repeats": args.repeats,
         "write_seconds_both": write_seconds,

@@ -14,13 +14,13 @@ from typing import Annotated
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import typer  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import typer
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from models.data.parts import FAMILIES, make_part  # noqa: E402
-from models.data.scanner import scan_mesh_detailed  # noqa: E402
+from models.data.parts import FAMILIES, make_part
+from models.data.scanner import scan_mesh_detailed
 
 VIEW = {"elev": 28, "azim": -55}
 SCAN_COLOURS = np.array([[0.12, 0.47, 0.71], [0.84, 0.15, 0.16], [0.17, 0.63, 0.17], [0.58, 0.40, 0.74]])

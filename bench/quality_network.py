@@ -124,7 +124,7 @@ def evaluate(
                 )
                 row.update({k: m.get(k) for k in KEYS})
                 row["watertight"] = bool(mesh_quality(mesh_mm)["watertight"])
-            except Exception as e:  # noqa: BLE001 - a failed part is a result, recorded as such
+            except Exception as e:
                 row.update({"seconds": time.perf_counter() - t0, "error": f"{type(e).__name__}: {e}"[:300]})
             rows.append(row)
             print(json.dumps(row), flush=True)

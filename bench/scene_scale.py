@@ -228,7 +228,7 @@ def separation(seed: int) -> dict:
     cloud = replace(scan.cloud, intensity=np.arange(len(scan.cloud), dtype=np.float32))
     t = time.perf_counter()
     cleaned, _ = clean_scene(cloud, SceneCleanConfig(remove_floor=True))
-    objects, index, report = segment_objects(cleaned)
+    objects, index, _report = segment_objects(cleaned)
     seconds = time.perf_counter() - t
     original = cleaned.intensity.astype(np.int64)
     faces = scan.face_index[original]

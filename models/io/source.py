@@ -47,7 +47,7 @@ class Source:
     def stream(self) -> io.BufferedIOBase:
         """A binary file object over the content (for libraries that want one)."""
         if self.path is not None:
-            return open(self.path, "rb")  # noqa: SIM115 - the caller closes it
+            return open(self.path, "rb")
         return io.BytesIO(bytes(self.buffer))
 
 

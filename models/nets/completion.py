@@ -26,6 +26,7 @@ raises ``WeightsUnavailable`` when missing, corrupt or not matching the architec
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -75,7 +76,7 @@ class CompletionConfig:
 
 def _shared_mlp(widths: list[int]) -> nn.Sequential:
     layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+    for i, (a, b) in enumerate(itertools.pairwise(widths)):
         layers.append(nn.Conv1d(a, b, 1))
         if i < len(widths) - 2:
             layers.append(nn.ReLU(inplace=True))

@@ -327,18 +327,18 @@ def weights_ready(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> bool:
 
 __all__ = [
     "ABLATION_DIR",
-    "reconstruct_ablation",
-    "InferenceConfig",
     "AveragedOccupancy",
+    "InferenceConfig",
     "NetworkOccupancy",
     "clear_network_cache",
     "get_networks",
     "iso_level",
     "meshing_config",
-    "reconstruct_network",
     "network_field",
+    "reconstruct_ablation",
+    "reconstruct_network",
     "resample",
     "view_transforms",
-    "with_views",
     "weights_ready",
+    "with_views",
 ]

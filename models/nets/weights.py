@@ -37,7 +37,7 @@ def grid_prior_record(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> dict:
         raise WeightsUnavailable(f"grid prior weights missing in {checkpoint_dir} ({GRID_HINT})")
     try:
         record = json.loads(record_path.read_text())
-        record["config"]  # noqa: B018  (a record without a config is unreadable)
+        record["config"]
     except (ValueError, KeyError, TypeError) as exc:
         raise WeightsUnavailable(f"{record_path} is unreadable: {exc}") from exc
     if sha256_file(path) != record.get("sha256"):

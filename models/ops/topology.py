@@ -103,5 +103,5 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 def is_watertight(vertices: Float[np.ndarray, "V 3"], faces: Int[np.ndarray, "F 3"]) -> bool:
     """Closed and consistently oriented after welding coincident vertices (see
     ``is_closed_oriented``). Vertex-only contacts (two solids touching at a point) pass."""
-    v, f = merge_vertices(vertices, faces)
+    _v, f = merge_vertices(vertices, faces)
     return is_closed_oriented(f)

@@ -21,10 +21,10 @@ from models.postprocess.smooth import SmoothConfig, taubin_smooth
 
 __all__ = [
     "DECIMATORS",
-    "Decimator",
     "DEFAULT_LOD_FRACTIONS",
     "DecimateConfig",
     "DecimationReport",
+    "Decimator",
     "HoleReport",
     "PostprocessConfig",
     "PostprocessResult",

@@ -511,7 +511,7 @@ class OccupancyStream(torch.utils.data.IterableDataset):
             if part is None:
                 try:
                     part = with_query_pool(self.loaders[i](), seed=i)
-                except Exception:  # noqa: BLE001 - a broken part must not stop a long run
+                except Exception:
                     continue
                 if len(cache) < self.cache_size:
                     cache[i] = part
@@ -523,6 +523,7 @@ __all__ = [
     "PART_SOURCES",
     "Batch",
     "OccupancyStream",
+    "QueryPool",
     "Sample",
     "SampleConfig",
     "TrainPart",
@@ -535,5 +536,4 @@ __all__ = [
     "primitive_part",
     "random_rotation",
     "with_query_pool",
-    "QueryPool",
 ]

@@ -468,7 +468,7 @@ def test_ui_z_up_e57_and_y_down_camera_pcd_open_upright(
 
 # last in the module on purpose: once a key exists, the shared server refuses key-less calls
 def test_ui_with_api_keys_lists_jobs_only_after_the_key_is_entered(page, served):
-    base, data_dir = served
+    _base, data_dir = served
     exe = Path(sys.executable).with_name("c2r3d")
     argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "service.cli"]
     env = {k: v for k, v in os.environ.items() if not k.startswith("C2R3D_")}

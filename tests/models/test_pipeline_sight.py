@@ -66,7 +66,7 @@ def test_lines_of_sight_keep_implicit_hoppe_out_of_space_the_scanners_saw_empty(
 
 
 def test_a_scan_without_poses_says_why_lines_of_sight_were_not_used(tless_scan):
-    cloud, reference = tless_scan
+    cloud, _reference = tless_scan
     bare = replace(cloud, scanner_positions=None, scan_index=None)
     report = _run(bare, None, method="poisson-hull")["sight_lines"]
     assert report["used"] is False and report["reason"] == "no scanner poses"
@@ -75,7 +75,7 @@ def test_a_scan_without_poses_says_why_lines_of_sight_were_not_used(tless_scan):
 def test_poisson_hull_leaves_no_face_in_space_a_scanner_saw_empty(tless_scan):
     from models.preprocess.sight import build_sight_lines
 
-    cloud, reference = tless_scan
+    cloud, _reference = tless_scan
     result = reconstruct(cloud, ReconstructOptions(method="poisson-hull", metric_points=30_000))
     assert result.metrics["sight_lines"]["applied"]
     assert 0 <= result.metrics["sight_lines"]["removed_face_share"] < 0.2

@@ -181,7 +181,7 @@ def read_once(fmt: str, data: bytes) -> str:
             # exception it was says where a reader lacks its own check
             wrapped = exc.code == "corrupt_file" and exc.__cause__ is not None
             outcomes.append(f"{exc.code}({type(exc.__cause__).__name__})" if wrapped else exc.code)
-        except BaseException as exc:  # noqa: BLE001 - PanicException and friends are the point
+        except BaseException as exc:
             raise EscapedError(
                 f"{fmt} reader let {type(exc).__module__}.{type(exc).__name__} out: {exc!r}"
             ) from exc

@@ -188,7 +188,7 @@ def test_submit_large_scan_goes_by_resumable_upload_and_survives_a_dropped_part(
 ):
     import httpx
 
-    url, settings = server
+    url, _settings = server
     scan = write_scan(tmp_path / "part.ply", n=300)
     put, dropped = httpx.Client.put, []
 

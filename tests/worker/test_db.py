@@ -94,7 +94,7 @@ def test_concurrent_start_ups_migrate_once(empty_url):
     def start():
         try:
             revisions.append(db.upgrade(empty_url))
-        except Exception as exc:  # noqa: BLE001  (collected and asserted below)
+        except Exception as exc:
             errors.append(exc)
 
     threads = [threading.Thread(target=start) for _ in range(4)]

@@ -48,7 +48,7 @@ def test_ply_binary_both_endians_read_the_same_values(endian):
                 ["x", "y", "z", "nx", "ny", "nz", "red", "green", "blue"],
                 ["f4"] * 3 + ["f4"] * 3 + ["u1"] * 3,
             )
-        ],  # fmt: skip
+        ],
     )
     fmt = "binary_little_endian" if endian == "<" else "binary_big_endian"
     data = _ply(fmt, ["float x", "float y", "float z", "float nx", "float ny", "float nz",

@@ -106,7 +106,7 @@ def test_decimate_unknown_backend_lists_valid():
 
 def test_decimate_skips_a_stalled_family_and_says_so():
     full = cad_plate(refine=6)  # thin triangles: fast-simplification stalls far above the target
-    out, report = decimate(full, len(full.faces) // 10)
+    _out, report = decimate(full, len(full.faces) // 10)
     assert report.backend == "open3d"
     assert not any(a.startswith("fast-simplification-careful@") for a in report.attempts)
     assert report.attempts[0].startswith("fast-simplification@") and "rejected" in report.attempts[0]

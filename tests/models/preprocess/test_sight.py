@@ -42,7 +42,7 @@ def _lattice(mesh, n=40, pad=0.15):
 
 
 def test_space_between_a_scanner_and_the_surface_it_hit_is_free():
-    box, cloud = _box_scan()
+    _box, cloud = _box_scan()
     sight = build_sight_lines(cloud)
     assert sight is not None and len(sight.views) == 2
     origin = cloud.scanner_positions[0].astype(np.float64)
@@ -117,7 +117,7 @@ def test_directions_that_returned_nothing_beside_the_part_are_free_along_the_ray
 
 
 def test_poses_that_cannot_be_viewpoints_are_ignored():
-    box, cloud = _box_scan()
+    _box, cloud = _box_scan()
     assert usable_poses(cloud) == (True, "scanner poses")
     centre = cloud.points.mean(axis=0, keepdims=True)
     cases = {
@@ -133,7 +133,7 @@ def test_poses_that_cannot_be_viewpoints_are_ignored():
 
 
 def test_a_single_depth_camera_at_its_own_origin_is_a_viewpoint():
-    box, cloud = _box_scan(views=1)
+    _box, cloud = _box_scan(views=1)
     origin = cloud.scanner_positions[0]
     camera_frame = PointCloud(
         points=(cloud.points - origin).astype(np.float32),
@@ -145,7 +145,7 @@ def test_a_single_depth_camera_at_its_own_origin_is_a_viewpoint():
 
 
 def test_carved_occupancy_skips_the_field_where_free_and_counts_what_it_removed():
-    box, cloud = _box_scan()
+    _box, cloud = _box_scan()
     sight = build_sight_lines(cloud)
     origin = cloud.scanner_positions[0].astype(np.float64)
     hit = cloud.points[cloud.scan_index == 0].astype(np.float64)
@@ -238,7 +238,7 @@ def test_a_sweeps_no_returns_beside_the_part_are_free_along_the_ray_and_the_part
 
 def test_a_cameras_no_returns_are_not_taken_as_empty_space():
     # a structured-light camera's no-returns include its projector's shadows on visible surfaces
-    box, cloud = _box_scan(views=1)
+    _box, cloud = _box_scan(views=1)
     camera = replace(cloud, meta={**cloud.meta, "no_return_model": "pinhole"})
     sight = build_sight_lines(camera, config_for("misses"))
     assert sum(v.empty_ray_bins for v in sight.views) == 0 and sight.views[0].no_return_bins == 0

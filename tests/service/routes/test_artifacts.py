@@ -32,7 +32,7 @@ async def test_artifact_glb_loads_with_etag_and_304(client, done_job):
     assert len(mesh.faces) == 12
     etag = r.headers["etag"]
     listed = (await client.get(f"/jobs/{job['id']}")).json()
-    assert etag == f'"{[a for a in listed["artifacts"] if a["name"] == "mesh.glb"][0]["sha256"]}"'
+    assert etag == f'"{next(a for a in listed["artifacts"] if a["name"] == "mesh.glb")["sha256"]}"'
     again = await client.get(f"/jobs/{job['id']}/artifacts/mesh.glb", headers={"If-None-Match": etag})
     assert again.status_code == 304 and again.content == b""
 
