@@ -4,6 +4,7 @@
     python -m bench.sight_lines             # 16 test parts x 5 presets + 16 real meshes x 5 presets
     python -m bench.sight_lines --no-return-rays --out bench/results/sight_lines_misses.json
                                             # the same with the sweeps' no-return rays (misses)
+    python -m bench.sight_lines --no-return-rays --no-return-gap 3 --out ...   # a narrower gap
 
 For every input with scanner poses (the synthetic test split's first scans, scanned again so that
 they carry the sweep's no-return directions, floor returns removed, in mm; the real-mesh set of
@@ -127,6 +128,12 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_true",
         help="a sweep's no-return directions far from every return are empty along the whole ray",
     )
+    parser.add_argument(
+        "--no-return-gap",
+        type=float,
+        default=None,
+        help="with --no-return-rays: bins from every return a no-return must lie (default: SightConfig's)",
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
     args = parser.parse_args(argv)
@@ -143,6 +150,8 @@ def main(argv: list[str] | None = None) -> dict:
     from models.preprocess.sight import SightConfig
 
     config = SightConfig(no_return_rays=args.no_return_rays)
+    if args.no_return_gap is not None:
+        config = replace(config, no_return_gap_bins=args.no_return_gap)
     rows = []
     for case in synthetic + real:
         row = measure(case, args.lattice, config)
@@ -161,6 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
             "parts": list(parts),
             "missing_meshes": missing,
             "no_return_rays": args.no_return_rays,
+            "no_return_gap_bins": config.no_return_gap_bins,
         },
         "convention": "shares of grid points over the reference's bounding box grown 15 % per side; "
         "synthetic parts in mm, real meshes in metres; seconds on this machine",
