@@ -327,17 +327,7 @@ class _JobRestartOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    method: str | None = None
-    completion: CompletionMode | None = None
-    resolution: int | None = Field(None, ge=16, le=512)
-    seed: int | None = Field(None, ge=0, le=MAX_SEED)
-    outputs: list[str] | None = Field(None, examples=[["glb", "usdz", "metrics"]])
-    faces: int | None = Field(None, ge=4, description="a new face budget; null = full resolution")
-    lod: bool | None = None
-    smooth: int | None = Field(None, ge=0, le=MAX_SMOOTH)
-    center: bool | None = None
-
-    @field_validator("outputs", mode="before")
+    @field_validator("outputs", mode="before", check_fields=False)
     @classmethod
     def _outputs(cls, value):
         return _split_outputs(value)
@@ -364,16 +354,17 @@ def _optional(name: str):
     return info.annotation | None, FieldInfo.merge_field_infos(info, default=None, default_factory=None)
 
 
-#: the scene options (docs/scene.md) and read options, as on /reconstruct; the whole set is
-#: validated again with the job's other options by ``ReconstructCreate`` (``service.submission``)
+#: what a restart cannot change: where the scan came from and where the job reports to
+NOT_RESTARTABLE = ("upload_id", "callback_url", "metadata")
+
+#: every /reconstruct option, optional, generated from ``ReconstructCreate`` (one declaration of
+#: types, bounds and docs); the whole set is validated again with the job's other options by
+#: ``ReconstructCreate`` (``service.submission``)
 JobRestart = create_model(
     "JobRestart",
     __base__=_JobRestartOptions,
     __doc__=_JobRestartOptions.__doc__,
-    **{
-        name: _optional(name)
-        for name in ("units", "max_points", "refine", "views", "anchor", "sight_lines", *SCENE_DEFAULTS)
-    },
+    **{name: _optional(name) for name in ReconstructCreate.model_fields if name not in NOT_RESTARTABLE},
 )
 
 #: restart fields an explicit null resets to /reconstruct's unset default
