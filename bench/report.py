@@ -45,6 +45,7 @@ ORDER = (
     "real_meshes_sight",
     "sight_lines",
     "sight_lines_misses",
+    "sight_lines_misses_gap3",
     "sight_lines_returns",
     "quality_sight",
     "baselines",
@@ -379,10 +380,16 @@ def render_sight_lines(r: Result, figures: Path) -> Section:
         "inside the true solid that they label free (the bound is at most 0.1 %), the share outside it "
         f"that they label free, and their speed; {_runs_line(d)}. `python -m bench.sight_lines`."
     )
-    rays = d.get("config", {}).get("no_return_rays")
+    config = d.get("config", {})
+    gap = config.get("no_return_gap_bins")
+    gap_text = f"{gap:g} bins" if gap is not None else "the default distance"
     return Section(
         "Lines of sight: carved share of the true solid and speed"
-        + (" (with the sweeps' no-return rays, sight_lines=misses)" if rays else ""),
+        + (
+            f" (with the sweeps' no-return rays {gap_text} from every return)"
+            if config.get("no_return_rays")
+            else ""
+        ),
         intro + "\n\n" + sight_lines.markdown(d),
         convention=d.get("convention", ""),
     )

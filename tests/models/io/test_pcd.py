@@ -1,6 +1,7 @@
 """PCD: ascii, binary, binary_compressed, legacy headers, organised clouds."""
 
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -186,3 +187,16 @@ def test_pcd_organised_cloud_with_a_viewpoint_keeps_its_nan_pixels_as_camera_dir
     assert back.meta["no_return_model"] == "pinhole" and back.meta["no_return_directions"] == int(hole.sum())
     expected = rays[hole] / np.linalg.norm(rays[hole], axis=1, keepdims=True)
     np.testing.assert_allclose(back.no_return_directions, expected, atol=1e-4)
+
+
+#: PCL's organised Kinect frame, from the shared data set beside the repository (not shipped)
+MILK_FRAME = (
+    Path(__file__).resolve().parents[4] / "shared/data/pointclouds/pcl/milk_cartoon_all_small_clorox.pcd"
+)
+
+
+@pytest.mark.skipif(not MILK_FRAME.exists(), reason="the shared PCL data set is not beside the repository")
+def test_a_real_kinect_frames_nan_pixels_fit_one_pinhole_camera():
+    frame = read_cloud(MILK_FRAME)
+    assert frame.meta["no_return_model"] == "pinhole" and "no_return_grid_refused" not in frame.meta
+    assert frame.meta["no_return_directions"] == frame.meta["dropped_non_finite"] > 0
