@@ -7,7 +7,7 @@ Inputs: trimesh primitives (sphere, box; 20k area-uniform samples, exact normals
 method estimates its own), synthetic industrial parts (``models.data.parts``) scanned by the
 virtual scanner presets (``models.data.scanner``), and the shipped real sample
 ``samples/4096_obj_06.pcd`` against its CAD model ``samples/obj_06.stl``. Every run goes through
-``models.pipeline.reconstruct`` with one resolution, so loading, cleaning, normalisation and
+``models.reconstruct.reconstruct`` with one resolution, so loading, cleaning, normalisation and
 metrics are identical; reference metrics follow Occupancy Networks (unit cube of the reference,
 F-score at 1 %). The machine and its load are recorded with the numbers.
 """

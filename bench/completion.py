@@ -7,7 +7,7 @@
    ``adaptive`` (the filter, a count that follows the part: ``c2r3d-adaptive``);
 2. **reconstruction** (``--reconstruct N`` test parts, every preset): ``c2r3d`` with completion
    on, ``c2r3d-adaptive`` (on), ``c2r3d-nocomplete`` (the occupancy network alone on the
-   partial scan) and ``poisson`` through ``models.pipeline.reconstruct`` against the ground-truth
+   partial scan) and ``poisson`` through ``models.reconstruct.reconstruct`` against the ground-truth
    mesh: CD-L1, F-score@1 %, normal consistency, IoU (unit cube of the reference), seconds per
    stage.
 

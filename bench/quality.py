@@ -21,7 +21,7 @@ Inputs (the same cloud for every method):
 - **milk.pcd** (``samples/milk.pcd``, a real one-view Kinect scan in metres): no reference exists,
   so only input fidelity, watertightness and components are reported.
 
-Every (input, method) goes through ``models.pipeline.reconstruct`` with ``options.reference``, so
+Every (input, method) goes through ``models.reconstruct.reconstruct`` with ``options.reference``, so
 loading, cleaning, normalising, normals, metrics and their sampling are identical. Conventions:
 ``reference`` metrics in the Occupancy Networks unit cube (lengths divided by the reference's
 longest bounding-box side; F-score at 0.5/1/2 % of it), ``reference_metric`` in real units for

@@ -15,7 +15,7 @@ perturbations, each in units of the part's bounding-box diagonal ``d``:
   is removed: a whole side is unseen, as with a view nobody took (uniform thinning would only
   test density).
 
-Every (input, method) runs through ``models.pipeline.reconstruct`` with the part's CAD mesh as
+Every (input, method) runs through ``models.reconstruct.reconstruct`` with the part's CAD mesh as
 ``options.reference`` (``bench.quality.run_case``), so the metrics are the quality bench's:
 unit-cube convention (Occupancy Networks), F-score at 1 % of the reference's longest side.
 Writes ``bench/results/robustness.json`` and one plot per metric, ``docs/figures/robustness_<metric>.png``

@@ -10,7 +10,7 @@ Gaussian noise of 0.05 % of the bounding-box diagonal, no normals, no scanner po
 that need normals pay for estimating and orienting them), written once per size as a binary
 PLY into a temporary folder. Each (size, method, threads) then runs in its own child process
 (``python -m bench.scale --child ...``): the imports happen before any clock starts, then
-``models.io.read_cloud`` (**load**) and ``models.pipeline.reconstruct`` with the method's own
+``models.io.read_cloud`` (**load**) and ``models.reconstruct.reconstruct`` with the method's own
 defaults and ``max_points`` (the shipped default 200 000 unless ``--no-cap``): **preprocess** is
 the pipeline's subsample + validate + clean + normalise + normals stages, **reconstruct** the
 method itself, **metrics** the always-on mesh quality and input fidelity. Peak memory is the

@@ -11,7 +11,7 @@ Inputs (none of them trained on; sources and licences in ../shared/data/INVENTOR
 - **bunny E57** (``pointclouds/e57/bunnyDouble.e57``): one scan with the E57 pose;
 - **milk carton** (``pointclouds/pcl/milk.pcd``): one Kinect view, sensor frame, no reference.
 
-Every input goes through ``models.pipeline.reconstruct`` with the product's defaults. Writes
+Every input goes through ``models.reconstruct.reconstruct`` with the product's defaults. Writes
 ``bench/results/zero_shot.json`` (seconds, watertight, components, input fidelity, reference
 metrics in the unit cube where a reference exists) and ``docs/figures/zero_shot.png``.
 """

@@ -1,6 +1,6 @@
 """The reconstruction's mode options, each defined once: the pipeline validates against them, the
-service's schema and the CLI offer their values. Pure: no imports beyond the standard library, so
-that the API process can use them without loading the models."""
+service's schema and the CLI offer their values. Light: the standard library and
+``models.errors`` only, so that the API process can use them without loading the models."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""The one entry point that turns a scan into a mesh and says how much to trust it.
+"""The per-object pipeline: one object's scan into a mesh, and how much to trust it.
 
-``reconstruct(cloud, options, progress)`` runs, in order (each a stage name reported through
-``progress(stage, fraction)`` and timed in ``ReconstructionResult.timings``):
+``reconstruct_object(cloud, options, progress)`` runs, in order (each a stage name reported
+through ``progress(stage, fraction)`` and timed in ``ReconstructionResult.timings``):
 
 1. ``subsample``: keep at most ``options.max_points`` points (seeded uniform choice);
 2. ``validate``: reject unusable input (``models.validate_geometry``), before and after
@@ -19,12 +19,14 @@
    ``options.reference`` is given; for the learned methods ``inference`` (views, iso-level,
    network queries, the anchor and support-plane decisions).
 
-Scenes and large assets (``models.scene``): with ``options.crop`` / ``options.roi`` or an active
-``options.scene`` (clean-up flags, mode ``largest`` | ``all``), ``reconstruct`` first runs the
+Scenes and large assets are the outer layer: ``models.reconstruct.reconstruct`` is the entry
+point, and with ``options.crop`` / ``options.roi`` or an active ``options.scene`` (clean-up
+flags, mode ``largest`` | ``all``) it hands the scan to ``models.scene.run``, which runs the
 stages ``region`` (on the whole cloud, before the subsample) and ``scene`` (floor/wall/outlier
 removal, object separation), then this pipeline once per object; mode ``all`` returns the
-objects in ``ReconstructionResult.objects``. ``options.tiling`` replaces the method's single
-pass by tiles (occupancy methods only, ``models.scene.providers``) when the detail needs it.
+objects in ``ReconstructionResult.objects``. This module imports nothing of the scene path.
+``options.tiling`` replaces the method's single pass by tiles (occupancy methods only,
+``models.scene.providers``) when the detail needs it.
 
 Conventions, decided here once:
 
@@ -182,7 +184,7 @@ class ReconstructOptions:
     observed for the learned methods, off for the classical ones (they already pass through the
     points)"""
     sight_lines: str = "auto"
-    """auto | returns | off (``models.modes.SightMode``): where the scan has usable scanner poses,
+    """auto | misses | off (``models.modes.SightMode``): where the scan has usable scanner poses,
     space a scanner looked through is outside for every occupancy method and clips
     ``poisson-hull`` (``models.preprocess.sight``); ``metrics.sight_lines`` says whether it was
     used and what it removed"""
@@ -516,6 +518,10 @@ def reconstruct_object(
     learned method without weights.
     """
     method = get_method(options.method)
+    if options.crop is not None or options.roi is not None or options.scene.active:
+        raise ValueError(
+            "a region or scene clean-up is the outer layer's: call models.reconstruct.reconstruct"
+        )
     up = infer_up(cloud, options.scene.clean.up)
     clock = StageClock(progress)
     prepared = prepare_input(cloud, options, method, clock)

@@ -38,7 +38,7 @@ from worker.settings import Settings
 log = logging.getLogger(__name__)
 
 ReconstructFn = Callable[..., object]
-"""``models.pipeline.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
+"""``models.reconstruct.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
 
 #: exception type name -> error code for failures that are not C2R3DErrors
 CODE_BY_EXCEPTION = {

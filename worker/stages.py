@@ -3,7 +3,7 @@
 The worker runs a job in three stages (``STAGES``), each ending in a durable output:
 
 - ``load``: the parsed scan, ``<attempt>/load/cloud.npz``;
-- ``reconstruct``: ``models.pipeline.reconstruct``'s whole result (mesh, completed cloud,
+- ``reconstruct``: ``models.reconstruct.reconstruct``'s whole result (mesh, completed cloud,
   objects, metrics, timings), ``<attempt>/reconstruct/result.npz``;
 - ``write``: the exported artifacts (meshes, LODs, preview, metrics.json) under
   ``<attempt>/write/``, the prefix that ``ArtifactStore.publish`` then copies to
@@ -36,6 +36,7 @@ import json
 
 import numpy as np
 
+from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.pipeline import ReconstructionResult
 from models.scene.cluster import SceneObject
 from models.scene.run import ObjectResult
@@ -46,7 +47,17 @@ from worker.artifacts import ArtifactStore, attempt_prefix
 #: the worker's stages, in order
 STAGES = ("load", "reconstruct", "write")
 
-CLOUD_ARRAYS = ("points", "normals", "colors", "intensity", "offset", "scanner_positions", "scan_index")
+CLOUD_ARRAYS = (
+    "points",
+    "normals",
+    "colors",
+    "intensity",
+    "offset",
+    "scanner_positions",
+    "scan_index",
+    "no_return_directions",
+    "no_return_scan_index",
+)
 
 
 def fingerprint(*parts) -> str:
@@ -176,6 +187,7 @@ def encode_result(result: ReconstructionResult) -> bytes:
         "timings": result.timings,
         "completed": None,
         "objects": [],
+        "up": result.up.to_dict(),
     }
     if result.completed is not None:
         cloud_arrays, header["completed"] = _cloud_parts(result.completed, "completed.")
@@ -209,6 +221,8 @@ def decode_result(path) -> ReconstructionResult:
             completed=None if completed is None else _cloud_from(data, "completed.", completed),
             timings=header["timings"],
             objects=objects,
+            # a checkpoint written before the frame was kept has none: the default frame
+            up=UpFrame.from_dict(header["up"]) if "up" in header else DEFAULT_FRAME,
         )
 
 

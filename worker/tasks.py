@@ -18,7 +18,7 @@ log = logging.getLogger(__name__)
 def register_tasks(app: Celery, settings: Settings, reconstruct: ReconstructFn | None = None) -> None:
     """Register ``c2r3d.reconstruct`` and ``c2r3d.webhook`` on ``app``.
 
-    ``reconstruct`` defaults to ``models.pipeline.reconstruct`` (the runner's default).
+    ``reconstruct`` defaults to ``models.reconstruct.reconstruct`` (the runner's default).
     """
     send_webhook = webhook_sender(app, settings)
 

@@ -14,6 +14,7 @@ and column indices) has its empty cells recovered as no-return directions (``mod
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
 import tempfile
@@ -84,8 +85,9 @@ def check_xml(xml: bytes) -> None:
         raise _bad(f"the XML section is not well-formed ({exc})") from exc
 
 
-#: bytes pye57 allocates per point (float64 x, y, z, intensity and three colour channels)
-E57_DECODED_BYTES_PER_POINT = 7 * 8
+#: bytes allocated per point: pye57's float64 x, y, z, intensity and three colour channels, and
+#: for a gridded scan its 16-bit row and column indices and the no-return recovery's copies of them
+E57_DECODED_BYTES_PER_POINT = 7 * 8 + 2 * 2 + 20
 
 
 def read_e57(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
@@ -122,7 +124,7 @@ def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> Poin
             check_size(declared * E57_DECODED_BYTES_PER_POINT, max_bytes, "decoded E57 data")
             for index in range(scans):
                 header = e57.get_header(index)
-                gridded = {"rowIndex", "columnIndex"} <= set(header.point_fields)
+                gridded = _readable_grid(header)
                 data = e57.read_scan(
                     index,
                     intensity=True,
@@ -133,7 +135,10 @@ def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> Poin
                 )
                 xyz = np.stack([data["cartesianX"], data["cartesianY"], data["cartesianZ"]], axis=1)
                 if gridded:
-                    _collect_empty_cells(grid, index, header, data, xyz)
+                    try:
+                        _collect_empty_cells(grid, index, header, data, xyz)
+                    except (ValueError, TypeError, FloatingPointError, np.linalg.LinAlgError):
+                        grid.refuse(index)
                 colours = None
                 if all(k in data for k in ("colorRed", "colorGreen", "colorBlue")):
                     colours = np.stack([data["colorRed"], data["colorGreen"], data["colorBlue"]], axis=1)
@@ -160,32 +165,51 @@ def _read(pye57, path: Path, *, max_points, units, seed, max_bytes=None) -> Poin
     )
 
 
-def _collect_empty_cells(grid: NoReturnCollector, index: int, header, data: dict, xyz: np.ndarray) -> None:
-    """A gridded scan's cells within its index bounds that hold no valid point are its no-returns
-    (the valid points fix the sweep, in the scan's own frame: the pose undone)."""
-    rows = np.asarray(data["rowIndex"], np.int64)
-    cols = np.asarray(data["columnIndex"], np.int64)
+#: pye57 reads row and column indices as 16-bit integers
+MAX_GRID_INDEX = 65_535
+
+
+def _readable_grid(header) -> bool:
+    """The scan has row and column indices that pye57 can read (16-bit)."""
+    if not {"rowIndex", "columnIndex"} <= set(header.point_fields):
+        return False
     try:
-        r0, r1 = int(header.rowMinimum), int(header.rowMaximum)
-        c0, c1 = int(header.columnMinimum), int(header.columnMaximum)
-    except Exception:  # no index bounds stored: the valid points' own
-        r0, r1, c0, c1 = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+        return max(int(header.rowMaximum), int(header.columnMaximum)) <= MAX_GRID_INDEX
+    except Exception:  # no index bounds stored: the indices are read, and checked there
+        return True
+
+
+def _collect_empty_cells(grid: NoReturnCollector, index: int, header, data: dict, xyz: np.ndarray) -> None:
+    """A gridded scan's cells that hold no valid point, within the valid points' own index range
+    (the header's bounds are untrusted and may only narrow it), are its no-returns; the valid
+    points fix the sweep, in the scan's own frame (the pose undone)."""
+    rows = np.asarray(data["rowIndex"], np.int32)
+    cols = np.asarray(data["columnIndex"], np.int32)
+    if len(rows) < 16:
+        grid.refuse(index)
+        return
+    r0, r1, c0, c1 = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+    with contextlib.suppress(Exception):  # bounds stored: they may only narrow the range
+        r0, r1 = max(r0, int(header.rowMinimum)), min(r1, int(header.rowMaximum))
+        c0, c1 = max(c0, int(header.columnMinimum)), min(c1, int(header.columnMaximum))
     n_rows, n_cols = r1 - r0 + 1, c1 - c0 + 1
-    if len(rows) == 0 or n_rows < 2 or n_cols < 2 or n_rows * n_cols > MAX_GRID_CELLS:
+    if n_rows < 2 or n_cols < 2 or n_rows * n_cols > MAX_GRID_CELLS:
+        grid.refuse(index)
         return
     grid.start_scan(n_rows, n_cols)
-    stride = grid.stride
-    present = np.zeros((-(-n_rows // stride), -(-n_cols // stride)), dtype=bool)
+    row_stride, col_stride = grid.strides
     cells = np.stack([rows - r0, cols - c0], axis=1)
-    on_lattice = (cells % stride == 0).all(axis=1) & (cells >= 0).all(axis=1)
-    on_lattice &= (cells[:, 0] < n_rows) & (cells[:, 1] < n_cols)
-    present[cells[on_lattice, 0] // stride, cells[on_lattice, 1] // stride] = True
+    del rows, cols
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < n_rows) & (cells[:, 1] >= 0) & (cells[:, 1] < n_cols)
+    kept = np.flatnonzero(inside & grid.on_lattice(cells))
+    present = np.zeros((-(-n_rows // row_stride), -(-n_cols // col_stride)), dtype=bool)
+    present[cells[kept, 0] // row_stride, cells[kept, 1] // col_stride] = True
     rotation = np.asarray(header.rotation_matrix, np.float64) if header.has_pose() else np.eye(3)
     translation = np.asarray(header.translation, np.float64).reshape(3) if header.has_pose() else np.zeros(3)
-    # global = R @ local + t, so local = (global - t) @ R
-    local = (np.asarray(xyz, np.float64) - translation) @ rotation
-    grid.add(cells[on_lattice], local[on_lattice], np.ones(int(on_lattice.sum()), bool))
-    empty = np.argwhere(~present) * stride
+    # global = R @ local + t, so local = (global - t) @ R; only the kept cells are turned back
+    local = (np.asarray(xyz[kept], np.float64) - translation) @ rotation
+    grid.add(cells[kept], local, np.ones(len(kept), bool))
+    empty = np.argwhere(~present) * np.array([row_stride, col_stride])
     grid.add(empty, np.zeros((len(empty), 3)), np.zeros(len(empty), bool))
     # directions back into the common frame: d_global = R @ d_local = d_local @ R^T
     grid.end_scan(index, rotation.T)

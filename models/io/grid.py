@@ -22,6 +22,8 @@ from jaxtyping import Float, Int
 
 #: the most no-return directions kept per scan; a larger grid keeps every k-th row and column
 MAX_NO_RETURNS_PER_SCAN = 2_000_000
+#: ... and per file (a file's scan count is untrusted); later scans are thinned to fit
+MAX_NO_RETURNS_PER_FILE = 8_000_000
 #: fit residual allowed, in cells: the model must place returns within this of their own cell
 MAX_RESIDUAL_CELLS = 0.35
 #: a grid declaring more cells than this is not taken as a sweep (a header's bounds are untrusted)
@@ -30,10 +32,17 @@ MAX_GRID_CELLS = 10**10
 FIT_SAMPLE = 50_000
 
 
-def grid_stride(rows: int, cols: int, cap: int = MAX_NO_RETURNS_PER_SCAN) -> int:
-    """Keep every ``stride``-th row and column of a ``rows x cols`` grid so that at most ``cap``
-    cells are looked at (a bin of the range image spans a few cells, so thinning loses little)."""
-    return max(1, int(np.ceil(np.sqrt(rows * cols / cap))))
+def grid_strides(rows: int, cols: int, cap: int = MAX_NO_RETURNS_PER_SCAN) -> tuple[int, int]:
+    """(row stride, column stride): keep every k-th row and column of a ``rows x cols`` grid so
+    that at most about ``cap`` cells are looked at (a bin of the range image spans a few cells,
+    so thinning loses little); a grid narrow in one axis is thinned along the other."""
+    rows, cols = max(int(rows), 1), max(int(cols), 1)
+    stride = max(1, int(np.ceil(np.sqrt(rows * cols / cap))))
+    if rows < stride:  # one row kept: thin the columns alone
+        return rows, max(1, -(-cols // cap))
+    if cols < stride:
+        return max(1, -(-rows // cap)), cols
+    return stride, stride
 
 
 def spherical_directions(
@@ -68,7 +77,8 @@ def spherical_directions(
         return None
     e = np.asarray(empty, np.float64)
     az = az_model(e)
-    el = np.column_stack([np.ones(len(e)), e]) @ el_coef
+    # cells far outside the returns are extrapolated: never past the poles
+    el = np.clip(np.column_stack([np.ones(len(e)), e]) @ el_coef, -np.pi / 2, np.pi / 2)
     out = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
     return out.astype(np.float32)
 
@@ -163,49 +173,73 @@ class NoReturnCollector:
 
     model: ``"spherical"`` (a scanner's sweep, directions given in its own frame and turned into
     the cloud's by ``rotation``) or ``"pinhole"`` (a camera, directions in the cloud's frame).
+    A scan whose grid cannot be fitted, or whose recovery fails, is listed in ``refused``; it
+    never makes the file unreadable (the returns are what the reader owes the caller).
     """
 
-    def __init__(self, model: str):
+    def __init__(self, model: str, seed: int = 0):
         if model not in ("spherical", "pinhole"):
             raise ValueError(f"unknown grid model {model!r}")
         self.model = model
         self.directions: list[np.ndarray] = []
         self.scan_index: list[np.ndarray] = []
         self.refused: list[int] = []
-        self._start_scan(1)
+        self._kept = 0
+        self._rng = np.random.default_rng(seed)
+        self._start_scan((1, 1))
 
-    def _start_scan(self, stride: int) -> None:
-        self.stride = stride
+    def _start_scan(self, strides: tuple[int, int]) -> None:
+        self.strides = strides
         self._cells: list[np.ndarray] = []
         self._dirs: list[np.ndarray] = []
         self._empty: list[np.ndarray] = []
 
     def start_scan(self, rows: int, cols: int) -> None:
-        self._start_scan(grid_stride(rows, cols))
+        self._start_scan(grid_strides(rows, cols))
+
+    def on_lattice(self, cells: np.ndarray) -> np.ndarray:
+        """(n,) bool: the cells (n, 2) this scan's strides keep."""
+        return (cells[:, 0] % self.strides[0] == 0) & (cells[:, 1] % self.strides[1] == 0)
 
     def add(self, cells: np.ndarray, directions: np.ndarray, hit: np.ndarray) -> None:
-        """cells (n, 2) int (row, column) or (u, v); directions (n, 3) of the returns (rows where
-        ``hit`` is False are ignored); hit (n,) bool."""
-        keep = (cells % self.stride == 0).all(axis=1)
-        self._cells.append(cells[keep & hit])
-        self._dirs.append(np.asarray(directions[keep & hit], np.float64))
+        """cells (n, 2) int (row, column) or (v, u); directions (n, 3) of the returns (rows where
+        ``hit`` is False are ignored); hit (n,) bool. Only a sample of the returns is kept: the
+        fit needs ``FIT_SAMPLE`` of them."""
+        keep = self.on_lattice(cells)
+        returns = np.flatnonzero(keep & hit)
+        if len(returns) > FIT_SAMPLE:
+            returns = np.sort(self._rng.choice(returns, FIT_SAMPLE, replace=False))
+        self._cells.append(cells[returns])
+        self._dirs.append(np.asarray(directions[returns], np.float64))
         self._empty.append(cells[keep & ~hit])
 
     def end_scan(self, scan: int, rotation: np.ndarray | None = None) -> None:
         """Fit the scan's grid and keep its no-return directions (``rotation`` (3, 3), row
-        vectors: ``d_cloud = d_scanner @ rotation``)."""
+        vectors: ``d_cloud = d_scanner @ rotation``; a scale in it is divided out)."""
         empty = np.concatenate(self._empty) if self._empty else np.zeros((0, 2), np.int64)
-        if len(empty):
+        room = MAX_NO_RETURNS_PER_FILE - self._kept
+        if len(empty) and room > 0:
             fit = spherical_directions if self.model == "spherical" else pinhole_directions
             found = fit(np.concatenate(self._cells), np.concatenate(self._dirs), empty)
             if found is None:
                 self.refused.append(scan)
             else:
                 if rotation is not None:
-                    found = (found.astype(np.float64) @ np.asarray(rotation, np.float64)).astype(np.float32)
+                    turned = found.astype(np.float64) @ np.asarray(rotation, np.float64)
+                    found = (
+                        turned / np.maximum(np.linalg.norm(turned, axis=1, keepdims=True), 1e-30)
+                    ).astype(np.float32)
+                if len(found) > room:
+                    found = found[:: -(-len(found) // room)]
                 self.directions.append(found)
                 self.scan_index.append(np.full(len(found), scan, np.int32))
-        self._start_scan(1)
+                self._kept += len(found)
+        self._start_scan((1, 1))
+
+    def refuse(self, scan: int) -> None:
+        """The scan's grid could not be read: no directions from it."""
+        self.refused.append(scan)
+        self._start_scan((1, 1))
 
     def result(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(directions (K, 3), scan index (K,)), or None when no scan had a usable grid."""
@@ -214,8 +248,7 @@ class NoReturnCollector:
         return np.concatenate(self.directions), np.concatenate(self.scan_index)
 
     def meta(self) -> dict:
-        found = self.result()
-        meta = {"no_return_directions": 0 if found is None else len(found[0]), "no_return_model": self.model}
+        meta = {"no_return_directions": self._kept, "no_return_model": self.model}
         if self.refused:
             meta["no_return_grid_refused"] = self.refused
         return meta

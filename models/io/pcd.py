@@ -164,15 +164,20 @@ def _organised_no_returns(rows: np.ndarray, width: int, height: int, viewpoint) 
     if viewpoint is None or len(rows) != width * height:
         return None
     collector = NoReturnCollector("pinhole")
-    collector.start_scan(height, width)
-    stride = collector.stride
-    lattice = (np.arange(0, height, stride)[:, None] * width + np.arange(0, width, stride)[None, :]).ravel()
-    xyz = np.stack([rows[name][lattice] for name in ("x", "y", "z")], axis=1).astype(np.float64)
-    hit = np.isfinite(xyz).all(axis=1)
-    cells = np.stack([lattice // width, lattice % width], axis=1)
-    origin = np.asarray(viewpoint, np.float64).reshape(1, 3)
-    collector.add(cells, np.where(hit[:, None], xyz - origin, 0.0), hit)
-    collector.end_scan(0)
+    try:
+        collector.start_scan(height, width)
+        row_stride, col_stride = collector.strides
+        lattice = (
+            np.arange(0, height, row_stride)[:, None] * width + np.arange(0, width, col_stride)[None, :]
+        ).ravel()
+        xyz = np.stack([rows[name][lattice] for name in ("x", "y", "z")], axis=1).astype(np.float64)
+        hit = np.isfinite(xyz).all(axis=1)
+        cells = np.stack([lattice // width, lattice % width], axis=1)
+        origin = np.asarray(viewpoint, np.float64).reshape(1, 3)
+        collector.add(cells, np.where(hit[:, None], xyz - origin, 0.0), hit)
+        collector.end_scan(0)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        collector.refuse(0)
     return collector
 
 

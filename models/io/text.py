@@ -353,6 +353,12 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             scan = len(positions)
             positions.append(position)
             rotation, translation = matrix[:3, :3], matrix[3, :3]
+            # the sweep's centre in the section's own coordinates: the origin for a scanner's
+            # export, the scanner's position for one written already registered
+            try:
+                centre = (position - translation) @ np.linalg.inv(rotation)
+            except np.linalg.LinAlgError:
+                centre = None
 
             def transform(p, r=rotation, t=translation):
                 return p @ r + t
@@ -376,7 +382,8 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 no_return += int((~hit).sum())
                 # column-major: a PTX scan is written one vertical sweep line after another
                 cell = np.arange(count - remaining, count - remaining + len(values))
-                grid.add(np.stack([cell % rows, cell // rows], axis=1), values[:, :3], hit)
+                if centre is not None:
+                    grid.add(np.stack([cell % rows, cell // rows], axis=1), values[:, :3] - centre, hit)
                 # count no-returns in rows_read too, so the builder's meta stays a row count
                 _add(builder, values[hit], layout, scan=scan, transform=transform)
                 remaining -= len(chunk)
@@ -385,7 +392,13 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                     f"PTX: scan {scan} promises {count} points, {count - remaining} are present",
                     code=_end_code(source),
                 )
-            grid.end_scan(scan, rotation)
+            if centre is None:
+                grid.refuse(scan)
+            else:
+                try:
+                    grid.end_scan(scan, rotation)
+                except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                    grid.refuse(scan)
     if not positions:
         raise InvalidInput("PTX: empty file", code="no_points")
     if builder.rows_read == 0 and no_return:

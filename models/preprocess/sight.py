@@ -11,9 +11,12 @@ couple of the view's own angular steps wide); a query point is
 - ``NEAR`` (near surface) when it lies within the margin of an observed depth;
 - ``UNKNOWN`` otherwise (behind the surface, or in a direction with no return).
 
-Directions inside a view's window that returned nothing, far from every return, can be taken as
-empty along the whole ray (``SightConfig.empty_rays``, a visual hull per view); that is off by
-default, because grazing-incidence dropout makes such holes on the part itself.
+A gridded scan records the directions it fired into without a return
+(``PointCloud.no_return_directions``); with ``SightConfig.no_return_rays`` (``sight_lines=misses``)
+those farther than ``no_return_gap_bins`` from every return are empty along the whole ray, a
+visual hull per view. Without a grid, ``SightConfig.empty_rays`` infers them from the gaps
+between returns. Both are off by default: grazing-incidence dropouts are no-returns on the part
+itself (docs/adr/0003-lines-of-sight.md).
 
 Conservative by construction, because carving the true object is the one error that cannot be
 undone: a bin's depth is the smallest range among its own returns and those of its neighbours
@@ -341,7 +344,7 @@ def _build_view(
     margin = config.noise_sigmas * sigma + config.spacing_margin * spacing
     # one bin of slack around the returns so that lookups at the window's edge land inside; more
     # where the scan says which directions beside the returns came back empty
-    known_empty = no_returns is not None and len(no_returns) > 0
+    known_empty = config.no_return_rays and no_returns is not None and len(no_returns) > 0
     pad = int(np.ceil(config.no_return_gap_bins)) + config.no_return_pad_bins if known_empty else 1
     az0, el0 = float(az.min()) - pad * step, float(el.min()) - pad * step
     w = int(np.floor((az.max() - az0) / step)) + 1 + pad
@@ -381,11 +384,11 @@ def _build_view(
         fired_empty[ni[inside].astype(np.int64), nj[inside].astype(np.int64)] = True
         fired_empty &= counts == 0
     empty = np.zeros((h, w), dtype=bool)
-    if config.empty_rays or (config.no_return_rays and known_empty):
+    if config.empty_rays or known_empty:
         from scipy.ndimage import distance_transform_edt
 
         gap = distance_transform_edt(~observed)
-        if config.no_return_rays and known_empty:
+        if known_empty:
             empty |= fired_empty & (gap > config.no_return_gap_bins)
         if config.empty_rays:
             # without a grid the window's own edge bins are padding: only bins between returns

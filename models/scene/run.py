@@ -1,10 +1,10 @@
 """Scene mode of the pipeline: region of interest, clean-up, object separation, one
 reconstruction per object, all in the scan's units and true frame.
 
-``models.pipeline.reconstruct`` hands a cloud here when ``options.crop``, ``options.roi`` or an
-active ``options.scene`` is set; this module calls ``reconstruct`` back for each object with the
-scene options cleared, so every object goes through exactly the single-object pipeline (its own
-normalisation, normals, method, tiling and metrics).
+``models.reconstruct.reconstruct`` hands a cloud here when ``options.crop``, ``options.roi`` or
+an active ``options.scene`` is set; this module calls ``models.pipeline.reconstruct_object`` for
+each object with the scene options cleared, so every object goes through exactly the
+single-object pipeline (its own normalisation, normals, method, tiling and metrics).
 
 Modes: ``single`` reconstructs everything left after the region and clean-up as one object (the
 default: the region and clean-up alone); ``largest`` keeps the object with the most points;

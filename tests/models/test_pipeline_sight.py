@@ -94,8 +94,8 @@ def test_misses_mode_takes_the_sweeps_no_returns_and_reports_them(tless_scan):
     cloud, _ = tless_scan
     auto = _run(cloud, None, sight_lines="auto")["sight_lines"]
     misses = _run(cloud, None, sight_lines="misses")["sight_lines"]
-    assert auto["used"] and auto["empty_ray_bins"] == 0 and auto["no_return_bins"] > 0
-    assert misses["used"] and misses["empty_ray_bins"] > 0
+    assert auto["used"] and auto["empty_ray_bins"] == 0 and auto["no_return_bins"] == 0
+    assert misses["used"] and misses["empty_ray_bins"] > 0 and misses["no_return_bins"] > 0
     assert misses["removed_volume"] >= auto["removed_volume"]
 
 

@@ -8,6 +8,7 @@ import tempfile
 import numpy as np
 import pytest
 
+from models.export.frame import UpFrame
 from worker import jobs, stages
 from worker.artifacts import LocalArtifactStore, attempt_prefix
 
@@ -51,6 +52,7 @@ def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed
         completed=PointCloud(points=np.ones((5, 3), dtype=np.float32), units="mm", meta={"k": 1}),
         timings={"total": 1.5},
         objects=(ObjectResult(record=record, mesh=mesh, metrics={"faces": 2}),),
+        up=UpFrame((0.0, -1.0, 0.0), "camera"),
     )
     with tempfile.NamedTemporaryFile(suffix=".npz") as fh:
         fh.write(stages.encode_result(result))
@@ -62,6 +64,26 @@ def test_stage_outputs_round_trip_the_pipeline_result_with_objects_and_completed
     assert back.completed.meta == {"k": 1} and back.completed.points.shape == (5, 3)
     assert back.objects[0].record == record and back.objects[0].metrics == {"faces": 2}
     assert back.timings == {"total": 1.5} and np.isnan(back.metrics["nan"])
+    assert back.up == result.up  # a resumed write stage stands the mesh on the same up
+
+
+def test_the_load_checkpoint_keeps_a_gridded_scans_no_return_directions(tmp_path):
+    from models.structures import PointCloud
+
+    directions = np.array([[1.0, 0, 0], [0, 1.0, 0]], np.float32)
+    cloud = PointCloud(
+        points=np.ones((3, 3), np.float32),
+        scanner_positions=np.zeros((1, 3), np.float32),
+        scan_index=np.zeros(3, np.int32),
+        no_return_directions=directions,
+        no_return_scan_index=np.zeros(2, np.int32),
+        meta={"no_return_model": "spherical"},
+    )
+    path = tmp_path / "cloud.npz"
+    path.write_bytes(stages.encode_cloud(cloud))
+    back = stages.decode_cloud(path)
+    assert np.array_equal(back.no_return_directions, directions)
+    assert np.array_equal(back.no_return_scan_index, [0, 0])
 
 
 def test_attempts_in_use_are_the_checkpointed_ones_and_the_live_lease_holders():

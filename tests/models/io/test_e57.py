@@ -7,7 +7,7 @@ import pytest
 
 from models.errors import InvalidInput
 from models.io import read_cloud
-from models.io.e57 import extract_xml
+from models.io.e57 import E57_DECODED_BYTES_PER_POINT, extract_xml
 
 pye57 = pytest.importorskip("pye57")
 
@@ -117,10 +117,11 @@ def test_e57_header_only_is_truncated():
 def test_e57_declaring_more_points_than_the_decoded_cap_is_too_large(tmp_path):
     path = tmp_path / "two.e57"
     _write_two_scans(path)  # 6 points
+    per_point = E57_DECODED_BYTES_PER_POINT
     with pytest.raises(InvalidInput) as err:
-        read_cloud(path, max_decoded_bytes=5 * 56)
+        read_cloud(path, max_decoded_bytes=5 * per_point)
     assert err.value.code == "too_large" and "decoded E57" in err.value.message
-    assert len(read_cloud(path, max_decoded_bytes=6 * 56)) == 6
+    assert len(read_cloud(path, max_decoded_bytes=6 * per_point)) == 6
 
 
 def test_gridded_e57_empty_cells_become_no_return_directions_in_the_common_frame(tmp_path):
@@ -150,3 +151,18 @@ def test_gridded_e57_empty_cells_become_no_return_directions_in_the_common_frame
     got = {tuple(np.round(x, 4)) for x in c.no_return_directions.astype(np.float64)}
     want = {tuple(np.round(x, 4)) for x in d[missing] @ turn.T}
     assert got == want
+
+
+def test_a_gridded_e57_scan_too_small_to_fit_still_reads(tmp_path):
+    data = {
+        "cartesianX": np.array([1.0, 2.0, 3.0]),
+        "cartesianY": np.array([0.0, 0.5, 1.0]),
+        "cartesianZ": np.array([0.2, 0.1, 0.0]),
+        "rowIndex": np.array([0, 5, 9], np.int32),
+        "columnIndex": np.array([0, 3, 7], np.int32),
+    }
+    path = tmp_path / "tiny.e57"
+    with pye57.E57(str(path), mode="w") as e57:
+        e57.write_scan_raw(data)
+    c = read_cloud(path)
+    assert len(c) == 3 and c.no_return_directions is None and c.meta["no_return_grid_refused"] == [0]

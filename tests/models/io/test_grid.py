@@ -72,3 +72,13 @@ def test_the_collector_turns_scanner_directions_into_the_clouds_frame_and_labels
     np.testing.assert_allclose(directions, d[empty] @ rotation, atol=1e-5)
     assert (index == 0).all()
     assert collector.meta() == {"no_return_directions": int(empty.sum()), "no_return_model": "spherical"}
+
+
+def test_a_grid_narrow_in_one_axis_is_thinned_along_the_other():
+    from models.io.grid import MAX_NO_RETURNS_PER_SCAN, grid_strides
+
+    for rows, cols in [(2, 5_000_000_000), (5_000_000_000, 3), (40_000, 40_000), (480, 640)]:
+        row_stride, col_stride = grid_strides(rows, cols)
+        kept = -(-rows // row_stride) * -(-cols // col_stride)
+        assert kept <= 1.01 * MAX_NO_RETURNS_PER_SCAN
+    assert grid_strides(480, 640) == (1, 1)

@@ -234,3 +234,19 @@ def test_ptx_grid_the_returns_do_not_fit_gives_no_directions():
     rows[:300, :3] = rng.normal(size=(300, 3))  # not a sweep: directions in no order
     c = read_cloud(write_ptx([(20, 20, np.zeros(3), np.eye(4), rows)]))
     assert c.no_return_directions is None and c.meta["no_return_grid_refused"] == [0]
+
+
+def test_a_ptx_written_already_registered_has_its_sweep_centred_on_the_scanner():
+    # identity transform, points in the common frame, the scanner's position in the header
+    step = np.radians(0.5)
+    az = np.radians(-5) + step * np.arange(40)
+    el = np.radians(-7) + step * np.arange(30)
+    a, e = np.meshgrid(az, el, indexing="ij")
+    d = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
+    position = np.array([10.0, 20.0, 1.5])
+    hit = (d[:, 1] / d[:, 0]) < 0.15
+    rows = np.zeros((len(d), 4))
+    rows[hit, :3] = position + d[hit] * (2.0 / d[hit, :1])
+    c = read_cloud(write_ptx([(40, 30, position, np.eye(4), rows)]))
+    assert "no_return_grid_refused" not in c.meta
+    np.testing.assert_allclose(c.no_return_directions, d[~hit], atol=1e-4)
