@@ -1,6 +1,7 @@
 """Fail when a runtime dependency is under the GPL or AGPL (LGPL is accepted for libraries that are
-only imported). The runtime closure is pyproject's ``dependencies`` and everything they require,
-read from the installed distributions' metadata, so the check needs no extra tool.
+only imported). The runtime closure is pyproject's ``dependencies`` with the ``api`` and ``worker``
+extras and everything they require, read from the installed distributions' metadata, so the
+check needs no extra tool.
 
     python scripts/check_licences.py            # exit 1 on a copyleft runtime dependency
     python scripts/check_licences.py --list     # the runtime licences as a Markdown table
@@ -39,7 +40,11 @@ def licence_of(dist: metadata.Distribution) -> str:
 
 def runtime_closure() -> dict[str, metadata.Distribution]:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    todo = [Requirement(r) for r in project["dependencies"]]
+    # the runtime: the base set and the api and worker extras (dev is test tooling)
+    extras = project.get("optional-dependencies", {})
+    todo = [
+        Requirement(r) for r in [*project["dependencies"], *extras.get("api", []), *extras.get("worker", [])]
+    ]
     seen: dict[str, metadata.Distribution] = {}
     while todo:
         req = todo.pop()

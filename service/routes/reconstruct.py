@@ -24,7 +24,27 @@ from worker import jobs, uploads
 
 router = APIRouter()
 
-_OPTION_SCHEMA = ReconstructCreate.model_json_schema()
+
+def _inlined(schema: dict) -> dict:
+    """A model's JSON schema with its ``$defs`` references replaced by the definitions: the
+    schema sits inside the OpenAPI document, where ``#/$defs/...`` would not resolve."""
+    defs = schema.get("$defs", {})
+
+    def resolve(node):
+        if isinstance(node, dict):
+            ref = node.get("$ref", "")
+            if ref.startswith("#/$defs/"):
+                rest = {k: v for k, v in node.items() if k != "$ref"}
+                return {**resolve(defs[ref.removeprefix("#/$defs/")]), **resolve(rest)}
+            return {k: resolve(v) for k, v in node.items() if k != "$defs"}
+        if isinstance(node, list):
+            return [resolve(v) for v in node]
+        return node
+
+    return resolve(schema)
+
+
+_OPTION_SCHEMA = _inlined(ReconstructCreate.model_json_schema())
 MULTIPART_BODY = {
     "requestBody": {
         "required": True,
@@ -76,7 +96,7 @@ BATCH_BODY = {
                 }
             },
             "application/json": {
-                "schema": BatchCreate.model_json_schema(),
+                "schema": _inlined(BatchCreate.model_json_schema()),
                 "example": {
                     "items": [
                         {"upload_id": "9c1d...", "method": "poisson"},

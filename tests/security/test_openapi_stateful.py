@@ -162,3 +162,27 @@ def test_every_declared_link_names_an_existing_operation():
         links = spec["paths"][path][method]["responses"][status].get("links", {})
         assert set(links) == set(declared), (path, method, status, sorted(links))  # none dropped
         assert all(link["operationId"] in ids for link in links.values()), (path, links)
+
+
+def test_every_reference_in_the_served_document_resolves():
+    # a form schema built from a model's JSON schema must not carry its "#/$defs/..." references
+    spec = APP.openapi()
+    refs = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if isinstance(node.get("$ref"), str):
+                refs.append(node["$ref"])
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(spec)
+    assert refs  # the document does use references
+    for ref in refs:
+        target = spec
+        for part in ref.removeprefix("#/").split("/"):
+            assert part in target, ref
+            target = target[part]
