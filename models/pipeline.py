@@ -53,7 +53,7 @@ from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.methods import MethodParams, MethodResult, MethodSpec, ProgressFn, check_views, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
-from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, checked, values
+from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, checked
 from models.postprocess.refine import RefineConfig
 from models.preprocess import (
     CleanConfig,
@@ -102,11 +102,6 @@ RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
 
 #: tolerances in metres for scans whose units are known: label -> metres
 METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
-
-COMPLETION_MODES = values(CompletionMode)
-ORIENT_MODES = values(OrientMode)
-SIGHT_MODES = values(SightMode)
-REFINE_MODES = values(RefineMode)
 
 #: the ReconstructOptions fields that take a mode, and its type
 _MODE_FIELDS = {
@@ -207,6 +202,11 @@ class ReconstructOptions:
     (``models.scene.run``)"""
     tiling: TilingConfig = field(default_factory=TilingConfig)
     """tiled reconstruction of large objects for occupancy methods (``models.scene.tiling``)"""
+
+    @property
+    def needs_scene_layer(self) -> bool:
+        """A region or scene clean-up is asked for: ``models.scene.run`` handles the scan."""
+        return self.crop is not None or self.roi is not None or self.scene.active
 
     def __post_init__(self) -> None:
         if not 8 <= self.resolution <= 1024:
@@ -518,7 +518,7 @@ def reconstruct_object(
     learned method without weights.
     """
     method = get_method(options.method)
-    if options.crop is not None or options.roi is not None or options.scene.active:
+    if options.needs_scene_layer:
         raise ValueError(
             "a region or scene clean-up is the outer layer's: call models.reconstruct.reconstruct"
         )

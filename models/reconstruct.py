@@ -25,7 +25,7 @@ def reconstruct(
     """
     options = ReconstructOptions() if options is None else options
     get_method(options.method)
-    if options.crop is not None or options.roi is not None or options.scene.active:
+    if options.needs_scene_layer:
         return reconstruct_scene(cloud, options, progress)
     return reconstruct_object(cloud, options, progress)
 

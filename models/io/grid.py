@@ -55,10 +55,10 @@ def spherical_directions(
     None when azimuth and elevation are not affine in the indices."""
     if len(empty) == 0:
         return np.zeros((0, 3), np.float32)
-    cells, d = _sample(np.asarray(cells, np.float64), np.asarray(directions, np.float64))
-    if len(cells) < 16:
+    sample = _fit_sample(cells, directions)
+    if sample is None:
         return None
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    cells, d = sample
     azimuth = np.arctan2(d[:, 1], d[:, 0])
     elevation = np.arcsin(np.clip(d[:, 2], -1.0, 1.0))
     design = np.column_stack([np.ones(len(cells)), cells])
@@ -129,10 +129,10 @@ def pinhole_directions(
     frame; None when no single ``M`` with ``d ~ M @ (u, v, 1)`` explains the returns."""
     if len(empty) == 0:
         return np.zeros((0, 3), np.float32)
-    pixels, d = _sample(np.asarray(pixels, np.float64), np.asarray(directions, np.float64))
-    if len(pixels) < 16:
+    sample = _fit_sample(pixels, directions)
+    if sample is None:
         return None
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
+    pixels, d = sample
     # normalised pixel coordinates keep the linear system well conditioned
     centre, spread = pixels.mean(axis=0), max(float(pixels.std()), 1.0)
     h = np.column_stack([(pixels - centre) / spread, np.ones(len(pixels))])
@@ -158,13 +158,18 @@ def pinhole_directions(
     return (out / np.linalg.norm(out, axis=1, keepdims=True)).astype(np.float32)
 
 
-def _sample(cells: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fit_sample(cells: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The returns a fit uses: (cells (n, 2) float64, unit directions (n, 3) float64) of the
+    finite, non-zero ones, at most ``FIT_SAMPLE``; None when fewer than 16 are left."""
+    cells, directions = np.asarray(cells, np.float64), np.asarray(directions, np.float64)
     ok = np.isfinite(directions).all(axis=1) & (np.abs(directions).sum(axis=1) > 0)
     cells, directions = cells[ok], directions[ok]
     if len(cells) > FIT_SAMPLE:
         pick = np.random.default_rng(0).choice(len(cells), FIT_SAMPLE, replace=False)
         cells, directions = cells[pick], directions[pick]
-    return cells, directions
+    if len(cells) < 16:
+        return None
+    return cells, directions / np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-30)
 
 
 class NoReturnCollector:
