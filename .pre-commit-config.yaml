@@ -19,6 +19,12 @@ repos:
         language: system
         pass_filenames: false
         always_run: true
+      - id: mypy
+        name: mypy (models, service, worker; pyproject.toml [tool.mypy])
+        entry: .venv/bin/mypy
+        language: system
+        pass_filenames: false
+        always_run: true
       - id: licences
         name: no GPL/AGPL runtime dependency
         entry: .venv/bin/python scripts/check_licences.py

@@ -41,6 +41,7 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 	$(BIN)/python scripts/check_licences.py
 
 ## lock: re-resolve requirements/lock.txt from pyproject.toml's ranges (commit the result with its figures)

@@ -89,7 +89,8 @@ def scans(shards: list[Path], per_preset: int):
 
 def true_outliers(scan, observed: np.ndarray, center: np.ndarray, scale: float) -> np.ndarray:
     """(M,) bool: which cleaned, normalised points are the scanner's synthetic outliers (matched by
-    their exact mm coordinates: ``clean`` keeps points unchanged, it only drops rows)."""
+    their exact mm coordinates: ``clean`` keeps points unchanged, it only drops rows).
+    """
     bad = scan.points[scan.is_outlier & ~scan.is_floor].astype(np.float64)
     if not len(bad):
         return np.zeros(len(observed), dtype=bool)
@@ -100,7 +101,8 @@ def true_outliers(scan, observed: np.ndarray, center: np.ndarray, scale: float) 
 
 def outlier_check(observed: np.ndarray, is_outlier: np.ndarray, gt: np.ndarray) -> dict:
     """The filter of ``complete`` against the scanner's ground truth: outliers ``clean`` left, those
-    the filter leaves, inliers it drops, and how far the left ones are from the true surface."""
+    the filter leaves, inliers it drops, and how far the left ones are from the true surface.
+    """
     keep = outlier_mask(observed, DEFAULT_OPTIONS.outlier_k, DEFAULT_OPTIONS.outlier_factor)
     left = observed[is_outlier & keep]
     return {
@@ -189,7 +191,8 @@ def summarise_completion(rows: list[dict]) -> list[dict]:
 def split_completion(summary: list[dict]) -> dict[str, list[dict]]:
     """The per-preset summary as three tables narrow enough for docs/benchmarks.md: Chamfer
     (``completion_per_preset``), the estimates behind ``auto`` (``completion_estimates``) and the
-    outlier filter against the ground truth (``outlier_filter``)."""
+    outlier filter against the ground truth (``outlier_filter``).
+    """
 
     def pick(row: dict, test) -> dict:
         return {"preset": row["preset"], **{k: v for k, v in row.items() if k != "preset" and test(k)}}

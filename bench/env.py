@@ -39,7 +39,8 @@ def cpu_model() -> str:
 
 def gpu_name() -> str | None:
     """The first CUDA device's name, or None (torch is imported only if it is already loaded or
-    importable; a CPU-only torch answers None)."""
+    importable; a CPU-only torch answers None).
+    """
     try:
         import torch
     except ImportError:
@@ -79,7 +80,8 @@ DIRTY_PATHS = ("models", "bench", "pyproject.toml")
 
 def commit() -> str:
     """Short commit hash of HEAD, ``+dirty`` when tracked files under ``DIRTY_PATHS`` differ from it;
-    ``unknown`` outside git."""
+    ``unknown`` outside git.
+    """
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10
@@ -129,7 +131,8 @@ def load_average() -> list[float]:
 
 def stamp() -> dict:
     """machine, commit, library versions, load average and UTC time of a run (see the module
-    docstring)."""
+    docstring).
+    """
     from models.versions import library_versions
 
     return {
@@ -153,7 +156,8 @@ def write_json(path: Path, payload: dict) -> Path:
 
 def publish(result: dict, args, plots, markdown) -> dict:
     """The common end of a bench's ``main``: tag the mode, write the JSON, draw the plots, print
-    the markdown table. ``args`` carries ``quick``, ``out`` and ``figures``."""
+    the markdown table. ``args`` carries ``quick``, ``out`` and ``figures``.
+    """
     result["mode"] = "quick" if args.quick else "full"
     write_json(args.out, result)
     plots(result, args.figures, args.out.stem)

@@ -1,4 +1,4 @@
-"""Where an occupancy network fails, and how big its decoder inputs are (docs/training.md).
+r"""Where an occupancy network fails, and how big its decoder inputs are (docs/training.md).
 
     python -m bench.occupancy_probe --weights runs/init/session2-occupancy.pt \\
         --record runs/init/session2-occupancy.json --val-dir data/val

@@ -272,7 +272,8 @@ def row_label(
 ) -> str:
     """How a run is named in the rows: ``<method>[+refine][+views<n>][+anchor-<mode>]``, by the
     refine mode that runs (``auto`` is ``+refine`` for a learned method, nothing for a classical
-    one); the anchor mode only when not the default ``auto``."""
+    one); the anchor mode only when not the default ``auto``.
+    """
     from models.pipeline import get_method, resolved_refine
 
     refined = resolved_refine(refine, get_method(method)) == "observed"
@@ -295,7 +296,8 @@ def run_case(
     sight: str = "auto",
 ) -> dict:
     """One (input, method[, refine mode, views, anchor mode, sight-lines mode]): a row with every
-    metric, or with ``status`` saying why there is none; its method is labelled by ``row_label``."""
+    metric, or with ``status`` saying why there is none; its method is labelled by ``row_label``.
+    """
     from models.pipeline import ReconstructOptions, get_method
     from models.reconstruct import reconstruct
 
@@ -364,7 +366,8 @@ def _mean(values) -> float | None:
 
 def summarise(rows: list[dict], key: str) -> dict:
     """``{group value: {method: {metric: mean, "ok": n, "runs": n, "status": ...}}}`` over ``key``
-    (``group`` or ``family``); means over the rows that produced a mesh."""
+    (``group`` or ``family``); means over the rows that produced a mesh.
+    """
     out: dict = {}
     for r in rows:
         out.setdefault(r[key], {}).setdefault(r["method"], []).append(r)
@@ -456,7 +459,8 @@ def evaluate(
     ones added to it); ``every`` keeps every n-th input of the ordered list (a smaller set that
     still spans every part and preset), then ``shard`` (i, n) takes every n-th of those from the
     i-th. ``cases``: other inputs than the synthetic split and the samples (another bench's set,
-    named by ``bench`` in the payload). The JSON payload (rows + summaries)."""
+    named by ``bench`` in the payload). The JSON payload (rows + summaries).
+    """
     t0 = time.perf_counter()
     run_stamp = stamp()
     methods = _method_names(config)

@@ -1,4 +1,4 @@
-"""The occupancy network, its three ablations and the two-stage method against screened Poisson
+r"""The occupancy network, its three ablations and the two-stage method against screened Poisson
 and ball pivoting on the fixed synthetic test split, same inputs, same run.
 
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\

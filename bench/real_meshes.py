@@ -90,7 +90,8 @@ def load_manifest(path: Path = MANIFEST) -> list[dict]:
 
 def mesh_file(entry: dict, data_root: Path = DATA_ROOT) -> Path | None:
     """The copy in the repo when there is one, else the shared data folder's; None when neither
-    exists. Raises ValueError when the file's SHA-256 is not the manifest's."""
+    exists. Raises ValueError when the file's SHA-256 is not the manifest's.
+    """
     for folder in (IN_REPO, Path(data_root)):
         path = folder / entry["path"]
         if path.is_file():

@@ -116,7 +116,8 @@ def _score(mesh: Mesh, case: Case, options) -> dict:
 
 def variant_rows(case: Case, method: str, config: QualityConfig) -> list[dict]:
     """One reconstruction of ``case`` by ``method`` (refine off, anchor ``config.anchor[0]``),
-    then a row per variant."""
+    then a row per variant.
+    """
     from models.pipeline import ReconstructOptions, subsample
     from models.preprocess import clean
     from models.reconstruct import reconstruct

@@ -156,7 +156,8 @@ def _git_commit_of(path: Path) -> str | None:
 
 def _meta(data) -> dict:
     """The dict holding a result's machine/commit/load: the result itself, or a nested record such
-    as ``{"started": bench.env.stamp()}``."""
+    as ``{"started": bench.env.stamp()}``.
+    """
     if not isinstance(data, dict):
         return {}
     if "machine" in data or "commit" in data:
@@ -423,7 +424,8 @@ def render_refine_variants(r: Result, figures: Path) -> Section:
 
 def _runs_line(d: dict) -> str:
     """How many runs and how long: a resumed or sharded run reused cached rows, so its own wall
-    time is not the measurement's; the rows' own seconds are."""
+    time is not the measurement's; the rows' own seconds are.
+    """
     rows = d.get("rows", [])
     reused = int(d.get("reused_rows", 0))
     if not reused:
@@ -738,7 +740,8 @@ RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
 
 def _family(name: str) -> str:
     """``scale_gpu`` -> ``scale``: a variant of a registered bench (e.g. a GPU run written with
-    ``--out bench/results/scale_gpu.json``) is drawn by that bench's renderer."""
+    ``--out bench/results/scale_gpu.json``) is drawn by that bench's renderer.
+    """
     best = ""
     for known in RENDERERS:
         if name.startswith(known + "_") and len(known) > len(best):
@@ -865,7 +868,8 @@ def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> 
 
 def bench_table(benches: dict, found: list[Result], quick_runs: dict | None = None) -> str:
     """One row per registered bench: what it measures, its quick settings, the result shown, and
-    its last quick run (``bench/results/quick/runs.json``)."""
+    its last quick run (``bench/results/quick/runs.json``).
+    """
     by_name = {r.name: r for r in found}
     quick_runs = quick_runs or {}
     lines = [

@@ -86,7 +86,7 @@ CUT_DIRECTION = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
 
 
 def perturb(cloud: PointCloud, axis: str, level: float, seed: int) -> PointCloud:
-    """cloud (N, 3) -> the perturbed cloud (see the module docstring); ``level`` 0 returns it as is."""
+    """Cloud (N, 3) -> the perturbed cloud (see the module docstring); ``level`` 0 returns it as is."""
     if level == 0:
         return cloud
     pts = np.asarray(cloud.points, np.float64)

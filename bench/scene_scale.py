@@ -86,7 +86,8 @@ def cell_boxes(seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
 def synthetic_cell(n: int, seed: int = 0):
     """(PointCloud of ``n`` points in metres, number of floor points): a 20 x 20 m floor (the first
     half of the points) and 12 boxes (the other half), 2 mm noise, generated in ``CELL_CHUNK``
-    chunks straight into one float32 array."""
+    chunks straight into one float32 array.
+    """
     from models.structures import PointCloud
 
     boxes = cell_boxes(seed)
@@ -288,7 +289,8 @@ TAIL_FROM = 5_000_000
 
 def summarise(scan: list[dict], rods: list[dict], sep: list[dict]) -> dict:
     """Fitted log-log slopes (seconds, peak RSS, working memory = peak minus the RSS before the
-    stages) and the separation totals."""
+    stages) and the separation totals.
+    """
     ok_scan = [r for r in scan if "error" not in r]
     tail = [r for r in ok_scan if r["points"] >= TAIL_FROM]
     ok_rods = [r for r in rods if "error" not in r]
@@ -321,7 +323,8 @@ def summarise(scan: list[dict], rods: list[dict], sep: list[dict]) -> dict:
 
 def plots(result: dict, figures: Path = FIGURES, stem: str = "scene_scale") -> list[Path]:
     """``<figures>/<stem>_loglog.png``: seconds and peak RSS against scan size and rod length,
-    log-log, each line labelled with its fitted slope."""
+    log-log, each line labelled with its fitted slope.
+    """
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     scan = [r for r in result["scan"] if "error" not in r]

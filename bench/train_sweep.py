@@ -1,4 +1,4 @@
-"""Seconds per training step of the occupancy network presets (fp32 vs bf16 autocast) and of the
+r"""Seconds per training step of the occupancy network presets (fp32 vs bf16 autocast) and of the
 grid prior's candidate sizes (``--net grid-prior``).
 
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\

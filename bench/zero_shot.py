@@ -48,7 +48,8 @@ def aligned_range_scans(folder: Path, names: tuple[str, ...] = BUNNY_SCANS) -> P
     """The named scans of a Stanford ``.conf`` folder in the common frame (``bmesh`` lines:
     file, translation t, quaternion x y z w giving R; the point is ``R^T p + t``: with ``R p + t``
     three of the five bunny scans miss the zippered mesh by 16-41 mm, with ``R^T p + t`` every scan
-    lies within a median 0.6 mm of it)."""
+    lies within a median 0.6 mm of it).
+    """
     from models.io import read_cloud
 
     poses = {}

@@ -55,7 +55,8 @@ def no_progress(stage: str, fraction: float) -> None:
 @dataclass(frozen=True)
 class MethodOptions:
     """What a caller may tell a method (everything else is the method's own default); the
-    service's ``GET /methods`` publishes this schema."""
+    service's ``GET /methods`` publishes this schema.
+    """
 
     resolution: int = 128
     """grid cells per axis for marching cubes (occupancy methods) or the octree depth equivalent"""
@@ -88,7 +89,8 @@ class LazyCallable:
     """A callable named by ``"package.module:attribute"`` (with keyword arguments bound), imported
     on its first call: the registry lists every method without importing torch or open3d, so an
     API process that only validates and queues never loads them. An import that fails is
-    ``MethodUnavailable`` naming the module and the reason."""
+    ``MethodUnavailable`` naming the module and the reason.
+    """
 
     def __init__(self, target: str, **bound):
         module, _, attribute = target.partition(":")
@@ -136,7 +138,8 @@ class MethodResult:
 
 class LazyMesh(LazyCallable):
     """A ``LazyCallable`` for a surface function that returns a bare ``Mesh`` (the classical
-    baselines): called, it returns ``MethodResult(mesh)``."""
+    baselines): called, it returns ``MethodResult(mesh)``.
+    """
 
     def __call__(self, *args, **kwargs) -> MethodResult:
         return MethodResult(mesh=self.resolve()(*args, **kwargs))

@@ -1,6 +1,7 @@
 """The reconstruction's mode options, each defined once: the pipeline validates against them, the
 service's schema and the CLI offer their values. Light: the standard library and
-``models.errors`` only, so that the API process can use them without loading the models."""
+``models.errors`` only, so that the API process can use them without loading the models.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from models.errors import InvalidInput
 
 class CompletionMode(StrEnum):
     """Fill the scan's missing parts with the completion network first (auto: where the method
-    benefits and the scan is partial)."""
+    benefits and the scan is partial).
+    """
 
     AUTO = "auto"
     ON = "on"
@@ -20,7 +22,8 @@ class CompletionMode(StrEnum):
 
 class AnchorMode(StrEnum):
     """Learned methods: the scan's own field where the scan saw the surface, the network's elsewhere
-    (auto: unless the scan is noisy); off: the network alone."""
+    (auto: unless the scan is noisy); off: the network alone.
+    """
 
     AUTO = "auto"
     ON = "on"
@@ -29,7 +32,8 @@ class AnchorMode(StrEnum):
 
 class RefineMode(StrEnum):
     """Move the mesh onto the scan where the scan saw it (auto: observed for learned methods, off
-    for classical ones)."""
+    for classical ones).
+    """
 
     AUTO = "auto"
     OFF = "off"
@@ -39,7 +43,8 @@ class RefineMode(StrEnum):
 class SightMode(StrEnum):
     """The scanners' lines of sight as a constraint where the scan has usable poses. auto: the
     space in front of every return; misses: also the whole ray of a gridded scan's no-return
-    directions far from every return (opt-in: docs/adr/0003-lines-of-sight.md); off: not used."""
+    directions far from every return (opt-in: docs/adr/0003-lines-of-sight.md); off: not used.
+    """
 
     AUTO = "auto"
     MISSES = "misses"
@@ -56,7 +61,8 @@ class OrientMode(StrEnum):
 
 def checked(mode_type: type[StrEnum], value: object, name: str) -> StrEnum:
     """``value`` as a member of ``mode_type``; ``InvalidInput(invalid_option)`` naming the valid
-    values otherwise."""
+    values otherwise.
+    """
     try:
         return mode_type(value)
     except ValueError:

@@ -129,7 +129,8 @@ def unavailable_methods() -> list[dict]:
     """The registered methods that cannot run in this process: ``{"method", "reason"}`` each (torch
     or open3d missing, say), found without importing them. The CLI's ``methods`` and the
     service's ``GET /methods`` list them so that a missing method is never silent; running one is
-    ``MethodUnavailable``."""
+    ``MethodUnavailable``.
+    """
     out = []
     for spec in METHODS.values():
         reason = missing_requirement(spec)
@@ -141,7 +142,8 @@ def unavailable_methods() -> list[dict]:
 @dataclass(frozen=True)
 class ReconstructOptions:
     """Everything a caller may choose for one reconstruction (CLI flags and service form fields
-    map onto these fields one to one)."""
+    map onto these fields one to one).
+    """
 
     method: str = DEFAULT_METHOD
     """registered method name (see ``available_methods``)"""
@@ -249,7 +251,7 @@ class ReconstructionResult:
 
 
 def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "auto") -> tuple[PointCloud, str]:
-    """cloud with PCA normals over ``k`` neighbours, and a note saying how they were oriented.
+    """Cloud with PCA normals over ``k`` neighbours, and a note saying how they were oriented.
 
     ``scanner``: towards the scanner positions (exact for genuine poses); ``outward``: the
     global propagation of ``models.preprocess.orient_consistently``; ``auto``: towards the
@@ -290,7 +292,7 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
 
 
 def _tau_table(points: np.ndarray, units: str) -> dict[str, float]:
-    """label -> tolerance in the scan's units (see ``RELATIVE_TAUS`` and ``METRIC_TAUS``)."""
+    """Label -> tolerance in the scan's units (see ``RELATIVE_TAUS`` and ``METRIC_TAUS``)."""
     diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
     taus = {label: share * diag for label, share in RELATIVE_TAUS.items()}
     if units != "unknown" and units in METRES_PER_UNIT:
@@ -316,7 +318,8 @@ def reference_metrics(
     mesh: Mesh, reference: Mesh, offset: np.ndarray, units: str, options: ReconstructOptions
 ) -> dict:
     """``{"reference": unit-cube metrics[, "reference_metric": metrics in real units]}`` of a mesh
-    in the scan's local frame against ``reference`` in its true frame (``offset`` apart)."""
+    in the scan's local frame against ``reference`` in its true frame (``offset`` apart).
+    """
     ref_local = replace(reference, vertices=np.asarray(reference.vertices, dtype=np.float64) - offset)
     n = options.metric_points
     out = {
@@ -340,7 +343,8 @@ def reference_metrics(
 
 def subsample(cloud: PointCloud, options: ReconstructOptions) -> PointCloud:
     """The pipeline's first stage: at most ``options.max_points`` points, a uniform choice seeded
-    with ``options.seed`` (kept in their original order); the cloud itself when it is smaller."""
+    with ``options.seed`` (kept in their original order); the cloud itself when it is smaller.
+    """
     if options.max_points is None or len(cloud) <= options.max_points:
         return cloud
     pick = np.random.default_rng(options.seed).choice(len(cloud), options.max_points, replace=False)
@@ -357,7 +361,8 @@ def lines_of_sight(
     """The scanners' lines of sight of the normalised cloud (None with ``mode`` off, for a method
     that does not take them, or without usable poses) and the start of ``metrics.sight_lines``:
     used or why not, views, build seconds, and ``source`` (``scan``, or ``scene`` when ``given``,
-    built by the caller in the cloud's frame, is moved into the unit frame by ``transform``)."""
+    built by the caller in the cloud's frame, is moved into the unit frame by ``transform``).
+    """
     if mode == "off":
         return None, sight_report(unit, None, mode)
     if not method.uses_sight_lines:
@@ -393,7 +398,8 @@ def resolved_refine(mode: str, method: MethodSpec) -> str:
 def refine_observed(mesh: Mesh, cloud: PointCloud, options: ReconstructOptions) -> tuple[Mesh, dict]:
     """``refine_to_observed`` with ``options.refine_config`` and the cloud's oriented normals
     (estimated here when it has none); radius = ``RefineConfig.radius`` x the cloud's diagonal, so
-    the result does not depend on the frame (the pipeline calls it in the unit sphere)."""
+    the result does not depend on the frame (the pipeline calls it in the unit sphere).
+    """
     from models.postprocess.refine import refine_to_observed
 
     with_normals, how = (
@@ -412,7 +418,8 @@ def refine_observed(mesh: Mesh, cloud: PointCloud, options: ReconstructOptions) 
 
 class StageClock:
     """Per-stage wall seconds and progress events: ``begin(stage)`` reports 0, ``end(stage)``
-    records the seconds since the previous ``end`` (or the start) and reports 1."""
+    records the seconds since the previous ``end`` (or the start) and reports 1.
+    """
 
     def __init__(self, progress: ProgressFn = no_progress):
         self.progress = progress
@@ -457,9 +464,10 @@ def prepare_input(
     method: MethodSpec,
     clock: StageClock | None = None,
 ) -> PreparedInput:
-    """cloud (scan frame and units) -> everything up to the method's call: subsample, validate,
+    """Cloud (scan frame and units) -> everything up to the method's call: subsample, validate,
     clean, normalise into the unit sphere, normals, lines of sight. Training data goes through
-    this same function, so a learned method sees at training what it sees in service."""
+    this same function, so a learned method sees at training what it sees in service.
+    """
     clock = clock or StageClock()
     n_input = len(cloud)
     clock.begin("subsample")

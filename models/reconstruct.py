@@ -2,7 +2,8 @@
 the scene layer (``models.scene.run``: region, floor and walls, objects, one reconstruction per
 object), any other straight to the per-object pipeline (``models.pipeline.reconstruct_object``).
 The CLI, the worker and the benches call ``reconstruct``; the per-object pipeline imports nothing
-of the scene layer back (an import-linter contract)."""
+of the scene layer back (an import-linter contract).
+"""
 
 from __future__ import annotations
 

@@ -115,7 +115,8 @@ OPEN3D_METHODS = frozenset({"poisson", "poisson-hull", "ball-pivoting", "alpha"}
 
 def requirements(spec: MethodSpec) -> tuple[str, ...]:
     """The third-party packages ``spec``'s implementation imports that may be missing here (the
-    package's own modules always are; finding one of them would import its parent package)."""
+    package's own modules always are; finding one of them would import its parent package).
+    """
     needs = list(LEARNED_REQUIRES) if spec.learned else []
     if spec.name in OPEN3D_METHODS:
         needs.append("open3d")

@@ -43,7 +43,8 @@ a server on 127.0.0.1 with no keys created needs none.
 
 def sweep_staging(folder: Path, max_age_seconds: float) -> int:
     """Delete staging files idle longer than ``max_age_seconds`` (an API killed mid-upload leaves
-    its partial body there); returns how many were deleted."""
+    its partial body there); returns how many were deleted.
+    """
     if not folder.is_dir():
         return 0
     cutoff = time.time() - max_age_seconds
@@ -108,7 +109,8 @@ WRITES_WITHOUT_BODY = {("/uploads/{upload_id}/commit", "post")}
 def document_extras(schema: dict) -> dict:
     """Adds what the routes do not declare themselves: the links above; 429 on polled GETs; 400 (bad
     JSON), 408 and 507 on calls with a request body (raised by the framework's body parsing and by the
-    body middleware, not by the route)."""
+    body middleware, not by the route).
+    """
     paths = schema["paths"]
     operation_ids = {(p, m): op["operationId"] for p, ops in paths.items() for m, op in ops.items()}
     for (path, method, status), links in OPENAPI_LINKS.items():

@@ -37,7 +37,8 @@ EXIT_USER_ERROR = 2
 
 def _choices(mode_type) -> str:
     """``auto | on | off``: a mode option's values for its help text (validated by the pipeline,
-    so that a wrong one is the CLI's one-line ``invalid_option`` error)."""
+    so that a wrong one is the CLI's one-line ``invalid_option`` error).
+    """
     return " | ".join(values(mode_type))
 
 
@@ -70,7 +71,8 @@ _STEPS = ("load", *STAGES, "write")
 @contextmanager
 def progress_bar(enabled: bool) -> Iterator[Callable[[str, float], None]]:
     """A ``(stage, fraction)`` callback drawing one rich bar over every step on stderr, or a
-    no-op when ``enabled`` is false (not a terminal, or ``--quiet``)."""
+    no-op when ``enabled`` is false (not a terminal, or ``--quiet``).
+    """
     if not enabled:
         yield lambda stage, fraction: None
         return
@@ -144,7 +146,8 @@ def _export_scene_outputs(
     result, out: Path, *, formats: list[str], options: dict, metadata: dict, floor_node: bool
 ) -> list[Path]:
     """A scene's per-object files under OUT_scene/ and, when OUT is a GLB, the scene GLB as OUT
-    itself (replacing the merged mesh written there)."""
+    itself (replacing the merged mesh written there).
+    """
     import os
 
     from models.export import ExportOptions
@@ -289,7 +292,8 @@ def reconstruct(
 
     With ``--mode all`` and a ``.glb`` OUT, OUT is the scene (one named node per object, its
     metrics in the node's extras); per-object files go to OUT_scene/objects/NN/, and the other
-    formats of OUT (.ply, ...) hold the objects merged into one mesh."""
+    formats of OUT (.ply, ...) hold the objects merged into one mesh.
+    """
     from models.io import read_cloud, read_mesh
     from models.reconstruct import reconstruct as run_pipeline
     from models.scene.options import scene_options_from

@@ -189,7 +189,8 @@ NON_MESH_OUTPUTS = ("metrics", "preview")
 
 def _export_fields(formats: str | None, faces: int | None, lod: bool) -> dict[str, str]:
     """``--format/--faces/--lod`` as the API's form fields (``outputs`` = the formats + metrics and
-    preview); an unknown format exits 2 before anything is uploaded."""
+    preview); an unknown format exits 2 before anything is uploaded.
+    """
     from models.export import EXPORTERS
 
     fields: dict[str, str] = {}
@@ -236,7 +237,8 @@ PART_TRIES = 5
 def _resumable_upload(client, scan: Path, part_bytes: int, upload_id: str | None) -> str:
     """Send SCAN by the resumable upload (create -> parts -> commit) and return its upload id; a
     part whose connection drops is sent again (up to ``PART_TRIES`` times, with backoff), and
-    ``upload_id`` resumes an earlier upload of the same file after the parts it already holds."""
+    ``upload_id`` resumes an earlier upload of the same file after the parts it already holds.
+    """
     import httpx
 
     size = scan.stat().st_size
@@ -304,7 +306,8 @@ def submit(
     """Send SCAN to a C2R3D server; print the job (and with --wait, download its mesh).
 
     A large SCAN (``--resumable-above``) goes by the resumable upload, part by part, so a dropped
-    connection re-sends one part, not the file; ``--upload-id`` resumes after a crash."""
+    connection re-sends one part, not the file; ``--upload-id`` resumes after a crash.
+    """
     fields = {k: str(v) for k, v in {"method": method, "resolution": resolution}.items() if v is not None}
     fields.update(_export_fields(formats, faces, lod))
     with _client(server, key) as client:

@@ -1,5 +1,6 @@
 """Readiness checks and the Prometheus collector (read from the job store at scrape time, so every
-API process reports the same cluster-wide numbers)."""
+API process reports the same cluster-wide numbers).
+"""
 
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ def _known_revisions() -> tuple[str, frozenset[str]]:
 def check_schema(settings: Settings) -> str:
     """The job store's Alembic revision against this code's head; ``SchemaOutdated`` when it is
     behind (or unversioned). A revision this code does not know is newer code's migration (a
-    rolling upgrade): ready, since migrations only add what older code ignores, but said so."""
+    rolling upgrade): ready, since migrations only add what older code ignores, but said so.
+    """
     head, known = _known_revisions()
     current = current_revision(settings.resolved_database_url)
     if current == head:
@@ -65,7 +67,8 @@ def check_storage(store: LocalArtifactStore) -> str:
 def check_weights(settings: Settings) -> str:
     """Learned methods' weights, through the method registry: the default method's are checked
     (``MethodSpec.ready``: present and matching their SHA-256, without importing torch); raises
-    WeightsUnavailable when they are not and weights are required."""
+    WeightsUnavailable when they are not and weights are required.
+    """
     from models.errors import WeightsUnavailable
     from models.pipeline import DEFAULT_METHOD, available_methods, get_method
 

@@ -45,7 +45,8 @@ class ErrorBody(BaseModel):
 
 def _split_outputs(value):
     """``"glb,stl"`` / ``["glb,stl"]`` / ``["glb", "stl"]`` -> ``["glb", "stl"]``: known names only,
-    repeats dropped (order kept), empty -> None (the caller's default)."""
+    repeats dropped (order kept), empty -> None (the caller's default).
+    """
     if isinstance(value, str):
         value = [value]
     if isinstance(value, list) and all(isinstance(v, str) for v in value):
@@ -64,7 +65,8 @@ def _empty_is_unset(value):
 
 def _scene_vector(value, name: str):
     """``"1,2,3"`` / ``[1, 2, 3]`` / ``["1,2,3"]`` -> ``[1.0, 2.0, 3.0]`` with the count the field
-    takes (``models.scene.options.VECTOR_COUNTS``); blank -> None."""
+    takes (``models.scene.options.VECTOR_COUNTS``); blank -> None.
+    """
     if isinstance(value, list) and len(value) == 1 and isinstance(value[0], str):
         value = value[0]
     try:
@@ -75,7 +77,8 @@ def _scene_vector(value, name: str):
 
 def _flat_metadata(value: dict) -> dict[str, str]:
     """Metadata values as the strings they are stored as: numbers and booleans as their JSON text
-    (``5``, ``true``); a nested object or list is refused (it has no one string form)."""
+    (``5``, ``true``); a nested object or list is refused (it has no one string form).
+    """
     out = {}
     for key, item in value.items():
         if isinstance(item, dict | list):
@@ -318,7 +321,8 @@ class ReconstructCreate(BaseModel):
 
     def scene_options(self) -> dict:
         """The scene fields that differ from their defaults (``models.scene.options.SCENE_DEFAULTS``),
-        as stored on the job and given to ``scene_options_from`` by the worker."""
+        as stored on the job and given to ``scene_options_from`` by the worker.
+        """
         return {k: getattr(self, k) for k, default in SCENE_DEFAULTS.items() if getattr(self, k) != default}
 
 
@@ -340,7 +344,8 @@ class _JobRestartOptions(BaseModel):
     def options(self) -> dict:
         """The options to change: every field given; null means "keep", except for an option whose
         /reconstruct default is unset (``faces``, ``crop``, ``roi``, ``units``, ...), where an
-        explicit null sets it back to unset."""
+        explicit null sets it back to unset.
+        """
         changed = self.model_dump(exclude_none=True)
         for name in self.model_fields_set:
             if getattr(self, name) is None and RESTART_UNSETTABLE.get(name, False):
@@ -575,7 +580,8 @@ class ReadyPublic(BaseModel):
 
 def batch_public(batch, job_rows: list, base: str = "") -> BatchPublic:
     """The batch with counts per status taken from the same rows it lists, so the two agree even
-    while workers move jobs between the reads."""
+    while workers move jobs between the reads.
+    """
     counts = dict.fromkeys(JOB_STATUSES, 0)
     for row in job_rows:
         counts[row.status] += 1

@@ -1,5 +1,6 @@
 """Glue between a parsed request and ``worker.submit``: turn form fields and staged files into
-``JobRequest``s (validated by the schemas), then call the one submit function."""
+``JobRequest``s (validated by the schemas), then call the one submit function.
+"""
 
 from __future__ import annotations
 
@@ -41,7 +42,8 @@ def _one_scan(
     form: ParsedForm, session: Session, tenant: str
 ) -> tuple[ReconstructCreate, submit.StagedFile, submit.StagedFile | None]:
     """The form's options, its scan (a ``file`` part, or the committed upload it names) and its
-    optional ``reference`` mesh: what ``/reconstruct`` and ``/estimate`` both take."""
+    optional ``reference`` mesh: what ``/reconstruct`` and ``/estimate`` both take.
+    """
     options = options_from_fields(form.fields)
     if options.upload_id:
         scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
@@ -166,7 +168,8 @@ def restart_from_body(
 ) -> jobs.Job:
     """``POST /jobs/{id}/restart``: the job's stored options with the body's changes, validated as
     a new ``/reconstruct`` would be (``ReconstructCreate``: types, bounds, scene conflicts such as
-    crop with crop_box; then method, outputs and the pre-flight estimate), then re-queued."""
+    crop with crop_box; then method, outputs and the pre-flight estimate), then re-queued.
+    """
     job = jobs.get_job(session, tenant, job_id)
     changes = body.options() if body else {}
     stored = {k: v for k, v in job.options.items() if k in ReconstructCreate.model_fields}

@@ -24,7 +24,7 @@ GLTF_VALIDATOR = ROOT / "tools" / "gltf-validator"
 
 
 def gltf_reports(paths: Iterable[Path]) -> dict[str, dict]:
-    """path -> {numErrors, numWarnings, numInfos, messages} from the Khronos glTF-Validator."""
+    """Path -> {numErrors, numWarnings, numInfos, messages} from the Khronos glTF-Validator."""
     paths = [str(p) for p in paths]
     if not paths:
         return {}
@@ -42,7 +42,7 @@ def gltf_reports(paths: Iterable[Path]) -> dict[str, dict]:
 
 
 def gltf_problems(paths: Iterable[Path]) -> dict[str, list]:
-    """path -> the validator's errors and warnings (empty lists for conforming files)."""
+    """Path -> the validator's errors and warnings (empty lists for conforming files)."""
     return {
         path: [m for m in report["messages"] if m["severity"] <= 1]
         for path, report in gltf_reports(paths).items()

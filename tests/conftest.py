@@ -23,7 +23,8 @@ def samples_dir() -> Path:
 def conforming_outputs(tmp_path):
     """After the test, every GLB/USD/USDZ it wrote under ``tmp_path`` must pass the Khronos
     glTF-Validator and usd-core's validators (``tests/conformance.py``). Suites that write
-    exports make it autouse in their conftest."""
+    exports make it autouse in their conftest.
+    """
     yield
     from tests.conformance import assert_conforming, written_files
 

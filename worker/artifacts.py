@@ -35,7 +35,8 @@ MANIFEST = "_manifest.json"
 
 def check_key(key: str) -> PurePosixPath:
     """A key as a relative POSIX path; ``InvalidInput`` ``invalid_key`` for an absolute, empty or
-    ``..`` key (the store's half of the path-traversal guard, for every backend)."""
+    ``..`` key (the store's half of the path-traversal guard, for every backend).
+    """
     rel = PurePosixPath(key)
     if rel.is_absolute() or ".." in rel.parts or not rel.parts:
         raise InvalidInput(f"invalid artifact key {key!r}", code="invalid_key")
@@ -45,7 +46,8 @@ def check_key(key: str) -> PurePosixPath:
 @runtime_checkable
 class ArtifactStore(Protocol):
     """What the API and the workers need of a store; ``LocalArtifactStore`` and
-    ``worker.artifacts_s3.S3ArtifactStore`` satisfy it (checked by tests/worker/test_artifacts.py)."""
+    ``worker.artifacts_s3.S3ArtifactStore`` satisfy it (checked by tests/worker/test_artifacts.py).
+    """
 
     def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
         """Store ``source`` under ``key`` atomically; returns (size, sha256)."""
@@ -88,7 +90,8 @@ def publish_set(
     """The publish protocol every store follows: copy each object under ``source_prefix`` to
     ``dest_prefix`` with ``copy(source_key, dest_key) -> (size, sha256)``, then write the manifest
     ``{name: {key, size, sha256}}`` LAST, so a reader that sees the manifest sees every file.
-    An already published set is returned unchanged and nothing is copied (first publisher wins)."""
+    An already published set is returned unchanged and nothing is copied (first publisher wins).
+    """
     existing = store.read_manifest(dest_prefix)
     if existing is not None:
         return existing
@@ -210,7 +213,8 @@ class LocalArtifactStore:
 
     def publish(self, source_prefix: str, dest_prefix: str) -> dict:
         """Copy (each file atomically) then write the manifest last; an already published set
-        is returned unchanged (first publisher wins)."""
+        is returned unchanged (first publisher wins).
+        """
         return publish_set(
             self, source_prefix, dest_prefix, lambda src, dest: self.put_file(dest, self._path(src))
         )
@@ -266,7 +270,8 @@ def get_store(root: Path, settings=None) -> ArtifactStore:
     """The store in use: ``LocalArtifactStore(root)`` unless the settings (``settings`` or, when
     None, the process's ``get_settings()``) name ``artifact_url=s3://bucket/prefix``; then an
     ``S3ArtifactStore`` that keeps its download cache and upload staging under ``root``.
-    (Callers pass ``settings.resolved_artifact_root``; the settings fallback keeps that call.)"""
+    (Callers pass ``settings.resolved_artifact_root``; the settings fallback keeps that call.)
+    """
     from worker.settings import get_settings
 
     settings = settings if settings is not None else get_settings()

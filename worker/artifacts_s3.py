@@ -237,7 +237,8 @@ class S3ArtifactStore:
     def publish(self, source_prefix: str, dest_prefix: str) -> dict:
         """Copy every object under ``source_prefix`` to ``dest_prefix`` (server-side copies,
         metadata kept), then write the manifest ``{name: {key, size, sha256}}`` LAST. Returns the
-        manifest in force: an already published set is returned unchanged, nothing copied."""
+        manifest in force: an already published set is returned unchanged, nothing copied.
+        """
 
         def server_side_copy(key: str, dest: str) -> tuple[int, str]:
             source = {"Bucket": self.bucket, "Key": self._key(key)}

@@ -127,7 +127,8 @@ def _file_lock(url: str) -> Iterator[None]:
 
 def upgrade(url: str, revision: str = "head") -> str | None:
     """Migrate the database to ``revision`` (stamping a pre-migration database at ``BASELINE``
-    first); returns the revision it is at afterwards. Safe to run from many processes at once."""
+    first); returns the revision it is at afterwards. Safe to run from many processes at once.
+    """
     from alembic import command
     from alembic.runtime.migration import MigrationContext
 
@@ -149,7 +150,8 @@ def upgrade(url: str, revision: str = "head") -> str | None:
 def init_db(url: str, *, auto_migrate: bool | None = None) -> None:
     """Make the job store usable at start-up: upgrade its schema to the newest migration, or (with
     ``auto_migrate`` false; None: ``Settings.database_auto_migrate`` of this process) raise
-    ``SchemaOutdated`` unless it is already there."""
+    ``SchemaOutdated`` unless it is already there.
+    """
     if auto_migrate is None:
         from worker.settings import get_settings
 

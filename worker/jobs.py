@@ -255,13 +255,15 @@ def create_job(session: Session, **fields) -> Job:
 
 def mark_enqueued(session: Session, job_id: str) -> None:
     """Record that the task was handed to the broker by a fresh send (submit, restart, a requeue of
-    an expired lease): the reaper's re-send back-off starts over."""
+    an expired lease): the reaper's re-send back-off starts over.
+    """
     session.execute(update(Job).where(Job.id == job_id).values(enqueued_at=time.time(), resends=0))
 
 
 def mark_send_failed(session: Session, job_id: str) -> None:
     """The reaper's re-send of ``job_id`` did not reach the broker: forget the send it claimed in
-    ``reap``, so the next pass tries again instead of waiting out the window."""
+    ``reap``, so the next pass tries again instead of waiting out the window.
+    """
     session.execute(update(Job).where(Job.id == job_id, Job.status == QUEUED).values(enqueued_at=None))
 
 
@@ -316,7 +318,8 @@ def restart_job(
 ) -> Job:
     """Re-run a finished job (optionally with changed options: merged into the stored ones, or
     with ``replace`` the job's whole new option set; ``method`` or ``options["method"]`` changes
-    the method); attempts start again from zero."""
+    the method); attempts start again from zero.
+    """
     job = get_job(session, tenant, job_id)
     if job.status not in TERMINAL:  # RUNNING -> QUEUED belongs to the reaper alone
         raise JobStateConflict(job.id, job.status, "restart")
@@ -354,7 +357,8 @@ def delete_job(session: Session, tenant: str, job_id: str) -> Job:
 
     The idempotency keys that created the job are freed with it: the client deleted the job on
     purpose, so the same request with the same key afterwards makes a new job instead of
-    replaying a 404 for the one that is gone."""
+    replaying a 404 for the one that is gone.
+    """
     job = get_job(session, tenant, job_id)
     session.execute(
         delete(IdempotencyRecord).where(
@@ -426,7 +430,8 @@ def renew_lease(
 
 def record_checkpoints(session: Session, job_id: str, owner: str, checkpoints: dict) -> None:
     """Record the stages this run has completed (``worker.stages``), only under ``owner``'s live
-    lease; LeaseLost otherwise (a stale attempt never records its outputs)."""
+    lease; LeaseLost otherwise (a stale attempt never records its outputs).
+    """
     result = session.execute(
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
@@ -480,7 +485,8 @@ RESEND_MAX_DOUBLINGS = 3
 
 def resend_window(base: float):
     """SQL expression: how long a QUEUED job waits after its last send before the reaper re-sends
-    it, ``base * 2**min(resends, RESEND_MAX_DOUBLINGS)`` (a CASE, portable to SQLite and PostgreSQL)."""
+    it, ``base * 2**min(resends, RESEND_MAX_DOUBLINGS)`` (a CASE, portable to SQLite and PostgreSQL).
+    """
     whens = [(Job.resends == n, base * 2**n) for n in range(RESEND_MAX_DOUBLINGS)]
     return case(*whens, else_=base * 2**RESEND_MAX_DOUBLINGS)
 
@@ -492,7 +498,8 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
     send (a never-sent one, ``requeue_queued_after`` after it was created), at most ``max_resends``
     per pass (None: all), oldest send first so a capped pass never starves a lost message. Each
     re-send is claimed by a guarded UPDATE (last send time -> now, ``resends`` + 1) before it is
-    reported, so two reapers never send the same job in the same window."""
+    reported, so two reapers never send the same job in the same window.
+    """
     now = time.time()
     expired = list(session.scalars(select(Job).where(Job.status == RUNNING, Job.lease_expires_at < now)))
     requeued, failed = [], []

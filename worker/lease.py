@@ -1,6 +1,7 @@
 """The lease of one claimed attempt: a forked heartbeat renews it while the pipeline computes,
 and the progress callback records progress and stops the attempt at a stage boundary when the
-job was cancelled or the lease lost."""
+job was cancelled or the lease lost.
+"""
 
 from __future__ import annotations
 

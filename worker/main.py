@@ -27,7 +27,8 @@ def reap_once(settings: Settings, send: TaskSender, store: ArtifactStore | None 
     """One reaper pass: expire dead leases, then re-send the tasks of jobs that need one, and
     delete the files of the attempts whose lease it took (``remove_abandoned_attempts``: a requeued
     job keeps those its checkpoints name, for the next attempt to resume from; an ended one keeps
-    none). ``store``: the artifact store (default: the settings')."""
+    none). ``store``: the artifact store (default: the settings').
+    """
     with db.session_scope(settings.resolved_database_url) as session:
         report = jobs.reap(
             session,
@@ -86,7 +87,8 @@ def _warm_registry() -> None:
 def _configure_orm() -> None:
     """Configure every SQLAlchemy mapper now, in the parent: a mapper's first query configures it
     under a process-wide lock, and a pool child forked while the reaper thread held that lock
-    waited on it forever (seen in CI: the child stuck in ``claim_job``'s first UPDATE)."""
+    waited on it forever (seen in CI: the child stuck in ``claim_job``'s first UPDATE).
+    """
     from sqlalchemy.orm import configure_mappers
 
     configure_mappers()

@@ -1,5 +1,6 @@
 """A finished reconstruction's files: the exports, the completed cloud, the preview and the
-metrics document, stored under an attempt's prefix, then published where the job's row points."""
+metrics document, stored under an attempt's prefix, then published where the job's row points.
+"""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ def artifact_media_type(name: str) -> str:
 def export_options_for(options: dict) -> ExportOptions:
     """A job row's stored options as ``models.export.ExportOptions``: the mesh formats among its
     ``outputs`` (in the caller's order) and ``faces``/``lod``/``smooth``/``center`` (defaults when a
-    row predates them)."""
+    row predates them).
+    """
     outputs = options.get("outputs") or DEFAULT_OUTPUTS
     return ExportOptions(
         formats=tuple(name for name in outputs if name in EXPORTERS),
@@ -67,7 +69,8 @@ def write_outputs(
     job: jobs.Job, result: ReconstructionResult, store: ArtifactStore, prefix: str, scratch: Path
 ) -> dict:
     """Export the mesh (``models.export.export`` into ``scratch``), add completed/preview/metrics,
-    and store every file under ``prefix`` (the attempt's ``write`` stage)."""
+    and store every file under ``prefix`` (the attempt's ``write`` stage).
+    """
     outputs = set(job.options.get("outputs") or DEFAULT_OUTPUTS)
     metrics = jsonable(result.metrics or {})
     timings = jsonable(result.timings or {})
@@ -132,14 +135,16 @@ def write_outputs(
 def published_prefix(job_id: str, write_prefix: str) -> str:
     """``jobs/<id>/published/<n>-<owner>``: where the attempt whose ``write`` stage is reused is
     published (the same place for every attempt of the run that reuses it, so ``publish``'s
-    first-publisher-wins makes a repeated publish a no-op)."""
+    first-publisher-wins makes a repeated publish a no-op).
+    """
     return f"{job_prefix(job_id)}/published/{PurePosixPath(write_prefix).parent.name}"
 
 
 def publish(job_id: str, store: ArtifactStore, write: dict) -> dict:
     """Copy the ``write`` stage's files to the published prefix (manifest last) and return the
     row's artifact records, pointing at the published copies; the copies are checked against
-    the digests the ``write`` stage recorded."""
+    the digests the ``write`` stage recorded.
+    """
     source = write["data"]["prefix"]
     manifest = store.publish(source, published_prefix(job_id, source))
     artifacts = {}

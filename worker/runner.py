@@ -80,7 +80,8 @@ def _finish(url: str, job_id: str, owner: str, status: str, **values) -> bool:
 
 class _Stages:
     """The worker's stages of one attempt (``worker.stages``): reuse a verified checkpoint of an
-    earlier attempt, or run the stage, keep its output and record it under the lease."""
+    earlier attempt, or run the stage, keep its output and record it under the lease.
+    """
 
     def __init__(self, job: jobs.Job, owner: str, store: ArtifactStore, settings: Settings, attempt: str):
         self.job, self.owner, self.store, self.settings, self.attempt = job, owner, store, settings, attempt
@@ -148,7 +149,8 @@ def _load(job: jobs.Job, run: _Stages, settings: Settings, store: ArtifactStore,
 def _region_then_cap(cloud, crop, roi, cap: int, seed: int):
     """The points of ``cloud`` inside ``crop``/``roi`` (``InvalidInput(empty_region)`` if none),
     at most ``cap`` of them (a seeded uniform choice, as the pipeline subsamples); ``meta["worker_region"]``
-    says how many were read, inside and kept."""
+    says how many were read, inside and kept.
+    """
     read = {
         "rows_read": cloud.meta.get("rows_read"),
         "read_subsampled_from": cloud.meta.get("subsampled_from"),
@@ -316,7 +318,8 @@ def remove_abandoned_attempts(job_id: str, store: ArtifactStore, settings: Setti
     The store is listed before the row is read: a directory in the listing belongs to an attempt
     that claimed the job before the read, so the read names it if it still holds the lease (an
     attempt claiming after the read has no directory in the listing). Never raises: what a failed
-    pass leaves, the next one (the job's end, the next reaper pass) takes."""
+    pass leaves, the next one (the job's end, the next reaper pass) takes.
+    """
     try:
         present = {stages.attempt_of(key) for key in store.list(f"{job_prefix(job_id)}/attempts")}
         if not present:
@@ -338,7 +341,8 @@ def remove_abandoned_attempts(job_id: str, store: ArtifactStore, settings: Setti
 def _clean_up(job_id: str, store: ArtifactStore, settings: Settings, keep: str | None) -> None:
     """After the job's terminal state is recorded: every attempt's files (those of a run a restart
     began meanwhile excepted) and every published set but ``keep`` (earlier runs' artifacts, no
-    longer on the row) are deleted."""
+    longer on the row) are deleted.
+    """
     remove_abandoned_attempts(job_id, store, settings)
     published = f"{job_prefix(job_id)}/published/"
     for name in {key[len(published) :].split("/", 1)[0] for key in store.list(published.rstrip("/"))}:

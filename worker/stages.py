@@ -79,7 +79,8 @@ def attempts_in_use(job: jobs.Job) -> set[str]:
     """The attempt directories of ``job`` (its row as just read) whose files a run may still use:
     those its recorded checkpoints point into, and the lease holder's own while the job runs. Every
     other attempt has lost its lease for good (a lease never goes back to an owner that lost it,
-    and only the lease holder records checkpoints), so its files are garbage."""
+    and only the lease holder records checkpoints), so its files are garbage.
+    """
     used = {
         attempt_of(entry["key"])
         for record in (job.checkpoints or {}).values()
@@ -103,7 +104,8 @@ def checkpoint(fingerprint: str, objects: dict[str, dict], data: dict | None = N
 
 def verified(store: ArtifactStore, record: dict | None, fingerprint: str) -> dict | None:
     """``record`` if it belongs to ``fingerprint`` and every object it names is intact in the
-    store (same size and SHA-256), else None: the stage must run again."""
+    store (same size and SHA-256), else None: the stage must run again.
+    """
     if not record or record.get("fingerprint") != fingerprint:
         return None
     for entry in record.get("objects", {}).values():

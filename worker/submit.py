@@ -369,7 +369,8 @@ def check_method(name: str) -> None:
 def check_restart(job: jobs.Job, request: JobRequest, store: ArtifactStore, settings: Settings) -> None:
     """The checks of ``prepare`` that a restart's new options can fail: the method, the outputs
     and the pre-flight estimate, made as at submission (the points counted then, and the stored
-    input read again for a region or tiling when it was parsed then)."""
+    input read again for a region or tiling when it was parsed then).
+    """
     check_method(request.method)
     unknown = set(request.options.get("outputs", [])) - set(OUTPUTS)
     if unknown:

@@ -1,5 +1,6 @@
 """Tenants and API keys. Keys are random 256-bit tokens shown once; only their SHA-256 is stored
-(a slow password hash buys nothing for keys with that much entropy, and lookup stays O(1))."""
+(a slow password hash buys nothing for keys with that much entropy, and lookup stays O(1)).
+"""
 
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ def part_key(upload_id: str, number: int) -> str:
 
 
 def parts_of(store: LocalArtifactStore, upload_id: str) -> dict[int, int]:
-    """part number -> size of the parts stored so far"""
+    """Part number -> size of the parts stored so far"""
     out = {}
     for key in store.list(f"{upload_prefix(upload_id)}/parts"):
         out[int(PurePosixPath(key).name)] = store.local_path(key).stat().st_size
@@ -48,7 +48,8 @@ def check_part(upload: jobs.Upload, number: int) -> None:
 
 def check_part_fits(store: LocalArtifactStore, upload: jobs.Upload, number: int, part_bytes: int) -> None:
     """``ExceedsDeclaredSize`` when the stored parts (part ``number`` replaced by ``part_bytes``)
-    would hold more than the upload's declared size."""
+    would hold more than the upload's declared size.
+    """
     others = sum(size for n, size in parts_of(store, upload.id).items() if n != number)
     if others + part_bytes > upload.size:
         raise ExceedsDeclaredSize(upload.id, upload.size, others + part_bytes)
@@ -56,7 +57,8 @@ def check_part_fits(store: LocalArtifactStore, upload: jobs.Upload, number: int,
 
 def delete_upload(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> None:
     """Remove the upload, its parts and its assembled file. A committed upload whose file a job
-    still reads is ``UploadStateConflict(upload_in_use)``: deleting it would lose that job's input."""
+    still reads is ``UploadStateConflict(upload_in_use)``: deleting it would lose that job's input.
+    """
     if upload.key is not None:
         users = jobs.jobs_reading(session, upload.key)
         if users:

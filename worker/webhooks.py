@@ -83,7 +83,8 @@ def check_callback_url(
 ) -> list[str]:
     """The addresses ``url``'s host resolves to, all checked; raises InvalidInput
     (code="unsafe_callback_url") for a URL the service must not call. With ``allow_private`` nothing
-    is resolved (any address may be called) and the list is empty."""
+    is resolved (any address may be called) and the list is empty.
+    """
     try:
         parts = urlsplit(url)
         port = parts.port  # raises for a non-numeric or out-of-range port
@@ -122,7 +123,8 @@ def deliver(
 ) -> int:
     """POST the payload once; returns the HTTP status; raises on network errors and unsafe targets.
 
-    The host is resolved once (``resolve``) and the connection goes to the checked address."""
+    The host is resolved once (``resolve``) and the connection goes to the checked address.
+    """
     addresses = check_callback_url(
         url, allow_private=allow_private, allowed_networks=allowed_networks, resolve=resolve
     )

@@ -54,7 +54,8 @@ def _alpha_mesh(pcd, alpha: float, tetra, pt_map, keep_largest: bool) -> o3d.geo
 
 def _is_closed(mesh: o3d.geometry.TriangleMesh) -> bool:
     """Every edge shared by exactly two triangles. (open3d's ``is_watertight`` also runs a
-    self-intersection test that is far too slow to call once per alpha.)"""
+    self-intersection test that is far too slow to call once per alpha.)
+    """
     faces = np.asarray(mesh.triangles, dtype=np.int64)
     if len(faces) == 0:
         return False
@@ -68,7 +69,8 @@ def reconstruct_alpha(
 ) -> Mesh:
     """cloud: points (N, 3) in the unit sphere -> boundary of the alpha complex for the smallest
     alpha of the ladder that closes the surface. Raises ReconstructionFailed when the points admit
-    no tetrahedralisation (e.g. coplanar) or every alpha gives an empty mesh."""
+    no tetrahedralisation (e.g. coplanar) or every alpha gives an empty mesh.
+    """
     if len(cloud) < 4:
         raise ReconstructionFailed("alpha shapes need at least four points", details={"method": "alpha"})
     rng = np.random.default_rng(params.seed)

@@ -35,7 +35,8 @@ def reconstruct_ball_pivoting(
     config: BallPivotingConfig = BallPivotingConfig(),
 ) -> Mesh:
     """cloud: points (N, 3) in the unit sphere (normals estimated when absent) -> mesh whose
-    vertices are input points. Raises ReconstructionFailed on an empty result."""
+    vertices are input points. Raises ReconstructionFailed on an empty result.
+    """
     cloud = with_normals(cloud, k=config.normal_k)
     spacing = mean_spacing(cloud.points)
     progress("ball-pivoting", 0.1)

@@ -114,7 +114,8 @@ def meshing_config(resolution: int) -> MeshingConfig:
 
 def reconstruct_hoppe(cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress) -> Mesh:
     """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh; with
-    ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``)."""
+    ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``).
+    """
     field = hoppe_provider(cloud)
     if params.sight is not None:
         from models.preprocess.sight import CarvedOccupancy, removed_volume

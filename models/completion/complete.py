@@ -115,7 +115,8 @@ class Completion:
 
     def to_cloud(self, base: PointCloud | None = None) -> PointCloud:
         """The completed cloud as a ``PointCloud`` (units/meta of ``base`` when given);
-        ``meta["observed"]`` holds the (N,) flags."""
+        ``meta["observed"]`` holds the (N,) flags.
+        """
         meta = {**(base.meta if base is not None else {}), "observed": self.observed}
         units = base.units if base is not None else "unknown"
         return PointCloud(
@@ -126,7 +127,8 @@ class Completion:
 def use_completion(result: Completion, options: CompletionOptions) -> bool:
     """``completion=auto``'s rule: use the completed cloud when the scan misses part of the surface
     (coverage estimate below ``auto_coverage``) and is not too noisy to complete (noise estimate
-    below ``auto_noise``; the network was not good on such scans, docs/completion.md)."""
+    below ``auto_noise``; the network was not good on such scans, docs/completion.md).
+    """
     if result.coverage >= options.auto_coverage:
         return False
     return options.auto_noise is None or result.noise < options.auto_noise
@@ -134,7 +136,8 @@ def use_completion(result: Completion, options: CompletionOptions) -> bool:
 
 def outlier_mask(points: Float[np.ndarray, "N 3"], k: int, factor: float | None) -> np.ndarray:
     """(N,) bool, True for points to keep: mean distance to the ``k`` nearest others at most
-    ``factor x`` its median over the cloud (all True when ``factor`` is None or too few points)."""
+    ``factor x`` its median over the cloud (all True when ``factor`` is None or too few points).
+    """
     n = len(points)
     if factor is None or n <= k + 1:
         return np.ones(n, dtype=bool)
@@ -157,7 +160,8 @@ def adaptive_count(
     predicted: Float[np.ndarray, "P 3"], observed: Float[np.ndarray, "N 3"], options: CompletionOptions
 ) -> int:
     """The points a part needs: area of the predicted complete surface (its count over its own
-    density) times the scan's density, clipped to [``min_output``, ``max_output``]."""
+    density) times the scan's density, clipped to [``min_output``, ``max_output``].
+    """
     rho_pred = surface_density(predicted, options.density_k)
     rho_obs = surface_density(observed, options.density_k)
     if rho_pred <= 0 or rho_obs <= 0:
@@ -168,7 +172,8 @@ def adaptive_count(
 
 def resample_indices(n_points: int, n: int, points: np.ndarray, seed: int) -> np.ndarray:
     """Indices of exactly ``n`` points in farthest-point order (the network's seeds are the first
-    ``n_coarse``): FPS when there are more, all of them FPS-ordered plus random repeats when fewer."""
+    ``n_coarse``): FPS when there are more, all of them FPS-ordered plus random repeats when fewer.
+    """
     if n_points > n:
         return farthest_point_sample(points, n, seed=seed)
     idx = farthest_point_sample(points, n_points, seed=seed)
@@ -178,7 +183,7 @@ def resample_indices(n_points: int, n: int, points: np.ndarray, seed: int) -> np
 
 
 def predict(model: CompletionNetwork, partial: Float[np.ndarray, "N 3"], device: str = "cpu") -> np.ndarray:
-    """partial (N, 3) float32 unit sphere (N = the network's input_points) -> fine (n_fine, 3) float32."""
+    """Partial (N, 3) float32 unit sphere (N = the network's input_points) -> fine (n_fine, 3) float32."""
     with torch.inference_mode():
         _, fine = model(torch.from_numpy(np.ascontiguousarray(partial, dtype=np.float32))[None].to(device))
     return fine[0].float().cpu().numpy()
@@ -252,7 +257,8 @@ def complete(
 
 def chamfer(a: Float[np.ndarray, "N 3"], b: Float[np.ndarray, "M 3"]) -> dict[str, float]:
     """Symmetric Chamfer distances between point sets: ``cd_l1`` = 0.5 (mean d(a->b) + mean d(b->a))
-    (PCN's CD-L1 / 2) and ``cd_l2`` = mean d(a->b)^2 + mean d(b->a)^2 (as FMPNet/PCN report it)."""
+    (PCN's CD-L1 / 2) and ``cd_l2`` = mean d(a->b)^2 + mean d(b->a)^2 (as FMPNet/PCN report it).
+    """
     da = knn(np.asarray(a, np.float32), np.asarray(b, np.float32), 1).dists[:, 0].astype(np.float64)
     db = knn(np.asarray(b, np.float32), np.asarray(a, np.float32), 1).dists[:, 0].astype(np.float64)
     return {"cd_l1": 0.5 * (da.mean() + db.mean()), "cd_l2": float((da**2).mean() + (db**2).mean())}

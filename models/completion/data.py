@@ -51,7 +51,8 @@ class PairConfig:
 def prepare_observed(points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """points_mm: (N, 3) a scan without floor returns -> ((M, 3) float32 every cleaned point in the
     unit frame, centre (3,), scale), as the pipeline hands a scan to the method: ``clean`` with the
-    default config, then ``normalize_unit_sphere``."""
+    default config, then ``normalize_unit_sphere``.
+    """
     from models.structures import PointCloud
 
     cloud, _ = clean(PointCloud(points=np.asarray(points_mm, dtype=np.float32), units="mm"), CleanConfig())
@@ -80,7 +81,8 @@ def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarra
 def pair_from_mesh(mesh, preset: str, seed: int, n_partial: int = 2048, n_complete: int = 8192):
     """One pair straight from a mesh (tests, benches without shards): scan it with ``preset``
     (floor returns dropped) -> (partial (n_partial, 3) float32 unit frame, complete
-    (n_complete, 3) float32 surface samples in the same frame)."""
+    (n_complete, 3) float32 surface samples in the same frame).
+    """
     from models.data.sampling import surface_samples
     from models.data.scanner import scan_mesh_detailed
 

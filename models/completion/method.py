@@ -69,12 +69,13 @@ def reconstruct_two_stage(
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
     options: CompletionOptions = DEFAULT_OPTIONS,
 ) -> MethodResult:
-    """cloud in the unit sphere -> ``MethodResult`` in the same frame (see module docstring):
+    """Cloud in the unit sphere -> ``MethodResult`` in the same frame (see module docstring):
     ``completed`` the completed cloud (normals set, ``meta["observed"]`` (N,) bool) or None when
     completion did not run or was not used; ``report["completion"]``: {"mode", "ran", "used",
     "coverage_estimate", "auto_coverage", "noise_estimate", "auto_noise", "density",
     "target_points", "passes", "outliers_removed", "observed_points", "inferred_points",
-    "seconds"}; ``report["inference"]`` as ``reconstruct_network``'s."""
+    "seconds"}; ``report["inference"]`` as ``reconstruct_network``'s.
+    """
     import time
 
     from models.nets.methods import reconstruct_network

@@ -1,5 +1,6 @@
 """What the pipeline takes from a method's result after de-normalisation: the completed cloud and
-the completion / provenance metrics. Torch-free, so the pipeline can call it for every method."""
+the completion / provenance metrics. Torch-free, so the pipeline can call it for every method.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ def completion_outputs(
     """For the pipeline: (the completed cloud in the scan's frame and units with the scan's
     ``offset``, or None; metrics entries ``{"completion": ..., "provenance": ...}`` (empty when the
     method reports neither)). ``result``: what the method returned; ``local``: its mesh
-    de-normalised."""
+    de-normalised.
+    """
     metrics: dict = {}
     info = result.report.get("completion")
     if info:

@@ -50,7 +50,8 @@ def annotate(
 ) -> Mesh:
     """``mesh`` and ``observed`` in the same (unit-sphere) frame -> ``mesh`` with vertex attributes
     ``distance_to_scan`` (V,) float32 in scan units (unit distance / ``scale``, the pipeline's
-    normalisation scale) and ``observed`` (V,) uint8."""
+    normalisation scale) and ``observed`` (V,) uint8.
+    """
     tau = observed_tau(observed, config)
     if len(mesh.vertices) == 0:
         d = np.zeros(0, dtype=np.float32)
@@ -77,7 +78,8 @@ def vertex_areas(mesh: Mesh) -> np.ndarray:
 
 def provenance_summary(mesh: Mesh) -> dict | None:
     """``{"observed_surface_share", "observed_vertex_share", "max_distance_to_scan"}`` for a mesh
-    annotated by ``annotate``; None when it carries no provenance."""
+    annotated by ``annotate``; None when it carries no provenance.
+    """
     flags = mesh.vertex_attributes.get("observed")
     if flags is None or len(mesh.vertices) == 0:
         return None

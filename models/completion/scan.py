@@ -35,7 +35,8 @@ def complete_scan(
     in the same frame: ``points`` (M, 3) float32 observed first then inferred, ``observed`` (M,)
     flags, ``normals``, ``predicted`` and ``gap`` in the input's units; ``coverage`` and
     ``noise`` as measured in the unit sphere. Raises ``InvalidInput`` for an empty or degenerate
-    scan (``normalize_unit_sphere``)."""
+    scan (``normalize_unit_sphere``).
+    """
     cloud, _ = clean(PointCloud(points=np.asarray(points, dtype=np.float32)), CleanConfig())
     unit, transform = normalize_unit_sphere(cloud)
     result = complete(model, unit.points, options, seed=seed, device=device)

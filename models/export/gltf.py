@@ -88,7 +88,8 @@ def _primitive(builder: _Builder, mesh: Mesh, origin: np.ndarray) -> dict:
 
 def root_node(frame: UpFrame, children: list[int]) -> dict:
     """The scene's one root: a rotation taking the scan's up direction to glTF's +Y (none when the
-    scan is Y-up), over ``children`` in the scan's frame; its ``extras`` say how to undo it."""
+    scan is Y-up), over ``children`` in the scan's frame; its ``extras`` say how to undo it.
+    """
     node: dict = {"name": "scan_frame", "children": children, "extras": {"up": frame.to_dict()}}
     if frame.axis != "+y":
         # glTF matrices are column-major
@@ -122,7 +123,8 @@ def write_glb(
     frame: UpFrame = DEFAULT_FRAME,
 ) -> None:
     """Write ``mesh`` (in metres, the scan's frame) and optional coarser ``lower_levels`` to one
-    GLB at ``path``, under a root node that stands the scan's ``frame.up`` on glTF's +Y."""
+    GLB at ``path``, under a root node that stands the scan's ``frame.up`` on glTF's +Y.
+    """
     builder = _Builder()
     levels = [mesh, *lower_levels]
     origin = float32_origin(np.asarray(mesh.vertices, dtype=np.float64))

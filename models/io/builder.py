@@ -153,7 +153,8 @@ class CloudBuilder:
         """Add rows. xyz: (n, 3) any float; normals (n, 3); colors (n, 3) any numeric; intensity (n,);
         scan_index (n,). Every call must pass the same set of attributes. ``local``: xyz already has
         the builder's (explicit) offset removed and is float32-ready; ``known_finite``: the caller
-        guarantees finite coordinates (integer-coded formats), so the check is skipped."""
+        guarantees finite coordinates (integer-coded formats), so the check is skipped.
+        """
         n = len(xyz)
         self.rows_read += n
         if n == 0:
@@ -221,7 +222,8 @@ class CloudBuilder:
         no_returns: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> PointCloud:
         """The finished cloud; raises ``no_points`` / ``all_non_finite`` when nothing is left.
-        ``no_returns``: a gridded scan's no-return directions (K, 3) and their scan index (K,)."""
+        ``no_returns``: a gridded scan's no-return directions (K, 3) and their scan index (K,).
+        """
         meta = dict(meta or {})
         if self.rows_read == 0:
             raise InvalidInput("the file holds no points", code="no_points")

@@ -93,7 +93,8 @@ E57_DECODED_BYTES_PER_POINT = 7 * 8 + 2 * 2 + 20
 def read_e57(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
     """All scans of an E57 file, poses applied. ``max_bytes``: refuse a file whose scans declare
     more points than fit in this many decoded bytes, before any scan is read (E57's binary
-    sections are bit-packed: a small file can declare billions of points)."""
+    sections are bit-packed: a small file can declare billions of points).
+    """
     check_xml(extract_xml(source.buffer))
     import pye57
 
@@ -182,7 +183,8 @@ def _readable_grid(header) -> bool:
 def _collect_empty_cells(grid: NoReturnCollector, index: int, header, data: dict, xyz: np.ndarray) -> None:
     """A gridded scan's cells that hold no valid point, within the valid points' own index range
     (the header's bounds are untrusted and may only narrow it), are its no-returns; the valid
-    points fix the sweep, in the scan's own frame (the pose undone)."""
+    points fix the sweep, in the scan's own frame (the pose undone).
+    """
     rows = np.asarray(data["rowIndex"], np.int32)
     cols = np.asarray(data["columnIndex"], np.int32)
     if len(rows) < 16:

@@ -35,7 +35,8 @@ FIT_SAMPLE = 50_000
 def grid_strides(rows: int, cols: int, cap: int = MAX_NO_RETURNS_PER_SCAN) -> tuple[int, int]:
     """(row stride, column stride): keep every k-th row and column of a ``rows x cols`` grid so
     that at most about ``cap`` cells are looked at (a bin of the range image spans a few cells,
-    so thinning loses little); a grid narrow in one axis is thinned along the other."""
+    so thinning loses little); a grid narrow in one axis is thinned along the other.
+    """
     rows, cols = max(int(rows), 1), max(int(cols), 1)
     stride = max(1, int(np.ceil(np.sqrt(rows * cols / cap))))
     if rows < stride:  # one row kept: thin the columns alone
@@ -52,7 +53,8 @@ def spherical_directions(
 ) -> np.ndarray | None:
     """Unit directions (K, 3) float32 of the ``empty`` (row, column) cells, from the returns'
     cells (N, 2) and directions (N, 3) in the scanner's own frame (z up, the sweep's axes);
-    None when azimuth and elevation are not affine in the indices."""
+    None when azimuth and elevation are not affine in the indices.
+    """
     if len(empty) == 0:
         return np.zeros((0, 3), np.float32)
     sample = _fit_sample(cells, directions)
@@ -85,7 +87,8 @@ def spherical_directions(
 
 def _azimuth_model(cells: np.ndarray, azimuth: np.ndarray):
     """Azimuth as an affine function of (row, column), unwrapped along the axis it steps with;
-    None when neither index orders it."""
+    None when neither index orders it.
+    """
     centre = np.angle(np.exp(1j * azimuth).mean())
     relative = np.angle(np.exp(1j * (azimuth - centre)))
     if np.ptp(relative) < 1.5 * np.pi:
@@ -126,7 +129,8 @@ def pinhole_directions(
 ) -> np.ndarray | None:
     """Unit directions (K, 3) float32 of the ``empty`` (u, v) pixels of a pinhole camera, from
     the returns' pixels (N, 2) and their directions (N, 3) from the camera centre, in the cloud's
-    frame; None when no single ``M`` with ``d ~ M @ (u, v, 1)`` explains the returns."""
+    frame; None when no single ``M`` with ``d ~ M @ (u, v, 1)`` explains the returns.
+    """
     if len(empty) == 0:
         return np.zeros((0, 3), np.float32)
     sample = _fit_sample(pixels, directions)
@@ -160,7 +164,8 @@ def pinhole_directions(
 
 def _fit_sample(cells: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The returns a fit uses: (cells (n, 2) float64, unit directions (n, 3) float64) of the
-    finite, non-zero ones, at most ``FIT_SAMPLE``; None when fewer than 16 are left."""
+    finite, non-zero ones, at most ``FIT_SAMPLE``; None when fewer than 16 are left.
+    """
     cells, directions = np.asarray(cells, np.float64), np.asarray(directions, np.float64)
     ok = np.isfinite(directions).all(axis=1) & (np.abs(directions).sum(axis=1) > 0)
     cells, directions = cells[ok], directions[ok]
@@ -207,9 +212,10 @@ class NoReturnCollector:
         return (cells[:, 0] % self.strides[0] == 0) & (cells[:, 1] % self.strides[1] == 0)
 
     def add(self, cells: np.ndarray, directions: np.ndarray, hit: np.ndarray) -> None:
-        """cells (n, 2) int (row, column) or (v, u); directions (n, 3) of the returns (rows where
+        """Cells (n, 2) int (row, column) or (v, u); directions (n, 3) of the returns (rows where
         ``hit`` is False are ignored); hit (n,) bool. Only a sample of the returns is kept: the
-        fit needs ``FIT_SAMPLE`` of them."""
+        fit needs ``FIT_SAMPLE`` of them.
+        """
         keep = self.on_lattice(cells)
         returns = np.flatnonzero(keep & hit)
         if len(returns) > FIT_SAMPLE:
@@ -220,7 +226,8 @@ class NoReturnCollector:
 
     def end_scan(self, scan: int, rotation: np.ndarray | None = None) -> None:
         """Fit the scan's grid and keep its no-return directions (``rotation`` (3, 3), row
-        vectors: ``d_cloud = d_scanner @ rotation``; a scale in it is divided out)."""
+        vectors: ``d_cloud = d_scanner @ rotation``; a scale in it is divided out).
+        """
         empty = np.concatenate(self._empty) if self._empty else np.zeros((0, 2), np.int64)
         room = MAX_NO_RETURNS_PER_FILE - self._kept
         if len(empty) and room > 0:

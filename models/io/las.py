@@ -185,7 +185,8 @@ def _integer_recentring(header, scales, offsets, recentre):
 
 def read_las(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
     """LAS or LAZ (decided by the header's compression bit). ``max_bytes``: refuse a LAZ whose
-    header declares more decompressed point records than this, before decoding any."""
+    header declares more decompressed point records than this, before decoding any.
+    """
     import laspy
 
     precheck_header(source.buffer)

@@ -83,7 +83,8 @@ _UNDECODABLE = frozenset({"KHR_draco_mesh_compression", "EXT_meshopt_compression
 def check_glb_geometry(buffer, max_bytes: int | None) -> None:
     """Refuse a GLB whose accessors declare more decoded data than ``max_bytes`` (an accessor
     without a buffer view is ``count`` zeros: a few bytes of JSON can declare gigabytes), or
-    that needs a compression extension we cannot decode."""
+    that needs a compression extension we cannot decode.
+    """
     tree = _glb_json(buffer)
     required = set(tree.get("extensionsRequired") or ()) & _UNDECODABLE
     if required:
@@ -107,7 +108,8 @@ def check_glb_geometry(buffer, max_bytes: int | None) -> None:
 
 def _glb_frame(source: Source, fmt: str) -> tuple[str | None, UpFrame | None]:
     """A GLB's declared units and, for one that c2r3d wrote, the up frame whose root rotation
-    trimesh applied (undone by the readers, so the mesh comes back in the scan's frame)."""
+    trimesh applied (undone by the readers, so the mesh comes back in the scan's frame).
+    """
     if fmt != "glb":
         return None, None
     extras = read_glb_metadata(source.buffer)
@@ -140,7 +142,8 @@ def read_mesh_vertices(
     source: Source, fmt: str, *, max_points=None, units=None, seed=0, max_bytes=None
 ) -> PointCloud:
     """The vertices of a mesh file as a cloud (vertex colours kept when the file has them);
-    ``max_bytes`` caps a GLB's declared decoded geometry (``check_glb_geometry``)."""
+    ``max_bytes`` caps a GLB's declared decoded geometry (``check_glb_geometry``).
+    """
     if fmt == "obj":
         return _obj_vertices(source, max_points=max_points, units=units, seed=seed)
     mesh = _load(source, fmt, max_bytes)

@@ -160,7 +160,8 @@ def read_pcd(source: Source, *, max_points=None, units=None, seed=0, max_bytes=N
 
 def _organised_no_returns(rows: np.ndarray, width: int, height: int, viewpoint) -> NoReturnCollector | None:
     """The ``NaN`` pixels of an organised cloud as a camera's no-return directions (row-major
-    pixels; the camera at the viewpoint), or None without a viewpoint."""
+    pixels; the camera at the viewpoint), or None without a viewpoint.
+    """
     if viewpoint is None or len(rows) != width * height:
         return None
     collector = NoReturnCollector("pinhole")

@@ -326,7 +326,8 @@ def _binary_elements(buffer, header: PlyHeader, wanted: set[str]) -> dict[str, o
 
 def _ascii_elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, object]:
     """Parse ascii elements from a text stream over the file: scalar rows in chunks of
-    ``ASCII_CHUNK`` lines through ``np.loadtxt`` into one preallocated structured array."""
+    ``ASCII_CHUNK`` lines through ``np.loadtxt`` into one preallocated structured array.
+    """
     out: dict[str, object] = {}
     ends_cleanly = bytes(source.buffer[-1:]) in (b"\n", b"\r")
     with source.stream() as raw:
@@ -492,7 +493,8 @@ def _check_trailing(source: Source, header: PlyHeader) -> None:
 
 def read_ply_mesh(source: Source, *, units=None) -> Mesh:
     """PLY triangle mesh. Polygons are fan-triangulated; extra scalar vertex properties become
-    ``vertex_attributes``."""
+    ``vertex_attributes``.
+    """
     header = parse_header(source.buffer)
     vertex = header.element("vertex")
     face = header.element("face")
@@ -621,7 +623,8 @@ def write_cloud_ply(cloud: PointCloud, stream) -> None:
 
 def write_mesh_ply(mesh: Mesh, stream, comments: list[str] | None = None) -> None:
     """Binary little-endian PLY mesh: double x/y/z, optional float normals, every (V,) entry of
-    ``vertex_attributes`` as a vertex property of its own dtype, triangle faces."""
+    ``vertex_attributes`` as a vertex property of its own dtype, triangle faces.
+    """
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
     if mesh.vertex_normals is not None:
         fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]

@@ -18,7 +18,8 @@ MAX_NESTING_COMPONENTS = 64
 def _consistent_winding(faces: np.ndarray) -> np.ndarray:
     """Flip faces so that neighbours across every manifold edge traverse it in opposite
     directions (propagated over the face adjacency; non-orientable parts keep a tree-consistent
-    choice)."""
+    choice).
+    """
     f = faces
     n_f = len(f)
     he = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -47,7 +48,8 @@ def _consistent_winding(faces: np.ndarray) -> np.ndarray:
 def nesting_depths(v: np.ndarray, f: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
     """(n_comp,) int: how many other closed components enclose each component (0: outermost;
     odd: a cavity wall). A winding-number probe at one vertex per component, the others oriented
-    outward; all zeros above ``MAX_NESTING_COMPONENTS`` components (the test is skipped)."""
+    outward; all zeros above ``MAX_NESTING_COMPONENTS`` components (the test is skipped).
+    """
     depths = np.zeros(n_comp, dtype=np.int64)
     if not 1 < n_comp <= MAX_NESTING_COMPONENTS:
         return depths
@@ -65,7 +67,8 @@ def nesting_depths(v: np.ndarray, f: np.ndarray, labels: np.ndarray, n_comp: int
 
 def _orient_components(v: np.ndarray, f: np.ndarray, labels: np.ndarray, n_comp: int) -> np.ndarray:
     """Orient each component outward (positive signed volume) unless it is nested inside an odd
-    number of other components (a cavity wall), which is oriented inward."""
+    number of other components (a cavity wall), which is oriented inward.
+    """
     out = f.copy()
     want_positive = nesting_depths(v, f, labels, n_comp) % 2 == 0
     for c in range(n_comp):
@@ -101,5 +104,6 @@ def clean_mesh(mesh: Mesh, min_component_share: float = 0.01) -> Mesh:
 
 def is_watertight(mesh: Mesh) -> bool:
     """Closed and consistently wound after welding coincident vertices (every edge has exactly
-    two faces, traversing it in opposite directions)."""
+    two faces, traversing it in opposite directions).
+    """
     return topology.is_watertight(mesh.vertices, mesh.faces)

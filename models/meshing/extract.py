@@ -80,7 +80,7 @@ def _check(config: MeshingConfig) -> None:
 
 
 def _evaluate(occupancy: Occupancy, points: np.ndarray, chunk: int) -> np.ndarray:
-    """occupancy over (M, 3) float32 points in chunks -> (M,) float32, checked."""
+    """Occupancy over (M, 3) float32 points in chunks -> (M,) float32, checked."""
     out = np.empty(len(points), dtype=np.float32)
     for start in range(0, len(points), chunk):
         part = points[start : start + chunk]
@@ -124,7 +124,8 @@ def extract_dense(
     occupancy: Occupancy, config: MeshingConfig = MeshingConfig(), progress: ProgressFn = no_progress
 ) -> MeshingResult:
     """Evaluate the occupancy on every point of the full grid, then marching cubes (the
-    reference the coarse-to-fine path is tested against). Queries: (resolution + 1)^3."""
+    reference the coarse-to-fine path is tested against). Queries: (resolution + 1)^3.
+    """
     _check(config)
     t0 = time.perf_counter()
     r = config.resolution
@@ -148,7 +149,8 @@ def extract_coarse_to_fine(
     occupancy: Occupancy, config: MeshingConfig = MeshingConfig(), progress: ProgressFn = no_progress
 ) -> MeshingResult:
     """Coarse-to-fine extraction (see module doc); the same surface as ``extract_dense``
-    wherever the surface is resolved at ``base_resolution``, for a fraction of the queries."""
+    wherever the surface is resolved at ``base_resolution``, for a fraction of the queries.
+    """
     _check(config)
     t0 = time.perf_counter()
     ratio = config.resolution / config.base_resolution

@@ -63,7 +63,8 @@ def winding_inside(mesh: Mesh, queries: np.ndarray) -> np.ndarray:
 
 def volumetric_iou(pred: Mesh, ref: Mesh, n_points: int = 100_000, seed: int = 0) -> float:
     """IoU of the solids bounded by ``pred`` and ``ref`` (winding-number inside test), estimated
-    on ``n_points`` uniform points in the union of their bounding boxes."""
+    on ``n_points`` uniform points in the union of their bounding boxes.
+    """
     lo = np.minimum(pred.vertices.min(axis=0), ref.vertices.min(axis=0))
     hi = np.maximum(pred.vertices.max(axis=0), ref.vertices.max(axis=0))
     q = np.random.default_rng(seed).uniform(lo, hi, size=(n_points, 3))

@@ -67,7 +67,8 @@ class AnchoredOccupancy:
         level: float,
     ):
         """field: the network's occupancy; points, normals: the observed scan with outward unit
-        normals, same frame; near, far: in that frame's units; level: the field's iso-level."""
+        normals, same frame; near, far: in that frame's units; level: the field's iso-level.
+        """
         self.field = field
         self.scan = HoppeOccupancy(points, normals)
         self.index = self.scan.index
@@ -102,7 +103,8 @@ def should_anchor(
 ) -> tuple[bool, dict]:
     """Whether ``mode`` anchors this scan, and a report {"mode", "anchored", "noise_estimate",
     "max_noise"} (the estimate only where ``auto`` needed it). ``scan_index`` (N,) int, the view
-    of each point, or None: ``auto`` measures the noise per view (``view_noise_estimate``)."""
+    of each point, or None: ``auto`` measures the noise per view (``view_noise_estimate``).
+    """
     check_anchor(mode)
     report: dict = {"mode": mode, "anchored": False, "noise_estimate": None, "max_noise": config.max_noise}
     if mode == "off" or normals is None or len(points) < 4:
@@ -124,7 +126,8 @@ def anchored_field(
     config: AnchorConfig = AnchorConfig(),
 ) -> AnchoredOccupancy:
     """``field`` anchored to the observed ``points`` (outward ``normals``); ``cell``: the grid's
-    cell size in the points' frame (``near`` and ``far`` are in cells)."""
+    cell size in the points' frame (``near`` and ``far`` are in cells).
+    """
     return AnchoredOccupancy(field, points, normals, config.near * cell, config.far * cell, level)
 
 

@@ -138,7 +138,7 @@ class CompletionNetwork(nn.Module):
     def forward(
         self, partial: Float[Tensor, "B N 3"]
     ) -> tuple[Float[Tensor, "B S 3"], Float[Tensor, "B F 3"]]:
-        """partial (B, N, 3) in farthest-point order -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3))."""
+        """Partial (B, N, 3) in farthest-point order -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3))."""
         features, latent = self.encode(partial)
         return self.decode(partial, features, latent)
 

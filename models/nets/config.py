@@ -61,11 +61,11 @@ class NetConfig:
 
     @property
     def latent_dim(self) -> int:
-        """channels of the encoded points handed to the decoder"""
+        """Channels of the encoded points handed to the decoder"""
         return self.widths[-1]
 
     def level_sizes(self, n_points: int) -> tuple[int, ...]:
-        """points at each level for ``n_points`` inputs: (N, M_1, ..., M_5)."""
+        """Points at each level for ``n_points`` inputs: (N, M_1, ..., M_5)."""
         sizes = [n_points]
         for r in self.sample_ratios:
             sizes.append(max(1, round(sizes[-1] * r)))

@@ -98,8 +98,9 @@ def reconstruct_grid_prior(
     progress: ProgressFn = no_progress,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
 ) -> Mesh:
-    """cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
-    ``params.sight`` the scanners' free space is outside."""
+    """Cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
+    ``params.sight`` the scanners' free space is outside.
+    """
     net = load_grid_prior(Path(checkpoint_dir))
     progress("encode", 0.0)
     field = GridPriorField(net, cloud.points, cloud.normals, params.sight)

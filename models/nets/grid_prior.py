@@ -126,7 +126,7 @@ class LocalTerms:
         self.box_centre, self.box_half = (lo + hi) / 2, (hi - lo) / 2 + spacing
 
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """query (M, 3) -> (hoppe (M,), distance (M,), box (M,)) float32."""
+        """Query (M, 3) -> (hoppe (M,), distance (M,), box (M,)) float32."""
         q = np.ascontiguousarray(query, dtype=np.float32)
         res = self.index.query(q, self.k)
         d2 = res.dists.astype(np.float32) ** 2
@@ -163,7 +163,8 @@ def grid_inputs(
 ) -> np.ndarray:
     """Rasterise one scan: points (N, 3) unit sphere with outward normals, optional
     ``models.preprocess.sight.SightLines`` -> (C, R, R, R) float32 with C = len(GRID_CHANNELS),
-    axes (channel, x, y, z)."""
+    axes (channel, x, y, z).
+    """
     r = config.resolution
     p = np.asarray(points, dtype=np.float32)
     n = np.asarray(normals, dtype=np.float32)
@@ -204,7 +205,8 @@ def _block(c_in: int, c_out: int) -> nn.Sequential:
 
 class GridPriorNet(nn.Module):
     """grid (B, C, R, R, R) + queries (B, M, 3) unit sphere + terms (B, M, T) -> logits (B, M),
-    C = len(GRID_CHANNELS), T = len(QUERY_TERMS)."""
+    C = len(GRID_CHANNELS), T = len(QUERY_TERMS).
+    """
 
     def __init__(self, config: GridPriorConfig = GridPriorConfig()):
         super().__init__()

@@ -90,7 +90,8 @@ class InferenceConfig:
 
 def resample(points: Float[np.ndarray, "N 3"], n: int, seed: int) -> np.ndarray:
     """Exactly ``n`` points: FPS when there are more, all of them plus random repeats when fewer
-    (training saw the same repeats for small scans)."""
+    (training saw the same repeats for small scans).
+    """
     if len(points) > n:
         return points[farthest_point_sample(points, n, seed=seed)]
     if len(points) < n:
@@ -166,7 +167,8 @@ def with_views(inference: InferenceConfig, params: MethodParams) -> InferenceCon
 
 def view_transforms(views: int, seed: int) -> list[np.ndarray]:
     """``views`` orthogonal (3, 3) matrices: the identity, then random rotations (Haar, from
-    ``seed``), every second one composed with the mirror x -> -x (training saw both)."""
+    ``seed``), every second one composed with the mirror x -> -x (training saw both).
+    """
     rng = np.random.default_rng(seed + 7919)
     out = [np.eye(3)]
     for i in range(1, views):
@@ -208,7 +210,8 @@ def network_field(
     config: InferenceConfig = InferenceConfig(),
 ) -> NetworkOccupancy | AveragedOccupancy:
     """The occupancy field of a cloud (any size, unit sphere): ``config.views`` views, each
-    resampled to the network's ``n`` input points with its own seed."""
+    resampled to the network's ``n`` input points with its own seed.
+    """
     pts = np.asarray(points, dtype=np.float32)
     fields = [
         NetworkOccupancy(net, resample(pts, n, seed + i), device, config, transform)
@@ -227,7 +230,8 @@ def meshing_config(resolution: int, chunk: int, level: float = 0.5) -> MeshingCo
 
 def iso_level(loaded: LoadedNetworks) -> float:
     """The occupancy level the weights were calibrated for (``iso_level`` in the weights
-    record, chosen on validation parts by ``models.train.export``); 0.5 when absent."""
+    record, chosen on validation parts by ``models.train.export``); 0.5 when absent.
+    """
     return float(loaded.record.get("iso_level", 0.5))
 
 
@@ -246,7 +250,8 @@ def reconstruct_network(
 
     ``observed``: the scan the field is anchored to (``params.anchor``, ``models.nets.anchor``;
     outward normals needed, else nothing is anchored); None: ``cloud`` itself. The two-stage
-    method passes the scan while ``cloud`` is its completed cloud."""
+    method passes the scan while ``cloud`` is its completed cloud.
+    """
     if params.resolution < 8:
         raise InvalidInput(f"resolution must be >= 8, got {params.resolution}", code="invalid_option")
     loaded = get_networks(params.device, checkpoint_dir)

@@ -51,7 +51,8 @@ class SupportConfig:
 
 def _incidence_cosines(points, normals, scanners, scan_index) -> np.ndarray:
     """(R,) cosine between each point's normal and the direction to its own scanner (the best of
-    all scanners when the view of each point is unknown)."""
+    all scanners when the view of each point is unknown).
+    """
     to_scanners = scanners[None, :, :] - points[:, None, :]  # (R, S, 3)
     to_scanners /= np.maximum(np.linalg.norm(to_scanners, axis=2, keepdims=True), 1e-12)
     cosines = np.einsum("rsc,rc->rs", to_scanners, normals)
@@ -71,7 +72,8 @@ def support_plane(
     """The height of the plane the scanned part stood on (z, points' frame) or None, and a report
     {"applied", "height", "rim_span", "rim_incidence"} (rim_span: the smaller of the rim's x and y
     shares; rim_incidence: the median cosine). ``normals``: outward unit normals; ``scan_index``
-    (N,): each point's scanner, or None."""
+    (N,): each point's scanner, or None.
+    """
     report: dict = {"applied": False, "height": None, "rim_span": None, "rim_incidence": None}
     p = np.asarray(points, dtype=np.float64)
     if scanner_positions is None or len(scanner_positions) == 0 or normals is None or len(p) < 16:
@@ -99,7 +101,8 @@ def support_plane(
 
 class SupportedOccupancy:
     """``field`` intersected with the half-space above ``height`` (module docstring): callable
-    (M, 3) float32 -> (M,) float32 in [0, 1]."""
+    (M, 3) float32 -> (M,) float32 in [0, 1].
+    """
 
     def __init__(
         self,

@@ -30,7 +30,8 @@ def sha256_file(path: Path) -> str:
 
 def grid_prior_record(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> dict:
     """The grid prior's record (config, SHA-256, provenance) once its weights file matches it;
-    ``WeightsUnavailable`` saying what is wrong otherwise."""
+    ``WeightsUnavailable`` saying what is wrong otherwise.
+    """
     checkpoint_dir = Path(checkpoint_dir)
     record_path, path = checkpoint_dir / GRID_RECORD, checkpoint_dir / GRID_FILE
     if not record_path.is_file() or not path.is_file():

@@ -17,7 +17,8 @@ def grid_coordinates(resolution: int, half_extent: float, index: np.ndarray) -> 
 
 def upsample_linear(values: np.ndarray) -> np.ndarray:
     """(r+1,)*3 -> (2r+1,)*3 trilinear upsampling: even indices copy, odd ones average their
-    neighbours along each axis in turn (separable, so exactly trilinear)."""
+    neighbours along each axis in turn (separable, so exactly trilinear).
+    """
     out = np.asarray(values, dtype=np.float32)
     for axis in range(3):
         n = out.shape[axis]
@@ -40,7 +41,8 @@ def upsample_linear(values: np.ndarray) -> np.ndarray:
 
 def straddling_cells(values: np.ndarray, level: float) -> np.ndarray:
     """(r+1,)*3 corner values -> (r,)*3 bool: cells with at least one corner > level and one
-    corner <= level (the cells marching cubes puts triangles in)."""
+    corner <= level (the cells marching cubes puts triangles in).
+    """
     v = np.asarray(values)
     corners = [v[a:a + v.shape[0] - 1, b:b + v.shape[1] - 1, c:c + v.shape[2] - 1]
                for a in (0, 1) for b in (0, 1) for c in (0, 1)]  # fmt: skip
@@ -55,7 +57,8 @@ def straddling_cells(values: np.ndarray, level: float) -> np.ndarray:
 
 def cell_points_mask(cells: np.ndarray) -> np.ndarray:
     """(r,)*3 bool cells at resolution r -> (2r+1,)*3 bool: the 27 points of each marked cell
-    on the grid refined once (corners, edge midpoints, face centres, centre)."""
+    on the grid refined once (corners, edge midpoints, face centres, centre).
+    """
     r = cells.shape[0]
     mask = np.zeros((2 * r + 1,) * 3, dtype=bool)
     for a in range(3):

@@ -18,7 +18,8 @@ def merge_vertices(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weld vertices that coincide (exactly, or on a grid ``tolerance`` wide) and drop faces that
     collapse to fewer than three distinct vertices. Returns ``(vertices (V', 3) float64,
-    faces (F', 3) int64)``; unreferenced vertices are removed."""
+    faces (F', 3) int64)``; unreferenced vertices are removed.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(v) == 0 or len(f) == 0:
@@ -53,7 +54,8 @@ def is_edge_manifold(faces: Int[np.ndarray, "F 3"]) -> bool:
 
 def is_closed_oriented(faces: Int[np.ndarray, "F 3"]) -> bool:
     """Every directed half-edge occurs exactly once and its twin occurs too: each edge has two
-    faces that traverse it in opposite directions (closed, consistently wound)."""
+    faces that traverse it in opposite directions (closed, consistently wound).
+    """
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0:
         return False
@@ -90,7 +92,8 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Divergence-theorem volume; positive for a closed mesh wound counter-clockwise seen from
-    outside (outward normals). Meaningless for open meshes."""
+    outside (outward normals). Meaningless for open meshes.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0:
@@ -102,6 +105,7 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def is_watertight(vertices: Float[np.ndarray, "V 3"], faces: Int[np.ndarray, "F 3"]) -> bool:
     """Closed and consistently oriented after welding coincident vertices (see
-    ``is_closed_oriented``). Vertex-only contacts (two solids touching at a point) pass."""
+    ``is_closed_oriented``). Vertex-only contacts (two solids touching at a point) pass.
+    """
     _v, f = merge_vertices(vertices, faces)
     return is_closed_oriented(f)

@@ -90,7 +90,8 @@ def drop_unseen_enclosed(
     Such a shell is the method's guess (a learned field leaves small voids deep inside thick
     solids), not the scan's: from outside a part an enclosed void cannot be seen. A void whose wall
     was sampled (a cloud taken from CAD with its inner surfaces) is kept. The outer surface is
-    never removed, so a watertight mesh stays watertight."""
+    never removed, so a watertight mesh stays watertight.
+    """
     from models.meshing.clean import nesting_depths
     from models.ops.topology import face_components
 
@@ -136,7 +137,8 @@ def refine_to_observed(
     """mesh, scan points with oriented unit normals (same frame), radius in that frame's units
     -> (the refined mesh; {"moved_share", "mean_move", "max_move", "iterations",
     "smooth_iterations", "dropped_enclosed"}). The faces stay unless ``drop_unseen_enclosed``
-    removes a shell."""
+    removes a shell.
+    """
     dropped = 0
     if config.drop_unseen_enclosed:
         mesh, dropped = drop_unseen_enclosed(mesh, points, radius)

@@ -66,7 +66,8 @@ def _duplicate_keep(points: np.ndarray, tolerance: float) -> np.ndarray:
 
 def statistical_outliers(points: np.ndarray, k: int, std_ratio: float) -> np.ndarray:
     """(N,) bool, True where the mean distance to the ``k`` nearest other points exceeds
-    ``mean + std_ratio * std`` of that score over the cloud (open3d's rule)."""
+    ``mean + std_ratio * std`` of that score over the cloud (open3d's rule).
+    """
     n = len(points)
     if n <= 2:
         return np.zeros(n, dtype=bool)

@@ -31,7 +31,8 @@ ORIENT_K = 8
 
 def pca_normals(points: Float[np.ndarray, "N 3"], k: int = 16) -> Float[np.ndarray, "N 3"]:
     """Unoriented unit normals: the eigenvector of the smallest covariance eigenvalue of each
-    point's ``k`` nearest neighbours (itself included). Returns (N, 3) float32."""
+    point's ``k`` nearest neighbours (itself included). Returns (N, 3) float32.
+    """
     p = np.asarray(points, dtype=np.float32)
     k = min(k, len(p))
     idx = knn(p, p, k).idx
@@ -49,7 +50,8 @@ def orient_towards_viewpoints(
     scan_index: Int[np.ndarray, " N"] | None = None,
 ) -> Float[np.ndarray, "N 3"]:
     """Flip each normal to face its scanner: ``scanner_positions[scan_index]`` where the index is
-    valid, the nearest scanner position otherwise. Returns (N, 3) float32."""
+    valid, the nearest scanner position otherwise. Returns (N, 3) float32.
+    """
     p = np.asarray(points, dtype=np.float64)
     sp = np.asarray(scanner_positions, dtype=np.float64).reshape(-1, 3)
     view = np.empty_like(p)
@@ -71,7 +73,8 @@ def orient_consistently(
     points: Float[np.ndarray, "N 3"], normals: Float[np.ndarray, "N 3"], k: int = ORIENT_K
 ) -> Float[np.ndarray, "N 3"]:
     """Globally consistent orientation without viewpoints (MST propagation, then each connected
-    component flipped so most normals point away from its centroid). Returns (N, 3) float32."""
+    component flipped so most normals point away from its centroid). Returns (N, 3) float32.
+    """
     p = np.asarray(points, dtype=np.float32)
     n = np.asarray(normals, dtype=np.float32)
     total = len(p)
@@ -114,7 +117,8 @@ def estimate_normals(cloud: PointCloud, k: int = 16) -> PointCloud:
 
 def noise_estimate(points: Float[np.ndarray, "N 3"], k: int = 16, sample: int = 4096, seed: int = 0) -> float:
     """Median RMS distance of each point's ``k`` neighbours to their PCA plane, over the median
-    nearest-neighbour spacing (at most ``sample`` query points, drawn with ``seed``); 0 below k points."""
+    nearest-neighbour spacing (at most ``sample`` query points, drawn with ``seed``); 0 below k points.
+    """
     p = np.asarray(points, dtype=np.float32)
     if len(p) <= k:
         return 0.0

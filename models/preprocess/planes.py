@@ -23,7 +23,8 @@ def ransac_plane(
     allowed: callable = lambda n: True,
 ) -> tuple[np.ndarray, float, np.ndarray] | None:
     """The plane with the most inliers among ``iterations`` three-point hypotheses whose normal
-    passes ``allowed(normal)``, refitted to its inliers: (normal, d, inlier mask) or None."""
+    passes ``allowed(normal)``, refitted to its inliers: (normal, d, inlier mask) or None.
+    """
     p = np.asarray(points, dtype=np.float64)
     if len(p) < 3:
         return None

@@ -130,7 +130,8 @@ class SightLines:
 
     def transformed(self, center: np.ndarray, scale: float) -> SightLines:
         """The same lines of sight in the frame ``(x - center) * scale`` (a uniform scale and a
-        shift keep every direction: only origins, depths and margins change)."""
+        shift keep every direction: only origins, depths and margins change).
+        """
         c = np.asarray(center, dtype=np.float64)
         views = [
             replace(
@@ -146,7 +147,8 @@ class SightLines:
 
     def classify(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
         """(M,) int8: ``FREE`` (2), ``NEAR`` (1) or ``UNKNOWN`` (0), the most informative over views
-        (free wins over near: a point seen through by one scanner is empty whatever another saw)."""
+        (free wins over near: a point seen through by one scanner is empty whatever another saw).
+        """
         q = np.asarray(query, dtype=np.float32).reshape(-1, 3)
         label = np.zeros(len(q), dtype=np.int8)
         for view in self.views:
@@ -174,7 +176,8 @@ class SightLines:
     @staticmethod
     def _lookup(view: _View, q: np.ndarray, *images: np.ndarray) -> tuple[np.ndarray, ...]:
         """(M,) range of each query from the view's scanner, then (M,) the query's bin value in
-        each of ``images`` ((H, W) range images of the view; inf outside the window)."""
+        each of ``images`` ((H, W) range images of the view; inf outside the window).
+        """
         # float32 is ample for a bin of a few milliradians and halves the cost of the trig
         d = q - view.origin.astype(np.float32)
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -199,7 +202,8 @@ def _image_coords(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Range-image coordinates of directions ``d`` (M, 3) float32: the tangent-plane (gnomonic)
     coordinates of a narrow view (no trigonometry per query; directions behind the scanner map
-    to NaN, which no bin holds), else relative azimuth and elevation."""
+    to NaN, which no bin holds), else relative azimuth and elevation.
+    """
     if basis is None:
         return _angles(d, r, centre_azimuth)
     ahead = d @ basis[0]
@@ -219,7 +223,8 @@ def _angles(d: np.ndarray, r: np.ndarray, centre_azimuth: float) -> tuple[np.nda
 def usable_poses(cloud: PointCloud, inside_allowed: bool = False) -> tuple[bool, str]:
     """Whether the cloud's scanner poses can be lines of sight, and why not. ``inside_allowed``:
     a pose inside the points' bounding box is no reason to refuse (a scanner standing in the room
-    it scanned; the layered-returns test still refuses a pose that is no viewpoint)."""
+    it scanned; the layered-returns test still refuses a pose that is no viewpoint).
+    """
     poses = cloud.scanner_positions
     if poses is None or len(poses) == 0:
         return False, "no scanner poses"
@@ -246,7 +251,8 @@ def usable_poses(cloud: PointCloud, inside_allowed: bool = False) -> tuple[bool,
 def implausible_viewpoint(cloud: PointCloud, config: SightConfig | None = None) -> str | None:
     """Why one of the cloud's scanner poses cannot be where its returns were seen from
     (``layered_share`` above ``max_layered_share``), or None. The cloud has poses; several poses
-    need a scan index (views without one are not checked)."""
+    need a scan index (views without one are not checked).
+    """
     config = config or SightConfig()
     poses = np.asarray(cloud.scanner_positions, dtype=np.float64).reshape(-1, 3)
     if len(poses) > 1 and cloud.scan_index is None:
@@ -269,7 +275,8 @@ def layered_share(points: np.ndarray, origin: np.ndarray, config: SightConfig | 
     """Share of a view's returns (N, 3) that lie behind another return of their own range-image
     bin by more than a tenth of the view's extent. A scanner returns the first surface along each
     ray, so a genuine view has almost none (a few at silhouette edges); a pose that is no viewpoint
-    (an identity pose under the part, say) bins front and back surfaces together."""
+    (an identity pose under the part, say) bins front and back surfaces together.
+    """
     config = config or SightConfig()
     p = np.asarray(points, dtype=np.float64)
     d32 = (p - np.asarray(origin, np.float64)).astype(np.float32)
@@ -416,7 +423,8 @@ def _build_view(
 def _narrow_view_basis(d: np.ndarray, r: np.ndarray, max_deg: float) -> np.ndarray | None:
     """(3, 3) float32 rows (view axis, two image axes) when every return lies within ``max_deg``
     of the mean direction, so tangent-plane bins stay within a factor cos^-2 of their angular
-    width; None for a wide (panoramic) view."""
+    width; None for a wide (panoramic) view.
+    """
     unit = d / np.maximum(r, 1e-30)[:, None]
     axis = unit.mean(axis=0)
     norm = float(np.linalg.norm(axis))
@@ -469,13 +477,15 @@ class CarvedOccupancy:
 
 def config_for(mode: str) -> SightConfig:
     """The ``SightConfig`` of a ``models.modes.SightMode``: ``misses`` also takes a gridded scan's
-    no-return directions as empty rays, ``auto`` only the space in front of the returns."""
+    no-return directions as empty rays, ``auto`` only the space in front of the returns.
+    """
     return SightConfig(no_return_rays=mode == SightMode.MISSES)
 
 
 def sight_report(cloud: PointCloud, sight: SightLines | None, mode: str) -> dict:
     """What ``metrics.sight_lines`` says: whether lines of sight were used, from how many views,
-    and (filled in by the method) how much they removed."""
+    and (filled in by the method) how much they removed.
+    """
     if mode == "off":
         return {"used": False, "reason": "sight_lines=off"}
     if sight is None:

@@ -72,7 +72,8 @@ def infer_up(
     config: UpConfig = UpConfig(),
 ) -> UpFrame:
     """The scan's up direction and its source (module docstring). ``floor_normal``: the up-side
-    normal of a floor that scene clean-up already found."""
+    normal of a floor that scene clean-up already found.
+    """
     if override is not None:
         return UpFrame(parse_up(override), "option")
     if floor_normal is not None:
@@ -103,7 +104,8 @@ def depth_camera_frame(cloud: PointCloud) -> bool:
 
 def floor_under_scanners(cloud: PointCloud, config: UpConfig = UpConfig()) -> str | None:
     """The axis of a floor's up normal when the scan has genuine poses all above one large,
-    axis-aligned plane on whose side the other returns lie; else None."""
+    axis-aligned plane on whose side the other returns lie; else None.
+    """
     if cloud.scanner_positions is None or len(cloud) < 100 or not usable_poses(cloud)[0]:
         return None
     rng = np.random.default_rng(config.seed)

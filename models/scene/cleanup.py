@@ -135,7 +135,8 @@ class SceneCleanReport:
 def _sample(points: np.ndarray, limit: int, threshold: float, seed: int) -> np.ndarray:
     """At most ``limit`` points, spread evenly: a seeded random pre-pick of 10 x ``limit`` (so the
     voxel pass never sorts a 50 M point scan: it cost 2 minutes at 10 M), then one point per
-    ``threshold``-wide voxel (near-scanner floor is far denser than the rest), then a random cut."""
+    ``threshold``-wide voxel (near-scanner floor is far denser than the rest), then a random cut.
+    """
     rng = np.random.default_rng(seed)
     if len(points) > 10 * limit:
         points = points[np.sort(rng.choice(len(points), 10 * limit, replace=False))]
@@ -157,7 +158,8 @@ def radius_outliers(points: Float[np.ndarray, "N 3"], radius: float, min_neighbo
 
 def far_from_scanner(cloud: PointCloud, max_range: float) -> np.ndarray:
     """(N,) bool, True where a point lies farther than ``max_range`` from its scanner (the one
-    ``scan_index`` names, else the nearest scanner position); all False without poses."""
+    ``scan_index`` names, else the nearest scanner position); all False without poses.
+    """
     poses = cloud.scanner_positions
     if poses is None or len(poses) == 0:
         return np.zeros(len(cloud), dtype=bool)

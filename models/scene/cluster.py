@@ -137,7 +137,8 @@ def segment_objects(
 ) -> tuple[list[SceneObject], np.ndarray, dict]:
     """Split ``cloud`` into objects: (records sorted by point count, (N,) int64 object index of
     every point with -1 for noise and debris, report {"gap", "clusters", "objects", "debris_points",
-    "noise_points"})."""
+    "noise_points"}).
+    """
     if len(cloud) == 0:
         raise InvalidInput("no points left to separate into objects", code="no_points")
     pts = cloud.points

@@ -1,5 +1,6 @@
 """What the scene stages do before per-object reconstruction (a declaration the per-object
-options carry, importing nothing of the scene path itself)."""
+options carry, importing nothing of the scene path itself).
+"""
 
 from __future__ import annotations
 

@@ -44,7 +44,8 @@ def write_scene_glb(
     """One GLB at ``path`` with a named node per (name, mesh) under the up-rotation root
     (``models.export.gltf.root_node``); meshes in any known units (scaled to metres here), all in
     one frame. ``node_extras[name]`` becomes that node's ``extras``; ``floor``, when given, is
-    one more node named ``floor``."""
+    one more node named ``floor``.
+    """
     if not objects:
         raise InvalidInput("a scene needs at least one object", code="empty_mesh")
     named = list(objects) + ([("floor", floor)] if floor is not None else [])
@@ -90,7 +91,8 @@ def write_scene_glb(
 def floor_mesh(metrics: dict, objects, margin: float = 0.1) -> Mesh | None:
     """The floor that scene clean-up removed, as a rectangle on its plane under the objects'
     bounding boxes (``margin`` of their footprint added each side), facing up; None without one.
-    ``metrics``: a scene reconstruction's metrics (plane in the local frame, ``offset``)."""
+    ``metrics``: a scene reconstruction's metrics (plane in the local frame, ``offset``).
+    """
     planes = [p for p in metrics.get("scene", {}).get("clean", {}).get("planes", []) if p["kind"] == "floor"]
     if not planes or not objects:
         return None
@@ -131,7 +133,8 @@ def export_scene(
     ``ReconstructionResult.objects``) under ``out_dir``: artifacts {"objects/NN/mesh.glb": path,
     ..., "scene.glb": path} and a report {"objects": {name: export report}}. ``scene.glb`` holds
     each object's record and metrics in its node's ``extras``, and ``floor`` (``floor_mesh``) as
-    a node of its own when given."""
+    a node of its own when given.
+    """
     out_dir = Path(out_dir)
     options = ExportOptions() if options is None else options
     artifacts: dict[str, Path] = {}

@@ -50,7 +50,8 @@ VECTOR_COUNTS: dict[str, tuple[int, ...]] = {
 
 def parse_numbers(value, counts: tuple[int, ...], name: str) -> list[float] | None:
     """``"1,2,3"`` or ``[1, 2, 3]`` -> ``[1.0, 2.0, 3.0]`` with one of ``counts`` values;
-    None/blank -> None; ``InvalidInput(invalid_option)`` naming ``name`` otherwise."""
+    None/blank -> None; ``InvalidInput(invalid_option)`` naming ``name`` otherwise.
+    """
     if value is None or (isinstance(value, str) and not value.strip()):
         return None
     try:
@@ -69,7 +70,8 @@ def parse_numbers(value, counts: tuple[int, ...], name: str) -> list[float] | No
 
 def parse_vector(value, name: str) -> list[float] | None:
     """A vector option (a key of ``VECTOR_COUNTS``) as numbers; ``up`` also takes an axis name
-    (``+z``, ``-y``, ...; ``models.export.frame.parse_up``) and comes back as a unit vector."""
+    (``+z``, ``-y``, ...; ``models.export.frame.parse_up``) and comes back as a unit vector.
+    """
     if name == "up" and value is not None and not (isinstance(value, str) and not value.strip()):
         return list(parse_up(value))
     return parse_numbers(value, VECTOR_COUNTS[name], name)

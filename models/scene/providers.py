@@ -83,7 +83,8 @@ def run_maybe_tiled(
 ) -> tuple[Mesh | None, dict]:
     """The tiled mesh of ``unit`` (points in the pipeline's unit sphere; ``scale`` = unit-sphere
     units per scan unit) when ``tiling`` asks for it, else (None, report): the caller runs the
-    method whole. The report always says what was decided and why."""
+    method whole. The report always says what was decided and why.
+    """
     if tiling.mode == "off":
         return None, {"tiled": False, "reason": "tiling off"}
     if method.name not in OCCUPANCY_PROVIDERS:

@@ -68,7 +68,8 @@ def prepare_scene(
     """Region, clean-up and separation: [(record or None for mode single, object cloud)], the
     scene report, and the lines of sight of every return in the region (floor, walls and the
     other objects see space empty around each object too; None without usable poses or with
-    ``sight_lines=off``). ``options`` is a ``models.pipeline.ReconstructOptions``."""
+    ``sight_lines=off``). ``options`` is a ``models.pipeline.ReconstructOptions``.
+    """
     scene: SceneConfig = options.scene
     report: dict = {"mode": scene.mode}
     t = time.perf_counter()
@@ -126,7 +127,8 @@ def reconstruct_scene(
 ) -> ReconstructionResult:
     """The scene path of ``models.reconstruct.reconstruct`` (see the module docstring); returns a
     ``ReconstructionResult`` whose ``objects`` hold one ``ObjectResult`` per object in mode
-    ``all`` (empty otherwise)."""
+    ``all`` (empty otherwise).
+    """
     start = time.perf_counter()
     parts, report, sight = prepare_scene(cloud, options, progress)
     floors = [p["normal"] for p in report.get("clean", {}).get("planes", []) if p["kind"] == "floor"]

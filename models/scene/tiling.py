@@ -196,7 +196,8 @@ def plan_tiles(
     """Decide whether and how ``points`` (N, 3) are tiled. ``units_per_scan_unit`` converts the
     config's lengths (scan units) into the points' frame (the pipeline's unit-sphere scale);
     ``queries_per_second`` and ``build_seconds`` (per tile) are the provider's measured speed.
-    A plan over ``config.max_tiles`` does not count occupied tiles (it is refused anyway)."""
+    A plan over ``config.max_tiles`` does not count occupied tiles (it is refused anyway).
+    """
 
     def occupied_of(origin: np.ndarray, blocks: tuple[int, int, int]) -> int:
         width = plan_cell * config.tile_cells
@@ -224,7 +225,8 @@ def plan_extent(
     build_seconds: float = 0.0,
 ) -> TilePlan:
     """The plan of an object known only by its bounding box (scan units), e.g. a crop of a scan
-    too large to parse before the job is accepted: every tile counts as occupied (an upper bound)."""
+    too large to parse before the job is accepted: every tile counts as occupied (an upper bound).
+    """
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     return _plan(
         lo,
@@ -347,7 +349,8 @@ def _block_values(
     tiles: _Tiles, block: tuple[int, int, int], lattice_cells: np.ndarray
 ) -> tuple[np.ndarray, int]:
     """(tile_cells + 1)^3 values of a block (trilinear from the coarse grid where no surface is
-    near) and the query count."""
+    near) and the query count.
+    """
     cfg, plan = tiles.config, tiles.plan
     b = cfg.tile_cells
     ratio = 2**LEVELS

@@ -1,4 +1,4 @@
-"""Train the completion network (Chamfer-L1 + a normal loss), resumable, logged, seeded.
+r"""Train the completion network (Chamfer-L1 + a normal loss), resumable, logged, seeded.
 
     python -m models.completion.data --shards data/train --out data/completion/train.npz --chunk 40
     python -m models.completion.data --shards data/val --out data/completion/val.npz
@@ -152,7 +152,8 @@ def normal_loss(
 ) -> Tensor:
     """Mean tangent-plane residual ``|(x_j - t_i) . n_i|`` over each point i of ``points`` and its
     ``k`` nearest neighbours j (i itself included), with t_i, n_i the nearest target point and its
-    unit normal; 0 when every neighbourhood lies in the plane of its matched surface point."""
+    unit normal; 0 when every neighbourhood lies in the plane of its matched surface point.
+    """
     match = nearest(points, target)  # (B, N)
     t = _gather(target, match)  # (B, N, 3)
     n = _gather(target_normals, match)
@@ -185,8 +186,9 @@ def _augment(
 def make_batch(
     pairs: PairSet, idx: np.ndarray, target_points: int, rng: np.random.Generator, augment: bool
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """partial (B, N, 3), target (B, target_points, 3) and its unit normals (B, target_points, 3),
-    all in the partial's unit frame."""
+    """Partial (B, N, 3), target (B, target_points, 3) and its unit normals (B, target_points, 3),
+    all in the partial's unit frame.
+    """
     ps, ts, ns = [], [], []
     for i in idx:
         tgt, nrm = pairs.target(int(i))
@@ -233,7 +235,8 @@ def evaluate(
     """Fine output over pairs ``idx`` (fixed targets: seed 0, no augmentation): mean CD-L1
     ``cd_l1`` and ``normal_consistency``, the mean ``|n_pca . n_true|`` between the PCA normals
     the pipeline would estimate on the fine output (16 neighbours) and the true normal of each
-    point's nearest target point."""
+    point's nearest target point.
+    """
     from models.preprocess.normals import pca_normals
 
     model.eval()

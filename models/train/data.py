@@ -212,7 +212,8 @@ def completed_cloud(partial: np.ndarray, seed: int) -> np.ndarray:
     """(n, 3) float64 partial scan in the part's frame -> (m, 3) float64 stage-1 completion in
     the same frame, by ``models.completion.scan.complete_scan`` (clean, unit sphere, complete,
     back), the stage ``c2r3d`` runs at inference, minus the auto skip. A scan that the cleaner
-    rejects as degenerate is fed as it is (inference would refuse it; training just moves on)."""
+    rejects as degenerate is fed as it is (inference would refuse it; training just moves on).
+    """
     from models.completion.method import DEFAULT_OPTIONS, get_completion_network
     from models.completion.scan import complete_scan
     from models.errors import InvalidInput
@@ -268,7 +269,8 @@ def with_query_pool(
 ) -> TrainPart:
     """``part`` with a labelled query pool: ``n_uniform`` uniform in the bounding box padded by
     ``padding`` x its largest extent, ``n_near`` surface samples offset by N(0, sigma^2),
-    sigma = 0.01 or 0.03 x the largest extent (half each; ~0.02 / 0.06 of the unit sphere)."""
+    sigma = 0.01 or 0.03 x the largest extent (half each; ~0.02 / 0.06 of the unit sphere).
+    """
     if part.pool is not None:
         return part
     rng = np.random.default_rng(seed)
@@ -420,7 +422,8 @@ def _generated(
     (``models.data.generate`` may still be writing them), otherwise made on the fly with the same
     family and seed and scanned with three of the generator's presets. With ``make_missing``
     False a missing shard raises FileNotFoundError instead (the stream then draws another part:
-    on a loaded 2-core machine, making parts in the loader starves training)."""
+    on a loaded 2-core machine, making parts in the loader starves training).
+    """
 
     def source(indices: range, data_dir: Path | None) -> Iterator[Callable[[], TrainPart]]:
         from models.data.generate import part_of, scan_seed, shard_name

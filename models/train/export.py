@@ -49,7 +49,8 @@ def calibrate_level(
 ) -> dict:
     """Mean validation IoU per level of ``LEVELS`` and the best level (ties: the lower level),
     for the field inference builds with ``views`` test-time views (1: the network's own forward
-    on the validation batch)."""
+    on the validation batch).
+    """
     from models.nets.methods import InferenceConfig, network_field
     from models.train.data import SampleConfig
     from models.train.occupancy import TrainConfig, build_val_batches
@@ -80,7 +81,8 @@ def recalibrate(
     checkpoint_dir: Path, views: int, val_dir: Path | None = Path("data/val"), val_parts: int = 16
 ) -> dict:
     """Calibrate the iso-level of shipped weights again for ``views`` test-time views; rewrites
-    only the level fields of the record (the weights file and its hash are untouched)."""
+    only the level fields of the record (the weights file and its hash are untouched).
+    """
     from models.checkpoints import OCCUPANCY_RECORD, load_networks
 
     loaded = load_networks(Path(checkpoint_dir), "cpu")
@@ -146,7 +148,8 @@ def _cli() -> None:
     ) -> None:
         """Export run/which into out (occupancy.pt + occupancy.json) with an iso-level calibrated
         for ``views`` test-time views; with --recalibrate-only, calibrate the weights already in
-        ``out`` again (record only)."""
+        ``out`` again (record only).
+        """
         if recalibrate_only:
             record = recalibrate(out, views, val_dir, val_parts)
         else:

@@ -249,7 +249,8 @@ def batch_of(examples: list[dict], queries: int, rng: np.random.Generator) -> tu
 
 def hoppe_iou(examples: list[dict]) -> float:
     """Query IoU of ``implicit-hoppe``'s inside test (Hoppe distance intersected with the points'
-    box): the classical reference the network's val IoU is read against."""
+    box): the classical reference the network's val IoU is read against.
+    """
     inter = union = 0
     hoppe, box = QUERY_TERMS.index("hoppe"), QUERY_TERMS.index("box")
     for e in examples:
@@ -285,7 +286,8 @@ def evaluate(net: GridPriorNet, examples: list[dict]) -> dict:
 
 def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_val: int = 64) -> None:
     """Train (or resume from ``run_dir/last.pt``) until ``config.steps``; every ``val_every``
-    steps the val split's IoU goes to ``run_dir/log.jsonl`` and the best weights to ``best.pt``."""
+    steps the val split's IoU goes to ``run_dir/log.jsonl`` and the best weights to ``best.pt``.
+    """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     net_config = get_grid_config(config.preset)

@@ -1,4 +1,4 @@
-"""Train the occupancy network (BCE on occupancy samples), resumable, logged, seeded.
+r"""Train the occupancy network (BCE on occupancy samples), resumable, logged, seeded.
 
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 \\
     MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1 \\
@@ -234,7 +234,8 @@ def with_ablations(net_cfg: NetConfig, ablate: str) -> NetConfig:
 def warm_start_offset_scale(weights: Path) -> float:
     """The decoder offset scale that ``weights`` were trained with: from the export's sidecar
     ``<name>.json`` (``net_config.offset_scale``), else the run's ``config.json`` beside a
-    checkpoint; 1.0 (the value before the option existed) when neither names it."""
+    checkpoint; 1.0 (the value before the option existed) when neither names it.
+    """
     for meta, key in ((weights.with_suffix(".json"), "net_config"), (weights.parent / "config.json", "net")):
         if meta.exists():
             return float(json.loads(meta.read_text()).get(key, {}).get("offset_scale", 1.0))
@@ -245,7 +246,8 @@ def rescale_offset_weights(state: dict, from_scale: float, to_scale: float) -> d
     """Weights that compute the same function when the decoder's offset scale changes from
     ``from_scale`` to ``to_scale``: the offset columns (the last 3 inputs) of the decoder's first
     layer are divided by the ratio. Adam's steps are about the same size whatever the scale, so
-    after the change the offset weights effectively learn ``to_scale / from_scale`` times faster."""
+    after the change the offset weights effectively learn ``to_scale / from_scale`` times faster.
+    """
     key = "decoder.relative.net.0.weight"
     if from_scale == to_scale or key not in state:
         return state

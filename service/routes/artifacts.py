@@ -91,7 +91,8 @@ def file_response(request: Request, path, etag: str, media_type: str, filename: 
 def stream_response(request: Request, store, key: str, etag: str, media_type: str, filename: str) -> Response:
     """The same answers as ``file_response`` for a store without local files (S3): the object
     streamed from the store, one ``Range`` -> 206 (one ranged GetObject). Several ranges are
-    answered with the whole object (200), which RFC 9110 allows."""
+    answered with the whole object (200), which RFC 9110 allows.
+    """
     if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
         return Response(status_code=304, headers={"ETag": etag})
     size, _ = store.stat(key)
@@ -132,7 +133,8 @@ def get_artifact(
 ) -> Response:
     """An artifact of a succeeded job: ``mesh.<ext>`` / ``mesh_lod<k>.<ext>`` for each requested
     format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``;
-    with ``mode=all`` also ``objects/NN/mesh.<ext>`` (+ LODs) and ``scene.glb``."""
+    with ``mode=all`` also ``objects/NN/mesh.<ext>`` (+ LODs) and ``scene.glb``.
+    """
     artifact = artifact_of(jobs.get_job(session, tenant, job_id), name)
     if not isinstance(store, LocalArtifactStore):
         etag = f'"{artifact["sha256"]}"'

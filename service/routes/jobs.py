@@ -89,7 +89,8 @@ async def restart_job(
     body: JobRestart | None = None,
 ) -> JobPublic:
     """Run a finished, failed or cancelled job again, optionally with changed options (any of
-    /reconstruct's, scene options included, validated as /reconstruct validates them)."""
+    /reconstruct's, scene options included, validated as /reconstruct validates them).
+    """
     job = await run_in_threadpool(
         submission.restart_from_body,
         job_id,

@@ -27,7 +27,8 @@ router = APIRouter()
 
 def _inlined(schema: dict) -> dict:
     """A model's JSON schema with its ``$defs`` references replaced by the definitions: the
-    schema sits inside the OpenAPI document, where ``#/$defs/...`` would not resolve."""
+    schema sits inside the OpenAPI document, where ``#/$defs/...`` would not resolve.
+    """
     defs = schema.get("$defs", {})
 
     def resolve(node):
@@ -171,7 +172,8 @@ async def estimate(
     request: Request, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: SubmitterDep
 ) -> EstimatePublic:
     """The same form as ``/reconstruct``: the same checks (4xx for what it would refuse) and the
-    job's estimated memory and time, without storing the file or creating a job."""
+    job's estimated memory and time, without storing the file or creating a job.
+    """
     form = await parse_multipart(request, submission.incoming_dir(settings), max_files=2)
     try:
         return await run_in_threadpool(

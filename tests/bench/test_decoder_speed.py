@@ -1,5 +1,6 @@
 """bench.decoder_speed: every setting meshes the same input; float32 pass sizes give one mesh,
-more views another one with as many times the queries."""
+more views another one with as many times the queries.
+"""
 
 from __future__ import annotations
 

@@ -15,7 +15,8 @@ from models.structures import Mesh, PointCloud
 
 def _recording_run_case(seen: list, *fields: str):
     """A stand-in for ``bench.quality.run_case`` that appends the named arguments of each call to
-    ``seen`` and returns the row ``run_case`` would label, without measuring anything."""
+    ``seen`` and returns the row ``run_case`` would label, without measuring anything.
+    """
     import bench.quality as quality
 
     def fake_run_case(case, method, config, refine="off", views=None, anchor="auto", sight="auto"):

@@ -1,5 +1,6 @@
 """bench.refine_variants: one reconstruction per input, one scored row per variant, Poisson
-beside them; a rerun reads the cache instead of reconstructing again."""
+beside them; a rerun reads the cache instead of reconstructing again.
+"""
 
 from __future__ import annotations
 

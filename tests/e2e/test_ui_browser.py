@@ -68,7 +68,8 @@ def save_screenshot(png: bytes, name: str, artifacts_dir: Path) -> None:
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     """``c2r3d serve`` in its own process group; stopped (TERM, then KILL) in ``finally``.
-    Yields (base URL, data directory)."""
+    Yields (base URL, data directory).
+    """
     tmp = tmp_path_factory.mktemp("serve")
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("C2R3D_")}
@@ -317,7 +318,8 @@ def test_ui_job_list_shows_progress_failures_and_sends_the_key(page):
 def test_ui_georeferenced_mesh_with_per_vertex_distances(page, tmp_path):
     """A job whose GLB sits at UTM-sized coordinates and carries ``_DISTANCE_TO_SCAN`` (answers
     stubbed in the browser): the page centres in float64, so points 2 cm off a 1 m sphere measure
-    2 cm, not the ~0.5 m float32 step at 5e6 m; the mesh colours by its own distances."""
+    2 cm, not the ~0.5 m float32 step at 5e6 m; the mesh colours by its own distances.
+    """
     from models.export.gltf import write_glb
     from models.structures import Mesh
 
@@ -417,7 +419,8 @@ def _y_down_camera_pcd(path: Path) -> None:
 
 def _silhouette(pixels: np.ndarray, border: int = 8) -> tuple[float, float]:
     """(height, width) in pixels of what differs from the viewer's clear colour 0x20242c, inside
-    a ``border`` (the canvas's rounded corners show the page behind), stray pixels ignored."""
+    a ``border`` (the canvas's rounded corners show the page behind), stray pixels ignored.
+    """
     inner = pixels[border:-border, border:-border]
     drawn = np.abs(inner - np.array([0x20, 0x24, 0x2C], dtype=np.float32)).max(axis=2) > 24
     rows, cols = np.nonzero(drawn)

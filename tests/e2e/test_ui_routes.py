@@ -1,6 +1,7 @@
 """The page's files as the API serves them (no browser): `/`, `/ui/...`, security headers, 404s,
 and that every module the page imports is really shipped (a missing vendored file would only
-show up as a blank page in a browser)."""
+show up as a blank page in a browser).
+"""
 
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ FAST = {"resolution": 64, "metric_points": 5_000}
 
 @pytest.fixture(scope="module")
 def part_mm() -> trimesh.Trimesh:
-    """sphere of radius 50 mm centred at (1000, 2000, 30) mm in the scan's local frame"""
+    """Sphere of radius 50 mm centred at (1000, 2000, 30) mm in the scan's local frame"""
     mesh = trimesh.creation.icosphere(subdivisions=4, radius=50.0)
     mesh.apply_translation([1000.0, 2000.0, 30.0])
     return mesh

@@ -68,7 +68,7 @@ def start_standin_worker(
 
 @contextlib.contextmanager
 def chaos_stack(tmp: Path, *, workers: int = 2, task_seconds: float = 0.5, **settings):
-    """uvicorn API + ``workers`` stand-in workers on the machine's Redis and a fresh PostgreSQL DB."""
+    """Uvicorn API + ``workers`` stand-in workers on the machine's Redis and a fresh PostgreSQL DB."""
     with scale_out_stack(tmp, workers=0, **{**CHAOS_SETTINGS, **settings}) as stack:
         stack.task_seconds = task_seconds
         for _ in range(workers):
@@ -219,7 +219,8 @@ def run_chaos(
 ) -> ChaosReport:
     """Submit ``jobs`` from ``clients`` threads while a killer applies ``kills`` (one every
     ``kill_every_s``) and ``disrupt(record)`` runs, then wait until every accepted job is terminal
-    and audit the result."""
+    and audit the result.
+    """
     rng = random.Random(seed)
     task_seconds = stack.task_seconds
     report = ChaosReport(
@@ -350,7 +351,8 @@ def job_artifacts(stack: Stack, job_id: str) -> list[dict]:
 
 class PrivateRedis:
     """A ``redis-server`` of its own on a free loopback port, no persistence (a restart loses every
-    message, the harshest case); ``kill`` / ``terminate`` and ``start`` again on the same port."""
+    message, the harshest case); ``kill`` / ``terminate`` and ``start`` again on the same port.
+    """
 
     def __init__(self, logs: Path):
         from tests.worker.helpers import free_port
@@ -397,7 +399,8 @@ class PrivateRedis:
 
 class TcpProxy:
     """A loopback TCP forwarder (threads) in front of ``target_port``; ``down()`` closes the listener
-    and every forwarded connection (the database becomes unreachable), ``up()`` listens again."""
+    and every forwarded connection (the database becomes unreachable), ``up()`` listens again.
+    """
 
     def __init__(self, target_port: int):
         from tests.worker.helpers import free_port
@@ -517,7 +520,8 @@ def tenant_keys(stack: Stack, *tenants_: str) -> list[str]:
 
 class RawRequest:
     """One HTTP/1.1 request over a raw socket, its body sent piece by piece when the test says so
-    (what httpx cannot do: stall, trickle, or keep sending after the server has answered)."""
+    (what httpx cannot do: stall, trickle, or keep sending after the server has answered).
+    """
 
     def __init__(self, base_url: str, method: str, path: str, headers: dict[str, str], timeout: float = 30):
         import socket

@@ -1,7 +1,8 @@
 """``uvicorn --factory tests.reliability.small_disk_api:create_app``: the production app on a disk of
 ``SMALL_DISK_QUOTA_BYTES`` (the free space its upload guard sees is that quota minus what the
 artifact store and the staging folder hold). Stands in for a small tmpfs, which this machine cannot
-mount; the app, its guard and its cleanup are the production code, only the free-space probe differs."""
+mount; the app, its guard and its cleanup are the production code, only the free-space probe differs.
+"""
 
 from __future__ import annotations
 

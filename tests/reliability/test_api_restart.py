@@ -3,7 +3,8 @@ SIGKILLed or SIGTERMed; each client then retries with the same Idempotency-Key o
 
 Promised: exactly one job per key, whose stored input is the client's exact bytes; a retry returns
 the job the interrupted request created (if it got that far); no staging file is left behind
-(``service.app.sweep_staging`` at start-up, age limit lowered to 1 s here)."""
+(``service.app.sweep_staging`` at start-up, age limit lowered to 1 s here).
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Broker restarts under load (issue table row 2): a private ``redis-server`` with no persistence,
-killed with SIGKILL and restarted, then stopped with SIGTERM and restarted, while jobs are submitted."""
+killed with SIGKILL and restarted, then stopped with SIGTERM and restarted, while jobs are submitted.
+"""
 
 from __future__ import annotations
 

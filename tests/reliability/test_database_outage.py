@@ -1,6 +1,7 @@
 """The job store becomes unreachable or locked (issue table row 11, "DB locked -> 503"): a TCP proxy
 in front of PostgreSQL is closed and reopened under a real app; a SQLite store's write lock is held
-by another connection past its busy timeout. Every answer is the JSON error shape."""
+by another connection past its busy timeout. Every answer is the JSON error shape.
+"""
 
 from __future__ import annotations
 
@@ -78,7 +79,8 @@ async def scenario(settings: Settings, proxy: TcpProxy, tmp_path) -> None:
 def test_a_locked_sqlite_store_answers_503_after_its_busy_timeout_and_reads_go_on(tmp_path):
     """Another process holds SQLite's write lock (``BEGIN IMMEDIATE``) past the store's 30 s busy
     timeout: a write answers 503 ``database_unavailable`` with Retry-After, reads keep working (WAL),
-    and once the lock is gone the same write succeeds."""
+    and once the lock is gone the same write succeeds.
+    """
     import sqlite3
 
     settings = Settings(data_dir=tmp_path, broker_url=f"redis://{REDIS_HOST}:{REDIS_PORT}/{redis_test_db()}")

@@ -1,5 +1,6 @@
 """Duplicate delivery and the poison job against real workers (issue: at-least-once delivery,
-exactly one recorded result; a job that kills its worker every time ends failed, no loop)."""
+exactly one recorded result; a job that kills its worker every time ends failed, no loop).
+"""
 
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ Against a real uvicorn on a 6 MiB disk (``small_disk_api``: the free-space probe
 is production code): a body whose Content-Length cannot fit is refused 507 before it is sent; a
 chunked body that fills the disk is cut off 507 mid-stream; its partial file is removed; the job
 accepted before is untouched; deleting it frees the space and the next upload is accepted. In
-process: a write that fails with ENOSPC from the file system itself is the same 507."""
+process: a write that fails with ENOSPC from the file system itself is the same 507.
+"""
 
 from __future__ import annotations
 

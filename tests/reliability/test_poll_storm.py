@@ -1,6 +1,7 @@
 """Poll storms (issue table row 11): one tenant polling ``GET /jobs/{id}`` from many threads against a
 real uvicorn gets 429 with Retry-After past its read bucket, while another tenant polling at the same
-time keeps getting fast 200s; the stormer is served again after the Retry-After."""
+time keeps getting fast 200s; the stormer is served again after the Retry-After.
+"""
 
 from __future__ import annotations
 

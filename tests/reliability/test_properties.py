@@ -1,6 +1,7 @@
 """Hypothesis properties (issue table row 6): the normalisation round trip, translation and scale
 invariance of the normalised frame the pipeline works in, Chamfer symmetry, typed errors (never
-NaN) for degenerate input."""
+NaN) for degenerate input.
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Slow request bodies (issue table row 11, "slow uploads time out"): raw-socket clients against a real
 uvicorn that stall mid-body, or trickle a byte at a time (slowloris), get a 408 JSON error and their
 connection closed within the configured bounds; their staging files are gone; a slow but honest
-upload above the floor still gets its 202."""
+upload above the floor still gets its 202.
+"""
 
 from __future__ import annotations
 

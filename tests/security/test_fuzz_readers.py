@@ -3,7 +3,8 @@ in its own process, seeded with the real samples, for ``C2R3D_FUZZ_SECONDS`` eac
 default; ``C2R3D_FUZZ_JOBS`` harnesses at a time, 3 by default). Only ``InvalidInput`` may leave
 a reader; libFuzzer fails an input that takes more than 10 s or 2 GiB. A crashing input is
 saved under the pytest tmp dir and its path is in the failure message. The long run is
-``python -m tests.security.fuzz_readers --seconds 600``."""
+``python -m tests.security.fuzz_readers --seconds 600``.
+"""
 
 from __future__ import annotations
 
@@ -58,7 +59,8 @@ def test_fuzzed_reader_lets_only_typed_input_errors_out(fmt, fuzz_results):
 @pytest.mark.timeout(120)
 def test_a_reader_that_panics_fails_its_harness_and_saves_the_input(tmp_path):
     """The harness can fail: a BaseException outside ``Exception`` (as pyo3's PanicException is)
-    escaping ``read_cloud`` ends the child non-zero with the input on disk."""
+    escaping ``read_cloud`` ends the child non-zero with the input on disk.
+    """
     result = run_harness("xyz", 5, tmp_path, runs=50, inject_panic=True)
     assert result.returncode != 0, result.log_tail
     escaped = [p for p in result.artifacts if p.name.startswith("xyz-escaped-")]
@@ -87,7 +89,8 @@ def test_read_once_types_every_outcome_it_allows():
 @pytest.mark.parametrize("path", regression_inputs(), ids=lambda p: p.name)
 def test_inputs_that_once_crashed_a_reader_now_raise_a_typed_error_in_time(path):
     """Each file in ``fuzz_regressions/`` once crashed, hung or blew up a reader (its name says
-    which reader); it must now end in a typed error, well inside libFuzzer's 10 s limit."""
+    which reader); it must now end in a typed error, well inside libFuzzer's 10 s limit.
+    """
     fmt = path.name.split("-", 1)[0]
     started = time.monotonic()
     outcome = read_once(fmt, path.read_bytes())  # raises EscapedError if anything else escapes

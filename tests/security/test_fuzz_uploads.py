@@ -1,7 +1,8 @@
 """Parser fuzzing through the API (issue table row 5, the route-level half; the coverage-guided
 atheris harnesses of every reader are in ``test_fuzz_readers.py``): every real sample, mutated deterministically (byte flips,
 truncations, spliced header bytes, zeroed and repeated blocks), is posted to ``/reconstruct``.
-Only typed 4xx answers in the JSON error shape (or a 202 for a file that still parses) may come back."""
+Only typed 4xx answers in the JSON error shape (or a 202 for a file that still parses) may come back.
+"""
 
 from __future__ import annotations
 

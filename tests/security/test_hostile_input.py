@@ -1,6 +1,7 @@
 """Hostile input through the API (issue table row 4, and the path-traversal part of row 11): every
 file of the corpus is answered with a typed 4xx in the one JSON error shape, or accepted and then
-failed by the worker with its reason; never a 5xx, never slow, never a file outside the store."""
+failed by the worker with its reason; never a 5xx, never slow, never a file outside the store.
+"""
 
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """Duplicate submissions (issue table row 10): concurrent duplicates with one Idempotency-Key make
 exactly one batch (or job); a replay returns the same resource; another body with the key is 409;
-a resubmit without a key is a new resource."""
+a resubmit without a key is a new resource.
+"""
 
 from __future__ import annotations
 

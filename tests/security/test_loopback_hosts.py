@@ -1,5 +1,6 @@
 """Key-less loopback access (the quickstart) answers only loopback Host names: a web page that
-rebinds its own domain to 127.0.0.1 still sends that domain, and is refused (DNS rebinding)."""
+rebinds its own domain to 127.0.0.1 still sends that domain, and is refused (DNS rebinding).
+"""
 
 from __future__ import annotations
 

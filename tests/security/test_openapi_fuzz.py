@@ -3,7 +3,8 @@ for every operation, in-process, as the local tenant (before, the client was ref
 authenticated route, so only the 401 answer was fuzzed); no 5xx, only documented status codes, and
 every answer's content type, body and headers as documented. The 405 Allow header is a known
 finding (docs/reliability.md), so that check is not asserted. The stateful walk through the OpenAPI
-links is ``test_openapi_stateful.py``."""
+links is ``test_openapi_stateful.py``.
+"""
 
 from __future__ import annotations
 
@@ -37,7 +38,8 @@ sets ``C2R3D_FUZZ_EXAMPLES``, e.g. 2000)"""
 
 def _app(database_url: str | None = None):
     """The app on a throw-away data directory (removed at exit) and job store (SQLite there, or
-    the given database); the sender drops the tasks."""
+    the given database); the sender drops the tasks.
+    """
     folder = Path(tempfile.mkdtemp(prefix="c2r3d-openapi-"))
     atexit.register(shutil.rmtree, folder, True)
     settings = Settings(
@@ -75,7 +77,8 @@ def test_generated_requests_get_no_5xx_and_documented_bodies(case):
 @pytest.fixture(scope="module")
 def postgresql_schema():
     """The same app on a throw-away PostgreSQL job store (the machine's server on 127.0.0.1:5432):
-    the errors a store raises differ (a metadata filter, a cursor, a lock), so both are fuzzed."""
+    the errors a store raises differ (a metadata filter, a cursor, a lock), so both are fuzzed.
+    """
     from tests.worker.helpers import postgres_database
 
     with postgres_database() as url:

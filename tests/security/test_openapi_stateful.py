@@ -3,7 +3,8 @@ links"), in-process and bounded: submit -> get job -> artifacts -> cancel / rest
 create upload -> get / commit, with generated data at every step. Every answer: no 5xx, a documented
 status code, and content type, body and headers as documented. The walk is asserted to have followed
 the links (a job submitted, then at least two of get / cancel / restart / delete succeeding through
-them), so a broken link fails."""
+them), so a broken link fails.
+"""
 
 from __future__ import annotations
 
@@ -52,7 +53,8 @@ CHECKS = [
 def _app(database_url: str | None = None):
     """The app on a throw-away data directory (removed at exit) and job store (SQLite there, or
     the given database); the sender drops the tasks, so jobs stay queued (cancel, restart and
-    delete are the reachable transitions; artifacts answer 409). Returns (app, settings)."""
+    delete are the reachable transitions; artifacts answer 409). Returns (app, settings).
+    """
     folder = Path(tempfile.mkdtemp(prefix="c2r3d-stateful-"))
     atexit.register(shutil.rmtree, folder, True)
     settings = Settings(
@@ -73,14 +75,16 @@ SCAN = scan_bytes(400)
 
 def state_machine(app, settings: Settings, seen: collections.Counter):
     """The stateful walk over ``app``'s OpenAPI links; counts (method, path template, status,
-    reached through a link) -> answers into ``seen``."""
+    reached through a link) -> answers into ``seen``.
+    """
     schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 
     class ServiceStateMachine(schema.as_state_machine()):
         def setup(self):
             """Every scenario starts on an empty job store: hypothesis replays a scenario while it
             generates and shrinks, and a listing that grew meanwhile would change what the replay
-            draws (FlakyStrategyDefinition)."""
+            draws (FlakyStrategyDefinition).
+            """
             with session_scope(settings.resolved_database_url) as session:
                 for table in reversed(Base.metadata.sorted_tables):
                     session.execute(table.delete())
@@ -90,7 +94,8 @@ def state_machine(app, settings: Settings, seen: collections.Counter):
         def submit_a_real_scan(self, data):
             """A root step schemathesis does not pick by itself (it treats ``upload_id`` as a foreign
             key no operation produces): ``POST /reconstruct`` with generated options and a real scan,
-            whose 202 feeds the links."""
+            whose 202 feeds the links.
+            """
             case = data.draw(schema["/reconstruct"]["POST"].as_strategy())
             if data.draw(st.booleans()):  # half plain (generated options are mostly refused 422)
                 case.body = {"file": SCAN, "method": "poisson"}

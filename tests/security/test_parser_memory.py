@@ -3,7 +3,8 @@
 every upload before answering) over the whole hostile corpus and the seeded mutations of the samples,
 and reports its peak resident memory after each input. The peak above the process's warm baseline
 (imports and one real parse done) must stay under 2 GiB, and every input must end in a typed error
-or a parsed cloud."""
+or a parsed cloud.
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Webhook SSRF (issue table row 9): callback URLs aimed at loopback, private, link-local and
 metadata addresses, in every spelling, are refused at submission; nothing reaches a loopback
 canary; a redirect is never followed; a DNS name that answers a permitted address to the check and
-an internal one afterwards (DNS rebinding) still delivers to the checked address only."""
+an internal one afterwards (DNS rebinding) still delivers to the checked address only.
+"""
 
 from __future__ import annotations
 
@@ -116,7 +117,8 @@ def test_delivery_rechecks_the_address_and_never_follows_redirects(canary):
 
 class RebindingResolver:
     """Stands in for ``socket.getaddrinfo``: answers ``first`` to the first lookup of ``name`` and
-    ``then`` to every later one (an attacker's DNS server with a zero TTL); other names pass through."""
+    ``then`` to every later one (an attacker's DNS server with a zero TTL); other names pass through.
+    """
 
     def __init__(self, name: str, first: str, then: str):
         self.name, self.answers, self.lookups = name, [first, then], 0

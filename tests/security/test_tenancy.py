@@ -1,5 +1,6 @@
 """Tenant isolation (issue table row 8) and API keys at rest: another tenant's ids answer exactly
-like ids that do not exist, on every id route, and change nothing."""
+like ids that do not exist, on every id route, and change nothing.
+"""
 
 from __future__ import annotations
 

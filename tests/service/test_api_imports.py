@@ -1,6 +1,7 @@
 """The API process validates, estimates and queues without importing torch or open3d: the
 method registry names its implementations lazily (``models.registry``), so an API image needs
-neither (docs/service.md, "Deploy")."""
+neither (docs/service.md, "Deploy").
+"""
 
 import subprocess
 import sys

@@ -70,8 +70,9 @@ def test_reconstruct_sample_scan_writes_a_watertight_glb(part_run):
 
 
 def test_reconstruct_outputs_keep_the_scan_frame_glb_in_metres_ply_in_scan_units(part_run, samples_dir):
-    """glTF is metres by definition: the GLB is the scan (mm here) scaled exactly to metres, with the
-    scan's unit recorded; the PLY keeps the scan's own units. Both keep the scan's frame."""
+    """GlTF is metres by definition: the GLB is the scan (mm here) scaled exactly to metres, with the
+    scan's unit recorded; the PLY keeps the scan's own units. Both keep the scan's frame.
+    """
     _, out = part_run
     scan = read_cloud(samples_dir / "4096_obj_06.pcd", units="mm")
     lo, hi = _bbox(scan.points)

@@ -1,5 +1,6 @@
 """The service commands of the CLI against a real uvicorn server in this process (jobs are run by
-the test's sender with a stand-in reconstruction, so no broker is needed)."""
+the test's sender with a stand-in reconstruction, so no broker is needed).
+"""
 
 from __future__ import annotations
 

@@ -58,7 +58,7 @@ def test_serve_runs_api_worker_and_broker_in_one_command(tmp_path):
 
 
 def processes_using(data_dir: Path) -> list[int]:
-    """pids whose command line or environment names ``data_dir`` (the worker gets it via C2R3D_DATA_DIR)."""
+    """Pids whose command line or environment names ``data_dir`` (the worker gets it via C2R3D_DATA_DIR)."""
     found = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():

@@ -2,7 +2,8 @@
 ``ReconstructCreate`` as comma-separated strings or number lists, typed 422 errors in the one
 JSON shape naming the field, stored on the job (only those off their default), the same for
 batches; ``mode=all`` artifacts with a slash in their name download through
-``/jobs/{id}/artifacts/{name:path}`` and nothing outside the recorded names does."""
+``/jobs/{id}/artifacts/{name:path}`` and nothing outside the recorded names does.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """The export options of ``ReconstructCreate`` / ``JobRestart`` (issue 10): parsing of form values,
-typed validation errors, and what is stored on the job."""
+typed validation errors, and what is stored on the job.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Shared helpers of the worker and service tests: synthetic scans, stand-in reconstructions,
-throw-away PostgreSQL databases, free ports, bounded process handling."""
+throw-away PostgreSQL databases, free ports, bounded process handling.
+"""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def write_scan(path: Path, n: int = 2000, seed: int = 0) -> Path:
 
 def standin_reconstruct(cloud, options, progress):
     """A fast stand-in for ``models.pipeline.reconstruct``: the cloud's bounding box as the mesh,
-    reporting the pipeline's stage names."""
+    reporting the pipeline's stage names.
+    """
     for stage in ("subsample", "validate", "clean", "normalise", "normals", "reconstruct", "metrics"):
         progress(stage, 0.0)
         progress(stage, 1.0)

@@ -91,7 +91,7 @@ def _delete_amqp_queues(url: str, names: list[str]) -> None:
 
 @contextlib.contextmanager
 def scale_out_stack(tmp: Path, *, workers: int = 1, **settings):
-    """uvicorn API + ``workers`` Celery worker processes on Redis (own db + queues) and a fresh PostgreSQL DB."""
+    """Uvicorn API + ``workers`` Celery worker processes on Redis (own db + queues) and a fresh PostgreSQL DB."""
     tag = uuid.uuid4().hex[:8]
     db_number = redis_test_db()
     queues = {"gpu_queue": f"c2r3d-test-gpu-{tag}", "cpu_queue": f"c2r3d-test-cpu-{tag}"}

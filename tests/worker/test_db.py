@@ -1,7 +1,8 @@
 """The job store's schema is owned by the Alembic migrations (worker/migrations): a migrated
 database equals the models' metadata on SQLite and PostgreSQL, a database made by create_all
 before migrations existed is adopted, an old schema is refused when auto-migration is off, and
-concurrent start-ups migrate once."""
+concurrent start-ups migrate once.
+"""
 
 from __future__ import annotations
 

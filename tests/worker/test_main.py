@@ -1,5 +1,6 @@
 """The whole flow against real processes: uvicorn API, Celery worker processes (``python -m worker``),
-the machine's Redis and a fresh PostgreSQL database. Marked ``integration`` (and ``slow``)."""
+the machine's Redis and a fresh PostgreSQL database. Marked ``integration`` (and ``slow``).
+"""
 
 from __future__ import annotations
 
@@ -160,7 +161,8 @@ def test_worker_killed_mid_job_is_recovered_by_lease_and_reaper(stack, tmp_path)
 
 def raw_chunked_upload(base_url: str, limit_chunks: int, chunk: bytes, headers: dict) -> tuple[int, dict]:
     """Send a chunked multipart body over a raw socket, stop after ``limit_chunks`` chunks without
-    finishing it, and read the answer: a 413 here was sent before the body was complete."""
+    finishing it, and read the answer: a 413 here was sent before the body was complete.
+    """
     import socket
     from urllib.parse import urlsplit
 

@@ -1,5 +1,6 @@
 """``worker.main.reap_once``: the reaper pass re-sends the tasks of recovered jobs and deletes
-the files of the attempts whose lease it took, but those a resumed attempt may still use."""
+the files of the attempts whose lease it took, but those a resumed attempt may still use.
+"""
 
 from __future__ import annotations
 
@@ -46,7 +47,8 @@ def test_reap_once_broker_down_keeps_the_job_for_the_next_pass(settings):
 def claimed_by(settings, store, job_id: str, owner: str, *, checkpoint: bool) -> str:
     """Claim ``job_id`` as ``owner``, leave a stage output in its attempt directory (recorded on
     the row when ``checkpoint``), then let the lease expire as if the worker died; returns the
-    attempt's directory."""
+    attempt's directory.
+    """
     with session_scope(settings.resolved_database_url) as s:
         job = jobs.claim_job(s, job_id, owner, 5)
         attempt = attempt_prefix(job_id, job.attempts, owner)

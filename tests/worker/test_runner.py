@@ -1,5 +1,6 @@
 """run_job called directly: success publishes artifacts, duplicates are harmless, cancel stops at a
-stage boundary, failures are typed on the row, a lost lease discards the attempt."""
+stage boundary, failures are typed on the row, a lost lease discards the attempt.
+"""
 
 from __future__ import annotations
 

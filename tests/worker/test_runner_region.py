@@ -1,7 +1,8 @@
 """The worker's ``load`` stage with a crop/roi (issue 9: "applied right after loading, before
 anything costly"): the region is cut from the scan as read (up to ``region_read_max_points``),
 and only the points inside are capped at ``max_points``, so a crop of a dense scan sees the same
-points in the service as in the CLI (``read_cloud(max_points=None)`` + ``apply_region``)."""
+points in the service as in the CLI (``read_cloud(max_points=None)`` + ``apply_region``).
+"""
 
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ def capped(settings):
 
 def run_with(settings, store, options: dict):
     """Run one job with ``options`` through ``run_job``; returns (status, the cloud its
-    reconstruction was given, the row)."""
+    reconstruction was given, the row).
+    """
     with session_scope(settings.resolved_database_url) as s:
         job_id = jobs.create_job(
             s,

@@ -1,6 +1,7 @@
 """A retried attempt resumes after the last stage an earlier attempt completed (worker.stages):
 the completed stages are not run again, their outputs are verified before reuse, and the result
-is the same as an uninterrupted run's."""
+is the same as an uninterrupted run's.
+"""
 
 from __future__ import annotations
 
@@ -163,7 +164,8 @@ def test_fast_stages_are_not_kept_by_default(settings, store, job_id, monkeypatc
 
 def test_an_attempt_whose_job_the_reaper_ended_leaves_no_files(keep, store, job_id):
     """The attempt recorded its load stage, then the reaper failed the job (its lease expired while
-    it computed): what it wrote before and after the reaper's pass is deleted when it ends."""
+    it computed): what it wrote before and after the reaper's pass is deleted when it ends.
+    """
     from worker.main import reap_once
 
     def reconstruct(cloud, options, progress):

@@ -2,7 +2,8 @@
 ``models.pipeline.reconstruct`` as the CLI maps them (``models.scene.options.scene_options_from``),
 and with ``mode=all`` every object's mesh and ``scene.glb`` are stored as artifacts. The real
 pipeline runs (``implicit-hoppe`` at resolution 32) on a synthetic cloud of two separate
-spheres, in metres."""
+spheres, in metres.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """worker.stages: checkpoint records are reused only when their fingerprint matches and their
-objects are intact; the pipeline's result survives the .npz round trip without pickles."""
+objects are intact; the pipeline's result survives the .npz round trip without pickles.
+"""
 
 from __future__ import annotations
 

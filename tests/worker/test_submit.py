@@ -1,5 +1,6 @@
 """Submission: the input is stored and the row committed before the task is sent; bad input is
-refused before anything is stored; idempotency; pre-flight estimate."""
+refused before anything is stored; idempotency; pre-flight estimate.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """run_worker prepares the parent before any thread or fork: a lock held by the reaper thread at
-fork time stays held in the pool child for good."""
+fork time stays held in the pool child for good.
+"""
 
 from __future__ import annotations
 

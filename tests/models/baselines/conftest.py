@@ -19,13 +19,13 @@ def sampled(mesh: trimesh.Trimesh, n: int, seed: int = 0, normals: bool = True) 
 
 @pytest.fixture(scope="session")
 def sphere() -> trimesh.Trimesh:
-    """unit sphere, radius 1 (already normalised)"""
+    """Unit sphere, radius 1 (already normalised)"""
     return trimesh.creation.icosphere(subdivisions=5)
 
 
 @pytest.fixture(scope="session")
 def box() -> trimesh.Trimesh:
-    """box 1.2 x 0.8 x 0.5 centred at the origin (half-diagonal 0.76, inside the unit sphere)"""
+    """Box 1.2 x 0.8 x 0.5 centred at the origin (half-diagonal 0.76, inside the unit sphere)"""
     return trimesh.creation.box((1.2, 0.8, 0.5))
 
 

@@ -100,7 +100,7 @@ def test_las_header_only_is_truncated():
 
 
 def test_laz_corrupt_chunk_is_corrupt_not_a_panic(samples_dir):
-    """lazrs panics (BaseException) on garbage; the reader must turn that into InvalidInput."""
+    """Lazrs panics (BaseException) on garbage; the reader must turn that into InvalidInput."""
     data = bytearray((samples_dir / "autzen_trim.laz").read_bytes())
     rng = np.random.default_rng(0)
     start = 4000
@@ -111,7 +111,7 @@ def test_laz_corrupt_chunk_is_corrupt_not_a_panic(samples_dir):
 
 
 def test_las_absurd_vlr_count_is_rejected_at_once(tmp_path):
-    """laspy would loop over 2**32 VLRs; the header pre-check refuses first."""
+    """Laspy would loop over 2**32 VLRs; the header pre-check refuses first."""
     import time
 
     cloud, _ = _georeferenced(10)

@@ -34,6 +34,7 @@ class Counting:
 
 def thin_plate(p, thickness=0.03):
     """A tilted disc thinner than half a 32^3 base cell (0.066): it slips between coarse grid
-    points in places, so only the dilation around detected crossings finds all of it."""
+    points in places, so only the dilation around detected crossings finds all of it.
+    """
     n = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
     return ((np.abs(p @ n - 0.01) < thickness / 2) & (np.linalg.norm(p, axis=1) < 0.9)).astype(np.float32)

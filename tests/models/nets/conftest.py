@@ -1,5 +1,6 @@
 """Shared fixtures: a tiny network config, its untrained weights on disk, and a batch of random
-clouds with their graphs."""
+clouds with their graphs.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ def sphere_points(n: int, seed: int) -> np.ndarray:
 
 
 def make_inputs(cfg, b: int = 2, n: int = 256, q: int = 64, seed: int = 0):
-    """points (B, N, 3), graph, queries (B, Q, 3), query neighbours (B, Q, k) as tensors."""
+    """Points (B, N, 3), graph, queries (B, Q, 3), query neighbours (B, Q, k) as tensors."""
     rng = np.random.default_rng(seed)
     pts, graphs, qs, qn = [], [], [], []
     for i in range(b):
@@ -40,7 +41,8 @@ def tiny():
 @pytest.fixture
 def tiny_weights(tmp_path):
     """An untrained ``tiny`` occupancy network saved as a checkpoint directory (network cache
-    cleared before and after)."""
+    cleared before and after).
+    """
     from models.checkpoints import save_weights
     from models.nets.methods import clear_network_cache
     from models.nets.occupancy import OccupancyNetwork

@@ -1,5 +1,6 @@
 """Scan anchoring: near the observed points the scan's field decides, far from them the
-network's; ``auto`` leaves noisy scans to the network; the learned methods report it."""
+network's; ``auto`` leaves noisy scans to the network; the learned methods report it.
+"""
 
 from __future__ import annotations
 

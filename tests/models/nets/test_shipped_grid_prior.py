@@ -1,5 +1,6 @@
 """The grid prior in models/weights/ is the trained one, and it uses its inputs: on a test-split part
-it beats the same network untrained, and it gets worse without its grid or its local terms."""
+it beats the same network untrained, and it gets worse without its grid or its local terms.
+"""
 
 import numpy as np
 import pytest

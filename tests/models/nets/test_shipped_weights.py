@@ -1,5 +1,6 @@
 """The weights in models/weights/ are the trained ones: they reconstruct a synthetic test part
-far better than the same architecture untrained (so the test fails if the weights are wrong)."""
+far better than the same architecture untrained (so the test fails if the weights are wrong).
+"""
 
 import numpy as np
 import pytest

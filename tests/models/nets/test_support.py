@@ -11,7 +11,8 @@ AROUND = np.float32([[3.0, 0.0, 1.5], [-3.0, 0.0, 1.5], [0.0, 3.0, 1.5], [0.0, -
 
 def _box_walls(n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Points and outward normals of the four side walls and the top of a box from z = -0.4 to
-    0.4 (what scanners above see of a box standing on a table: no underside)."""
+    0.4 (what scanners above see of a box standing on a table: no underside).
+    """
     rng = np.random.default_rng(seed)
     u = rng.uniform(-0.5, 0.5, size=(n, 2))
     side = rng.integers(0, 5, size=n)
@@ -24,7 +25,8 @@ def _box_walls(n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def _lying_cylinder(n: int = 8000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """What the scanners ``AROUND`` see of a cylinder lying along x (a pipe on the floor): every
-    point that one of them sees at an incidence below 80 degrees."""
+    point that one of them sees at an incidence below 80 degrees.
+    """
     rng = np.random.default_rng(seed)
     t = rng.uniform(0, 2 * np.pi, size=n)
     normals = np.column_stack([np.zeros(n), np.cos(t), np.sin(t)]).astype(np.float32)

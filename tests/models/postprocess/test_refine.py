@@ -1,5 +1,6 @@
 """refine_to_observed: vertices near the scan move onto it, the rest and the faces stay; shells
-enclosed in the part that the scan never touches go; optional smoothing first."""
+enclosed in the part that the scan never touches go; optional smoothing first.
+"""
 
 from __future__ import annotations
 

@@ -27,7 +27,8 @@ def build_scene(
     families: list[str], spacing: float = 120.0, seed: int = 1, max_rays: int = 60_000
 ) -> SyntheticScene:
     """Parts in a row along x with ``spacing`` mm gaps, scanned from the front and the back
-    (two tripod positions, 1.4 m away, 0.9 m up) with the floor in view."""
+    (two tripod positions, 1.4 m away, 0.9 m up) with the floor in view.
+    """
     parts, x = [], 0.0
     for i, family in enumerate(families):
         m = make_part(family, i)

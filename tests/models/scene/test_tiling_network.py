@@ -1,6 +1,7 @@
 """The occupancy network (``c2r3d-nocomplete``, shipped weights) as a tiling provider: a long
 part reconstructed in tiles is watertight, one piece, close to the untiled network reconstruction,
-and never holds more than three slabs of encoded tiles."""
+and never holds more than three slabs of encoded tiles.
+"""
 
 from __future__ import annotations
 

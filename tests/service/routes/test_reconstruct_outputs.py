@@ -1,7 +1,8 @@
 """Issue-10 options over HTTP (ASGI app, recording sender, runner run in-process): form fields
 ``outputs``/``faces``/``lod``/``smooth``/``center`` validated in the one error shape, stored on the
 job, the same for batches, and the exported artifacts downloadable with their media types.
-Also: bad ``Range`` headers answer in the one error shape."""
+Also: bad ``Range`` headers answer in the one error shape.
+"""
 
 from __future__ import annotations
 
