@@ -40,7 +40,7 @@ SETTINGS: dict[str, dict] = {
 
 def run(parts: tuple[int, ...], preset: str, resolution: int, metric_points: int) -> dict:
     from bench.quality import QualityConfig, synthetic_cases
-    from models.methods import MethodParams
+    from models.methods import NetworkOptions
     from models.metrics import compare_meshes
     from models.nets.methods import InferenceConfig, reconstruct_network
     from models.preprocess import clean, normalize_unit_sphere
@@ -51,7 +51,7 @@ def run(parts: tuple[int, ...], preset: str, resolution: int, metric_points: int
         cleaned, _ = clean(case.cloud)
         unit, transform = normalize_unit_sphere(cleaned)
         # the network's own field: anchoring would skip the queries near the scan
-        params = MethodParams(resolution=resolution, seed=0, anchor="off")
+        params = NetworkOptions(resolution=resolution, seed=0, anchor="off")
         reference_mesh = None
         for name, kwargs in SETTINGS.items():
             t0 = time.perf_counter()

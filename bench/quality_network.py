@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from models.data.dataset import load_part
-from models.methods import MethodParams, no_progress
+from models.methods import TwoStageOptions, no_progress
 from models.metrics import compare_meshes, mesh_quality
 from models.nets.methods import clear_network_cache, get_networks, reconstruct_network
 from models.preprocess import estimate_normals, normalize_unit_sphere
@@ -53,12 +53,12 @@ def test_input(ps, preset: str) -> PointCloud:
     )
 
 
-def run_network(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+def run_network(cloud: PointCloud, params: TwoStageOptions, checkpoint_dir: Path) -> Mesh:
     return reconstruct_network(cloud, params, no_progress, checkpoint_dir=checkpoint_dir).mesh
 
 
-def _ablation(flag: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
-    def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+def _ablation(flag: str) -> Callable[[PointCloud, TwoStageOptions, Path], Mesh]:
+    def run(cloud: PointCloud, params: TwoStageOptions, checkpoint_dir: Path) -> Mesh:
         return reconstruct_network(
             cloud, params, no_progress, checkpoint_dir=checkpoint_dir / "ablations" / flag
         ).mesh
@@ -66,19 +66,19 @@ def _ablation(flag: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
     return run
 
 
-def run_two_stage(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+def run_two_stage(cloud: PointCloud, params: TwoStageOptions, checkpoint_dir: Path) -> Mesh:
 
     return REGISTRY["c2r3d"].run(cloud, replace(params, completion="on"), no_progress).mesh
 
 
-def _baseline(name: str) -> Callable[[PointCloud, MethodParams, Path], Mesh]:
-    def run(cloud: PointCloud, params: MethodParams, checkpoint_dir: Path) -> Mesh:
+def _baseline(name: str) -> Callable[[PointCloud, TwoStageOptions, Path], Mesh]:
+    def run(cloud: PointCloud, params: TwoStageOptions, checkpoint_dir: Path) -> Mesh:
         return REGISTRY[name].run(estimate_normals(cloud), params, no_progress).mesh
 
     return run
 
 
-METHODS: dict[str, Callable[[PointCloud, MethodParams, Path], Mesh]] = {
+METHODS: dict[str, Callable[[PointCloud, TwoStageOptions, Path], Mesh]] = {
     "c2r3d-nocomplete": run_network,
     **{f"ablation-{flag}": _ablation(flag) for flag in ("no_dc", "no_lsa", "no_ba")},
     "c2r3d": run_two_stage,
@@ -102,7 +102,7 @@ def evaluate(
     shards = sorted(test_dir.glob("*.npz"))
     if limit:
         shards = shards[:limit]
-    params = MethodParams(resolution=resolution, seed=0)
+    params = TwoStageOptions(resolution=resolution, seed=0)
     rows = []
     clear_network_cache()
     # load (and hash-check) the weights outside the timings

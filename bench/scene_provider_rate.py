@@ -45,11 +45,11 @@ def _rss() -> int:
 
 
 def measure(name: str, queries: int, repeats: int) -> dict:
-    from models.methods import MethodParams
+    from models.methods import NetworkOptions
     from models.scene.providers import get_provider
 
     cloud = tile_cloud()
-    factory = get_provider(name, MethodParams(resolution=64))
+    factory = get_provider(name, NetworkOptions(resolution=64))
     factory(cloud)(np.zeros((8, 3), dtype=np.float32))  # first-use imports and weights, not counted
     builds, kept = [], []
     rss = _rss()

@@ -15,10 +15,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Annotated, Protocol
 
-from models.errors import InvalidInput, MethodUnavailable
-from models.modes import AnchorMode, checked
+from models.errors import MethodUnavailable
+from models.modes import AnchorMode, CompletionMode, checked
+from models.options import INTERNAL, Bounds, check_options, check_value, option_fields
 from models.structures import Mesh, PointCloud
 
 if TYPE_CHECKING:
@@ -26,21 +27,6 @@ if TYPE_CHECKING:
 
 #: the most test-time views a learned method averages (each one decodes every query again)
 MAX_VIEWS = 16
-
-
-def check_views(views: int | None) -> None:
-    """``InvalidInput(invalid_option)`` unless ``views`` is None or an integer in [1, MAX_VIEWS]."""
-    if views is None:
-        return
-    if isinstance(views, bool) or not isinstance(views, int) or not 1 <= views <= MAX_VIEWS:
-        raise InvalidInput(
-            f"views must be an integer in [1, {MAX_VIEWS}], got {views!r}", code="invalid_option"
-        )
-
-
-def check_anchor(mode: str) -> None:
-    """``InvalidInput(invalid_option)`` unless ``mode`` is an ``AnchorMode``."""
-    checked(AnchorMode, mode, "anchor")
 
 
 class ProgressFn(Protocol):
@@ -52,37 +38,68 @@ def no_progress(stage: str, fraction: float) -> None:
     """The default progress callback: ignore."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MethodOptions:
-    """What a caller may tell a method (everything else is the method's own default); the
-    service's ``GET /methods`` publishes this schema.
+    """What every method receives beside its cloud, and the base of each method's own options
+    (``MethodSpec.options``): a subclass declares the options a caller may set for that method,
+    typed, bounded and documented once (``models.options``); the pipeline fills the fields here.
     """
 
-    resolution: int = 128
-    """grid cells per axis for marching cubes (occupancy methods) or the octree depth equivalent"""
-    seed: int = 0
-    """seed for every random choice the method makes"""
-    completion: str = "auto"
-    """auto | on | off: whether the learned completion stage runs (learned methods only)"""
-    device: str = "cpu"
-    """torch device for learned methods"""
-    views: int | None = None
-    """test-time views the learned occupancy methods average (1-16; None: the method's default,
-    ``models.nets.methods.InferenceConfig.views``); classical methods ignore it"""
-    anchor: str = "auto"
-    """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
-    surface (``models.nets.anchor``; auto: unless the scan is noisy) and, with auto and on, stop at
-    the base a standing part stood on (``models.nets.support``); classical methods ignore it"""
-
-
-@dataclass(frozen=True)
-class MethodParams(MethodOptions):
-    """``MethodOptions`` plus what the pipeline derives from the scan for the method."""
-
-    sight: SightLines | None = None
+    seed: int = field(default=0, metadata=INTERNAL)
+    """seed for every random choice the method makes (``ReconstructOptions.seed``)"""
+    device: str = field(default="cpu", metadata=INTERNAL)
+    """torch device for learned methods (``ReconstructOptions.device``)"""
+    sight: SightLines | None = field(default=None, metadata=INTERNAL)
     """the scanners' lines of sight in the unit sphere (``models.preprocess.sight``), built by the
     pipeline where the scan has usable poses: occupancy methods force its free space outside and
     ``poisson-hull`` clips by it; methods record what it removed in ``sight.usage``"""
+
+    def __post_init__(self) -> None:
+        check_options(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GridOptions(MethodOptions):
+    """Options of a method that meshes a grid: an occupancy field's marching cubes or Poisson's octree."""
+
+    resolution: Annotated[int, Bounds(ge=16, le=512)] = 128
+    """grid cells per axis for marching cubes, or the Poisson octree depth log2(resolution)"""
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkOptions(GridOptions):
+    """Options of the occupancy networks (``c2r3d-nocomplete`` and its ablations)."""
+
+    views: Annotated[int, Bounds(ge=1, le=MAX_VIEWS)] | None = None
+    """test-time views averaged, each one decoding every query again; unset: the method's own
+    default (``models.nets.methods.InferenceConfig.views``)"""
+    anchor: AnchorMode = AnchorMode.AUTO
+    """the scan's own field where the scan saw the surface, the network's elsewhere
+    (``models.nets.anchor``; auto: unless the scan's noise estimate says it is noisy), and, with auto
+    and on, a cut at the base a standing part stood on (``models.nets.support``); off: the network
+    alone"""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TwoStageOptions(NetworkOptions):
+    """Options of the two-stage methods (``c2r3d``, ``c2r3d-adaptive``): the network's and completion."""
+
+    completion: CompletionMode = CompletionMode.AUTO
+    """whether the completion network fills the scan's gaps first (auto: where the scan's
+    coverage estimate says it is partial)"""
+
+
+def check_views(views: int | None) -> None:
+    """``InvalidInput(invalid_option)`` unless ``views`` is None or an integer in [1, MAX_VIEWS]."""
+    check_value(_VIEWS, views)
+
+
+def check_anchor(mode: str) -> None:
+    """``InvalidInput(invalid_option)`` unless ``mode`` is an ``AnchorMode``."""
+    checked(AnchorMode, mode, "anchor")
+
+
+_VIEWS = next(f for f in option_fields(NetworkOptions) if f.name == "views")
 
 
 class LazyCallable:
@@ -150,15 +167,19 @@ class MethodSpec:
     """A registered reconstruction method."""
 
     name: str
-    run: Callable[[PointCloud, MethodParams, ProgressFn], MethodResult]
-    """(cloud in unit sphere, params, progress) -> ``MethodResult`` in the unit sphere's frame"""
+    run: Callable[..., MethodResult]
+    """(cloud in unit sphere, options: an instance of ``options``, progress) -> ``MethodResult``
+    in the unit sphere's frame"""
     description: str
+    options: type[MethodOptions] = MethodOptions
+    """the options this method takes (``MethodOptions`` or a subclass); the CLI's flags, the
+    service's form and ``GET /methods`` are generated from it"""
     needs_normals: bool = False
     """the pipeline estimates normals first when the scan has none"""
     learned: bool = False
     """uses network weights (readiness checks them)"""
     uses_sight_lines: bool = False
-    """takes ``MethodParams.sight``: an occupancy field it keeps empty where a scanner looked
+    """takes ``MethodOptions.sight``: an occupancy field it keeps empty where a scanner looked
     through, or a mesh it clips there"""
     ready: Callable[[], object] | None = None
     """checks what the method needs to run (its weights: present and matching their SHA-256) or

@@ -59,6 +59,22 @@ class OrientMode(StrEnum):
     OUTWARD = "outward"
 
 
+class SceneMode(StrEnum):
+    """How many meshes a scene gives: one of the whole scan, the largest object's, or one per object."""
+
+    SINGLE = "single"
+    LARGEST = "largest"
+    ALL = "all"
+
+
+class TilingMode(StrEnum):
+    """Tiled reconstruction of a large object by an occupancy method (auto: when the detail needs it)."""
+
+    AUTO = "auto"
+    ON = "on"
+    OFF = "off"
+
+
 def checked(mode_type: type[StrEnum], value: object, name: str) -> StrEnum:
     """``value`` as a member of ``mode_type``; ``InvalidInput(invalid_option)`` naming the valid
     values otherwise.

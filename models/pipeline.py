@@ -45,15 +45,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from typing import Annotated, Any
 
 import numpy as np
 
-from models.errors import InvalidInput, UnknownComponent
+from models.errors import InvalidInput
 from models.export.frame import DEFAULT_FRAME, UpFrame
-from models.methods import MethodParams, MethodResult, MethodSpec, ProgressFn, check_views, no_progress
+from models.methods import MethodOptions, MethodResult, MethodSpec, ProgressFn, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
-from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, checked
+from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode
+from models.options import CLI_ONLY, INTERNAL, Bounds, check_options, check_value, option_fields
 from models.postprocess.refine import RefineConfig
 from models.preprocess import (
     CleanConfig,
@@ -73,7 +76,14 @@ from models.preprocess.sight import (
     sight_report,
 )
 from models.preprocess.up import infer_up
-from models.registry import METHODS, missing_requirement
+from models.registry import (
+    METHOD_OPTION_FIELDS,
+    METHODS,
+    get_method,
+    ignored_options,
+    method_options,
+    missing_requirement,
+)
 from models.scene.config import SceneConfig
 from models.scene.region import Ball, Box
 from models.scene.tiling import TilingConfig
@@ -103,26 +113,20 @@ RELATIVE_TAUS = {"0.5%diag": 0.005, "1%diag": 0.01, "2%diag": 0.02}
 #: tolerances in metres for scans whose units are known: label -> metres
 METRIC_TAUS = {"1cm": 0.01, "1.5cm": 0.015, "2cm": 0.02}
 
-#: the ReconstructOptions fields that take a mode, and its type
-_MODE_FIELDS = {
-    "completion": CompletionMode,
-    "anchor": AnchorMode,
-    "refine": RefineMode,
-    "sight_lines": SightMode,
-    "orient": OrientMode,
-}
+#: numpy's seed sequences take any non-negative integer; 32 bits is what every caller needs
+MAX_SEED = 2**32 - 1
+
+
+def method_option(name: str) -> Any:
+    """A ``ReconstructOptions`` field for the method option ``name``, with the default of its one
+    declaration (``models.registry.METHOD_OPTION_FIELDS``), where its help and bounds also live."""
+    option = next(o for o in METHOD_OPTION_FIELDS if o.name == name)
+    return field(default=option.default, metadata={"option": False, "method_option": True})
 
 
 def available_methods() -> list[MethodSpec]:
     """Every registered method (``models.registry``), in listing order; none is imported."""
     return list(METHODS.values())
-
-
-def get_method(name: str) -> MethodSpec:
-    """The method registered as ``name``; ``UnknownComponent`` (listing the valid names) otherwise."""
-    if name not in METHODS:
-        raise UnknownComponent("method", name, list(METHODS))
-    return METHODS[name]
 
 
 def unavailable_methods() -> list[dict]:
@@ -146,52 +150,44 @@ class ReconstructOptions:
     """
 
     method: str = DEFAULT_METHOD
-    """registered method name (see ``available_methods``)"""
-    resolution: int = 128
-    """grid cells per axis for marching cubes, or the Poisson octree depth log2(resolution)"""
-    completion: str = "auto"
-    """auto | on | off: whether a learned method runs its completion stage"""
-    max_points: int | None = 200_000
-    """at most this many points are used (seeded uniform subsample); None uses all"""
+    """a registered method's name (``c2r3d methods``, ``GET /methods``)"""
+    resolution: int = method_option("resolution")
+    completion: CompletionMode = method_option("completion")
+    views: int | None = method_option("views")
+    anchor: AnchorMode = method_option("anchor")
+    max_points: Annotated[int, Bounds(ge=16)] | None = 200_000
+    """use at most this many points of the scan (a seeded uniform subsample); unset: all"""
     clean: CleanConfig = field(default_factory=CleanConfig)
     """what cleaning removes"""
-    seed: int = 0
+    seed: Annotated[int, Bounds(ge=0, le=MAX_SEED)] = 0
     """seed for every random choice (subsampling, metric sampling, methods)"""
-    device: str = "cpu"
+    device: str = field(default="cpu", metadata=CLI_ONLY)
     """torch device for learned methods"""
     reference: Mesh | None = None
     """ground-truth mesh in the scan's units and true frame; enables reference metrics"""
-    min_points: int = 16
+    min_points: int = field(default=16, metadata=INTERNAL)
     """fewer usable points than this is ``InvalidInput(too_few_points)``"""
-    normal_k: int = 16
+    normal_k: int = field(default=16, metadata=INTERNAL)
     """neighbours for PCA normals when the method needs normals and the scan has none"""
-    orient: str = "auto"
-    """auto | scanner | outward: how estimated normals are oriented (``estimate_oriented_normals``)"""
-    views: int | None = None
-    """learned methods: test-time views averaged (1-16; each adds one decoding of every query);
-    None: the method's default (``models.nets.methods.InferenceConfig.views``)"""
-    anchor: str = "auto"
-    """auto | on | off: learned occupancy methods take the scan's own field where the scan saw the
-    surface and the network's elsewhere (``models.nets.anchor``; auto: unless the scan's noise
-    estimate, per view, says it is noisy) and, with auto and on, stop at the base a standing part
-    stood on (``models.nets.support``); off: the network's field alone; classical methods ignore it"""
-    refine: str = "auto"
-    """auto | off | observed: after the method, move vertices near the scan onto its local tangent
-    planes (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto:
-    observed for the learned methods, off for the classical ones (they already pass through the
-    points)"""
-    sight_lines: str = "auto"
-    """auto | misses | off (``models.modes.SightMode``): where the scan has usable scanner poses,
-    space a scanner looked through is outside for every occupancy method and clips
-    ``poisson-hull`` (``models.preprocess.sight``); ``metrics.sight_lines`` says whether it was
-    used and what it removed"""
+    orient: OrientMode = OrientMode.AUTO
+    """how estimated normals are oriented: towards the scanners, outward, or auto (towards the
+    scanners unless a pose is implausible; ``estimate_oriented_normals``)"""
+    refine: RefineMode = RefineMode.AUTO
+    """after the method, move vertices near the scan onto its local tangent planes
+    (``models.postprocess.refine``; faces unchanged, so watertightness is kept); auto: observed for
+    the learned methods, off for the classical ones (they already pass through the points)"""
+    sight_lines: SightMode = SightMode.AUTO
+    """where the scan has usable scanner poses, space a scanner looked through is outside for every
+    occupancy method and clips ``poisson-hull`` (``models.preprocess.sight``); misses: also along a
+    gridded scan's no-return directions far from every return; ``metrics.sight_lines`` says whether
+    it was used and what it removed"""
     scene_sight: SightLines | None = None
     """lines of sight the caller built in the cloud's frame (offset removed) from more returns
     than the cloud holds: the scene layer builds them from the whole scan, floor and the other
     objects included, before it separates one object; None: built here from the cloud"""
     refine_config: RefineConfig = field(default_factory=RefineConfig)
     """how ``observed`` refinement moves the mesh (radius, passes, smoothing, unseen shells)"""
-    metric_points: int = 100_000
+    metric_points: int = field(default=100_000, metadata=INTERNAL)
     """surface samples per mesh for reference metrics, and the most input points used for input
     fidelity (seeded subsample)"""
     crop: Box | None = None
@@ -211,22 +207,33 @@ class ReconstructOptions:
         return self.crop is not None or self.roi is not None or self.scene.active
 
     def __post_init__(self) -> None:
-        if not 8 <= self.resolution <= 1024:
-            raise InvalidInput(
-                f"resolution must be in [8, 1024], got {self.resolution}", code="invalid_option"
-            )
+        # frozen: a mode given as a string is replaced by its member
+        check_options(self)
+        for option in METHOD_OPTION_FIELDS:
+            object.__setattr__(self, option.name, check_value(option, getattr(self, option.name)))
+        self.method_options()
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
             )
-        check_views(self.views)
-        # frozen: the validated members replace the strings given
-        for name, mode_type in _MODE_FIELDS.items():
-            object.__setattr__(self, name, checked(mode_type, getattr(self, name), name))
         if self.metric_points < 1000:
             raise InvalidInput(
                 f"metric_points must be >= 1000, got {self.metric_points}", code="invalid_option"
             )
+
+    def method_options(self, sight: SightLines | None = None) -> MethodOptions:
+        """The options of ``method`` (its ``MethodSpec.options``) from these, with the lines of
+        sight ``sight``; ``InvalidInput`` for an option the method does not take."""
+        return method_options(
+            self.method, self._method_values(), seed=self.seed, device=self.device, sight=sight
+        )
+
+    def ignored_options(self) -> list[str]:
+        """The method options set here that ``method`` does not take (``models.registry.ignored_options``)."""
+        return ignored_options(self.method, self._method_values())
+
+    def _method_values(self) -> dict[str, Any]:
+        return {option.name: getattr(self, option.name) for option in METHOD_OPTION_FIELDS}
 
 
 @dataclass(frozen=True)
@@ -289,6 +296,11 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
         return cloud.with_points(cloud.points, normals=orient_consistently(cloud.points, normals)), note
     outward = orient_consistently(cloud.points, normals)
     return cloud.with_points(cloud.points, normals=outward), "estimated, outward"
+
+
+def _plain(value: Any) -> Any:
+    """A mode as its string, anything else as it is (for the JSON metrics)."""
+    return value.value if isinstance(value, StrEnum) else value
 
 
 def _tau_table(points: np.ndarray, units: str) -> dict[str, float]:
@@ -452,8 +464,8 @@ class PreparedInput:
     transform: Transform
     normals: str
     """where the normals came from: not needed | from scan | how they were estimated"""
-    params: MethodParams
-    """the caller's options plus the lines of sight"""
+    params: MethodOptions
+    """the method's options (``MethodSpec.options``) from the caller's, with the lines of sight"""
     sight_lines: dict
     """the lines-of-sight report"""
 
@@ -501,15 +513,7 @@ def prepare_input(
     sight, sight_lines = lines_of_sight(
         unit, options.sight_lines, method, given=options.scene_sight, transform=transform
     )
-    params = MethodParams(
-        resolution=options.resolution,
-        seed=options.seed,
-        completion=options.completion,
-        device=options.device,
-        views=options.views,
-        anchor=options.anchor,
-        sight=sight,
-    )
+    params = options.method_options(sight)
     return PreparedInput(n_input, cloud, cleaned, report, unit, transform, normals, params, sight_lines)
 
 
@@ -582,6 +586,8 @@ def reconstruct_object(
     result_metrics: dict = {
         "method": method.name,
         "resolution": options.resolution,
+        "method_options": {o.name: _plain(getattr(params, o.name)) for o in option_fields(method.options)},
+        "ignored_options": options.ignored_options(),
         "units": cloud.units,
         "offset": offset.tolist(),
         "input_points": prepared.input_points,

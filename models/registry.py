@@ -10,8 +10,20 @@ it is run, ``MethodUnavailable``.
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Mapping
+from typing import Any
 
-from models.methods import LazyCallable, LazyMesh, MethodSpec
+from models.errors import UnknownComponent
+from models.methods import (
+    GridOptions,
+    LazyCallable,
+    LazyMesh,
+    MethodOptions,
+    MethodSpec,
+    NetworkOptions,
+    TwoStageOptions,
+)
+from models.options import OptionField, check_value, option_fields
 
 _ABLATIONS = {
     "no_dc": "without the deformable convolution and its gate (FKAConv only)",
@@ -25,6 +37,7 @@ _SPECS = (
         run=LazyMesh("models.baselines.poisson:reconstruct_poisson"),
         description="screened Poisson (open3d), octree depth log2(resolution), low-density vertices trimmed",
         needs_normals=True,
+        options=GridOptions,
     ),
     MethodSpec(
         name="poisson-hull",
@@ -33,6 +46,7 @@ _SPECS = (
         "saw empty are removed (needs scanner poses; plain poisson without them)",
         needs_normals=True,
         uses_sight_lines=True,
+        options=GridOptions,
     ),
     MethodSpec(
         name="ball-pivoting",
@@ -53,6 +67,7 @@ _SPECS = (
         "(the classical occupancy field behind tiled reconstruction)",
         needs_normals=True,
         uses_sight_lines=True,
+        options=GridOptions,
     ),
     MethodSpec(
         name="c2r3d-nocomplete",
@@ -62,6 +77,7 @@ _SPECS = (
         needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
         learned=True,
         uses_sight_lines=True,
+        options=NetworkOptions,
     ),
     *(
         MethodSpec(
@@ -71,6 +87,7 @@ _SPECS = (
             needs_normals=True,
             learned=True,
             uses_sight_lines=True,
+            options=NetworkOptions,
         )
         for flag, text in _ABLATIONS.items()
     ),
@@ -83,6 +100,7 @@ _SPECS = (
         learned=True,
         uses_sight_lines=True,
         ready=LazyCallable("models.nets.weights:grid_prior_record"),
+        options=GridOptions,
     ),
     MethodSpec(
         name="c2r3d",
@@ -92,6 +110,7 @@ _SPECS = (
         needs_normals=True,
         learned=True,
         uses_sight_lines=True,
+        options=TwoStageOptions,
     ),
     MethodSpec(
         name="c2r3d-adaptive",
@@ -101,6 +120,7 @@ _SPECS = (
         needs_normals=True,
         learned=True,
         uses_sight_lines=True,
+        options=TwoStageOptions,
     ),
 )
 
@@ -133,3 +153,54 @@ def missing_requirement(spec: MethodSpec) -> str | None:
         if found is None:
             return f"{module} is not installed"
     return None
+
+
+def get_method(name: str) -> MethodSpec:
+    """The method registered as ``name``; ``UnknownComponent`` (listing the valid names) otherwise."""
+    if name not in METHODS:
+        raise UnknownComponent("method", name, list(METHODS))
+    return METHODS[name]
+
+
+def _method_option_fields() -> tuple[OptionField, ...]:
+    seen: dict[str, OptionField] = {}
+    for spec in _SPECS:
+        for option in option_fields(spec.options):
+            seen.setdefault(option.name, option)
+    return tuple(seen.values())
+
+
+#: every option some method takes, once each (a name several methods take has one declaration,
+#: in the options class they share): the method flags of the CLI and fields of the service's form
+METHOD_OPTION_FIELDS: tuple[OptionField, ...] = _method_option_fields()
+
+
+def method_options(
+    name: str, values: Mapping[str, Any], *, seed: int = 0, device: str = "cpu", sight=None
+) -> MethodOptions:
+    """The options of method ``name`` from ``values`` (keys of ``METHOD_OPTION_FIELDS``; missing
+    keys: the defaults), with the pipeline's ``seed``, ``device`` and ``sight``. Each value is
+    checked against its declaration (``InvalidInput(invalid_option)``); an option the method
+    does not take is left out (``ignored_options`` names those given).
+    """
+    spec = get_method(name)
+    taken = {option.name for option in option_fields(spec.options)}
+    given = {
+        option.name: check_value(option, values.get(option.name, option.default))
+        for option in METHOD_OPTION_FIELDS
+    }
+    return spec.options(
+        **{k: v for k, v in given.items() if k in taken}, seed=seed, device=device, sight=sight
+    )
+
+
+def ignored_options(name: str, values: Mapping[str, Any]) -> list[str]:
+    """The method options in ``values`` set to something other than their default that method
+    ``name`` does not take (``poisson`` has no test-time views): the pipeline reports them, so
+    a caller never believes such an option was applied."""
+    taken = {option.name for option in option_fields(get_method(name).options)}
+    return [
+        option.name
+        for option in METHOD_OPTION_FIELDS
+        if option.name not in taken and values.get(option.name, option.default) != option.default
+    ]

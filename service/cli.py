@@ -17,29 +17,26 @@ anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from models.errors import C2R3DError, InvalidInput
-from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode, values
+from models.export.artifacts import ExportOptions
+from models.options import OptionField, option_fields
 from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods, unavailable_methods
+from models.registry import METHOD_OPTION_FIELDS
+from models.scene.options import SCENE_DEFAULTS, SceneOptions, scene_options_from
 
 #: exit status for every error the user can fix (bad file, bad option, failed method)
 EXIT_USER_ERROR = 2
-
-
-def _choices(mode_type) -> str:
-    """``auto | on | off``: a mode option's values for its help text (validated by the pipeline,
-    so that a wrong one is the CLI's one-line ``invalid_option`` error).
-    """
-    return " | ".join(values(mode_type))
 
 
 app = typer.Typer(
@@ -166,127 +163,26 @@ def _export_scene_outputs(
     return sorted(exported.artifacts.values())
 
 
-@app.command()
 def reconstruct(
     scan: Annotated[
         Path, typer.Argument(help="point cloud: PLY, XYZ/TXT/CSV, PTS, PTX, PCD, E57, LAS/LAZ, NPY/NPZ")
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="output mesh (.glb; .ply and .obj also work)")],
-    method: Annotated[str, typer.Option(help="reconstruction method (see `c2r3d methods`)")] = DEFAULT_METHOD,
-    resolution: Annotated[int, typer.Option(help="grid cells per axis (Poisson: octree depth log2)")] = 128,
     reference: Annotated[
         Path | None, typer.Option(help="ground-truth mesh in the scan's units and frame, for metrics")
     ] = None,
     metrics: Annotated[Path | None, typer.Option(help="write the metrics JSON here")] = None,
-    max_points: Annotated[int, typer.Option(help="subsample the scan to at most this many points")] = 200_000,
     units: Annotated[str | None, typer.Option(help="override the scan's unit label (m, mm, ft, ...)")] = None,
     ply: Annotated[bool, typer.Option("--ply", help="also write OUT.ply beside the mesh")] = False,
     formats: Annotated[
         str,
         typer.Option("--format", help="extra formats beside OUT, comma-separated: glb,ply,obj,stl,usdz,usd"),
     ] = "",
-    faces: Annotated[
-        int | None, typer.Option(help="decimate to this face budget (watertightness kept)")
-    ] = None,
-    lod: Annotated[bool, typer.Option("--lod", help="also write levels of detail (25 %, 5 %)")] = False,
-    smooth: Annotated[int, typer.Option(help="Taubin smoothing iterations (volume kept)")] = 0,
-    center: Annotated[
-        bool, typer.Option("--center", help="centre the mesh instead of keeping the scan frame")
-    ] = False,
-    completion: Annotated[
-        str, typer.Option(help=f"{_choices(CompletionMode)}: completion network first (learned methods)")
-    ] = "auto",
-    orient: Annotated[
-        str,
-        typer.Option(
-            help=f"{_choices(OrientMode)}: how normals are oriented (auto ignores placeholder scanner poses)"
-        ),
-    ] = "auto",
-    refine: Annotated[
-        str,
-        typer.Option(
-            help=f"{_choices(RefineMode)}: "
-            "observed: move the mesh onto the scan where the scan saw the surface "
-            "(auto: observed for learned methods)"
-        ),
-    ] = "auto",
-    views: Annotated[
-        int | None,
-        typer.Option(help="learned methods: test-time views averaged, 1-16 (default: the method's own)"),
-    ] = None,
-    anchor: Annotated[
-        str,
-        typer.Option(
-            help=f"{_choices(AnchorMode)}: "
-            "learned methods take the scan's own field where it saw the surface (auto: unless "
-            "the scan is noisy) and stop at the base a standing part stood on (scans with scanner "
-            "poses); off: the network alone"
-        ),
-    ] = "auto",
-    sight_lines: Annotated[
-        str,
-        typer.Option(
-            help=f"{_choices(SightMode)}: "
-            "where the scan has scanner poses, space a scanner looked through stays empty (every "
-            "occupancy method; poisson-hull clips by it); misses: also along a gridded scan's "
-            "no-return directions far from every return"
-        ),
-    ] = "auto",
-    seed: Annotated[int, typer.Option(help="seed for every random choice")] = 0,
-    device: Annotated[str, typer.Option(help="torch device for learned methods")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, no summary")] = False,
-    crop: Annotated[
-        str | None, typer.Option(help="keep an axis-aligned box X0,Y0,Z0,X1,Y1,Z1 (true frame, scan units)")
-    ] = None,
-    crop_box: Annotated[
-        str | None,
-        typer.Option(help="keep an oriented box CX,CY,CZ,HX,HY,HZ[,YAW[,PITCH,ROLL]] (half sizes, degrees)"),
-    ] = None,
-    roi: Annotated[str | None, typer.Option(help="keep a ball X,Y,Z,R (true frame, scan units)")] = None,
-    mode: Annotated[str, typer.Option(help="single | largest | all (one mesh per object)")] = "single",
-    remove_floor: Annotated[
-        bool, typer.Option("--remove-floor", help="drop the floor/table plane (RANSAC)")
-    ] = False,
-    remove_walls: Annotated[
-        bool, typer.Option("--remove-walls", help="also drop large vertical planes")
-    ] = False,
-    up: Annotated[
-        str | None,
-        typer.Option(
-            help="the scan's up direction: +z, -y, ... or X,Y,Z (default: from the floor, the format or "
-            "the sensor frame); GLB/USD stand it upright, floor detection looks along it"
-        ),
-    ] = None,
-    plane_threshold: Annotated[
-        float | None,
-        typer.Option(help="floor/wall inlier distance in scan units (default 0.5 % of the diagonal)"),
-    ] = None,
-    max_range: Annotated[
-        float | None, typer.Option(help="drop points farther than this from the scanner")
-    ] = None,
-    radius_outliers: Annotated[
-        float | None, typer.Option(help="drop points with < 4 neighbours within this radius")
-    ] = None,
-    statistical_outliers: Annotated[
-        float | None, typer.Option(help="drop statistical outliers beyond mean + RATIO std")
-    ] = None,
-    gap: Annotated[
-        float | None, typer.Option(help="objects closer than this merge (scan units; auto)")
-    ] = None,
-    min_object_points: Annotated[int, typer.Option(help="objects with fewer points are debris")] = 200,
-    min_object_size: Annotated[
-        float, typer.Option(help="objects smaller than this (scan units) are debris")
-    ] = 0.0,
-    tiling: Annotated[
-        str, typer.Option(help="auto | on | off: tiled reconstruction (occupancy methods)")
-    ] = "auto",
-    detail: Annotated[
-        float | None, typer.Option(help="target cell size in scan units (tiles when needed)")
-    ] = None,
-    tile_cells: Annotated[int, typer.Option(help="lattice cells per tile edge")] = 64,
     floor_node: Annotated[
         bool, typer.Option("--floor-node", help="mode all: add the removed floor to the scene GLB as a node")
     ] = False,
+    **options: Any,
 ) -> None:
     """Reconstruct a watertight mesh from a scan and write it (with metrics).
 
@@ -296,59 +192,29 @@ def reconstruct(
     """
     from models.io import read_cloud, read_mesh
     from models.reconstruct import reconstruct as run_pipeline
-    from models.scene.options import scene_options_from
 
     with user_errors():
         options_reference = read_mesh(reference) if reference is not None else None
         # the shared mapping (models.scene.options), also what the service's worker calls
-        scene_fields = scene_options_from(
-            dict(
-                crop=crop,
-                crop_box=crop_box,
-                roi=roi,
-                mode=mode,
-                remove_floor=remove_floor,
-                remove_walls=remove_walls,
-                up=up,
-                plane_threshold=plane_threshold,
-                max_range=max_range,
-                radius_outliers=radius_outliers,
-                statistical_outliers=statistical_outliers,
-                gap=gap,
-                min_object_points=min_object_points,
-                min_object_size=min_object_size,
-                tiling=tiling,
-                detail=detail,
-                tile_cells=tile_cells,
-            )
-        )
+        scene_fields = scene_options_from({k: options[k] for k in SCENE_DEFAULTS})
+        export_fields = {o.name: options[o.name] for o in option_fields(ExportOptions)}
+        max_points, seed = options["max_points"], options["seed"]
         # a region or scene stage must see the whole scan: the pipeline subsamples after them
         scene_first = (
             scene_fields["crop"] is not None
             or scene_fields["roi"] is not None
             or scene_fields["scene"].active
         )
-        options = ReconstructOptions(
-            **scene_fields,
-            method=method,
-            resolution=resolution,
-            completion=completion,
-            orient=orient,
-            refine=refine,
-            views=views,
-            anchor=anchor,
-            sight_lines=sight_lines,
-            max_points=max_points,
-            seed=seed,
-            device=device,
-            reference=options_reference,
-        )
+        pipeline_fields = {
+            o.name: options[o.name] for o in (*option_fields(ReconstructOptions), *METHOD_OPTION_FIELDS)
+        }
+        run_options = ReconstructOptions(**scene_fields, **pipeline_fields, reference=options_reference)
         with progress_bar(not quiet and sys.stderr.isatty()) as progress:
             progress("load", 0.0)
             started = time.perf_counter()
             cloud = read_cloud(scan, max_points=None if scene_first else max_points, units=units, seed=seed)
             load_seconds = time.perf_counter() - started
-            result = run_pipeline(cloud, options, progress)
+            result = run_pipeline(cloud, run_options, progress)
             progress("write", 0.0)
             summary = {
                 "method": result.metrics["method"],
@@ -360,7 +226,7 @@ def reconstruct(
                 result.mesh,
                 out,
                 formats=_output_formats(out, ply, formats),
-                options=dict(faces=faces, lod=lod, smooth=smooth, center=center, up=result.up),
+                options=dict(**export_fields, up=result.up),
                 metadata={"source": scan.name, "method": summary["method"], "metrics": result.metrics},
             )
             if result.objects:
@@ -368,7 +234,7 @@ def reconstruct(
                     result,
                     out,
                     formats=_output_formats(out, ply, formats),
-                    options=dict(faces=faces, lod=lod, smooth=smooth, up=result.up),
+                    options=dict(**{**export_fields, "center": False}, up=result.up),
                     metadata={"source": scan.name, "method": summary["method"]},
                     floor_node=floor_node,
                 )
@@ -389,6 +255,47 @@ def reconstruct(
             f"method {result.metrics['method']}, units {result.metrics['units']}, "
             f"{result.timings['total'] + load_seconds:.1f} s"
         )
+
+
+#: the option flags of ``reconstruct``, by help panel, each generated from its one declaration
+#: (``models.options``): the method and its options, the pipeline's, the export's, the scene's
+RECONSTRUCT_OPTIONS: dict[str, tuple[OptionField, ...]] = {
+    "Method": (*option_fields(ReconstructOptions)[:1], *METHOD_OPTION_FIELDS),
+    "Pipeline": option_fields(ReconstructOptions)[1:],
+    "Mesh export": option_fields(ExportOptions),
+    "Scene": option_fields(SceneOptions),
+}
+
+
+def _flag(option: OptionField, panel: str) -> inspect.Parameter:
+    """A typer keyword parameter for ``option``: a boolean is a ``--name`` switch; a mode and a
+    vector (``x,y,z``) are strings that the pipeline validates, so that a wrong value is the
+    one-line ``invalid_option`` error naming the valid ones.
+    """
+    flag = f"--{option.name.replace('_', '-')}"
+    default = option.default.value if option.choices else option.default
+    if option.kind is bool:
+        annotation: Any = bool
+    elif option.vector is not None or option.choices:
+        annotation = str | None if default is None else str
+    else:
+        annotation = option.kind | None if default is None else option.kind
+    info = typer.Option(flag, help=option.describe(), rich_help_panel=panel)
+    return inspect.Parameter(
+        option.name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=Annotated[annotation, info]
+    )
+
+
+def _with_generated_flags(command: Callable) -> Callable:
+    """``command`` with its ``**options`` replaced, for typer, by one flag per ``RECONSTRUCT_OPTIONS`` entry."""
+    parameters = inspect.signature(command, eval_str=True).parameters.values()
+    fixed = [p for p in parameters if p.kind is not p.VAR_KEYWORD]
+    generated = [_flag(option, panel) for panel, group in RECONSTRUCT_OPTIONS.items() for option in group]
+    command.__signature__ = inspect.Signature([*fixed, *generated], return_annotation=None)  # type: ignore[attr-defined]
+    return command
+
+
+app.command("reconstruct")(_with_generated_flags(reconstruct))
 
 
 @app.command()
@@ -466,6 +373,8 @@ def methods() -> None:
             [f for f, on in (("default", spec.name == DEFAULT_METHOD), ("learned", spec.learned)) if on]
         )
         typer.echo(f"{spec.name:<18} {spec.description}{f'  [{flags}]' if flags else ''}")
+        taken = [f"--{o.name.replace('_', '-')}" for o in option_fields(spec.options)]
+        typer.echo(f"{'':<18} options: {' '.join(taken) or 'none of its own'}")
     for missing in unavailable_methods():
         typer.echo(f"unavailable: {missing['method']} ({missing['reason']})")
 

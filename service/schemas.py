@@ -4,25 +4,24 @@ from __future__ import annotations
 
 import json
 from datetime import UTC, datetime
-from typing import Literal
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from models.errors import InvalidInput
+from models.export import ExportOptions
 from models.io.builder import normalise_unit
-from models.methods import MAX_VIEWS
-from models.modes import AnchorMode, CompletionMode, RefineMode, SightMode
-from models.pipeline import DEFAULT_METHOD
-from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, scene_options_from
+from models.options import OptionField, option_fields
+from models.pipeline import ReconstructOptions
+from models.registry import METHOD_OPTION_FIELDS
+from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, SceneOptions, parse_vector, scene_options_from
 from models.structures import METRES_PER_UNIT
 from worker.jobs import STATUSES as JOB_STATUSES
 from worker.jobs import TERMINAL
 from worker.submit import DEFAULT_OUTPUTS, OUTPUTS, JobRequest
-
-#: most Taubin iterations a job may ask for (each costs about one pass over the vertices)
-MAX_SMOOTH = 100
 
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
@@ -105,50 +104,51 @@ def _known_unit(value: str | None) -> str | None:
     return key
 
 
-_POSITIVE = dict(gt=0, allow_inf_nan=False)
-#: numpy's seed sequences take any non-negative integer; 32 bits is what every caller needs
-MAX_SEED = 2**32 - 1
+#: the reconstruction's options as the service offers them, each declared once in ``models``
+#: (``models.options``): the method's name and the method options (``models.registry``), the
+#: pipeline's, the export's and the scene's; ``ReconstructCreate`` has one field per option
+FORM_OPTIONS: tuple[OptionField, ...] = tuple(
+    option
+    for option in (
+        *option_fields(ReconstructOptions)[:1],
+        *METHOD_OPTION_FIELDS,
+        *option_fields(ReconstructOptions)[1:],
+        *option_fields(ExportOptions),
+        *option_fields(SceneOptions),
+    )
+    if option.service
+)
+
+#: the options every job row records, given or not (the others only when they differ from
+#: their default, so plain jobs keep short rows)
+ALWAYS_STORED = ("completion", "resolution", "seed", "faces", "lod", "smooth", "center")
 
 
-class ReconstructCreate(BaseModel):
-    """Options of ``POST /reconstruct``: plain form fields beside ``file`` (or ``upload_id``).
+def _form_field(option: OptionField) -> tuple[Any, Any]:
+    """An option as a pydantic field: its type, default, bounds and help text. A vector is a list
+    of numbers (``"x,y,z"`` in a form); an option whose default is not None takes no null (an
+    empty or null value means its default).
+    """
+    if option.vector is not None:
+        annotation: Any = list[float] | None
+    else:
+        annotation = option.kind | None if option.nullable and option.default is None else option.kind
+    limits = {}
+    if option.bounds is not None:
+        limits = {k: v for k, v in vars(option.bounds).items() if v is not None}
+        if option.kind is float:
+            limits["allow_inf_nan"] = False
+    examples = {"examples": [option.default.value, *option.choices[1:2]]} if option.choices else {}
+    return annotation, Field(option.default, description=option.help, **limits, **examples)
 
-    The mesh options (``outputs``' mesh formats, ``faces``, ``lod``, ``smooth``, ``center``) are
-    those of ``models.export.ExportOptions``, exactly as the CLI's ``--format/--faces/--lod/
-    --smooth/--center``.
+
+class _ReconstructFields(BaseModel):
+    """The fields of ``POST /reconstruct`` that belong to the service (where the scan comes from,
+    what the job writes and whom it tells) and the parsing of form values for every field.
     """
 
     model_config = ConfigDict(extra="forbid")
 
-    method: str = Field(
-        DEFAULT_METHOD, examples=[DEFAULT_METHOD, "poisson"], description="a name from GET /methods"
-    )
-    completion: CompletionMode = CompletionMode.AUTO
-    refine: RefineMode = Field(
-        RefineMode.AUTO,
-        description="observed: move the mesh onto the scan where the scan saw the surface; "
-        "auto: observed for the learned methods, off for the classical ones",
-    )
-    anchor: AnchorMode = Field(
-        AnchorMode.AUTO,
-        description="learned methods: the scan's own field where the scan saw the surface, the "
-        "network's elsewhere (auto: unless the scan is noisy), cut at the base a standing part stood "
-        "on (scans with scanner poses); off: the network alone",
-    )
-    sight_lines: SightMode = Field(
-        SightMode.AUTO,
-        description="auto: where the scan has scanner poses, space a scanner looked through is kept "
-        "empty by every occupancy method and clips poisson-hull; misses: also along a gridded scan's "
-        "no-return directions far from every return; off: not used",
-    )
-    resolution: int = Field(128, ge=16, le=512, description="grid cells per axis")
-    views: int | None = Field(
-        None,
-        ge=1,
-        le=MAX_VIEWS,
-        description="learned methods: test-time views averaged (each adds one decoding); "
-        "unset: the method's own default",
-    )
     outputs: list[str] = Field(
         default_factory=lambda: list(DEFAULT_OUTPUTS),
         examples=[["glb", "stl", "usdz", "metrics"]],
@@ -158,84 +158,14 @@ class ReconstructCreate(BaseModel):
             "metrics (metrics.json), preview (preview.png); default glb,ply,metrics,preview"
         ),
     )
-    faces: int | None = Field(
-        None,
-        ge=4,
-        examples=[50000],
-        description="face budget of mesh.<ext> (quadric decimation, watertightness kept); empty = full resolution",
-    )
-    lod: bool = Field(
-        False,
-        description=(
-            "also write levels of detail mesh_lod1.<ext> (25 %) and mesh_lod2.<ext> (5 % of mesh.<ext>) "
-            "in every mesh format; mesh.glb also carries them as MSFT_lod nodes"
-        ),
-    )
-    smooth: int = Field(
-        0, ge=0, le=MAX_SMOOTH, description="Taubin smoothing iterations before decimation (volume kept)"
-    )
-    center: bool = Field(
-        False,
-        description="move the bounding-box centre to the origin (recorded as center_offset) instead of the scan frame",
-    )
     units: str | None = Field(
         None, examples=["mm"], description="override the file's units (m, mm, cm, in, ft, ...)"
     )
-    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed for every random choice")
-    max_points: int | None = Field(None, ge=16)
     callback_url: str | None = Field(None, examples=["https://twin.example.com/hooks/c2r3d"])
     metadata: dict[str, str] = Field(
         default_factory=dict, examples=[{"asset_id": "PUMP-0042", "station": "S3"}]
     )
     upload_id: str | None = Field(None, description="a committed resumable upload instead of 'file'")
-    # scene options (docs/scene.md), mapped by models.scene.options.scene_options_from as the CLI's flags
-    crop: list[float] | None = Field(
-        None,
-        examples=["0,0,0,2,1,1.5"],
-        description="keep an axis-aligned box x0,y0,z0,x1,y1,z1 (scan frame, units)",
-    )
-    crop_box: list[float] | None = Field(
-        None,
-        examples=["4.2,1.0,1.1,1.5,0.8,1.2,30"],
-        description="keep an oriented box cx,cy,cz,hx,hy,hz[,yaw[,pitch,roll]] (half sizes, degrees); not with crop",
-    )
-    roi: list[float] | None = Field(None, examples=["1,2,0.5,0.8"], description="keep a ball x,y,z,r")
-    mode: Literal["single", "largest", "all"] = Field(
-        "single", description="single: one mesh; largest: the biggest object; all: one mesh per object"
-    )
-    remove_floor: bool = Field(False, description="drop the floor/table plane (RANSAC)")
-    remove_walls: bool = Field(False, description="also drop large vertical planes (needs remove_floor)")
-    up: list[float] | None = Field(
-        None,
-        examples=["+z", "0,0,1"],
-        description="the scan's up direction: an axis (+z, -y, ...) or a vector x,y,z; default: from "
-        "the floor, the format or the sensor frame (models.preprocess.up). Floor detection looks along "
-        "it and GLB/USD outputs stand it upright",
-    )
-    plane_threshold: float | None = Field(
-        None, **_POSITIVE, description="floor/wall inlier distance (scan units)"
-    )
-    max_range: float | None = Field(None, **_POSITIVE, description="drop points farther from the scanner")
-    radius_outliers: float | None = Field(
-        None, **_POSITIVE, description="drop points with < 4 neighbours within this radius"
-    )
-    statistical_outliers: float | None = Field(
-        None, **_POSITIVE, description="drop statistical outliers beyond mean + ratio std"
-    )
-    gap: float | None = Field(
-        None, **_POSITIVE, description="objects closer than this merge (scan units; auto)"
-    )
-    min_object_points: int = Field(200, ge=1, description="objects with fewer points are debris")
-    min_object_size: float = Field(
-        0.0, ge=0, allow_inf_nan=False, description="objects smaller than this (scan units) are debris"
-    )
-    tiling: Literal["auto", "on", "off"] = Field(
-        "auto", description="tiled reconstruction (occupancy methods)"
-    )
-    detail: float | None = Field(
-        None, **_POSITIVE, description="target cell size in scan units (tiles when needed)"
-    )
-    tile_cells: int = Field(64, ge=8, description="lattice cells per tile edge (a multiple of 4, >= 8)")
 
     @field_validator("outputs", mode="before")
     @classmethod
@@ -243,12 +173,12 @@ class ReconstructCreate(BaseModel):
         value = _split_outputs(value)
         return list(DEFAULT_OUTPUTS) if value is None else value
 
-    @field_validator("crop", "crop_box", "roi", "up", mode="before")
+    @field_validator(*VECTOR_COUNTS, mode="before", check_fields=False)
     @classmethod
     def _vectors(cls, value, info):
         return _scene_vector(value, info.field_name)
 
-    @field_validator(*SCENE_DEFAULTS)
+    @field_validator(*SCENE_DEFAULTS, check_fields=False)
     @classmethod
     def _scene_valid(cls, value, info):
         # the shared mapping decides, on this field and the scene fields before it, so a conflict
@@ -260,14 +190,7 @@ class ReconstructCreate(BaseModel):
             raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
         return value
 
-    @field_validator(
-        "faces",
-        "lod",
-        "smooth",
-        "center",
-        *(k for k in SCENE_DEFAULTS if k not in VECTOR_COUNTS),
-        mode="before",
-    )
+    @field_validator(*(o.name for o in FORM_OPTIONS if o.vector is None), mode="before", check_fields=False)
     @classmethod
     def _blank_is_default(cls, value, info):
         value = _empty_is_unset(value)
@@ -291,39 +214,70 @@ class ReconstructCreate(BaseModel):
         return value
 
     def to_request(self) -> JobRequest:
-        options = {
-            "completion": self.completion,
-            "resolution": self.resolution,
-            "outputs": self.outputs,
-            "seed": self.seed,
-            "faces": self.faces,
-            "lod": self.lod,
-            "smooth": self.smooth,
-            "center": self.center,
-        }
-        if self.refine != "auto":  # only when asked: plain jobs keep short rows
-            options["refine"] = self.refine
-        if self.views is not None:
-            options["views"] = self.views
-        if self.anchor != "auto":
-            options["anchor"] = self.anchor
-        if self.sight_lines != "auto":
-            options["sight_lines"] = self.sight_lines
+        """The job these options describe: its method, the options its row stores (``outputs``,
+        ``ALWAYS_STORED``, and every other option that differs from its default), metadata and
+        callback.
+        """
+        options: dict[str, Any] = {"outputs": self.outputs}
+        for option in FORM_OPTIONS[1:]:
+            value = getattr(self, option.name)
+            if option.name in ALWAYS_STORED or value != option.default:
+                options[option.name] = value.value if isinstance(value, StrEnum) else value
         if self.units:
             options["units"] = self.units
-        if self.max_points:
-            options["max_points"] = self.max_points
-        # scene options: only those off their default, so plain jobs keep short rows
-        options.update(self.scene_options())
         return JobRequest(
             method=self.method, options=options, meta=self.metadata, callback_url=self.callback_url
         )
 
-    def scene_options(self) -> dict:
-        """The scene fields that differ from their defaults (``models.scene.options.SCENE_DEFAULTS``),
-        as stored on the job and given to ``scene_options_from`` by the worker.
-        """
-        return {k: getattr(self, k) for k, default in SCENE_DEFAULTS.items() if getattr(self, k) != default}
+
+def _reconstruct_create() -> type[_ReconstructFields]:
+    return create_model(
+        "ReconstructCreate",
+        __base__=_ReconstructFields,
+        __doc__="""Options of ``POST /reconstruct``: plain form fields beside ``file`` (or ``upload_id``).
+
+    The reconstruction's options (method, method options, pipeline, export and scene options) are
+    generated from their declarations in ``models`` (``FORM_OPTIONS``), the same ones the CLI's
+    flags come from.
+    """,
+        **{option.name: _form_field(option) for option in FORM_OPTIONS},
+    )
+
+
+def inlined_schema(schema: dict) -> dict:
+    """A model's JSON schema with its ``$defs`` references replaced by the definitions: the
+    schema sits inside the OpenAPI document, where ``#/$defs/...`` would not resolve.
+    """
+    defs = schema.get("$defs", {})
+
+    def resolve(node):
+        if isinstance(node, dict):
+            ref = node.get("$ref", "")
+            if ref.startswith("#/$defs/"):
+                rest = {k: v for k, v in node.items() if k != "$ref"}
+                return {**resolve(defs[ref.removeprefix("#/$defs/")]), **resolve(rest)}
+            return {k: resolve(v) for k, v in node.items() if k != "$defs"}
+        if isinstance(node, list):
+            return [resolve(v) for v in node]
+        return node
+
+    return resolve(schema)
+
+
+def method_options_schema(options: type) -> dict:
+    """The JSON schema of a method's options class (``MethodSpec.options``): the options a
+    caller may set for that method, as ``ReconstructCreate`` fields with the same types, bounds
+    and help; the method-independent options are ``ReconstructCreate``'s own.
+    """
+    fields = {o.name: _form_field(o) for o in option_fields(options) if o.service}
+    model = create_model(f"{options.__name__}Public", __doc__=options.__doc__, **fields)
+    return inlined_schema(model.model_json_schema())
+
+
+if TYPE_CHECKING:
+    ReconstructCreate = _ReconstructFields
+else:
+    ReconstructCreate = _reconstruct_create()
 
 
 class _JobRestartOptions(BaseModel):
@@ -477,7 +431,7 @@ class JobList(BaseModel):
     next_cursor: str | None = Field(None, description="pass as ?cursor= for the next page")
 
 
-class BatchManifestItem(ReconstructCreate):
+class BatchManifestItem(ReconstructCreate):  # type: ignore[valid-type,misc]  # generated at import
     """One job of a JSON batch manifest: ``upload_id`` required, options as in /reconstruct."""
 
     upload_id: str

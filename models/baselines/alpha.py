@@ -6,7 +6,7 @@ tetrahedra once ``alpha`` approaches the object's thickness, so a single fixed a
 full of holes (small) or fills every concavity (large). We build the Delaunay tetrahedralisation
 once and walk a ladder of alphas from small to large, stopping at the first whose largest
 component is watertight; if none is, the largest alpha's result is returned as it is (the
-pipeline reports it as not watertight). Normals are not needed. ``MethodParams.resolution`` does
+pipeline reports it as not watertight). Normals are not needed. ``GridOptions.resolution`` does
 not apply.
 """
 
@@ -20,7 +20,7 @@ import open3d as o3d
 
 from models.baselines._open3d import QUIET, checked_mesh, keep_largest_component
 from models.errors import ReconstructionFailed
-from models.methods import MethodParams, ProgressFn
+from models.methods import MethodOptions, ProgressFn
 from models.structures import Mesh, PointCloud
 
 log = logging.getLogger(__name__)
@@ -65,7 +65,7 @@ def _is_closed(mesh: o3d.geometry.TriangleMesh) -> bool:
 
 
 def reconstruct_alpha(
-    cloud: PointCloud, params: MethodParams, progress: ProgressFn, config: AlphaConfig = AlphaConfig()
+    cloud: PointCloud, params: MethodOptions, progress: ProgressFn, config: AlphaConfig = AlphaConfig()
 ) -> Mesh:
     """cloud: points (N, 3) in the unit sphere -> boundary of the alpha complex for the smallest
     alpha of the ladder that closes the surface. Raises ReconstructionFailed when the points admit

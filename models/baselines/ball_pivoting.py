@@ -4,7 +4,7 @@ A ball rolled over the oriented points lays a triangle wherever it touches three
 falling through. It interpolates the points exactly (no smoothing, no invented surface), so it
 leaves holes wherever the scan is sparser than the largest ball: its meshes are rarely
 watertight, and the pipeline's ``mesh_quality`` says so. The radii scale with the cloud's own
-point spacing; ``MethodParams.resolution`` does not apply to this method.
+point spacing; ``GridOptions.resolution`` does not apply to this method.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import open3d as o3d
 
 from models.baselines._open3d import QUIET, checked_mesh, mean_spacing, to_o3d_cloud, with_normals
-from models.methods import MethodParams, ProgressFn
+from models.methods import MethodOptions, ProgressFn
 from models.structures import Mesh, PointCloud
 
 
@@ -30,7 +30,7 @@ class BallPivotingConfig:
 
 def reconstruct_ball_pivoting(
     cloud: PointCloud,
-    params: MethodParams,
+    params: MethodOptions,
     progress: ProgressFn,
     config: BallPivotingConfig = BallPivotingConfig(),
 ) -> Mesh:

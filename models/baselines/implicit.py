@@ -25,7 +25,7 @@ from jaxtyping import Float
 
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, ProgressFn, no_progress
+from models.methods import GridOptions, ProgressFn, no_progress
 from models.ops.knn import KnnIndex
 from models.structures import Mesh, PointCloud
 
@@ -112,7 +112,7 @@ def meshing_config(resolution: int) -> MeshingConfig:
     return MeshingConfig(resolution=resolution, base_resolution=base)
 
 
-def reconstruct_hoppe(cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress) -> Mesh:
+def reconstruct_hoppe(cloud: PointCloud, params: GridOptions, progress: ProgressFn = no_progress) -> Mesh:
     """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh; with
     ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``).
     """

@@ -26,7 +26,7 @@ from models.baselines._open3d import (
     with_normals,
 )
 from models.errors import ReconstructionFailed
-from models.methods import MethodParams, ProgressFn
+from models.methods import GridOptions, ProgressFn
 from models.structures import Mesh, PointCloud
 
 log = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ def depth_for_resolution(resolution: int, config: PoissonConfig = PoissonConfig(
 
 
 def reconstruct_poisson(
-    cloud: PointCloud, params: MethodParams, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
+    cloud: PointCloud, params: GridOptions, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
 ) -> Mesh:
     """cloud: points (N, 3) in the unit sphere (normals estimated when absent) -> trimmed Poisson
     mesh in the same frame; per-vertex ``density`` kept in ``vertex_attributes``.
@@ -109,7 +109,7 @@ def reconstruct_poisson(
 
 
 def reconstruct_poisson_hull(
-    cloud: PointCloud, params: MethodParams, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
+    cloud: PointCloud, params: GridOptions, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
 ) -> Mesh:
     """``poisson-hull``: the trimmed screened Poisson mesh clipped by the scanners' depth hull:
     faces whose centroid a scanner looked through (``params.sight``, ``models.preprocess.sight``)

@@ -30,8 +30,7 @@ from models.checkpoints import DEFAULT_CHECKPOINT_DIR
 from models.completion.complete import CompletionOptions, complete, use_completion
 from models.completion.outputs import completion_outputs
 from models.completion.provenance import annotate
-from models.methods import MethodParams, MethodResult, ProgressFn, no_progress
-from models.modes import CompletionMode, checked
+from models.methods import MethodResult, ProgressFn, TwoStageOptions, no_progress
 from models.nets.completion import CompletionNetwork, load_completion
 from models.structures import PointCloud
 
@@ -63,7 +62,7 @@ def clear_completion_cache() -> None:
 
 def reconstruct_two_stage(
     cloud: PointCloud,
-    params: MethodParams,
+    params: TwoStageOptions,
     progress: ProgressFn = no_progress,
     *,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
@@ -80,7 +79,6 @@ def reconstruct_two_stage(
 
     from models.nets.methods import reconstruct_network
 
-    checked(CompletionMode, params.completion, "completion")
     info: dict = {
         "mode": params.completion,
         "ran": False,
@@ -124,7 +122,7 @@ def reconstruct_two_stage(
 
 
 def reconstruct_two_stage_adaptive(
-    cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, **kwargs
+    cloud: PointCloud, params: TwoStageOptions, progress: ProgressFn = no_progress, **kwargs
 ) -> MethodResult:
     """``c2r3d`` with ``ADAPTIVE_OPTIONS``: the completed cloud's size follows the part."""
     return reconstruct_two_stage(cloud, params, progress, **{"options": ADAPTIVE_OPTIONS, **kwargs})

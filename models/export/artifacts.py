@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
@@ -30,6 +31,7 @@ from models.export.obj_stl import write_obj, write_stl
 from models.export.ply import write_ply
 from models.export.units import scale_to_metres
 from models.export.usd import write_usd, write_usdz
+from models.options import INTERNAL, Bounds, check_options
 from models.postprocess import DEFAULT_LOD_FRACTIONS, PostprocessConfig, SmoothConfig, postprocess
 from models.structures import METRES_PER_UNIT, Mesh
 
@@ -52,6 +54,9 @@ class Exporter:
     """the format has a scene graph that takes the up rotation (``write(..., frame=UpFrame)``);
     the others keep the scan's frame as it is"""
 
+
+#: most Taubin iterations an export takes (each costs about one pass over the vertices)
+MAX_SMOOTH = 100
 
 #: output format name -> exporter
 EXPORTERS: dict[str, Exporter] = {
@@ -79,15 +84,17 @@ class ExportOptions:
 
     formats: tuple[str, ...] = ("glb", "ply")
     """keys of ``EXPORTERS``; the service's ``outputs=[glb,ply,usdz,stl,obj]``"""
-    faces: int | None = None
-    """face budget of the main mesh (LOD 0); None keeps the full resolution"""
+    faces: Annotated[int, Bounds(ge=4)] | None = None
+    """face budget of the main mesh (quadric decimation, watertightness kept); unset: full resolution"""
     lod: bool = False
-    """also write the coarser levels ``lod_fractions[1:]`` of LOD 0"""
-    smooth: int = 0
-    """Taubin smoothing iterations before decimation (volume kept); 0 = off"""
+    """also write levels of detail (25 % and 5 % of the main mesh's faces) in every mesh format;
+    a GLB also carries them as MSFT_lod nodes"""
+    smooth: Annotated[int, Bounds(ge=0, le=MAX_SMOOTH)] = 0
+    """Taubin smoothing iterations before decimation (volume kept); 0: off"""
     center: bool = False
-    """move the bounding-box centre to the origin instead of keeping the scan frame"""
-    lod_fractions: tuple[float, ...] = DEFAULT_LOD_FRACTIONS
+    """move the bounding-box centre to the origin (recorded as center_offset) instead of keeping
+    the scan frame"""
+    lod_fractions: tuple[float, ...] = field(default=DEFAULT_LOD_FRACTIONS, metadata=INTERNAL)
     """face share of each level relative to LOD 0 (100 %, 25 %, 5 %)"""
     up: UpFrame = DEFAULT_FRAME
     """the scan's up direction (``models.preprocess.up.infer_up``): GLB and USD stand it on the
@@ -96,6 +103,7 @@ class ExportOptions:
     def __post_init__(self) -> None:
         object.__setattr__(self, "formats", tuple(self.formats))
         object.__setattr__(self, "lod_fractions", tuple(self.lod_fractions))
+        check_options(self)
 
 
 @dataclass(frozen=True)
@@ -115,10 +123,6 @@ def validate_options(options: ExportOptions) -> None:
             raise UnknownComponent("output format", name, list(EXPORTERS))
     if len(set(options.formats)) != len(options.formats):
         raise InvalidInput(f"output formats repeat: {list(options.formats)}", code="invalid_option")
-    if options.faces is not None and (not isinstance(options.faces, int) or options.faces < 4):
-        raise InvalidInput(f"faces must be an integer >= 4, got {options.faces!r}", code="invalid_option")
-    if not isinstance(options.smooth, int) or options.smooth < 0:
-        raise InvalidInput(f"smooth must be an integer >= 0, got {options.smooth!r}", code="invalid_option")
 
 
 def _atomic_write(

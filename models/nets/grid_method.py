@@ -18,10 +18,10 @@ import torch
 from models.baselines.implicit import meshing_config
 from models.errors import ReconstructionFailed, WeightsUnavailable
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodResult, ProgressFn, no_progress
+from models.methods import GridOptions, MethodResult, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
 from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
-from models.structures import Mesh, PointCloud
+from models.structures import PointCloud
 
 
 def save_grid_weights(net: GridPriorNet, checkpoint_dir: Path, provenance: dict) -> dict:
@@ -94,10 +94,10 @@ def grid_meshing_config(resolution: int) -> MeshingConfig:
 
 def reconstruct_grid_prior(
     cloud: PointCloud,
-    params: MethodParams,
+    params: GridOptions,
     progress: ProgressFn = no_progress,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
-) -> Mesh:
+) -> MethodResult:
     """Cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
     ``params.sight`` the scanners' free space is outside.
     """

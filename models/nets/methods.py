@@ -6,7 +6,7 @@ occupancy field is meshed coarse-to-fine (``models.meshing.extract_coarse_to_fin
 batched decoder queries under ``torch.inference_mode``, at the iso-level recorded with the
 weights (calibrated on validation parts, see ``models.train.export``; 0.5 by default). Where
 the scan saw the surface the field is anchored to the scan's own (``models.nets.anchor``,
-``MethodParams.anchor``); the ``MethodResult``'s report says how the field was queried.
+``NetworkOptions.anchor``); the ``MethodResult``'s report says how the field was queried.
 
 Weights load lazily, once per process and device, from ``models/weights/`` through
 ``models.checkpoints.load_networks`` (hash-checked; ``WeightsUnavailable`` when missing or
@@ -29,7 +29,7 @@ from jaxtyping import Float
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
-from models.methods import MethodParams, MethodResult, ProgressFn, check_views, no_progress
+from models.methods import MethodResult, NetworkOptions, ProgressFn, check_views, no_progress
 from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
 from models.nets.occupancy import OccupancyNetwork
@@ -79,10 +79,10 @@ class InferenceConfig:
     the views' probabilities (each view decodes every query, so the time grows with ``views``;
     the accuracy gained per view is in docs/benchmarks.md)"""
     anchor: AnchorConfig = AnchorConfig()
-    """where the scan's own field replaces the network's (``MethodParams.anchor``, models.nets.anchor)"""
+    """where the scan's own field replaces the network's (``NetworkOptions.anchor``, models.nets.anchor)"""
     support: SupportConfig = SupportConfig()
     """when the field is cut at the plane the part stood on (models.nets.support; with every
-    ``MethodParams.anchor`` mode but ``off``)"""
+    ``NetworkOptions.anchor`` mode but ``off``)"""
 
     def __post_init__(self) -> None:
         check_views(self.views)
@@ -160,7 +160,7 @@ class NetworkOccupancy:
         return out
 
 
-def with_views(inference: InferenceConfig, params: MethodParams) -> InferenceConfig:
+def with_views(inference: InferenceConfig, params: NetworkOptions) -> InferenceConfig:
     """``inference`` with the caller's ``params.views`` when set."""
     return inference if params.views is None else replace(inference, views=params.views)
 
@@ -237,7 +237,7 @@ def iso_level(loaded: LoadedNetworks) -> float:
 
 def reconstruct_network(
     cloud: PointCloud,
-    params: MethodParams,
+    params: NetworkOptions,
     progress: ProgressFn = no_progress,
     *,
     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
@@ -252,8 +252,6 @@ def reconstruct_network(
     outward normals needed, else nothing is anchored); None: ``cloud`` itself. The two-stage
     method passes the scan while ``cloud`` is its completed cloud.
     """
-    if params.resolution < 8:
-        raise InvalidInput(f"resolution must be >= 8, got {params.resolution}", code="invalid_option")
     loaded = get_networks(params.device, checkpoint_dir)
     inference = with_views(inference, params)
     n = loaded.config.input_points
@@ -312,7 +310,7 @@ ABLATION_DIR = DEFAULT_CHECKPOINT_DIR / "ablations"
 
 
 def reconstruct_ablation(
-    cloud: PointCloud, params: MethodParams, progress: ProgressFn = no_progress, *, flag: str
+    cloud: PointCloud, params: NetworkOptions, progress: ProgressFn = no_progress, *, flag: str
 ) -> MethodResult:
     """``reconstruct_network`` with the ablated weights of ``flag`` (``ABLATION_DIR / flag``)."""
     return reconstruct_network(cloud, params, progress, checkpoint_dir=ABLATION_DIR / flag)

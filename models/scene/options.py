@@ -9,42 +9,72 @@ worker (``worker/runner.py``, from the options stored on a job) both call
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Annotated
 
 from models.errors import InvalidInput
 from models.export.frame import parse_up
+from models.modes import SceneMode, TilingMode
+from models.options import Bounds, Vector, check_value, option_defaults, option_fields
 from models.scene.cleanup import SceneCleanConfig
 from models.scene.cluster import ClusterConfig
 from models.scene.config import SceneConfig
 from models.scene.region import Ball, Box
 from models.scene.tiling import TilingConfig
 
+#: any positive, finite distance (scan units)
+_POSITIVE = Bounds(gt=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneOptions:
+    """The scene options as plain values, declared once (``models.options``): the CLI's flags, the
+    service's form fields and a job row's keys; ``scene_options_from`` maps them to configs."""
+
+    crop: Annotated[tuple[float, ...], Vector((6,))] | None = None
+    """keep an axis-aligned box x0,y0,z0,x1,y1,z1 (true frame, scan units)"""
+    crop_box: Annotated[tuple[float, ...], Vector((6, 7, 9))] | None = None
+    """keep an oriented box cx,cy,cz,hx,hy,hz[,yaw[,pitch,roll]] (half sizes, degrees); not with crop"""
+    roi: Annotated[tuple[float, ...], Vector((4,))] | None = None
+    """keep a ball x,y,z,r (true frame, scan units)"""
+    mode: SceneMode = SceneMode.SINGLE
+    """single: one mesh of the scan; largest: the biggest object's; all: one mesh per object"""
+    remove_floor: bool = False
+    """drop the floor or table plane (RANSAC)"""
+    remove_walls: bool = False
+    """also drop large vertical planes (needs remove_floor)"""
+    up: Annotated[tuple[float, ...], Vector((3,))] | None = None
+    """the scan's up direction: an axis (+z, -y, ...) or a vector x,y,z; unset: from the floor, the
+    format or the sensor frame (``models.preprocess.up``). Floor detection looks along it and the
+    GLB/USD outputs stand it upright"""
+    plane_threshold: Annotated[float, _POSITIVE] | None = None
+    """floor and wall inlier distance (scan units; unset: 0.5 % of the scan's diagonal)"""
+    max_range: Annotated[float, _POSITIVE] | None = None
+    """drop points farther than this from the scanner (scan units)"""
+    radius_outliers: Annotated[float, _POSITIVE] | None = None
+    """drop points with fewer than 4 neighbours within this radius (scan units)"""
+    statistical_outliers: Annotated[float, _POSITIVE] | None = None
+    """drop statistical outliers beyond mean + this ratio x std of the neighbour distances"""
+    gap: Annotated[float, _POSITIVE] | None = None
+    """objects closer than this merge (scan units; unset: from the point spacing)"""
+    min_object_points: Annotated[int, Bounds(ge=1)] = 200
+    """objects with fewer points are debris"""
+    min_object_size: Annotated[float, Bounds(ge=0)] = 0.0
+    """objects smaller than this (scan units) are debris"""
+    tiling: TilingMode = TilingMode.AUTO
+    """tiled reconstruction of a large object (occupancy methods; auto: when the detail needs it)"""
+    detail: Annotated[float, _POSITIVE] | None = None
+    """target cell size in scan units (tiles when the resolution cannot reach it)"""
+    tile_cells: Annotated[int, Bounds(ge=8)] = 64
+    """lattice cells per tile edge (a multiple of 4)"""
+
+
 #: every scene option -> its default (a missing key or None means the default)
-SCENE_DEFAULTS: dict[str, object] = {
-    "crop": None,
-    "crop_box": None,
-    "roi": None,
-    "mode": "single",
-    "remove_floor": False,
-    "remove_walls": False,
-    "up": None,
-    "plane_threshold": None,
-    "max_range": None,
-    "radius_outliers": None,
-    "statistical_outliers": None,
-    "gap": None,
-    "min_object_points": 200,
-    "min_object_size": 0.0,
-    "tiling": "auto",
-    "detail": None,
-    "tile_cells": 64,
-}
+SCENE_DEFAULTS: dict[str, object] = option_defaults(SceneOptions)
 
 #: the vector options -> how many numbers each may have
 VECTOR_COUNTS: dict[str, tuple[int, ...]] = {
-    "crop": (6,),
-    "crop_box": (6, 7, 9),
-    "roi": (4,),
-    "up": (3,),
+    o.name: o.vector.counts for o in option_fields(SceneOptions) if o.vector is not None
 }
 
 
@@ -86,7 +116,12 @@ def scene_options_from(values: Mapping) -> dict:
     [+ yaw [+ pitch, roll]] in degrees; giving both is ``InvalidInput(invalid_option)``, as is any
     value the configs refuse.
     """
-    v = {k: (SCENE_DEFAULTS[k] if values.get(k) is None else values[k]) for k in SCENE_DEFAULTS}
+    v = {
+        o.name: check_value(o, o.default if values.get(o.name) is None else values[o.name])
+        if o.vector is None
+        else values.get(o.name)
+        for o in option_fields(SceneOptions)
+    }
     vectors = {name: parse_vector(v[name], name) for name in VECTOR_COUNTS}
     if vectors["crop"] is not None and vectors["crop_box"] is not None:
         raise InvalidInput(

@@ -12,19 +12,20 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 from models.baselines.implicit import hoppe_provider
 from models.errors import InvalidInput, UnknownComponent
-from models.methods import MethodParams, MethodSpec, ProgressFn
+from models.methods import GridOptions, MethodOptions, MethodSpec, NetworkOptions, ProgressFn
 from models.scene.tiling import OccupancyProvider, TilingConfig, plan_tiles, tiled_mesh
 from models.structures import Mesh, PointCloud
 
 
-def _hoppe(params: MethodParams) -> OccupancyProvider:
+def _hoppe(params: GridOptions) -> OccupancyProvider:
     return hoppe_provider
 
 
-def _network(params: MethodParams) -> OccupancyProvider:
+def _network(params: NetworkOptions) -> OccupancyProvider:
     from models.nets.methods import InferenceConfig, get_networks, network_field, with_views
 
     loaded = get_networks(params.device)
@@ -37,36 +38,33 @@ def _network(params: MethodParams) -> OccupancyProvider:
     return provider
 
 
-def _network_level(params: MethodParams) -> float:
+def _network_level(params: NetworkOptions) -> float:
     from models.nets.methods import get_networks, iso_level
 
     return iso_level(get_networks(params.device))
 
 
 #: method name -> (params -> occupancy provider)
-OCCUPANCY_PROVIDERS: dict[str, Callable[[MethodParams], OccupancyProvider]] = {
+OCCUPANCY_PROVIDERS: dict[str, Callable[[Any], OccupancyProvider]] = {
     "implicit-hoppe": _hoppe,
     "c2r3d-nocomplete": _network,
 }
 
-#: method name -> (params -> the occupancy level its surface sits at). The network's weights carry
-#: a calibrated level (0.40 for the shipped ones; the step-1050 weights had no surface at all at 0.5: tiling them at
-#: 0.5 failed with "no tile produced a surface"); methods not listed use ``TilingConfig.level``
-OCCUPANCY_LEVELS: dict[str, Callable[[MethodParams], float]] = {"c2r3d-nocomplete": _network_level}
+#: method name -> (params -> the occupancy level its surface sits at): the network's weights carry
+#: the level they were calibrated for, and a tiled field cut at another level can have no surface;
+#: methods not listed use ``TilingConfig.level``
+OCCUPANCY_LEVELS: dict[str, Callable[[Any], float]] = {"c2r3d-nocomplete": _network_level}
 
-#: measured occupancy queries per second, seconds to build one tile's provider and resident bytes
-#: a built provider holds, per method (``python -m bench.scene_provider_rate``,
-#: bench/results/scene_provider_rate.json: 2-core Xeon, a training run and other tests beside it),
-#: for the pre-flight estimate. Two runs at load 8-9 differed twofold (Hoppe 70k and 30k queries/s,
-#: network 1 500 and 850 queries/s, 3.9 and 15.6 s a tile): the slower run is quoted, so the
-#: pre-flight errs towards refusing. The network's tile costs an encoding (FPS to 2 048 points,
-#: graph, encoder); each of its queries goes through the decoder, ~35x slower than the Hoppe field.
+#: occupancy queries per second, seconds to build one tile's provider and resident bytes a built
+#: provider holds, per method, for the pre-flight estimate: measured by ``python -m
+#: bench.scene_provider_rate`` (docs/benchmarks.md), the slower of its runs, so that the pre-flight
+#: errs towards refusing. A network tile costs an encoding; each of its queries goes through the decoder.
 QUERIES_PER_SECOND: dict[str, float | None] = {"implicit-hoppe": 30_000.0, "c2r3d-nocomplete": 850.0}
 BUILD_SECONDS: dict[str, float] = {"implicit-hoppe": 0.2, "c2r3d-nocomplete": 15.6}
 PROVIDER_BYTES: dict[str, int] = {"implicit-hoppe": 1024, "c2r3d-nocomplete": 2 * 1024**2}
 
 
-def get_provider(name: str, params: MethodParams) -> OccupancyProvider:
+def get_provider(name: str, params: MethodOptions) -> OccupancyProvider:
     """The occupancy provider of method ``name``; UnknownComponent for methods without a field."""
     if name not in OCCUPANCY_PROVIDERS:
         raise UnknownComponent("occupancy method (tiling)", name, list(OCCUPANCY_PROVIDERS))
@@ -76,7 +74,7 @@ def get_provider(name: str, params: MethodParams) -> OccupancyProvider:
 def run_maybe_tiled(
     method: MethodSpec,
     unit: PointCloud,
-    params: MethodParams,
+    params: MethodOptions,
     tiling: TilingConfig,
     scale: float,
     progress: ProgressFn,
@@ -87,7 +85,7 @@ def run_maybe_tiled(
     """
     if tiling.mode == "off":
         return None, {"tiled": False, "reason": "tiling off"}
-    if method.name not in OCCUPANCY_PROVIDERS:
+    if method.name not in OCCUPANCY_PROVIDERS or not isinstance(params, GridOptions):
         if tiling.mode == "on":
             raise InvalidInput(
                 f"method {method.name!r} has no occupancy field and cannot be tiled; "

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from pydantic import TypeAdapter
 
 from service.deps import SettingsDep, StoreDep
 from service.health import readiness
@@ -16,6 +15,7 @@ from service.schemas import (
     MethodPublic,
     ReadyPublic,
     UnavailablePublic,
+    method_options_schema,
 )
 from worker.errors import NotReady
 
@@ -46,14 +46,6 @@ def metrics(request: Request) -> Response:
     return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
 
 
-def _method_options_schema(spec) -> dict:
-    from models.methods import MethodOptions
-
-    schema = TypeAdapter(MethodOptions).json_schema()
-    schema["properties"].pop("device", None)  # chosen by the worker, not the caller
-    return schema
-
-
 @router.get("/methods", response_model=MethodList)
 def methods() -> MethodList:
     """The reconstruction methods this deployment offers, with their option schemas."""
@@ -65,7 +57,7 @@ def methods() -> MethodList:
             description=m.description,
             learned=m.learned,
             needs_normals=m.needs_normals,
-            options=_method_options_schema(m),
+            options=method_options_schema(m.options),
         )
         for m in available_methods()
     ]

@@ -17,6 +17,7 @@ from service.schemas import (
     UploadCreate,
     UploadPublic,
     batch_public,
+    inlined_schema,
     upload_public,
 )
 from service.uploads import parse_multipart, receive_raw
@@ -25,27 +26,7 @@ from worker import jobs, uploads
 router = APIRouter()
 
 
-def _inlined(schema: dict) -> dict:
-    """A model's JSON schema with its ``$defs`` references replaced by the definitions: the
-    schema sits inside the OpenAPI document, where ``#/$defs/...`` would not resolve.
-    """
-    defs = schema.get("$defs", {})
-
-    def resolve(node):
-        if isinstance(node, dict):
-            ref = node.get("$ref", "")
-            if ref.startswith("#/$defs/"):
-                rest = {k: v for k, v in node.items() if k != "$ref"}
-                return {**resolve(defs[ref.removeprefix("#/$defs/")]), **resolve(rest)}
-            return {k: resolve(v) for k, v in node.items() if k != "$defs"}
-        if isinstance(node, list):
-            return [resolve(v) for v in node]
-        return node
-
-    return resolve(schema)
-
-
-_OPTION_SCHEMA = _inlined(ReconstructCreate.model_json_schema())
+_OPTION_SCHEMA = inlined_schema(ReconstructCreate.model_json_schema())
 MULTIPART_BODY = {
     "requestBody": {
         "required": True,
@@ -97,7 +78,7 @@ BATCH_BODY = {
                 }
             },
             "application/json": {
-                "schema": _inlined(BatchCreate.model_json_schema()),
+                "schema": inlined_schema(BatchCreate.model_json_schema()),
                 "example": {
                     "items": [
                         {"upload_id": "9c1d...", "method": "poisson"},

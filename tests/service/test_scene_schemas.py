@@ -86,8 +86,8 @@ def test_reconstruct_create_scene_fields_take_number_lists_and_default_to_nothin
         ({"remove_walls": "true"}, [("remove_walls", "invalid_option")]),  # needs remove_floor
         ({"tile_cells": "10"}, [("tile_cells", "invalid_option")]),
         ({"tile_cells": "4"}, [("tile_cells", "greater_than_equal")]),
-        ({"mode": "every"}, [("mode", "literal_error")]),
-        ({"tiling": "maybe"}, [("tiling", "literal_error")]),
+        ({"mode": "every"}, [("mode", "enum")]),
+        ({"tiling": "maybe"}, [("tiling", "enum")]),
         ({"detail": "-1"}, [("detail", "greater_than")]),
         ({"gap": "nan"}, [("gap", "finite_number")]),
         ({"max_range": "far"}, [("max_range", "float_parsing")]),

@@ -4,7 +4,7 @@ import trimesh
 from models.baselines.implicit import HoppeOccupancy, reconstruct_hoppe
 from models.data.sampling import surface_samples
 from models.meshing import is_watertight
-from models.methods import MethodParams
+from models.methods import GridOptions
 from models.metrics import compare_meshes
 from models.structures import Mesh, PointCloud
 
@@ -38,7 +38,7 @@ def test_reconstruct_hoppe_box_is_watertight_and_close():
     box = trimesh.creation.box((1.2, 0.8, 0.5))
     p, n = surface_samples(box, 20000, 0)
     cloud = PointCloud(points=p.astype(np.float32), normals=n.astype(np.float32))
-    mesh = reconstruct_hoppe(cloud, MethodParams(resolution=64))
+    mesh = reconstruct_hoppe(cloud, GridOptions(resolution=64))
     assert is_watertight(mesh)
     m = compare_meshes(mesh, Mesh.from_trimesh(box), n_samples=20000, iou_points=20000)
     assert m["iou"] > 0.9 and m["chamfer_l1"] < 0.01

@@ -8,7 +8,7 @@ import pytest
 from models.completion.method import reconstruct_two_stage, reconstruct_two_stage_adaptive
 from models.completion.outputs import completion_outputs
 from models.errors import InvalidInput, WeightsUnavailable
-from models.methods import MethodParams, MethodResult
+from models.methods import MethodResult, TwoStageOptions
 from models.structures import Mesh, PointCloud, Transform
 
 
@@ -26,13 +26,13 @@ def test_c2r3d_is_registered_in_the_pipeline():
 
 def test_reconstruct_two_stage_rejects_unknown_completion_mode():
     with pytest.raises(InvalidInput) as e:
-        reconstruct_two_stage(_cloud(), MethodParams(completion="maybe"))
+        reconstruct_two_stage(_cloud(), TwoStageOptions(completion="maybe"))
     assert e.value.code == "invalid_option"
 
 
 def test_reconstruct_two_stage_without_completion_weights_raises(tmp_path):
     with pytest.raises(WeightsUnavailable):
-        reconstruct_two_stage(_cloud(), MethodParams(completion="on"), checkpoint_dir=tmp_path)
+        reconstruct_two_stage(_cloud(), TwoStageOptions(completion="on"), checkpoint_dir=tmp_path)
 
 
 def test_completion_outputs_maps_completed_cloud_to_scan_frame():
@@ -111,4 +111,4 @@ def test_c2r3d_adaptive_without_completion_weights_raises(tmp_path):
     from models.completion.method import reconstruct_two_stage_adaptive
 
     with pytest.raises(WeightsUnavailable):
-        reconstruct_two_stage_adaptive(_cloud(), MethodParams(completion="on"), checkpoint_dir=tmp_path)
+        reconstruct_two_stage_adaptive(_cloud(), TwoStageOptions(completion="on"), checkpoint_dir=tmp_path)

@@ -250,15 +250,17 @@ def test_export_unknown_format_lists_valid(tmp_path):
 @pytest.mark.parametrize(
     "options",
     [
-        ExportOptions(formats=()),
-        ExportOptions(faces=2),
-        ExportOptions(smooth=-1),
-        ExportOptions(formats=("glb", "glb")),
+        {"formats": ()},
+        {"faces": 2},
+        {"smooth": -1},
+        {"smooth": 101},
+        {"faces": 100.5},
+        {"formats": ("glb", "glb")},
     ],
 )
 def test_export_bad_options_raise_invalid_option(tmp_path, options):
     with pytest.raises(InvalidInput) as err:
-        export(mc_bracket(24), tmp_path, options, {})
+        export(mc_bracket(24), tmp_path, ExportOptions(**options), {})
     assert err.value.code == "invalid_option"
 
 

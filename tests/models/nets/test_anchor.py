@@ -9,7 +9,7 @@ import pytest
 
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, extract_coarse_to_fine
-from models.methods import MethodParams, MethodResult, check_anchor
+from models.methods import MethodResult, NetworkOptions, check_anchor
 from models.nets.anchor import AnchorConfig, AnchoredOccupancy, anchored_field, should_anchor
 from models.nets.methods import reconstruct_network
 from models.structures import PointCloud
@@ -111,7 +111,7 @@ def test_anchor_modes_and_bounds_are_checked():
 def test_reconstruct_network_reports_its_views_queries_and_anchor(tiny_weights, mode):
     points, normals = _sphere_scan(3000)
     cloud = PointCloud(points, normals=normals)
-    params = MethodParams(resolution=32, anchor=mode, views=1)
+    params = NetworkOptions(resolution=32, anchor=mode, views=1)
     try:
         result = reconstruct_network(cloud, params, checkpoint_dir=tiny_weights)
     except ReconstructionFailed:  # the untrained network alone may have no surface at all

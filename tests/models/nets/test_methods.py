@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from models.errors import WeightsUnavailable
-from models.methods import MethodParams
+from models.methods import NetworkOptions
 from models.nets.methods import (
     NetworkOccupancy,
     clear_network_cache,
@@ -47,7 +47,7 @@ def test_missing_weights_raise_weights_unavailable(tmp_path):
     clear_network_cache()
     cloud = PointCloud(sphere_points(300, 0))
     with pytest.raises(WeightsUnavailable):
-        reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tmp_path)
+        reconstruct_network(cloud, NetworkOptions(resolution=32), checkpoint_dir=tmp_path)
 
 
 def test_network_occupancy_is_frame_consistent(tiny_weights):
@@ -81,7 +81,7 @@ def test_reconstruct_network_runs_end_to_end(tiny_weights):
     from models.errors import ReconstructionFailed
 
     try:
-        mesh = reconstruct_network(cloud, MethodParams(resolution=32), checkpoint_dir=tiny_weights).mesh
+        mesh = reconstruct_network(cloud, NetworkOptions(resolution=32), checkpoint_dir=tiny_weights).mesh
     except ReconstructionFailed:
         return
     assert isinstance(mesh, Mesh) and mesh.vertices.shape[1] == 3
@@ -176,5 +176,7 @@ def test_reconstruct_network_takes_the_callers_views(tiny_weights, monkeypatch):
 
     for views in (None, 3):
         with contextlib.suppress(ReconstructionFailed):
-            reconstruct_network(cloud, MethodParams(resolution=16, views=views), checkpoint_dir=tiny_weights)
+            reconstruct_network(
+                cloud, NetworkOptions(resolution=16, views=views), checkpoint_dir=tiny_weights
+            )
     assert seen == [InferenceConfig().views, 3]

@@ -101,7 +101,7 @@ def test_supported_field_is_cut_at_the_plane_and_keeps_the_surface_above_it():
 
 
 def test_reconstruct_network_stops_at_the_base_of_a_standing_scan_and_reports_it(tiny_weights):
-    from models.methods import MethodParams
+    from models.methods import NetworkOptions
     from models.nets.methods import reconstruct_network
     from models.structures import PointCloud
 
@@ -111,7 +111,7 @@ def test_reconstruct_network_stops_at_the_base_of_a_standing_scan_and_reports_it
     for mode in ("auto", "off"):
         try:
             meshes[mode] = reconstruct_network(
-                cloud, MethodParams(resolution=32, anchor=mode, views=1), checkpoint_dir=tiny_weights
+                cloud, NetworkOptions(resolution=32, anchor=mode, views=1), checkpoint_dir=tiny_weights
             )
         except ReconstructionFailed:  # the untrained network alone may have no surface at all
             assert mode == "off"

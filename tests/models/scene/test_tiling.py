@@ -11,7 +11,7 @@ from models.baselines.implicit import hoppe_provider, reconstruct_hoppe
 from models.data.sampling import surface_samples
 from models.errors import InvalidInput
 from models.meshing import is_watertight
-from models.methods import MethodParams
+from models.methods import GridOptions
 from models.metrics import compare_meshes
 from models.pipeline import ReconstructOptions
 from models.preprocess import normalize_unit_sphere
@@ -30,7 +30,7 @@ def _rod(length: float, n_per_mm: float = 100.0, seed: int = 0) -> PointCloud:
 
 def test_tiled_rod_matches_untiled_without_seams():
     unit, _ = normalize_unit_sphere(_rod(300.0, 200.0))
-    whole = reconstruct_hoppe(unit, MethodParams(resolution=128))
+    whole = reconstruct_hoppe(unit, GridOptions(resolution=128))
     cfg = TilingConfig(mode="on", tile_cells=32)
     plan = plan_tiles(unit.points, 128, cfg)
     assert plan.tiled and plan.blocks[0] >= 3  # the rod spans several tiles along x

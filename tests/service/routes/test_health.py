@@ -75,6 +75,18 @@ async def test_methods_lists_registry_with_option_schemas(client):
     assert "resolution" in body["data"][0]["options"]["properties"]
 
 
+async def test_methods_show_each_method_only_the_options_it_takes(client):
+    options = {
+        m["name"]: m["options"].get("properties", {}) for m in (await client.get("/methods")).json()["data"]
+    }
+    assert set(options["alpha"]) == set()  # alpha shapes have no grid and no network
+    assert set(options["poisson"]) == {"resolution"}
+    assert set(options["c2r3d-nocomplete"]) == {"resolution", "views", "anchor"}
+    assert set(options["c2r3d"]) == {"resolution", "views", "anchor", "completion"}
+    assert options["c2r3d"]["resolution"]["maximum"] == 512
+    assert options["c2r3d"]["completion"]["enum"] == ["auto", "on", "off"]
+
+
 async def test_methods_lists_the_methods_this_process_cannot_run(client, monkeypatch):
     import importlib.util
 
