@@ -23,7 +23,7 @@ from torch import nn
 
 from models.errors import UnknownComponent, WeightsUnavailable
 from models.nets.config import NetConfig
-from models.nets.occupancy import build_network
+from models.nets.occupancy import OccupancyNetwork, build_network
 from models.nets.weights import DEFAULT_CHECKPOINT_DIR, sha256_file
 
 OCCUPANCY_FILE = "occupancy.pt"
@@ -63,7 +63,7 @@ class LoadedNetworks:
     occupancy: the occupancy network; config: its NetConfig; record: the JSON hash record
     """
 
-    occupancy: nn.Module
+    occupancy: OccupancyNetwork
     config: NetConfig
     record: dict
 

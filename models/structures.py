@@ -72,7 +72,7 @@ class PointCloud:
         directions, index = self.no_return_directions, self.no_return_scan_index
         if (directions is None) != (index is None):
             raise ValueError("no_return_directions and no_return_scan_index come together")
-        if directions is not None and (directions.ndim != 2 or directions.shape[1] != 3
+        if directions is not None and index is not None and (directions.ndim != 2 or directions.shape[1] != 3
                                        or index.shape != (len(directions),)):  # fmt: skip
             raise ValueError(
                 f"no-return directions (K, 3) and index (K,), got {directions.shape}, {index.shape}"
@@ -110,6 +110,7 @@ class PointCloud:
 
     @property
     def metres_per_unit(self) -> float:
+        """Metres in one of the cloud's units (1.0 for a unit not in ``METRES_PER_UNIT``)."""
         return METRES_PER_UNIT.get(self.units, 1.0)
 
 
@@ -137,12 +138,14 @@ class Mesh:
             raise ValueError(f"faces must be (F, 3), got {self.faces.shape}")
 
     def to_trimesh(self):
+        """The mesh as a ``trimesh.Trimesh`` with the same vertex order (no processing)."""
         import trimesh
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
     @classmethod
     def from_trimesh(cls, mesh, units: str = "m") -> Mesh:
+        """A mesh with the vertices (float64) and faces (int64) of a trimesh, in ``units``."""
         return cls(
             vertices=np.asarray(mesh.vertices, dtype=np.float64),
             faces=np.asarray(mesh.faces, dtype=np.int64),
@@ -163,6 +166,7 @@ class Transform:
 
     @classmethod
     def identity(cls) -> Transform:
+        """The transform that leaves coordinates unchanged (centre 0, scale 1)."""
         return cls(center=np.zeros(3), scale=1.0)
 
     def apply_points(self, points: np.ndarray) -> np.ndarray:
@@ -174,4 +178,5 @@ class Transform:
         return np.asarray(points, dtype=np.float64) / self.scale + self.center
 
     def inverse_mesh(self, mesh: Mesh, units: str) -> Mesh:
+        """``mesh`` with its vertices mapped back into the source frame and labelled ``units``."""
         return replace(mesh, vertices=self.inverse_points(mesh.vertices), units=units)

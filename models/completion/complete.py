@@ -107,10 +107,12 @@ class Completion:
 
     @property
     def n_observed(self) -> int:
+        """Points taken over from the input (the first ``n_observed`` rows of ``points``)."""
         return int(self.observed.sum())
 
     @property
     def n_inferred(self) -> int:
+        """Points the network added where the input had none (the rows after the observed ones)."""
         return int((~self.observed).sum())
 
     def to_cloud(self, base: PointCloud | None = None) -> PointCloud:
@@ -241,6 +243,7 @@ def complete(
     flags = np.zeros(len(merged), dtype=bool)
     flags[: len(observed)] = True
     normals = estimate_normals(PointCloud(points=merged), k=options.normal_k).normals
+    assert normals is not None  # estimate_normals always sets them
     return Completion(
         points=merged,
         normals=normals,

@@ -96,7 +96,14 @@ def pair_from_mesh(mesh, preset: str, seed: int, n_partial: int = 2048, n_comple
 
 def build_cache(shards: list[Path], out: Path, config: PairConfig = PairConfig(), log=print) -> dict:
     """Cut pairs from ``shards`` and write the cache ``out`` (atomically). Returns counts."""
-    partial, part, center, scale, preset, comp, comp_n, family = [], [], [], [], [], [], [], []
+    partial: list[np.ndarray] = []  # per pair
+    part: list[int] = []
+    center: list[np.ndarray] = []
+    scale: list[float] = []
+    preset: list[str] = []
+    comp: list[np.ndarray] = []  # per part
+    comp_n: list[np.ndarray] = []
+    family: list[str] = []
     t0 = time.perf_counter()
     for i, path in enumerate(shards):
         try:
@@ -139,7 +146,7 @@ def build_cache(shards: list[Path], out: Path, config: PairConfig = PairConfig()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name("." + out.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy stub: **kwds could fill allow_pickle
     tmp.replace(out)
     return {"parts": len(comp), "pairs": len(partial), "seconds": time.perf_counter() - t0}
 
@@ -173,6 +180,10 @@ def load_cache(path: Path) -> PairSet:
 
 
 def main() -> None:
+    """Command line: cut the pair cache from the shards under ``--shards`` into ``--out``, as one file
+    or, with ``--chunk``, as numbered files of that many parts each (existing ones are skipped, so a
+    stopped build resumes).
+    """
     import argparse  # a data-prep entry point of one folder argument; no config merging
 
     ap = argparse.ArgumentParser(description="build the completion pair cache from dataset shards")

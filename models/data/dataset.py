@@ -47,6 +47,7 @@ import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -117,9 +118,9 @@ class PartSample:
         return trimesh.Trimesh(self.mesh_vertices, self.mesh_faces.astype(np.int64), process=False)
 
 
-def encode_part(sample: PartSample) -> dict[str, np.ndarray]:
-    """The npz arrays of a sample (see the module docstring)."""
-    arrays: dict[str, np.ndarray] = {
+def encode_part(sample: PartSample) -> dict[str, np.ndarray | np.generic]:
+    """The npz arrays of a sample (see the module docstring); scalars as numpy scalars."""
+    arrays: dict[str, np.ndarray | np.generic] = {
         "format_version": np.int64(FORMAT_VERSION),
         "family": np.str_(sample.family),
         "split": np.str_(sample.split),
@@ -162,7 +163,7 @@ def save_part(sample: PartSample, path: str | Path) -> None:
     path = Path(path)
     tmp = path.with_name("." + path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **encode_part(sample))
+        np.savez_compressed(f, **encode_part(sample))  # type: ignore[arg-type]  # numpy stub: **kwds could fill allow_pickle
     os.replace(tmp, path)
 
 
@@ -181,7 +182,7 @@ def content_hash(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def read_arrays(path: str | Path) -> dict[str, np.ndarray]:
+def read_arrays(path: str | Path | BinaryIO) -> dict[str, np.ndarray]:
     """All arrays of a shard; InvalidInput(code="corrupt_file") if it cannot be read."""
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -236,7 +237,7 @@ def decode_part(a: dict[str, np.ndarray]) -> PartSample:
     )
 
 
-def load_part(path: str | Path) -> PartSample:
+def load_part(path: str | Path | BinaryIO) -> PartSample:
     """Read one shard written by ``models.data.generate``.
 
     Raises InvalidInput (codes ``corrupt_file``, ``unsupported_format``) for unreadable shards.

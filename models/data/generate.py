@@ -94,6 +94,8 @@ def make_sample(split: str, index: int, config: GenerateConfig = GenerateConfig(
         for k in range(config.scans_per_preset):
             s = scan_seed(seed, preset, k)
             r = scan_mesh_detailed(mesh, preset, s, units="mm")
+            # the virtual scanner records both for every cloud
+            assert r.cloud.scan_index is not None and r.cloud.scanner_positions is not None
             lst.append(
                 ScanArrays(
                     points=r.cloud.points,

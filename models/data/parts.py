@@ -729,7 +729,7 @@ def build_pipe_run(p: PipeRunParams) -> Manifold:
         else cylinder(ri, L + 8, (L / 2, 0, 0), axis="x")
     )
     solids.append(cylinder(rf, tf, (tf / 2, 0, 0), axis="x"))
-    ends = [("x", (tf / 2, 0, 0))]
+    ends: list[tuple[str, tuple[float, float, float]]] = [("x", (tf / 2, 0, 0))]
     if p.elbow:
         R = 1.5 * p.outer_diameter
         # bend in the xz-plane from +x at (L, 0, 0) up to +z, centre of the bend at (L, 0, R)

@@ -11,6 +11,8 @@ independent reference the tests compare against.
 
 from __future__ import annotations
 
+from typing import cast
+
 import igl
 import numpy as np
 import trimesh
@@ -74,7 +76,8 @@ def occupancy_samples(
     extent = float((hi - lo).max())
     pad = padding * extent
     uni = rng.uniform(lo - pad, hi + pad, size=(n_uniform, 3))
-    sigmas = (sigma,) if np.isscalar(sigma) else tuple(sigma)
+    # np.isscalar, not isinstance(float): a numpy float32 is one scale too; the casts name each branch
+    sigmas = (cast(float, sigma),) if np.isscalar(sigma) else tuple(cast(tuple[float, ...], sigma))
     counts = [n_near // len(sigmas) + (1 if i < n_near % len(sigmas) else 0) for i in range(len(sigmas))]
     surf, _ = surface_samples(mesh, n_near, int(rng.integers(2**31)))
     near, start = [], 0

@@ -77,7 +77,7 @@ def axis_name(up: Sequence[float], tolerance: float = 1e-6) -> str | None:
     return None
 
 
-def nearest_axis(direction: Sequence[float], max_angle_deg: float) -> str | None:
+def nearest_axis(direction: Sequence[float] | np.ndarray, max_angle_deg: float) -> str | None:
     """The signed axis within ``max_angle_deg`` of ``direction`` (any length), or None."""
     vector = np.asarray(direction, dtype=np.float64)
     norm = np.linalg.norm(vector)
@@ -154,6 +154,7 @@ class UpFrame:
 
     @classmethod
     def from_dict(cls, value: dict) -> UpFrame:
+        """The frame ``to_dict`` recorded (its ``up`` and ``source``; the matrices are derived again)."""
         return cls(tuple(value["up"]), value.get("source", "default"))
 
 

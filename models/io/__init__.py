@@ -296,8 +296,8 @@ def probe(source: SourceLike, *, format: str | None = None, max_bytes: int | Non
     return CloudInfo(
         format=cloud.source_format,
         point_count=len(cloud),
-        bbox_min=tuple(float(v) for v in lo),
-        bbox_max=tuple(float(v) for v in hi),
+        bbox_min=(float(lo[0]), float(lo[1]), float(lo[2])),
+        bbox_max=(float(hi[0]), float(hi[1]), float(hi[2])),
         units=cloud.units,
         scans=0 if cloud.scanner_positions is None else len(cloud.scanner_positions),
         extra=extra,

@@ -16,6 +16,8 @@ Every reader pushes its rows through one ``CloudBuilder`` in chunks. The builder
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 from models.errors import InvalidInput
@@ -83,6 +85,7 @@ def resolve_units(file_units: str | None, override: str | None) -> str:
 
 
 def check_max_points(max_points: int | None) -> None:
+    """Raises ``invalid_option`` unless ``max_points`` is None or a positive integer (numpy integers too)."""
     if max_points is not None and (not isinstance(max_points, int | np.integer) or max_points < 1):
         raise InvalidInput(
             f"max_points must be a positive integer, got {max_points!r}", code="invalid_option"
@@ -202,10 +205,12 @@ class CloudBuilder:
         """Keep the ``max_points`` rows with the smallest keys among those buffered."""
         keys = np.concatenate(self._keys)
         order = np.concatenate(self._order)
-        keep = slice(None)
-        if len(keys) > self.max_points:
-            keep = np.argpartition(keys, self.max_points - 1)[: self.max_points]
-            keep = keep[np.argsort(order[keep], kind="stable")]
+        max_points = self.max_points
+        assert max_points is not None  # only a subsampling builder buffers keys to prune
+        keep: slice | np.ndarray = slice(None)
+        if len(keys) > max_points:
+            smallest = np.argpartition(keys, max_points - 1)[:max_points]
+            keep = smallest[np.argsort(order[smallest], kind="stable")]
         self._keys = [keys[keep]]
         self._order = [order[keep]]
         for name, chunks in self._chunks.items():
@@ -233,8 +238,9 @@ class CloudBuilder:
                 code="all_non_finite",
                 details={"rows": self.rows_read},
             )
-        finite_rows = self._buffered if self.max_points is None else None
-        if self.max_points is not None:
+        if self.max_points is None:
+            finite_rows = self._buffered
+        else:
             finite_rows = self.rows_read - self.dropped
             self._prune()
         arrays = {
@@ -283,13 +289,19 @@ def _is_view(a: np.ndarray) -> bool:
 CHUNK_ROWS = 2_000_000
 
 
+@overload
+def _columns(rows: np.ndarray, names: tuple[str, ...], dtype) -> np.ndarray: ...
+@overload
+def _columns(rows: np.ndarray, names: tuple[str, ...] | None, dtype) -> np.ndarray | None: ...
 def _columns(rows: np.ndarray, names: tuple[str, ...] | None, dtype) -> np.ndarray | None:
     """Stack the named fields of a structured chunk into a fresh (n, len(names)) array."""
     if names is None:
         return None
-    first = rows.dtype.fields[names[0]]
+    fields = rows.dtype.fields
+    assert fields is not None  # rows is a structured array
+    first = fields[names[0]]
     step = first[0].itemsize
-    if all(rows.dtype.fields[n][0] == first[0] and rows.dtype.fields[n][1] == first[1] + k * step
+    if all(fields[n][0] == first[0] and fields[n][1] == first[1] + k * step
            for k, n in enumerate(names)):  # fmt: skip
         # evenly spaced fields of one type (x, y, z side by side): one strided view, one copy
         view = np.ndarray((len(rows), len(names)), dtype=first[0], buffer=rows,

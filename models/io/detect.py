@@ -82,6 +82,7 @@ _PCD_KEYS = (b"VERSION", b"FIELDS", b"SIZE", b"TYPE", b"COUNT", b"WIDTH", b"HEIG
 
 
 def extension_of(filename: str | None) -> str | None:
+    """The lower-case extension of ``filename`` without the dot, or None when it has none."""
     if not filename or "." not in filename:
         return None
     return filename.rsplit(".", 1)[1].lower()

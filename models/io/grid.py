@@ -105,6 +105,7 @@ def _azimuth_model(cells: np.ndarray, azimuth: np.ndarray):
         agreement = float((np.abs(phasor) / counts).mean())
         if best is None or agreement > best[0]:
             best = (agreement, axis, keys, np.unwrap(np.angle(phasor)))
+    assert best is not None  # the loop over both axes always sets it
     agreement, axis, keys, means = best
     if agreement < 0.99 or len(keys) < 2:
         return None
@@ -205,6 +206,7 @@ class NoReturnCollector:
         self._empty: list[np.ndarray] = []
 
     def start_scan(self, rows: int, cols: int) -> None:
+        """Begins a ``rows x cols`` scan, thinned to the strides of ``grid_strides``."""
         self._start_scan(grid_strides(rows, cols))
 
     def on_lattice(self, cells: np.ndarray) -> np.ndarray:
@@ -260,6 +262,9 @@ class NoReturnCollector:
         return np.concatenate(self.directions), np.concatenate(self.scan_index)
 
     def meta(self) -> dict:
+        """The reader's meta entries: how many no-return directions were kept, the grid model, and the
+        scans whose grid was refused (only when there are some).
+        """
         meta = {"no_return_directions": self._kept, "no_return_model": self.model}
         if self.refused:
             meta["no_return_grid_refused"] = self.refused

@@ -123,6 +123,12 @@ def _glb_frame(source: Source, fmt: str) -> tuple[str | None, UpFrame | None]:
 
 
 def read_mesh_trimesh(source: Source, fmt: str, *, units=None, max_bytes=None) -> Mesh:
+    """An OBJ, STL, OFF or GLB triangle mesh read through trimesh; ``units`` wins over the file's own.
+
+    A GLB written by c2r3d comes back in the scan's frame (its up-frame root rotation undone);
+    ``max_bytes`` caps a GLB's declared decoded geometry. Raises ``no_points``, ``no_faces`` or
+    ``corrupt_file``.
+    """
     mesh = _load(source, fmt, max_bytes)
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)

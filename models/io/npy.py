@@ -72,6 +72,9 @@ def _feed_table(builder: CloudBuilder, array: np.ndarray) -> list[int]:
 
 
 def read_npy(source: Source, *, max_points=None, units=None, seed=0) -> PointCloud:
+    """An ``.npy`` cloud: an (N, 3+) numeric array (columns as in an unnamed XYZ table) or a
+    structured array with x/y/z fields; a file is memory-mapped, never unpickled.
+    """
     try:
         if source.path is not None:
             array = np.load(source.path, mmap_mode="r", allow_pickle=False)
@@ -89,6 +92,10 @@ def read_npy(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
 
 
 def read_npz(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
+    """An ``.npz`` cloud: the keys ``write_cloud_npz`` writes, or the first (N, 3+) array when there
+    is no ``points``; the archive's declared sizes are checked against ``max_bytes`` before anything
+    is inflated.
+    """
     stream = io.BytesIO(bytes(source.buffer)) if source.path is None else open(source.path, "rb")  # noqa: SIM115
     try:
         try:
@@ -164,4 +171,4 @@ def write_cloud_npz(cloud: PointCloud, stream) -> None:
         value = getattr(cloud, name)
         if value is not None:
             arrays[name] = value
-    np.savez_compressed(stream, **arrays)
+    np.savez_compressed(stream, **arrays)  # type: ignore[arg-type]  # numpy stub: **kwds could fill allow_pickle

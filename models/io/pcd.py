@@ -16,6 +16,8 @@ the single scanner position.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from models.errors import InvalidInput
@@ -94,12 +96,19 @@ def _viewpoint(fields: dict) -> np.ndarray | None:
     return values[:3][None] if len(values) >= 3 else None
 
 
+def _field_names(dtype: np.dtype) -> tuple[str, ...]:
+    """The field names of a structured row dtype (every PCD encoding is read into one)."""
+    names = dtype.names
+    assert names is not None  # the row dtypes here are always structured
+    return names
+
+
 def read_pcd(source: Source, *, max_points=None, units=None, seed=0, max_bytes=None) -> PointCloud:
     """Read a PCD file (any of the three data encodings)."""
     fields, data_start = parse_header(source.buffer)
     dtype, names, width, height, mode = _layout(fields)
     points = int(fields["POINTS"][0]) if "POINTS" in fields else width * height
-    present = set(dtype.names)
+    present = set(_field_names(dtype))
     if not {"x", "y", "z"} <= present:
         raise _bad("no x, y, z fields")
     if points == 0:
@@ -172,7 +181,7 @@ def _organised_no_returns(rows: np.ndarray, width: int, height: int, viewpoint) 
             np.arange(0, height, row_stride)[:, None] * width + np.arange(0, width, col_stride)[None, :]
         ).ravel()
         xyz = np.stack([rows[name][lattice] for name in ("x", "y", "z")], axis=1).astype(np.float64)
-        hit = np.isfinite(xyz).all(axis=1)
+        hit = cast(np.ndarray, np.isfinite(xyz).all(axis=1))  # (n,) bool; numpy's stub adds np.bool
         cells = np.stack([lattice // width, lattice % width], axis=1)
         origin = np.asarray(viewpoint, np.float64).reshape(1, 3)
         collector.add(cells, np.where(hit[:, None], xyz - origin, 0.0), hit)
@@ -192,14 +201,14 @@ def _ascii_rows(source: Source, start: int, dtype: np.dtype, points: int) -> np.
         )
     if len(lines) > points:
         raise _bad(f"header promises {points} points, the file has {len(lines)} rows", "header_mismatch")
-    ncols = sum(int(np.prod(dtype[n].shape or (1,))) for n in dtype.names)
+    ncols = sum(int(np.prod(dtype[n].shape or (1,))) for n in _field_names(dtype))
     out = np.empty(points, dtype=dtype.newbyteorder("="))
     for begin in range(0, points, TEXT_CHUNK_LINES):
         chunk = lines[begin : begin + TEXT_CHUNK_LINES]
         values = _parse_rows(chunk, None, False, ncols, begin + TEXT_CHUNK_LINES >= points)
         col = 0
         block = out[begin : begin + len(chunk)]
-        for name in dtype.names:
+        for name in _field_names(dtype):
             width = int(np.prod(dtype[name].shape or (1,)))
             part = values[:, col : col + width]
             if dtype[name].kind in "ui" and name in ("rgb", "rgba"):
@@ -231,7 +240,7 @@ def _compressed_rows(source: Source, start: int, dtype: np.dtype, points: int, m
     raw = lzf_decompress(bytes(source.buffer[start + 8 : start + 8 + compressed]), uncompressed)
     out = np.empty(points, dtype=dtype)
     pos = 0
-    for name in dtype.names:
+    for name in _field_names(dtype):
         field_dtype = dtype[name]
         nbytes = field_dtype.itemsize * points
         column = np.frombuffer(raw, field_dtype.base, points * int(np.prod(field_dtype.shape or (1,))), pos)
@@ -246,7 +255,7 @@ def _unpack_colour(rows: np.ndarray, name: str) -> np.ndarray:
     if packed is None:
         raise _bad(f"field {name} must be 4 bytes")
     extra = np.empty(len(rows), dtype=rows.dtype.descr + [("_r", "u1"), ("_g", "u1"), ("_b", "u1")])
-    for n in rows.dtype.names:
+    for n in _field_names(rows.dtype):
         extra[n] = rows[n]
     extra["_r"] = (packed >> 16) & 0xFF
     extra["_g"] = (packed >> 8) & 0xFF
@@ -280,7 +289,10 @@ def write_pcd(cloud: PointCloud, stream, mode: str = "binary") -> None:
 
 
 def pcd_header(dtype: np.dtype, points: int, mode: str, height: int = 1) -> bytes:
-    names = list(dtype.names)
+    """The ASCII header of a PCD v0.7 file for structured rows of ``dtype`` (one count per field, a
+    ``points // height`` by ``height`` organisation, identity viewpoint).
+    """
+    names = list(_field_names(dtype))
     sizes = [str(dtype[n].itemsize) for n in names]
     types = [{"f": "F", "u": "U", "i": "I"}[dtype[n].kind] for n in names]
     width = points // height

@@ -57,9 +57,14 @@ NORMAL_NAMES = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
 COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 INTENSITY_NAMES = ("intensity", "scalar_intensity", "reflectance", "scalar_Intensity")
 
+#: an element's rows: a structured array, or one dict per row when its lists are ragged
+_Rows = np.ndarray | list
+
 
 @dataclass
 class PlyProperty:
+    """One property of a PLY element: its name, numpy type code, and for a list its count type."""
+
     name: str
     dtype: str
     #: for list properties, the count type; None for scalars
@@ -68,12 +73,15 @@ class PlyProperty:
 
 @dataclass
 class PlyElement:
+    """One element of a PLY header: its name, row count and properties in file order."""
+
     name: str
     count: int
     properties: list[PlyProperty] = field(default_factory=list)
 
     @property
     def has_lists(self) -> bool:
+        """Whether any property is a list (rows then have no fixed size)."""
         return any(p.count_dtype is not None for p in self.properties)
 
     def row_dtype(self, endian: str) -> np.dtype:
@@ -83,6 +91,10 @@ class PlyElement:
 
 @dataclass
 class PlyHeader:
+    """A parsed PLY header: the data format (``ascii``, ``binary_little_endian`` or
+    ``binary_big_endian``), the elements, the comment lines, and the byte offset where data begins.
+    """
+
     fmt: str
     elements: list[PlyElement]
     comments: list[str]
@@ -90,12 +102,15 @@ class PlyHeader:
 
     @property
     def endian(self) -> str:
+        """The numpy byte-order prefix of the data format (``<`` or ``>``)."""
         return _ENDIAN[self.fmt]
 
     def element(self, name: str) -> PlyElement | None:
+        """The element called ``name``, or None when the file has none."""
         return next((e for e in self.elements if e.name == name), None)
 
     def units(self) -> str | None:
+        """The units a ``comment units <name>`` line declares, normalised; None without one."""
         for comment in self.comments:
             m = re.match(r"^\s*units?\s*[:=]?\s*(\S+)", comment, re.I)
             if m and normalise_unit(m.group(1)):
@@ -103,6 +118,9 @@ class PlyHeader:
         return None
 
     def offset(self) -> np.ndarray | None:
+        """The (3,) float64 offset of a ``comment offset x y z`` line (``write_cloud_ply`` writes it);
+        None without a readable one.
+        """
         for comment in self.comments:
             m = re.match(r"^\s*offset\s+(\S+)\s+(\S+)\s+(\S+)\s*$", comment)
             if m:
@@ -113,6 +131,9 @@ class PlyHeader:
         return None
 
     def scanners(self) -> np.ndarray | None:
+        """(S, 3) float64 scanner positions from the ``comment scanner <i> x y z`` lines, in the order
+        of ``i`` (true coordinates, offset included); None without any.
+        """
         found = {}
         for comment in self.comments:
             m = re.match(r"^\s*scanner\s+(\d+)\s+(\S+)\s+(\S+)\s+(\S+)\s*$", comment)
@@ -233,7 +254,8 @@ def _list_block(buffer, offset: int, element: PlyElement, endian: str) -> tuple[
     if element.count == 0:
         return np.zeros(0, dtype=[("_", "u1")]), 0
     # guess uniform lengths from the first row
-    fields, pos, lengths = [], offset, []
+    fields: list[tuple[str, str | np.dtype] | tuple[str, str, tuple[int]]] = []
+    pos, lengths = offset, []
     for p in element.properties:
         if p.count_dtype is None:
             fields.append((p.name, endian + p.dtype))
@@ -295,9 +317,9 @@ def _skip_binary(buffer, offset: int, element: PlyElement, endian: str) -> int:
     return _list_block(buffer, offset, element, endian)[1]
 
 
-def _binary_elements(buffer, header: PlyHeader, wanted: set[str]) -> dict[str, object]:
+def _binary_elements(buffer, header: PlyHeader, wanted: set[str]) -> dict[str, _Rows]:
     """Structured views of the wanted elements (lists: rows, or list of dicts when ragged)."""
-    out: dict[str, object] = {}
+    out: dict[str, _Rows] = {}
     offset = header.data_start
     endian = header.endian
     for element in header.elements:
@@ -324,11 +346,11 @@ def _binary_elements(buffer, header: PlyHeader, wanted: set[str]) -> dict[str, o
 # ----------------------------------------------------------------------------- ascii blocks
 
 
-def _ascii_elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, object]:
+def _ascii_elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, _Rows]:
     """Parse ascii elements from a text stream over the file: scalar rows in chunks of
     ``ASCII_CHUNK`` lines through ``np.loadtxt`` into one preallocated structured array.
     """
-    out: dict[str, object] = {}
+    out: dict[str, _Rows] = {}
     ends_cleanly = bytes(source.buffer[-1:]) in (b"\n", b"\r")
     with source.stream() as raw:
         raw.seek(header.data_start)
@@ -384,7 +406,8 @@ def _ascii_lists(chunk: list[str], element: PlyElement) -> list[dict]:
     rows = []
     for line in chunk:
         words = line.split()
-        row, pos = {}, 0
+        row: dict[str, float | np.ndarray] = {}
+        pos = 0
         try:
             for p in element.properties:
                 if p.count_dtype is None:
@@ -392,9 +415,10 @@ def _ascii_lists(chunk: list[str], element: PlyElement) -> list[dict]:
                     pos += 1
                 else:
                     n = int(words[pos])
-                    row[p.name] = np.array(words[pos + 1 : pos + 1 + n], dtype=np.float64)
-                    if len(row[p.name]) != n:
+                    values = np.array(words[pos + 1 : pos + 1 + n], dtype=np.float64)
+                    if len(values) != n:
                         raise ValueError("short list")
+                    row[p.name] = values
                     pos += 1 + n
         except (ValueError, IndexError) as exc:
             raise _bad(f"bad {element.name} row {line.strip()[:60]!r}") from exc
@@ -402,7 +426,7 @@ def _ascii_lists(chunk: list[str], element: PlyElement) -> list[dict]:
     return rows
 
 
-def _elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, object]:
+def _elements(source: Source, header: PlyHeader, wanted: set[str]) -> dict[str, _Rows]:
     if header.fmt == "ascii":
         return _ascii_elements(source, header, wanted)
     return _binary_elements(source.buffer, header, wanted)
@@ -506,24 +530,24 @@ def read_ply_mesh(source: Source, *, units=None) -> Mesh:
     rows = found["vertex"]
     if isinstance(rows, list):
         raise _bad("list properties on the vertex element are not supported", "unsupported_format")
+    fields = rows.dtype.names
+    assert fields is not None  # scalar vertex rows are a structured array
     vertices = np.empty((len(rows), 3), dtype=np.float64)
     for j, name in enumerate(("x", "y", "z")):
-        if name not in rows.dtype.names:
+        if name not in fields:
             raise _bad("vertex element lacks x, y, z")
         vertices[:, j] = rows[name]
     if not np.isfinite(vertices).all():
         raise InvalidInput("PLY: non-finite vertex coordinates in a mesh", code="all_non_finite"
                            if not np.isfinite(vertices).any() else "corrupt_file")  # fmt: skip
-    names = set(rows.dtype.names)
+    names = set(fields)
     normal_names = _first(NORMAL_NAMES, names)
     normals = None
     if normal_names:
         normals = np.stack([rows[n] for n in normal_names], axis=1).astype(np.float32)
     skip = {"x", "y", "z", *(normal_names or ())}
     attributes = {
-        n: np.array(rows[n]).astype(rows.dtype[n].newbyteorder("="))
-        for n in rows.dtype.names
-        if n not in skip
+        n: np.array(rows[n]).astype(rows.dtype[n].newbyteorder("=")) for n in fields if n not in skip
     }
     faces = _faces(found["face"], face, len(vertices))
     return Mesh(
@@ -604,7 +628,9 @@ def cloud_vertex_block(cloud: PointCloud) -> np.ndarray:
 
 
 def _props(dtype: np.dtype) -> list[str]:
-    return [f"property {PLY_NAMES[dtype[n].str[1:]]} {n}" for n in dtype.names]
+    names = dtype.names
+    assert names is not None  # a structured row dtype
+    return [f"property {PLY_NAMES[dtype[n].str[1:]]} {n}" for n in names]
 
 
 def write_cloud_ply(cloud: PointCloud, stream) -> None:

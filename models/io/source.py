@@ -14,6 +14,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 from models.errors import InvalidInput
 
@@ -38,13 +39,15 @@ class Source:
 
     @property
     def size(self) -> int:
+        """Size of the content in bytes."""
         return len(self.buffer)
 
     @property
     def head(self) -> bytes:
+        """The first ``HEAD_BYTES`` bytes (all of a shorter content), for format detection."""
         return bytes(self.buffer[:HEAD_BYTES])
 
-    def stream(self) -> io.BufferedIOBase:
+    def stream(self) -> BinaryIO:
         """A binary file object over the content (for libraries that want one)."""
         if self.path is not None:
             return open(self.path, "rb")

@@ -28,6 +28,7 @@ import io
 import itertools
 import re
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +48,10 @@ _NAME_MAP = {
     "r": "r", "g": "g", "b": "b", "red": "r", "green": "g", "blue": "b",
     "i": "i", "intensity": "i", "scalar_intensity": "i", "reflectance": "i",
 }  # fmt: skip
+
+#: column roles of a table: "xyz", "normals", "colors" index triples, "intensity" one index,
+#: "ignored" the columns no role uses
+_Layout = dict[str, Any]
 
 
 def _text_stream(source: Source) -> io.TextIOBase:
@@ -117,10 +122,10 @@ def _classify_triple(values: np.ndarray) -> str | None:
     return None
 
 
-def _layout_by_count(first: np.ndarray) -> dict[str, object]:
+def _layout_by_count(first: np.ndarray) -> _Layout:
     """Column roles for an unnamed table, decided on the first chunk."""
     ncols = first.shape[1]
-    layout: dict[str, object] = {"xyz": (0, 1, 2)}
+    layout: _Layout = {"xyz": (0, 1, 2)}
     triples: list[int] = []
     if ncols == 4:
         layout["intensity"] = 3
@@ -141,12 +146,12 @@ def _layout_by_count(first: np.ndarray) -> dict[str, object]:
     return layout
 
 
-def _layout_by_names(names: list[str]) -> dict[str, object]:
+def _layout_by_names(names: list[str]) -> _Layout:
     roles = [_NAME_MAP.get(n.strip().strip('"').lower()) for n in names]
     index = {r: k for k, r in enumerate(roles) if r}
     if not {"x", "y", "z"} <= set(index):
         raise InvalidInput(f"header {names} has no x, y, z columns", code="corrupt_file")
-    layout: dict[str, object] = {"xyz": (index["x"], index["y"], index["z"])}
+    layout: _Layout = {"xyz": (index["x"], index["y"], index["z"])}
     if {"nx", "ny", "nz"} <= set(index):
         layout["normals"] = (index["nx"], index["ny"], index["nz"])
     if {"r", "g", "b"} <= set(index):
@@ -159,7 +164,7 @@ def _layout_by_names(names: list[str]) -> dict[str, object]:
 
 
 def _add(
-    builder: CloudBuilder, values: np.ndarray, layout: dict, scan: int | None = None, transform=None
+    builder: CloudBuilder, values: np.ndarray, layout: _Layout, scan: int | None = None, transform=None
 ) -> None:
     xyz = values[:, list(layout["xyz"])]
     if transform is not None:
@@ -212,7 +217,7 @@ def read_xyz(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
         rest = (ln for ln in lines if ln.strip() and not ln.lstrip().startswith(_COMMENT))
         all_lines = itertools.chain(sample, rest)
         builder = CloudBuilder(max_points=max_points, seed=seed)
-        layout = None
+        layout: _Layout | None = None
         ncols = len(names) if names else len(tokens)
         if ncols < 3:
             raise InvalidInput(f"rows have {ncols} columns, at least x y z are needed", code="corrupt_file")
@@ -281,6 +286,7 @@ def read_pts(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             if count < 0 or count * 6 > budget:
                 raise InvalidInput(f"PTS: count {count} cannot fit in the file", code="header_mismatch")
             sections += 1
+            layout: _Layout | None
             remaining, layout, ncols = count, None, None
             while remaining:
                 chunk = list(itertools.islice(lines, min(remaining, TEXT_CHUNK_LINES)))
@@ -292,10 +298,12 @@ def read_pts(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                         raise InvalidInput(
                             f"PTS: rows of {ncols} values (expected 3, 4, 6 or 7)", code="corrupt_file"
                         )
-                    layout = {3: {"xyz": (0, 1, 2)}, 4: {"xyz": (0, 1, 2), "intensity": 3},
-                              6: {"xyz": (0, 1, 2), "colors": (3, 4, 5)},
-                              7: {"xyz": (0, 1, 2), "intensity": 3, "colors": (4, 5, 6)}}[ncols]  # fmt: skip
+                    layouts: dict[int, _Layout] = {3: {"xyz": (0, 1, 2)}, 4: {"xyz": (0, 1, 2), "intensity": 3},
+                                                   6: {"xyz": (0, 1, 2), "colors": (3, 4, 5)},
+                                                   7: {"xyz": (0, 1, 2), "intensity": 3, "colors": (4, 5, 6)}}  # fmt: skip
+                    layout = layouts[ncols]
                 values = _parse_rows(chunk, None, False, ncols, len(chunk) < min(remaining, TEXT_CHUNK_LINES))
+                assert layout is not None  # chosen with ncols on the section's first chunk
                 _add(builder, values, layout)
                 remaining -= len(chunk)
             if remaining:
@@ -363,6 +371,7 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
             def transform(p, r=rotation, t=translation):
                 return p @ r + t
 
+            layout: _Layout | None
             remaining, layout, ncols = count, None, None
             grid.start_scan(rows, cols)
             while remaining:
@@ -375,8 +384,9 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                         raise InvalidInput(
                             f"PTX: rows of {ncols} values (expected 3, 4 or 7)", code="corrupt_file"
                         )
-                    layout = {3: {"xyz": (0, 1, 2)}, 4: {"xyz": (0, 1, 2), "intensity": 3},
-                              7: {"xyz": (0, 1, 2), "intensity": 3, "colors": (4, 5, 6)}}[ncols]  # fmt: skip
+                    layouts: dict[int, _Layout] = {3: {"xyz": (0, 1, 2)}, 4: {"xyz": (0, 1, 2), "intensity": 3},
+                                                   7: {"xyz": (0, 1, 2), "intensity": 3, "colors": (4, 5, 6)}}  # fmt: skip
+                    layout = layouts[ncols]
                 values = _parse_rows(chunk, None, False, ncols, len(chunk) < min(remaining, TEXT_CHUNK_LINES))
                 hit = ~(values[:, :3] == 0).all(axis=1)
                 no_return += int((~hit).sum())
@@ -385,6 +395,7 @@ def read_ptx(source: Source, *, max_points=None, units=None, seed=0) -> PointClo
                 if centre is not None:
                     grid.add(np.stack([cell % rows, cell // rows], axis=1), values[:, :3] - centre, hit)
                 # count no-returns in rows_read too, so the builder's meta stays a row count
+                assert layout is not None  # chosen with ncols on the scan's first chunk
                 _add(builder, values[hit], layout, scan=scan, transform=transform)
                 remaining -= len(chunk)
             if remaining:

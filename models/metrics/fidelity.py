@@ -45,7 +45,7 @@ def input_fidelity(
         np.ascontiguousarray(mesh.faces, dtype=np.int64),
     )
     d = np.sqrt(sq) / length
-    out = {
+    out: dict[str, float | str] = {
         "mean": float(d.mean()),
         "p95": float(np.percentile(d, 95)),
         "max": float(d.max()),

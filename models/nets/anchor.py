@@ -83,6 +83,12 @@ class AnchoredOccupancy:
         return np.clip((self.far - d) / (self.far - self.near), 0.0, 1.0).astype(np.float32)
 
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) float32 occupancy in [0, 1] at queries (M, 3) in the field's frame: the scan's own field
+        within ``near`` of an observed point, the network's beyond ``far``, linearly blended between.
+
+        The scan's signed distance goes through a sigmoid shifted so that its zero crossing lands on
+        the network's iso-level, so both fields put their surface at the same level before blending.
+        """
         q = np.ascontiguousarray(query, dtype=np.float32)
         w = self.weight(q)
         out = np.zeros(len(q), np.float32)

@@ -30,6 +30,7 @@ import itertools
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import cast
 
 import torch
 from jaxtyping import Float
@@ -68,9 +69,11 @@ class CompletionConfig:
 
     @property
     def n_fine(self) -> int:
+        """Points of the fine output: ``n_coarse * fold``."""
         return self.n_coarse * self.fold
 
     def to_dict(self) -> dict:
+        """The fields as a JSON-ready dict (the form stored next to the weights)."""
         return asdict(self)
 
 
@@ -85,6 +88,9 @@ def _shared_mlp(widths: list[int]) -> nn.Sequential:
 
 class CompletionNetwork(nn.Module):
     """partial (B, N, 3) unit sphere, FPS order -> (coarse (B, n_coarse, 3), fine (B, n_fine, 3)) same frame."""
+
+    grid: Tensor
+    """(fold, 2) folding grid codes, a non-persistent buffer"""
 
     def __init__(self, config: CompletionConfig = CompletionConfig()):
         super().__init__()
@@ -102,8 +108,10 @@ class CompletionNetwork(nn.Module):
         grid = torch.stack(torch.meshgrid(lin, lin, indexing="ij"), dim=-1).reshape(-1, 2)
         self.register_buffer("grid", grid, persistent=False)
         # start from "no completion": seeds stay put, folds stay tight
-        for last in (self.coarse[-1], self.folding[-1]):
+        # _shared_mlp always ends with a Conv1d layer
+        for last in (cast(nn.Conv1d, self.coarse[-1]), cast(nn.Conv1d, self.folding[-1])):
             nn.init.normal_(last.weight, std=1e-3)
+            assert last.bias is not None  # Conv1d layers are built with a bias
             nn.init.zeros_(last.bias)
 
     def encode(self, partial: Float[Tensor, "B N 3"]) -> tuple[Float[Tensor, "B C N"], Float[Tensor, "B L"]]:
@@ -144,6 +152,7 @@ class CompletionNetwork(nn.Module):
 
 
 def count_parameters(model: nn.Module) -> int:
+    """Scalar parameters in ``model`` (trainable or not)."""
     return sum(p.numel() for p in model.parameters())
 
 

@@ -72,10 +72,12 @@ class NetConfig:
         return tuple(sizes)
 
     def to_dict(self) -> dict:
+        """The fields as a JSON-ready dict (tuples become lists in JSON)."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> NetConfig:
+        """The config a ``to_dict`` dict describes (its lists read back as tuples)."""
         d = dict(d)
         for key in ("widths", "sample_ratios"):
             if key in d:

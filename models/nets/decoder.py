@@ -10,6 +10,8 @@ shared 1x1 layers, ReLU); per head h,
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 from jaxtyping import Float, Int
 from torch import Tensor, nn
@@ -46,6 +48,7 @@ class BoundaryAwareDecoder(nn.Module):
         z = self._relative(encoded.features, neighbours, offset * self.offset_scale)  # (B, Q, k, C)
         s = torch.softmax(self.w(z), dim=2)  # (B, Q, k, H), normalised over the k neighbours
         if self.u is not None:
+            assert self.alpha is not None  # built together with self.u
             s = s * (1 + self.alpha * torch.sigmoid(self.u(z)))
         zq = torch.einsum("bqkh,bqkc->bqc", s, z)  # sum over heads and neighbours
         return self.head(zq).squeeze(-1)
@@ -64,7 +67,8 @@ class BoundaryAwareDecoder(nn.Module):
         Q*k*(C+3)*C to N*C*C + Q*k*3*C, and the (B, Q, k, C + 3) concatenation is never built.
         Same parameters (and state-dict keys) as the plain form, same values up to rounding.
         """
-        first, rest = self.relative.net[0], self.relative.net[1:]
+        # SharedMLP always starts with a Linear layer
+        first, rest = cast(nn.Linear, self.relative.net[0]), self.relative.net[1:]
         c = features.shape[-1]
         per_point = F.linear(features, first.weight[:, :c], first.bias)  # (B, N, C)
         z = gather_points(per_point, neighbours) + F.linear(offset, first.weight[:, c:])

@@ -12,7 +12,7 @@ All tensors are channels-last: features (B, N, C), positions (B, N, 3), neighbou
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import torch
 from jaxtyping import Float, Int
@@ -50,6 +50,9 @@ class FKAConv(nn.Module):
         neighbour_features: Float[Tensor, "B M K C_in"],
         relative_positions: Float[Tensor, "B M K 3"],
     ) -> Float[Tensor, "B M C_out"]:
+        """neighbour_features (B, M, K, C_in) and their positions relative to each centre (B, M, K, 3)
+        -> (B, M, C_out) features of the centres.
+        """
         rel = relative_positions
         dist = rel.norm(dim=-1)  # (B, M, K)
         radius = dist.detach().amax(dim=-1, keepdim=True).clamp_min(1e-6)
@@ -85,6 +88,9 @@ class DeformableConv(nn.Module):
         neighbour_features: Float[Tensor, "B M K C_in"],
         centre_features: Float[Tensor, "B M C_in"],
     ) -> Float[Tensor, "B M C_out"]:
+        """neighbour_features (B, M, K, C_in) and the centres' own features (B, M, C_in) -> (B, M, C_out)
+        features of the centres.
+        """
         xc = centre_features.unsqueeze(2).expand_as(neighbour_features)
         s = torch.softmax(self.score(torch.cat([xc, neighbour_features - xc], dim=-1)), dim=2)
         out = torch.einsum("bmkc,bmks->bmcs", neighbour_features, s)
@@ -109,11 +115,15 @@ class HybridConv(nn.Module):
         centre_features: Float[Tensor, "B M C_in"],
         neighbours: Int[Tensor, "B M K"],
     ) -> Float[Tensor, "B M C_out"]:
+        """(B, M, C_out) features of the M centres, convolved over their K ``neighbours`` (indices into
+        the N points of ``features`` and ``positions``).
+        """
         nf = gather_points(features, neighbours)
         rel = gather_points(positions, neighbours) - centre_positions.unsqueeze(2)
         f = self.fka(nf, rel)
         if self.dc is None:
             return f
+        assert self.gate is not None  # built together with self.dc
         g = torch.sigmoid(self.gate)
         return g * f + (1 - g) * self.dc(nf, centre_features)
 
@@ -135,6 +145,7 @@ class LocalSelfAttention(nn.Module):
     def forward(
         self, features: Float[Tensor, "B M C"], neighbours: Int[Tensor, "B M K"]
     ) -> Float[Tensor, "B M C"]:
+        """``features`` (B, M, C) plus their attention over each point's K ``neighbours`` (rows of ``features``)."""
         q = self.q(features)  # (B, M, C)
         # project first, gather second: K*M gathers of already-projected rows cost the same
         k = gather_points(self.k(features), neighbours)  # (B, M, K, C)
@@ -169,6 +180,11 @@ class ResidualBlock(nn.Module):
         conv_neighbours: Int[Tensor, "B M K"],
         self_neighbours: Int[Tensor, "B M K"],
     ) -> tuple[Float[Tensor, "B M C_out"], Float[Tensor, "B M 3"]]:
+        """(B, M, C_out) features and (B, M, 3) positions at level i from (B, N, C_in) at level i-1.
+
+        support: (B, M) rows of level i-1 kept at level i, or None when the block does not pool (then
+        M = N); conv_neighbours index level i-1, self_neighbours level i.
+        """
         h = self.reduce(features)
         if support is None:
             centre_pos, centre_h = positions, h
@@ -219,13 +235,17 @@ class FKAConvLSADCEncoder(nn.Module):
         self.global_gate = nn.Parameter(torch.tensor(1e-3)) if config.global_context else None
 
     def forward(self, points: Float[Tensor, "B N 3"], graph: EncoderGraph) -> Encoded:
+        """Encoded points and features of a batch of clouds (B, N, 3) in the unit sphere; ``graph`` must
+        be collated (``collate_graphs``) and have one level per block plus the stem's.
+        """
         if points.ndim != 3 or points.shape[-1] != 3:
             raise ValueError(f"points must be (B, N, 3), got {tuple(points.shape)}")
         if len(graph.levels) != len(self.blocks) + 1:
             raise ValueError(
                 f"graph has {len(graph.levels)} levels, the encoder needs {len(self.blocks) + 1}"
             )
-        nb0 = graph.levels[0].conv_neighbours
+        # the network gets collated graphs (collate_graphs), whose indices are tensors
+        nb0 = cast(Tensor, graph.levels[0].conv_neighbours)
         rel = gather_points(points, nb0) - points.unsqueeze(2)
         # the stem convolves the coordinates themselves (unit sphere), so features know where they are
         x = torch.relu(self.stem_bn(self.stem(gather_points(points, nb0), rel)))

@@ -12,6 +12,7 @@ of 1.0 keeps the level as it is, no pooling).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import torch
@@ -59,6 +60,8 @@ class EncoderGraph:
     levels: tuple[LevelGraph, ...]
 
     def to(self, device: torch.device | str) -> EncoderGraph:
+        """The graph with every index tensor on ``device`` (a collated graph; numpy ones have no ``to``)."""
+
         def mv(a):
             return None if a is None else a.to(device, non_blocking=True)
 
@@ -115,7 +118,9 @@ def collate_graphs(graphs: list[EncoderGraph]) -> EncoderGraph:
     levels = []
     for i in range(len(graphs[0].levels)):
         gs = [g.levels[i] for g in graphs]
-        support = None if gs[0].support is None else torch.from_numpy(np.stack([g.support for g in gs]))
+        support = None
+        if gs[0].support is not None:  # one config: every graph pools this level or none does
+            support = torch.from_numpy(np.stack([cast(np.ndarray, g.support) for g in gs]))
         conv = torch.from_numpy(np.stack([g.conv_neighbours for g in gs]))
         same = all(g.self_neighbours is g.conv_neighbours for g in gs)
         self_nb = conv if same else torch.from_numpy(np.stack([g.self_neighbours for g in gs]))

@@ -77,13 +77,16 @@ class GridPriorConfig:
 
     @property
     def cell(self) -> float:
+        """Edge length of one input grid cell in unit-sphere units."""
         return 2.0 * self.half_extent / self.resolution
 
     def to_dict(self) -> dict:
+        """The fields as a JSON-ready dict (the form stored inside a checkpoint)."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> GridPriorConfig:
+        """The config a ``to_dict`` dict describes (``widths`` read back as a tuple)."""
         d = dict(d)
         d["widths"] = tuple(d["widths"])
         return cls(**d)
@@ -99,6 +102,7 @@ GRID_PRESETS: dict[str, GridPriorConfig] = {
 
 
 def get_grid_config(name: str) -> GridPriorConfig:
+    """The preset ``name`` of ``GRID_PRESETS``; UnknownComponent for an unknown name."""
     if name not in GRID_PRESETS:
         raise UnknownComponent("grid prior preset", name, list(GRID_PRESETS))
     return GRID_PRESETS[name]
@@ -252,8 +256,10 @@ class GridPriorNet(nn.Module):
         return self.head(x).squeeze(-1)
 
     def forward(self, grid: torch.Tensor, queries: torch.Tensor, terms: torch.Tensor) -> torch.Tensor:
+        """(B, M) occupancy logits (inside > 0): ``decode(encode(grid), queries, terms)``."""
         return self.decode(self.encode(grid), queries, terms)
 
 
 def count_parameters(net: nn.Module) -> int:
+    """Scalar parameters in ``net`` (trainable or not)."""
     return sum(p.numel() for p in net.parameters())

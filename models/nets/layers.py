@@ -33,6 +33,7 @@ class PointBatchNorm(nn.Module):
         self.bn = nn.BatchNorm1d(channels)
 
     def forward(self, x: Float[Tensor, "... C"]) -> Float[Tensor, "... C"]:
+        """``x`` normalised per channel over every leading position, same shape."""
         shape = x.shape
         return self.bn(x.reshape(-1, shape[-1])).reshape(shape)
 
@@ -60,6 +61,7 @@ class SharedMLP(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Float[Tensor, "... C_in"]) -> Float[Tensor, "... C_out"]:
+        """The stack applied to the last axis of ``x``."""
         return self.net(x)
 
 

@@ -26,11 +26,15 @@ class OccupancyNetwork(nn.Module):
         self.decoder = BoundaryAwareDecoder(config)
 
     def encode(self, points: Float[Tensor, "B N 3"], graph: EncoderGraph) -> Encoded:
+        """The encoded points and their latent features for a batch of clouds (B, N, 3) in the unit sphere."""
         return self.encoder(points, graph)
 
     def decode(
         self, encoded: Encoded, queries: Float[Tensor, "B Q 3"], neighbours: Int[Tensor, "B Q k"]
     ) -> Float[Tensor, "B Q"]:
+        """(B, Q) occupancy logits at ``queries`` (B, Q, 3), interpolated from their ``neighbours``
+        (B, Q, k) among ``encoded.points``.
+        """
         return self.decoder(encoded, queries, neighbours)
 
     def forward(
@@ -40,14 +44,15 @@ class OccupancyNetwork(nn.Module):
         queries: Float[Tensor, "B Q 3"],
         query_neighbours: Int[Tensor, "B Q k"],
     ) -> Float[Tensor, "B Q"]:
+        """(B, Q) occupancy logits: ``decode(encode(points, graph), queries, query_neighbours)``."""
         return self.decode(self.encode(points, graph), queries, query_neighbours)
 
 
 #: network architectures by name (one today; a variant is a new entry, never an if-chain)
-NETWORKS: dict[str, type[nn.Module]] = {"c2r3d-occupancy": OccupancyNetwork}
+NETWORKS: dict[str, type[OccupancyNetwork]] = {"c2r3d-occupancy": OccupancyNetwork}
 
 
-def build_network(name: str, config: NetConfig) -> nn.Module:
+def build_network(name: str, config: NetConfig) -> OccupancyNetwork:
     """``NETWORKS[name](config)``; UnknownComponent for a bad name."""
     try:
         cls = NETWORKS[name]
@@ -57,6 +62,7 @@ def build_network(name: str, config: NetConfig) -> nn.Module:
 
 
 def count_parameters(module: nn.Module) -> int:
+    """Scalar parameters in ``module`` (trainable or not)."""
     return sum(p.numel() for p in module.parameters())
 
 

@@ -118,6 +118,12 @@ class SupportedOccupancy:
         self.skip_below = self.height - config.skip_cells * self.cell
 
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) float32 occupancy in [0, 1] at queries (M, 3): the field's value, capped by a sigmoid in z
+        that is the iso-level at ``z = height``, tends to 1 above it and to 0 below.
+
+        Queries more than ``skip_cells`` cells below the plane are 0 without asking the field, which
+        spares a network the decoding of the empty space under the support.
+        """
         q = np.ascontiguousarray(query, dtype=np.float32)
         out = np.zeros(len(q), np.float32)
         ask = q[:, 2] >= self.skip_below

@@ -21,6 +21,7 @@ GRID_HINT = "train with `python -m models.train.grid_prior` and export with `exp
 
 
 def sha256_file(path: Path) -> str:
+    """The hex SHA-256 digest of the file at ``path``, read in 1 MiB chunks."""
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):

@@ -112,6 +112,7 @@ class DecimationReport:
     """every candidate tried: 'backend@target: outcome'"""
 
     def as_dict(self) -> dict:
+        """The report as a JSON-ready dict (``attempts`` as a list)."""
         d = self.__dict__.copy()
         d["attempts"] = list(self.attempts)
         return d
@@ -171,6 +172,7 @@ def _judge(
             None,
             f"holes: {rep.boundary_edges} boundary, {rep.non_manifold_edges} non-manifold edges",
         )
+    assert rep.volume is not None  # a watertight mesh has a volume
     change = abs(rep.volume - ref.volume) / ref.volume if ref.volume else 0.0
     if change > config.max_volume_change:
         return False, rep, change, f"volume changed {change:.1%}"

@@ -34,6 +34,7 @@ class HoleReport:
     """enclosed volume in the mesh's units cubed, None unless watertight"""
 
     def as_dict(self) -> dict:
+        """The report as a JSON-ready dict."""
         return asdict(self)
 
 

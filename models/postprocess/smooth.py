@@ -56,7 +56,7 @@ def taubin_smooth(mesh: Mesh, config: SmoothConfig = SmoothConfig()) -> tuple[Me
     # trimesh's nu is |mu|; it works in place on tm.vertices
     trimesh.smoothing.filter_taubin(tm, lamb=config.lamb, nu=-config.mu, iterations=config.iterations)
     vertices = np.asarray(tm.vertices, dtype=np.float64)
-    if watertight:
+    if before is not None:  # the mesh is watertight
         filtered = float(tm.volume)
         report["volume_before"], report["volume_filtered"] = before, filtered
         if config.keep_volume and filtered > 0:

@@ -48,6 +48,7 @@ class CleanReport:
     """points left"""
 
     def to_dict(self) -> dict[str, int]:
+        """The counts as a JSON-ready dict."""
         return asdict(self)
 
 

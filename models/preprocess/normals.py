@@ -90,7 +90,8 @@ def orient_consistently(
     out = np.where(flip[:, None], -n, n)
 
     # per component: most normals point away from the component's centroid
-    centroid = np.stack([np.bincount(labels, weights=p[:, i]) for i in range(3)], axis=1)
+    # float64: bincount with weights sums floats (numpy's stubs say intp)
+    centroid: np.ndarray = np.stack([np.bincount(labels, weights=p[:, i]) for i in range(3)], axis=1)
     centroid /= np.bincount(labels)[:, None]
     outward = np.sign(np.einsum("ij,ij->i", out.astype(np.float64), p - centroid[labels]))
     vote = np.bincount(labels, weights=outward, minlength=n_comp)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from jaxtyping import Float
 
@@ -20,7 +22,7 @@ def ransac_plane(
     threshold: float,
     iterations: int,
     rng: np.random.Generator,
-    allowed: callable = lambda n: True,
+    allowed: Callable[[np.ndarray], bool] = lambda n: True,
 ) -> tuple[np.ndarray, float, np.ndarray] | None:
     """The plane with the most inliers among ``iterations`` three-point hypotheses whose normal
     passes ``allowed(normal)``, refitted to its inliers: (normal, d, inlier mask) or None.

@@ -455,6 +455,9 @@ class CarvedOccupancy:
         self.carved_inside = 0
 
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) float32 occupancy at queries (M, 3): 0 where a scanner looked through, the field's value
+        elsewhere; the counters record how many queries were asked and how many were free.
+        """
         q = np.asarray(query, dtype=np.float32)
         free = self.sight.free(q)
         self.asked += len(q)
@@ -469,6 +472,9 @@ class CarvedOccupancy:
         return out
 
     def report(self) -> dict:
+        """The counters as a JSON-ready dict: queries, free queries, and with ``evaluate_free`` the free
+        queries the field called inside.
+        """
         report = {"queries": self.asked, "free_queries": self.asked_free}
         if self.evaluate_free:
             report["carved_inside_queries"] = self.carved_inside

@@ -87,6 +87,9 @@ class SceneCleanConfig:
 
     @property
     def enabled(self) -> bool:
+        """Whether any clean-up step is switched on (range limit, floor removal, statistical or radius
+        outliers; wall removal always comes with floor removal).
+        """
         return any(
             (
                 self.max_range is not None,
@@ -127,6 +130,7 @@ class SceneCleanReport:
     output_points: int
 
     def to_dict(self) -> dict:
+        """The report as a JSON-ready dict (each plane as a dict)."""
         out = asdict(self)
         out["planes"] = [asdict(p) for p in self.planes]
         return out

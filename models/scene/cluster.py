@@ -76,9 +76,12 @@ class SceneObject:
 
     @property
     def size(self) -> tuple[float, float, float]:
-        return tuple(hi - lo for lo, hi in zip(self.bbox_min, self.bbox_max, strict=True))
+        """Extent of the bounding box along x, y and z, in the scan's units."""
+        lo, hi = self.bbox_min, self.bbox_max
+        return (hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])
 
     def to_dict(self) -> dict:
+        """The record as a JSON-ready dict, ``size`` included."""
         return {**asdict(self), "size": list(self.size)}
 
 

@@ -38,4 +38,5 @@ class SceneConfig:
 
     @property
     def active(self) -> bool:
+        """Whether the scene stages change anything: a mode other than ``single``, or some clean-up."""
         return self.mode != "single" or self.clean.enabled

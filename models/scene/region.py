@@ -88,6 +88,7 @@ class Box:
         return (np.abs(local) <= np.asarray(self.half_size)).all(axis=1)
 
     def to_dict(self) -> dict:
+        """The box as a JSON-ready dict (rotation row by row)."""
         return {
             "center": list(self.center),
             "half_size": list(self.half_size),
@@ -120,6 +121,7 @@ class Ball:
         return d2 <= self.radius**2
 
     def to_dict(self) -> dict:
+        """The sphere as a JSON-ready dict."""
         return {"center": list(self.center), "radius": self.radius}
 
 

@@ -149,6 +149,7 @@ def reconstruct_scene(
     objects: list[ObjectResult] = []
     failures = []
     for k, (record, part) in enumerate(parts):
+        assert record is not None  # only the "single" mode yields a part without a record
 
         def sub_progress(stage: str, fraction: float, k=k) -> None:
             progress("reconstruct", (k + min(max(fraction, 0.0), 1.0) / 2) / len(parts))

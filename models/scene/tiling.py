@@ -125,6 +125,7 @@ class TilePlan:
     None when no rate is known"""
 
     def to_dict(self) -> dict:
+        """The plan as a JSON-ready dict."""
         return asdict(self)
 
 
@@ -162,7 +163,8 @@ def _plan(
     pad = 3 * cell  # room for the surface to close inside the lattice
     origin = lo - pad
     cells = np.ceil((hi - lo + 2 * pad) / cell)
-    blocks = tuple(int(x) for x in np.maximum(1, np.ceil(cells / b)))
+    nblocks = np.maximum(1, np.ceil(cells / b))
+    blocks = (int(nblocks[0]), int(nblocks[1]), int(nblocks[2]))
     tiles = math.prod(blocks)
     occupied = occupied_of(origin, blocks) if tiles <= config.max_tiles else tiles
     overlap_factor = (1 + 2 * config.overlap) ** 3
@@ -275,13 +277,13 @@ class _Tiles:
         lo = self.origin + np.asarray(t) * self.width - reach
         hi = lo + self.width + 2 * reach
         span = int(math.ceil(reach / self.width))
-        idx = []
+        runs = []
         for a in range(max(0, t[0] - span), min(self.blocks[0], t[0] + span + 1)):
             for b in range(max(0, t[1] - span), min(self.blocks[1], t[1] + span + 1)):
                 for c in range(max(0, t[2] - span), min(self.blocks[2], t[2] + span + 1)):
                     k = (a * self.blocks[1] + b) * self.blocks[2] + c
-                    idx.append(self.order[self.starts[k] : self.starts[k + 1]])
-        idx = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
+                    runs.append(self.order[self.starts[k] : self.starts[k + 1]])
+        idx = np.concatenate(runs) if runs else np.zeros(0, dtype=np.int64)
         p = self.cloud.points[idx]
         inside = ((p >= lo) & (p <= hi)).all(axis=1)
         return np.sort(idx[inside])
@@ -444,7 +446,7 @@ def tiled_mesh(
     cells = config.tile_cells
 
     def face(axis: int, index: int) -> tuple:
-        sl = [slice(None)] * 3
+        sl: list[slice | int] = [slice(None)] * 3
         sl[axis] = index
         return tuple(sl)
 
@@ -454,9 +456,9 @@ def tiled_mesh(
             del upper_faces[key]
         for j in range(blocks[axes[1]]):
             for k in range(blocks[axes[2]]):
-                block = [0, 0, 0]
-                block[axes[0]], block[axes[1]], block[axes[2]] = i, j, k
-                block = tuple(block)
+                at = [0, 0, 0]
+                at[axes[0]], at[axes[1]], at[axes[2]] = i, j, k
+                block = (at[0], at[1], at[2])
                 done += 1
                 if block not in live:
                     continue

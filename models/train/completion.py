@@ -338,7 +338,7 @@ def train(cfg: TrainConfig, net: CompletionConfig = DEFAULT_NET) -> dict:
     while step < cfg.steps:
         if step % cfg.reload_every == 0 and step > 0:
             new, new_files = _load_train(cfg.train_glob)
-            if len(new_files) > len(files):
+            if new is not None and len(new_files) > len(files):
                 pairs, files = new, new_files
                 write({"kind": "reload", "step": step, "pairs": len(pairs), "files": len(files)})
         lr = cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + math.cos(math.pi * step / cfg.steps))

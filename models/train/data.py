@@ -20,6 +20,7 @@ transformed mesh) cannot corrupt them.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from collections.abc import Callable, Iterator
@@ -304,6 +305,7 @@ class Batch:
 
 
 def collate(samples: list[Sample]) -> Batch:
+    """Samples stacked into one batch of tensors (same N, Q and k in every sample)."""
     return Batch(
         torch.from_numpy(np.stack([s.points for s in samples])),
         collate_graphs([s.graph for s in samples]),
@@ -334,6 +336,7 @@ def primitive_part(seed: int, n_surface: int = 20_000) -> TrainPart:
         rot = tuple(float(v) for v in rng.uniform(0, 90, size=3))
         m = m.rotate(rot).translate(tuple(float(v) for v in rng.uniform(-0.3, 0.3, size=3)))
         solid = m if solid is None else solid + m
+    assert solid is not None  # at least one primitive is drawn
     mesh = trimesh.Trimesh(solid.to_mesh().vert_properties[:, :3], solid.to_mesh().tri_verts, process=False)
     surface, fi = trimesh.sample.sample_surface(mesh, n_surface, seed=seed)
     normals = mesh.face_normals[fi]
@@ -355,7 +358,7 @@ def primitive_part(seed: int, n_surface: int = 20_000) -> TrainPart:
 
 def _primitive_source(seeds: range, data_dir: Path | None) -> Iterator[Callable[[], TrainPart]]:
     for s in seeds:
-        yield lambda s=s: primitive_part(s)
+        yield functools.partial(primitive_part, s)
 
 
 def _shard_source(seeds: range, data_dir: Path | None) -> Iterator[Callable[[], TrainPart]]:
@@ -365,7 +368,11 @@ def _shard_source(seeds: range, data_dir: Path | None) -> Iterator[Callable[[], 
         raise ValueError("the shards source needs data_dir")
     files = sorted(p for p in Path(data_dir).iterdir() if p.is_file() and not p.name.startswith("."))
     for f in files:
-        yield lambda f=f: part_from_shard(load_part(f), f.stem)
+
+        def load(f: Path = f) -> TrainPart:
+            return part_from_shard(load_part(f), f.stem)
+
+        yield load
 
 
 def part_from_shard(
@@ -460,7 +467,7 @@ def _generated(
             )
 
         for i in indices:
-            yield lambda i=i: build(i)
+            yield functools.partial(build, i)
 
     return source
 
@@ -476,6 +483,10 @@ PART_SOURCES: dict[str, Callable[[range, Path | None], Iterator[Callable[[], Tra
 
 
 def part_loaders(source: str, seeds: range, data_dir: Path | None) -> list[Callable[[], TrainPart]]:
+    """One loader per part of the ``PART_SOURCES`` entry ``source`` over ``seeds``: a callable that
+    builds (or loads) its part when called, so nothing is built up front. UnknownComponent for an
+    unknown source.
+    """
     try:
         fn = PART_SOURCES[source]
     except KeyError:

@@ -30,6 +30,7 @@ MAX_BYTES = 25 * 1024 * 1024
 
 
 def cpu_model() -> str:
+    """The CPU's model name (``lscpu``, else ``platform.processor()``), for the record of a run."""
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
     except (OSError, subprocess.SubprocessError):
@@ -58,7 +59,7 @@ def calibrate_level(
     cfg = TrainConfig(source="train-shards", val_dir=val_dir, val_parts=val_parts, val_seeds=(0, val_parts))
     batches = build_val_batches(cfg, config, SampleConfig(input_points=config.input_points))
     net.eval()
-    ious = {lv: [] for lv in LEVELS}
+    ious: dict[float, list[float]] = {lv: [] for lv in LEVELS}
     for b in batches:
         if views == 1:
             p = torch.sigmoid(net(b.points, b.graph, b.queries, b.query_idx))

@@ -80,10 +80,14 @@ def random_scanner(rng: np.random.Generator, size_m: float) -> ScannerConfig:
 
 
 def example_seed(split: str, index: int) -> int:
+    """The seed of example ``index`` of ``split``: a CRC of both, stable across processes and machines."""
     return zlib.crc32(f"grid-prior|{split}|{index}".encode())
 
 
 def draw_spec(split: str, index: int) -> tuple[ExampleSpec, np.random.Generator]:
+    """The random choices of example ``index`` of ``split`` (scanner, point budget, poses,
+    rotation) and the generator that drew them, for the example's remaining draws.
+    """
     rng = np.random.default_rng(example_seed(split, index))
     presets = list(SCANNER_PRESETS)
     scanner = presets[int(rng.integers(len(presets)))] if rng.random() < 0.4 else "random"
@@ -129,8 +133,10 @@ def make_example(
         cloud = PointCloud(points=cloud.points, units="mm", source_format="virtual-scanner")
     prepared = prepare_input(cloud, ReconstructOptions(method="grid-prior"), get_method("grid-prior"))
     unit = prepared.unit
-    terms = LocalTerms(unit.points, unit.normals, config.hoppe_k, config.hoppe_bandwidth)
-    grid = grid_inputs(unit.points, unit.normals, prepared.params.sight, config, terms)
+    normals = unit.normals
+    assert normals is not None  # the grid-prior method needs normals, so prepare_input sets them
+    terms = LocalTerms(unit.points, normals, config.hoppe_k, config.hoppe_bandwidth)
+    grid = grid_inputs(unit.points, normals, prepared.params.sight, config, terms)
 
     t = prepared.transform
     vertices = (np.asarray(mesh.vertices) - t.center) * t.scale
@@ -165,6 +171,7 @@ def _surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.ra
 
 
 def example_path(folder: Path, split: str, index: int) -> Path:
+    """The file of example ``index`` of ``split`` under ``folder``."""
     return Path(folder) / split / f"{split}_{index:06d}.npz"
 
 
@@ -209,6 +216,11 @@ def load_example(path: Path) -> dict:
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """Settings of a grid-prior training run: the net preset, examples per batch, queries drawn per
+    example, Adam's learning rate (times 0.3 at each step of ``lr_decay_at``), total steps, steps
+    between validations, and the seed.
+    """
+
     preset: str = "small"
     batch: int = 8
     queries: int = 2048
@@ -231,12 +243,17 @@ class ExampleSet:
         self.refresh()
 
     def refresh(self) -> None:
+        """Lists the split's finished example files again (temporary files of a running generation excluded)."""
         self.paths = sorted(
             p for p in (self.folder / self.split).glob(f"{self.split}_*.npz") if ".tmp" not in p.name
         )
 
 
 def batch_of(examples: list[dict], queries: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
+    """One batch of (grids (B, C, R, R, R), queries (B, Q, 3), terms (B, Q, T), labels (B, Q))
+    float32 tensors, ``queries`` random queries per example (drawn with replacement only when an
+    example has fewer).
+    """
     grids, qs, ts, ys = [], [], [], []
     for e in examples:
         pick = rng.choice(len(e["queries"]), queries, replace=len(e["queries"]) < queries)
@@ -391,6 +408,7 @@ def export(run_dir: Path, checkpoint_dir: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: ``generate`` examples, ``train`` (or resume) a run, or ``export`` its best weights."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m models.train.grid_prior")

@@ -23,6 +23,7 @@ import signal
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -160,11 +161,13 @@ def _worker_init(_: int) -> None:
 
 
 def lr_at(cfg: TrainConfig, step: int) -> float:
+    """The learning rate at ``step``: cosine decay from ``cfg.lr`` to ``cfg.lr_final`` over ``cfg.steps``."""
     t = min(1.0, step / max(1, cfg.steps))
     return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + np.cos(np.pi * t))
 
 
 def iou_from_logits(logits: torch.Tensor, labels: torch.Tensor) -> float:
+    """IoU of the predicted inside (logit > 0) and the labelled inside; 1.0 when both are empty."""
     pred = logits > 0
     gt = labels > 0.5
     union = (pred | gt).sum().item()
@@ -205,6 +208,9 @@ def build_val_batches(cfg: TrainConfig, net_cfg: NetConfig, sample_cfg: SampleCo
 
 @torch.inference_mode()
 def validate(net: OccupancyNetwork, batches: list[Batch], cfg: TrainConfig) -> dict:
+    """Mean IoU and BCE loss of ``net`` over the validation batches, with each batch's IoU; the
+    network is back in training mode afterwards.
+    """
     net.eval()
     ious, losses = [], []
     for b in batches:
@@ -228,7 +234,9 @@ def with_ablations(net_cfg: NetConfig, ablate: str) -> NetConfig:
     unknown = flags - set(ABLATIONS)
     if unknown:
         raise ValueError(f"unknown ablation(s) {sorted(unknown)}; choose from {list(ABLATIONS)}")
-    return replace(net_cfg, **{f: f in flags for f in ABLATIONS})
+    # Any: the ** call is checked against every NetConfig field, the ablation flags are its bools
+    switches: dict[str, Any] = {f: f in flags for f in ABLATIONS}
+    return replace(net_cfg, **switches)
 
 
 def warm_start_offset_scale(weights: Path) -> float:
