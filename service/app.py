@@ -14,6 +14,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
+from fastapi.routing import APIRoute
 from prometheus_client import CollectorRegistry, Counter
 
 from service.deps import RateLimiter, TenantDep
@@ -124,7 +125,9 @@ def document_extras(schema: dict) -> dict:
             if (to_path, to_method) in operation_ids
         }
     error_ref = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}
-    polled = {route.path for router in POLLED_ROUTERS for route in router.routes}
+    polled = {
+        route.path for router in POLLED_ROUTERS for route in router.routes if isinstance(route, APIRoute)
+    }
     for path, ops in paths.items():
         for method, op in ops.items():
             extra = [(429, "too many polls by this tenant")] if method == "get" and path in polled else []
@@ -135,8 +138,8 @@ def document_extras(schema: dict) -> dict:
                 extra.append((408, "the body stalled or trickled"))
             if body or (path, method) in WRITES_WITHOUT_BODY:
                 extra.append((507, "the server's storage is full"))
-            for status, description in extra:
-                op["responses"].setdefault(str(status), {"description": description, "content": error_ref})
+            for code, description in extra:
+                op["responses"].setdefault(str(code), {"description": description, "content": error_ref})
     return schema
 
 
@@ -145,7 +148,7 @@ class _LazyCelerySender:
 
     def __init__(self, settings: Settings):
         self.settings = settings
-        self._send = None
+        self._send: TaskSender | None = None
 
     def __call__(self, job_id: str) -> None:
         if self._send is None:
@@ -180,6 +183,12 @@ class _RequestCounter:
 
 
 def create_app(settings: Settings | None = None, *, sender: TaskSender | None = None) -> FastAPI:
+    """The API application for ``settings`` (default: the process's ``get_settings()``), with ``sender``
+    handing job ids to the workers (default: a Celery sender built on the first send, so the API starts
+    while the broker is down). At startup it brings the job store to this code's schema (``init_db``:
+    ``SchemaOutdated`` when auto-migration is off and the schema is behind), then removes stale
+    staging files and expired uploads.
+    """
     settings = settings or get_settings()
 
     @asynccontextmanager
@@ -214,7 +223,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
             app.openapi_schema = document_extras(FastAPI.openapi(app))
         return app.openapi_schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented override of a method
 
     def limit_for(scope) -> int:
         return (

@@ -25,6 +25,7 @@ LOOPBACK = frozenset({"127.0.0.1", "::1", "localhost"})
 
 
 def get_settings(request: Request) -> Settings:
+    """The settings the app was built with (``create_app(settings)``)."""
     return request.app.state.settings
 
 
@@ -32,6 +33,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
 def get_session(settings: SettingsDep) -> Iterator[Session]:
+    """A job-store session for one request, closed when the request ends."""
     with session_scope(settings.resolved_database_url) as session:
         yield session
 
@@ -40,6 +42,7 @@ SessionDep = Annotated[Session, Depends(get_session)]
 
 
 def get_store(request: Request) -> ArtifactStore:
+    """The app's artifact store."""
     return request.app.state.store
 
 
@@ -47,6 +50,7 @@ StoreDep = Annotated[ArtifactStore, Depends(get_store)]
 
 
 def get_sender(request: Request) -> TaskSender:
+    """The app's task sender, which hands a job id to the workers."""
     return request.app.state.sender
 
 
@@ -114,6 +118,10 @@ class RateLimiter:
         self._lock = threading.Lock()
 
     def hit(self, tenant: str) -> None:
+        """Count one submission of ``tenant``; raises ``RateLimited`` (with ``retry_after``, the seconds
+        until the oldest submission in the window leaves it) when ``per_minute`` are already in the last
+        minute.
+        """
         now = time.monotonic()
         with self._lock:
             hits = self._hits[tenant]
@@ -126,6 +134,9 @@ class RateLimiter:
 
 
 def rate_limited_tenant(request: Request, tenant: TenantDep) -> str:
+    """The caller's tenant (``get_tenant``), counted by the submission rate limiter: raises
+    ``RateLimited`` past ``rate_limit_per_minute`` submissions.
+    """
     request.app.state.rate_limiter.hit(tenant)
     return tenant
 

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import errno
 import logging
+from collections.abc import Awaitable, Callable, Sequence
+from typing import Any, TypeVar, cast
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import ValidationError
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -123,6 +125,9 @@ CODE_BY_STATUS: dict[int, str] = {
 
 
 def status_for(exc: C2R3DError) -> int:
+    """The HTTP status of a domain error: ``STATUS_BY_CODE`` for its code, else the entry of its most
+    specific class in ``STATUS_BY_ERROR``, else 400.
+    """
     if exc.code in STATUS_BY_CODE:
         return STATUS_BY_CODE[exc.code]
     for cls in type(exc).__mro__:
@@ -134,11 +139,12 @@ def status_for(exc: C2R3DError) -> int:
 def error_response(
     status: int, code: str, message: str, details: dict | None = None, headers: dict | None = None
 ) -> JSONResponse:
+    """An error answer in the one JSON shape ``{"error": {"code", "message", "details"}}``."""
     body = {"error": {"code": code, "message": message, "details": details or {}}}
     return JSONResponse(body, status_code=status, headers=headers)
 
 
-def _jsonable_errors(errors: list) -> list[dict]:
+def _jsonable_errors(errors: Sequence[Any]) -> list[dict]:
     out = []
     for e in errors:
         item = {
@@ -150,7 +156,7 @@ def _jsonable_errors(errors: list) -> list[dict]:
     return out
 
 
-async def _domain(request: Request, exc: C2R3DError):
+async def _domain(request: Request, exc: C2R3DError) -> JSONResponse:
     headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, RateLimited) else None
     if isinstance(exc, Unauthorized):
         headers = {"WWW-Authenticate": "Bearer"}
@@ -161,7 +167,7 @@ async def _domain(request: Request, exc: C2R3DError):
     return error_response(status_for(exc), exc.code, exc.message, exc.details, headers)
 
 
-async def _validation(request: Request, exc: RequestValidationError | ValidationError):
+async def _validation(request: Request, exc: RequestValidationError | ValidationError) -> JSONResponse:
     errors = _jsonable_errors(exc.errors())
     if any(e["type"] == "json_invalid" for e in errors):
         # a body that is not JSON at all is a malformed request, not a field that failed validation
@@ -169,7 +175,7 @@ async def _validation(request: Request, exc: RequestValidationError | Validation
     return error_response(422, "validation_error", "the request is invalid", {"errors": errors})
 
 
-async def _http(request: Request, exc: StarletteHTTPException):
+async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     if request.scope.get("c2r3d.body_too_large"):  # the body limit tripped inside a framework parser
         limit = request.scope["c2r3d.body_too_large"]
         return error_response(
@@ -205,7 +211,7 @@ def _leaf_routes(routes):
             yield route
 
 
-async def _database(request: Request, exc: Exception):
+async def _database(request: Request, exc: Exception) -> JSONResponse:
     # the job store is down or locked: a retry later can succeed, so 503 with Retry-After, not 500
     log.warning("job store unavailable on %s %s: %s", request.method, request.url.path, exc)
     return error_response(
@@ -220,23 +226,38 @@ DATABASE_RETRY_AFTER_S = 5
 """Retry-After of ``database_unavailable`` (seconds)"""
 
 
-async def _os_error(request: Request, exc: OSError):
+async def _os_error(request: Request, exc: OSError) -> JSONResponse:
     if exc.errno in DISK_FULL_ERRNOS:
         log.warning("disk full on %s %s: %s", request.method, request.url.path, exc)
         return await _domain(request, InsufficientStorage("the server's storage is full; retry later"))
     return await _unexpected(request, exc)
 
 
-async def _unexpected(request: Request, exc: Exception):
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return error_response(500, "internal_error", "internal error; see the server log")
 
 
+_E = TypeVar("_E", bound=Exception)
+
+
+def _add_handler(
+    app: FastAPI, exc_class: type[_E], handler: Callable[[Request, _E], Awaitable[JSONResponse]]
+) -> None:
+    # Starlette calls a handler only with instances of the class it is registered for, which its
+    # signature (a handler of any Exception) cannot say
+    app.add_exception_handler(exc_class, cast(Callable[[Request, Exception], Awaitable[Response]], handler))
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    app.add_exception_handler(C2R3DError, _domain)
-    app.add_exception_handler(RequestValidationError, _validation)
-    app.add_exception_handler(ValidationError, _validation)
-    app.add_exception_handler(StarletteHTTPException, _http)
-    app.add_exception_handler(OperationalError, _database)
-    app.add_exception_handler(OSError, _os_error)
-    app.add_exception_handler(Exception, _unexpected)
+    """Register the handlers that answer every error in the one JSON shape: domain errors by
+    ``STATUS_BY_ERROR``, validation as 422, Starlette's HTTP errors with their status, the job
+    store unavailable as 503, a full disk as 507 and anything else as 500.
+    """
+    _add_handler(app, C2R3DError, _domain)
+    _add_handler(app, RequestValidationError, _validation)
+    _add_handler(app, ValidationError, _validation)
+    _add_handler(app, StarletteHTTPException, _http)
+    _add_handler(app, OperationalError, _database)
+    _add_handler(app, OSError, _os_error)
+    _add_handler(app, Exception, _unexpected)

@@ -11,7 +11,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Summa
 from sqlalchemy import select, text
 
 from worker import jobs
-from worker.artifacts import LocalArtifactStore
+from worker.artifacts import ArtifactStore
 from worker.db import MIGRATIONS, SchemaOutdated, current_revision, session_scope
 from worker.settings import Settings
 
@@ -20,6 +20,7 @@ RECENT_JOBS = 1000
 
 
 def check_database(settings: Settings) -> str:
+    """``"ok"`` when the job store answers a query; raises the driver's error otherwise."""
     with session_scope(settings.resolved_database_url) as session:
         session.execute(text("SELECT 1"))
     return "ok"
@@ -31,7 +32,9 @@ def _known_revisions() -> tuple[str, frozenset[str]]:
     from alembic.script import ScriptDirectory
 
     script = ScriptDirectory(str(MIGRATIONS))
-    return script.get_current_head(), frozenset(r.revision for r in script.walk_revisions())
+    head = script.get_current_head()
+    assert head is not None, "the migrations ship with the code: there is always a head"
+    return head, frozenset(r.revision for r in script.walk_revisions())
 
 
 def check_schema(settings: Settings) -> str:
@@ -52,6 +55,9 @@ def check_schema(settings: Settings) -> str:
 
 
 def check_broker(settings: Settings) -> str:
+    """``"ok"`` when the broker accepts a connection; raises kombu's connection error otherwise, after
+    short timeouts and a single retry (a readiness probe must answer quickly).
+    """
     from kombu import Connection
 
     with Connection(settings.broker_url, connect_timeout=2, transport_options={"max_retries": 0}) as conn:
@@ -59,7 +65,8 @@ def check_broker(settings: Settings) -> str:
     return "ok"
 
 
-def check_storage(store: LocalArtifactStore) -> str:
+def check_storage(store: ArtifactStore) -> str:
+    """``"ok"`` when the artifact store can be written; raises the store's error otherwise."""
     store.check()
     return "ok"
 
@@ -89,7 +96,11 @@ def check_weights(settings: Settings) -> str:
     return f"registered: {', '.join(learned)}; default {default.name} ready"
 
 
-def readiness(settings: Settings, store: LocalArtifactStore) -> dict[str, tuple[bool, str]]:
+def readiness(settings: Settings, store: ArtifactStore) -> dict[str, tuple[bool, str]]:
+    """Every readiness check by name (database, schema, broker, storage, weights) -> (passed, detail); a
+    failing check's detail is its error, shortened. Never raises: one check's failure does not hide the
+    others.
+    """
     checks = {
         "database": lambda: check_database(settings),
         "schema": lambda: check_schema(settings),
@@ -113,6 +124,10 @@ class JobStoreCollector:
         self.settings = settings
 
     def collect(self):
+        """The Prometheus metric families of the job store, read in one session at scrape time: jobs by
+        state, queue depth, per-stage seconds and attempts of the latest ``RECENT_JOBS`` finished jobs,
+        webhook outcomes and error codes.
+        """
         started = time.perf_counter()
         with session_scope(self.settings.resolved_database_url) as session:
             counts = jobs.counts_by_status(session)

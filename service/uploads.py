@@ -26,6 +26,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
@@ -34,6 +35,9 @@ from models.errors import InvalidInput
 from service.errors import DISK_FULL_ERRNOS, InsufficientStorage, RequestBodyTimeout, error_response
 from worker.errors import UploadTooLarge
 from worker.submit import StagedFile
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
 
 MAX_FIELD_BYTES = 64 * 1024
 """a non-file form field larger than this is refused (options and metadata are small)"""
@@ -52,6 +56,9 @@ class FreeSpaceGuard:
         """(path) -> free bytes of its disk; a test passes a quota instead"""
 
     def check(self, path: Path, incoming_bytes: int = 0) -> None:
+        """Raises ``InsufficientStorage`` when writing ``incoming_bytes`` more would leave less than
+        ``floor_bytes`` free on the disk holding ``path``.
+        """
         free = self.free_bytes(path)
         if free - incoming_bytes < self.floor_bytes:
             raise InsufficientStorage(
@@ -101,6 +108,11 @@ class BodyLimitMiddleware:
         self.min_bytes_per_second = min_bytes_per_second
 
     async def __call__(self, scope, receive, send):
+        """The ASGI entry: answers 413 before any byte is read when the declared length is over the
+        request's limit, and wraps ``receive`` so that a body growing past the limit (413), sending
+        nothing for ``idle_timeout_s`` or averaging under ``min_bytes_per_second`` (408) is refused
+        while it arrives, as long as no response has started.
+        """
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         limit = self.limit_for(scope)
@@ -177,10 +189,13 @@ class BodyLimitMiddleware:
 
 @dataclass
 class ParsedForm:
+    """A parsed multipart form: field values and staged files by field name, in the order sent."""
+
     fields: dict[str, list[str]] = field(default_factory=dict)
     files: dict[str, list[StagedFile]] = field(default_factory=dict)
 
     def first(self, name: str) -> str | None:
+        """The first value of field ``name``, or None when the form has none."""
         values = self.fields.get(name)
         return values[0] if values else None
 
@@ -218,23 +233,23 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
     _check_declared_length(request, incoming)
     guard = _guard_of(request)
     form = ParsedForm()
-    state = {"part": None, "header_name": b"", "header_value": b"", "ended": False}
+    state: dict[str, Any] = {"part": None, "header_name": b"", "header_value": b"", "ended": False}
     opened: list[_Part] = []
 
-    def on_part_begin():
+    def on_part_begin() -> None:
         state["part"] = _Part()
 
-    def on_header_field(data, start, end):
+    def on_header_field(data: bytes, start: int, end: int) -> None:
         state["header_name"] += data[start:end]
 
-    def on_header_value(data, start, end):
+    def on_header_value(data: bytes, start: int, end: int) -> None:
         state["header_value"] += data[start:end]
 
-    def on_header_end():
+    def on_header_end() -> None:
         state["part"].headers[state["header_name"].lower()] = state["header_value"]
         state["header_name"], state["header_value"] = b"", b""
 
-    def on_headers_finished():
+    def on_headers_finished() -> None:
         part = state["part"]
         _, options = parse_options_header(part.headers.get(b"content-disposition", b""))
         part.name = options.get(b"name", b"").decode("utf-8", "replace")
@@ -247,7 +262,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             part.writer = _GuardedWriter(part.handle, part.path, guard)
             opened.append(part)
 
-    def on_part_data(data, start, end):
+    def on_part_data(data: bytes, start: int, end: int) -> None:
         part = state["part"]
         chunk = data[start:end]
         if part.handle is None:
@@ -259,7 +274,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             part.digest.update(chunk)
             part.size += len(chunk)
 
-    def on_part_end():
+    def on_part_end() -> None:
         part = state["part"]
         if part.handle is None:
             form.fields.setdefault(part.name, []).append(part.data.decode("utf-8", "replace"))
@@ -270,19 +285,19 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
         )
         form.files.setdefault(part.name, []).append(staged)
 
-    def on_end():
+    def on_end() -> None:
         state["ended"] = True
 
-    callbacks = dict(
-        on_end=on_end,
-        on_part_begin=on_part_begin,
-        on_header_field=on_header_field,
-        on_header_value=on_header_value,
-        on_header_end=on_header_end,
-        on_headers_finished=on_headers_finished,
-        on_part_data=on_part_data,
-        on_part_end=on_part_end,
-    )
+    callbacks: MultipartCallbacks = {
+        "on_end": on_end,
+        "on_part_begin": on_part_begin,
+        "on_header_field": on_header_field,
+        "on_header_value": on_header_value,
+        "on_header_end": on_header_end,
+        "on_headers_finished": on_headers_finished,
+        "on_part_data": on_part_data,
+        "on_part_end": on_part_end,
+    }
     parser = MultipartParser(params[b"boundary"], callbacks)
     try:
         async for chunk in request.stream():
@@ -296,6 +311,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
         for part in opened:
             if part.handle is not None and not part.handle.closed:
                 part.handle.close()
+            assert part.path is not None  # a part is opened only once its file has a path
             part.path.unlink(missing_ok=True)
         if (
             isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS

@@ -52,16 +52,20 @@ class ArtifactStore(Protocol):
     def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
         """Store ``source`` under ``key`` atomically; returns (size, sha256)."""
 
-    def put_bytes(self, key: str, data: bytes) -> tuple[int, str]: ...
+    def put_bytes(self, key: str, data: bytes) -> tuple[int, str]:
+        """Store ``data`` under ``key`` atomically; returns (size, sha256)."""
 
-    def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]: ...
+    def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]:
+        """Store the concatenated ``chunks`` under ``key`` atomically; returns (size, sha256)."""
 
     def local_path(self, key: str) -> Path:
         """A local file holding the object (the file itself for the local backend)."""
 
-    def exists(self, key: str) -> bool: ...
+    def exists(self, key: str) -> bool:
+        """Whether an object is stored under ``key``."""
 
-    def open(self, key: str) -> BinaryIO: ...
+    def open(self, key: str) -> BinaryIO:
+        """The object under ``key``, opened for binary reading; ``FileNotFoundError`` if absent."""
 
     def stat(self, key: str) -> tuple[int, str]:
         """(size, sha256) of the object; ``FileNotFoundError`` if absent."""
@@ -71,14 +75,19 @@ class ArtifactStore(Protocol):
     ) -> Iterator[bytes]:
         """The bytes ``[start, end)`` of the object, streamed."""
 
-    def delete_prefix(self, prefix: str) -> None: ...
+    def delete_prefix(self, prefix: str) -> None:
+        """Remove ``prefix`` and every object under it; nothing when there is none."""
 
-    def list(self, prefix: str) -> list[str]: ...
+    def list(self, prefix: str) -> list[str]:
+        """The keys of the objects under ``prefix``, sorted; names starting with a dot (temporary files,
+        cache tags) are left out.
+        """
 
     def publish(self, source_prefix: str, dest_prefix: str) -> dict:
         """Copy ``source_prefix``'s objects to ``dest_prefix``, manifest last; returns the manifest."""
 
-    def read_manifest(self, prefix: str) -> dict | None: ...
+    def read_manifest(self, prefix: str) -> dict | None:
+        """The manifest of the set published under ``prefix``, or None while nothing is published."""
 
     def check(self) -> None:
         """Raise if the store cannot be written (readiness)."""
@@ -128,6 +137,9 @@ class LocalArtifactStore:
             os.close(fd)
 
     def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]:
+        """Write ``chunks`` to a temporary file beside ``key``'s path, fsync it and rename it into place;
+        returns (size, sha256). The temporary file is removed when writing fails.
+        """
         path = self._path(key)
         tmp = self._tmp_for(path)
         digest, size = hashlib.sha256(), 0
@@ -146,9 +158,14 @@ class LocalArtifactStore:
         return size, digest.hexdigest()
 
     def put_bytes(self, key: str, data: bytes) -> tuple[int, str]:
+        """Store ``data`` under ``key`` atomically (``put_stream``); returns (size, sha256)."""
         return self.put_stream(key, [data])
 
     def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
+        """Store ``source`` under ``key`` atomically; returns (size, sha256). With ``move``, a source on
+        the store's filesystem is renamed into place instead of copied, and any other source is deleted
+        once copied.
+        """
         source = Path(source)
         path = self._path(key)
         if move and source.stat().st_dev == self.root.stat().st_dev:
@@ -166,15 +183,19 @@ class LocalArtifactStore:
         return result
 
     def local_path(self, key: str) -> Path:
+        """The file of ``key`` under the root (it need not exist); ``InvalidInput`` for a bad key."""
         return self._path(key)
 
     def exists(self, key: str) -> bool:
+        """Whether ``key`` is a stored file."""
         return self._path(key).is_file()
 
     def open(self, key: str) -> BinaryIO:
+        """The file of ``key``, opened for binary reading; ``FileNotFoundError`` if absent."""
         return open(self._path(key), "rb")
 
     def delete_prefix(self, prefix: str) -> None:
+        """Remove the directory or file of ``prefix``; nothing when there is none."""
         path = self._path(prefix)
         if path.is_dir():
             shutil.rmtree(path, ignore_errors=True)
@@ -182,6 +203,9 @@ class LocalArtifactStore:
             path.unlink(missing_ok=True)
 
     def list(self, prefix: str) -> list[str]:
+        """The keys of the files under ``prefix``, sorted; names starting with a dot (files being written)
+        are left out.
+        """
         path = self._path(prefix)
         if not path.is_dir():
             return []
@@ -192,6 +216,7 @@ class LocalArtifactStore:
         )
 
     def stat(self, key: str) -> tuple[int, str]:
+        """(size, sha256) of the file of ``key``, read in full; ``FileNotFoundError`` if absent."""
         path = self._path(key)
         if not path.is_file():
             raise FileNotFoundError(key)
@@ -200,6 +225,7 @@ class LocalArtifactStore:
     def iter_range(
         self, key: str, start: int = 0, end: int | None = None, chunk: int = CHUNK
     ) -> Iterator[bytes]:
+        """The bytes ``[start, end)`` of the file of ``key`` (``end`` None: to the end), in chunks."""
         with open(self._path(key), "rb") as fh:
             fh.seek(start)
             left = None if end is None else end - start
@@ -220,16 +246,19 @@ class LocalArtifactStore:
         )
 
     def read_manifest(self, prefix: str) -> dict | None:
+        """The manifest published under ``prefix``, or None while nothing is published."""
         path = self._path(f"{prefix}/{MANIFEST}")
         return json.loads(path.read_bytes()) if path.is_file() else None
 
     def check(self) -> None:
+        """Write and delete a probe object; raises the filesystem's error when the root is not writable."""
         key = f"_ready/{uuid.uuid4().hex}"
         self.put_bytes(key, b"ok")
         self.delete_prefix(key)
 
 
 def file_digest(path: Path) -> tuple[int, str]:
+    """(size, sha256) of the file at ``path``, read in chunks."""
     digest, size = hashlib.sha256(), 0
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(CHUNK), b""):
@@ -239,23 +268,30 @@ def file_digest(path: Path) -> tuple[int, str]:
 
 
 def iter_file(path: Path, chunk: int = CHUNK) -> Iterator[bytes]:
+    """The bytes of the file at ``path``, in chunks of ``chunk`` bytes."""
     with open(path, "rb") as fh:
         yield from iter(lambda: fh.read(chunk), b"")
 
 
 def input_key(job_id: str, filename: str) -> str:
+    """The key of a job's input file: ``inputs/<job>/<safe file name>``."""
     return f"inputs/{job_id}/{safe_name(filename, 'scan')}"
 
 
 def attempt_prefix(job_id: str, attempt: int, owner: str) -> str:
+    """The prefix one attempt of a job writes under: ``jobs/<job>/attempts/<nnn>-<owner>``, so two
+    deliveries of the same job never write the same keys.
+    """
     return f"jobs/{job_id}/attempts/{attempt:03d}-{owner[:12]}"
 
 
 def job_prefix(job_id: str) -> str:
+    """The prefix of everything stored for a job: ``jobs/<job>``."""
     return f"jobs/{job_id}"
 
 
 def upload_prefix(upload_id: str) -> str:
+    """The prefix of a resumable upload's parts and assembled file: ``uploads/<upload>``."""
     return f"uploads/{upload_id}"
 
 

@@ -29,7 +29,7 @@ import tempfile
 import uuid
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import IO, BinaryIO
 from urllib.parse import urlparse
 
 from models.errors import InvalidInput
@@ -91,7 +91,7 @@ class S3ArtifactStore:
 
     # -- writes --------------------------------------------------------------------------------
 
-    def _put_spooled(self, key: str, spool: BinaryIO, size: int, sha: str) -> tuple[int, str]:
+    def _put_spooled(self, key: str, spool: IO[bytes], size: int, sha: str) -> tuple[int, str]:
         spool.seek(0)
         self.client.upload_fileobj(
             spool, self.bucket, self._key(key), ExtraArgs={"Metadata": {"sha256": sha}}
@@ -99,11 +99,15 @@ class S3ArtifactStore:
         return size, sha
 
     def put_stream(self, key: str, chunks: Iterable[bytes]) -> tuple[int, str]:
+        """Spool ``chunks`` (in memory up to ``SPOOL_BYTES``, then a temporary file) while hashing them,
+        then upload them in one PUT with the SHA-256 in the object's metadata; returns (size, sha256). An
+        ``uploads/`` key is written to the local staging store instead.
+        """
         if self._local(key):
             return self.staging.put_stream(key, chunks)
         self._key(key)  # refuse a bad key before reading the body
         digest, size = hashlib.sha256(), 0
-        with tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES, dir=self._tmp_dir()) as spool:
+        with tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES, dir=str(self._tmp_dir())) as spool:
             for chunk in chunks:
                 spool.write(chunk)
                 digest.update(chunk)
@@ -111,9 +115,13 @@ class S3ArtifactStore:
             return self._put_spooled(key, spool, size, digest.hexdigest())
 
     def put_bytes(self, key: str, data: bytes) -> tuple[int, str]:
+        """Store ``data`` under ``key`` in one PUT (``put_stream``); returns (size, sha256)."""
         return self.put_stream(key, [data])
 
     def put_file(self, key: str, source: Path, *, move: bool = False) -> tuple[int, str]:
+        """Upload ``source`` under ``key`` in one PUT; returns (size, sha256). With ``move`` the source
+        file is deleted once uploaded.
+        """
         if self._local(key):
             return self.staging.put_file(key, source, move=move)
         size, sha = file_digest(Path(source))
@@ -145,6 +153,7 @@ class S3ArtifactStore:
         return int(head["ContentLength"]), head.get("Metadata", {}).get("sha256", "")
 
     def exists(self, key: str) -> bool:
+        """Whether an object is stored under ``key`` (one HeadObject)."""
         try:
             self.stat(key)
         except FileNotFoundError:
@@ -152,6 +161,9 @@ class S3ArtifactStore:
         return True
 
     def open(self, key: str) -> BinaryIO:
+        """The object's body as a stream (one GetObject); ``FileNotFoundError`` if absent. An ``uploads/``
+        key is read from the local staging store.
+        """
         if self._local(key):
             return self.staging.open(key)
         from botocore.exceptions import ClientError
@@ -180,6 +192,10 @@ class S3ArtifactStore:
             body.close()
 
     def local_path(self, key: str) -> Path:
+        """A local file holding the object, downloaded into the cache unless the cached copy's ETag still
+        matches; for an absent object the path it would have (which does not exist). An ``uploads/`` key's
+        path is the staging store's file itself.
+        """
         if self._local(key):
             return self.staging.local_path(key)
         from botocore.exceptions import ClientError
@@ -206,6 +222,9 @@ class S3ArtifactStore:
         return path
 
     def list(self, prefix: str) -> list[str]:
+        """The keys of the objects under ``prefix``, sorted; keys with a part starting with a dot are left
+        out.
+        """
         if self._local(prefix + "/"):
             return self.staging.list(prefix)
         keys = []
@@ -222,6 +241,9 @@ class S3ArtifactStore:
     # -- delete, publish, readiness ------------------------------------------------------------
 
     def delete_prefix(self, prefix: str) -> None:
+        """Remove ``prefix`` (itself an object, or the objects under it), in DeleteObjects calls of at
+        most 1000 keys.
+        """
         if self._local(prefix + "/"):
             self.staging.delete_prefix(prefix)
             return
@@ -258,6 +280,9 @@ class S3ArtifactStore:
             return None
 
     def check(self) -> None:
+        """Write and delete a probe object in the bucket and in the local staging store; raises botocore's
+        or the filesystem's error when either cannot be written.
+        """
         key = f"_ready/{uuid.uuid4().hex}"
         self.put_bytes(key, b"ok")
         self.delete_prefix(key)

@@ -22,6 +22,9 @@ WEBHOOK_TASK = "c2r3d.webhook"
 
 
 def create_celery_app(settings: Settings) -> Celery:
+    """The Celery app of ``settings``' broker with the reliability settings of the module docstring,
+    reconstructions routed to the GPU queue and webhooks to the CPU queue.
+    """
     app = Celery("c2r3d", broker=settings.broker_url, set_as_current=False)
     soft = max(1, settings.task_time_limit - 30)
     app.conf.update(
@@ -59,6 +62,10 @@ def task_sender(app: Celery, settings: Settings):
 
 
 def webhook_sender(app: Celery, settings: Settings):
+    """The sender of a job's webhook task: the job id only, by task name, on the CPU queue
+    (``worker.runner`` calls it when a job with a callback URL ends).
+    """
+
     def send(job_id: str) -> None:
         app.send_task(WEBHOOK_TASK, args=[job_id], queue=settings.cpu_queue)
 

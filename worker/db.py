@@ -96,9 +96,12 @@ def _alembic_config(connection: Connection | None = None):
 
 
 def head_revision() -> str:
+    """This code's newest migration revision (the one ``init_db`` upgrades to)."""
     from alembic.script import ScriptDirectory
 
-    return ScriptDirectory.from_config(_alembic_config()).get_current_head()
+    head = ScriptDirectory.from_config(_alembic_config()).get_current_head()
+    assert head is not None, "the migrations ship with the code: there is always a head"
+    return head
 
 
 def current_revision(url: str) -> str | None:

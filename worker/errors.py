@@ -19,6 +19,8 @@ class JobNotFound(C2R3DError):
 
 
 class BatchNotFound(C2R3DError):
+    """No such batch for this tenant (another tenant's batch is reported the same way)."""
+
     code = "batch_not_found"
 
     def __init__(self, batch_id: str):
@@ -26,6 +28,8 @@ class BatchNotFound(C2R3DError):
 
 
 class UploadNotFound(C2R3DError):
+    """No such upload for this tenant (another tenant's upload is reported the same way)."""
+
     code = "upload_not_found"
 
     def __init__(self, upload_id: str):
@@ -33,6 +37,8 @@ class UploadNotFound(C2R3DError):
 
 
 class ArtifactNotFound(C2R3DError):
+    """The job has no artifact of that name (or the name is unsafe); ``details`` lists the names it has."""
+
     code = "artifact_not_found"
 
     def __init__(self, job_id: str, name: str, available: list[str]):
@@ -76,6 +82,11 @@ class JobStateConflict(C2R3DError):
 
 
 class UploadStateConflict(C2R3DError):
+    """The upload is in the wrong state for the call: no longer open, not yet committed
+    (``upload_not_committed``), missing parts or bytes (``upload_incomplete``), or still the input of
+    a job (``upload_in_use``).
+    """
+
     code = "upload_state_conflict"
 
 
@@ -107,6 +118,8 @@ class RateLimited(C2R3DError):
 
 
 class Unauthorized(C2R3DError):
+    """No API key where one is required, or a key that is unknown or revoked."""
+
     code = "unauthorized"
 
 
@@ -136,6 +149,8 @@ class ExceedsDeclaredSize(C2R3DError):
 
 
 class UploadTooLarge(C2R3DError):
+    """A request body, or a resumable upload's declared size, over its byte limit."""
+
     code = "upload_too_large"
 
     def __init__(self, limit: int):

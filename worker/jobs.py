@@ -19,6 +19,7 @@ import base64
 import time
 import uuid
 from dataclasses import dataclass
+from typing import Any, cast
 
 from sqlalchemy import (
     JSON,
@@ -35,7 +36,9 @@ from sqlalchemy import (
     select,
     update,
 )
+from sqlalchemy.engine import CursorResult
 from sqlalchemy.orm import Mapped, Session, mapped_column
+from sqlalchemy.sql.expression import Executable
 
 from worker.db import Base
 from worker.errors import (
@@ -67,7 +70,15 @@ def sources_of(target: str) -> frozenset[str]:
 
 
 def new_id() -> str:
+    """A fresh random id for a job, batch or upload (32 hex digits)."""
     return uuid.uuid4().hex
+
+
+def _write(session: Session, statement: Executable) -> CursorResult[Any]:
+    """The result of an UPDATE or DELETE, whose ``rowcount`` says whether its guard matched: the
+    session returns a ``CursorResult`` for such a statement, though its signature says ``Result``.
+    """
+    return cast("CursorResult[Any]", session.execute(statement))
 
 
 class Job(Base):
@@ -124,6 +135,8 @@ class Job(Base):
 
 
 class Batch(Base):
+    """A group of jobs submitted together (``POST /batches``); its jobs carry its id."""
+
     __tablename__ = "c2r3d_batches"
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -151,6 +164,11 @@ class Upload(Base):
 
 
 class IdempotencyRecord(Base):
+    """The job or batch an Idempotency-Key created, with the digest of the request that created it: the
+    same key with the same request answers with that resource, with another request it is a conflict.
+    Unique per tenant and key, so of two concurrent requests with one key only one inserts.
+    """
+
     __tablename__ = "c2r3d_idempotency"
     __table_args__ = (UniqueConstraint("tenant", "key"),)
 
@@ -179,14 +197,19 @@ def get_job(session: Session, tenant: str | None, job_id: str) -> Job:
 
 
 def find_job(session: Session, job_id: str) -> Job | None:
+    """The job ``job_id`` of any tenant, or None when there is none (a worker's lookup)."""
     return session.scalars(select(Job).where(Job.id == job_id)).first()
 
 
 def encode_cursor(seq: int) -> str:
+    """The opaque page cursor of a job sequence number (URL-safe base64, unpadded)."""
     return base64.urlsafe_b64encode(str(seq).encode()).decode().rstrip("=")
 
 
 def decode_cursor(cursor: str) -> int:
+    """The job sequence number of a page cursor; ``InvalidInput`` ``invalid_cursor`` for one this store
+    did not hand out.
+    """
     from models.errors import InvalidInput
 
     try:
@@ -226,6 +249,7 @@ def list_jobs(
 
 
 def counts_by_status(session: Session, *, tenant: str | None = None, batch_id: str | None = None) -> dict:
+    """Jobs per status (every status present, zero when none), optionally of one tenant or one batch."""
     query = select(Job.status, func.count()).group_by(Job.status)
     if tenant is not None:
         query = query.where(Job.tenant == tenant)
@@ -237,6 +261,7 @@ def counts_by_status(session: Session, *, tenant: str | None = None, batch_id: s
 
 
 def active_jobs(session: Session, tenant: str) -> int:
+    """How many of ``tenant``'s jobs are queued or running."""
     query = select(func.count()).where(Job.tenant == tenant, Job.status.in_(ACTIVE))
     return int(session.scalar(query) or 0)
 
@@ -270,10 +295,11 @@ def mark_send_failed(session: Session, job_id: str) -> None:
 def _transition(session: Session, job: Job, target: str, action: str, **values) -> Job:
     if job.status not in sources_of(target):
         raise JobStateConflict(job.id, job.status, action)
-    result = session.execute(
+    result = _write(
+        session,
         update(Job)
         .where(Job.id == job.id, Job.status == job.status)
-        .values(status=target, updated_at=time.time(), **values)
+        .values(status=target, updated_at=time.time(), **values),
     )
     if result.rowcount != 1:  # somebody moved it first; report the state they left
         session.refresh(job)
@@ -383,7 +409,8 @@ def claim_job(session: Session, job_id: str, owner: str, lease_seconds: float) -
     """
     now = time.time()
     claimable = (Job.status == QUEUED) | ((Job.status == RUNNING) & (Job.lease_expires_at < now))
-    result = session.execute(
+    result = _write(
+        session,
         update(Job)
         .where(Job.id == job_id, claimable, Job.attempts < Job.max_attempts, Job.cancel_requested.is_(False))
         .values(
@@ -394,7 +421,7 @@ def claim_job(session: Session, job_id: str, owner: str, lease_seconds: float) -
             stage="starting",
             started_at=func.coalesce(Job.started_at, now),
             updated_at=now,
-        )
+        ),
     )
     session.commit()
     if result.rowcount != 1:
@@ -418,8 +445,9 @@ def renew_lease(
         values["stage"] = stage
     if progress is not None:
         values["progress"] = progress
-    result = session.execute(
-        update(Job).where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING).values(**values)
+    result = _write(
+        session,
+        update(Job).where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING).values(**values),
     )
     session.commit()
     if result.rowcount != 1:
@@ -432,10 +460,11 @@ def record_checkpoints(session: Session, job_id: str, owner: str, checkpoints: d
     """Record the stages this run has completed (``worker.stages``), only under ``owner``'s live
     lease; LeaseLost otherwise (a stale attempt never records its outputs).
     """
-    result = session.execute(
+    result = _write(
+        session,
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
-        .values(checkpoints=checkpoints, updated_at=time.time())
+        .values(checkpoints=checkpoints, updated_at=time.time()),
     )
     session.commit()
     if result.rowcount != 1:
@@ -447,7 +476,8 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
     if status not in TRANSITIONS[RUNNING] or status == QUEUED:
         raise ValueError(f"not a terminal status: {status}")
     now = time.time()
-    result = session.execute(
+    result = _write(
+        session,
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
         .values(
@@ -458,7 +488,7 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
             updated_at=now,
             checkpoints={},  # the run is over: its stage outputs are deleted, nothing will resume
             **values,
-        )
+        ),
     )
     session.commit()
     if result.rowcount != 1:
@@ -467,6 +497,8 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
 
 @dataclass(frozen=True)
 class ReapReport:
+    """What one ``reap`` pass changed: job ids by what the caller must do next."""
+
     requeued: list[str]
     """expired leases with attempts left, back to QUEUED and marked sent (their task must be sent again)"""
     failed: list[str]
@@ -502,9 +534,11 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
     """
     now = time.time()
     expired = list(session.scalars(select(Job).where(Job.status == RUNNING, Job.lease_expires_at < now)))
-    requeued, failed = [], []
+    requeued: list[str] = []
+    failed: list[str] = []
     for job in expired:
         guard = (Job.id == job.id, Job.status == RUNNING, Job.lease_owner == job.lease_owner)
+        values: dict[str, object]
         if job.cancel_requested:
             values = dict(
                 status=CANCELLED,
@@ -545,7 +579,7 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
                 resends=0,
             )
             target = requeued
-        if session.execute(update(Job).where(*guard).values(**values)).rowcount == 1:
+        if _write(session, update(Job).where(*guard).values(**values)).rowcount == 1:
             target.append(job.id)
     never_sent = Job.enqueued_at.is_(None) & (Job.created_at < now - requeue_queued_after)
     due = (Job.enqueued_at + resend_window(requeue_queued_after) < now) | never_sent
@@ -555,18 +589,21 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
         .order_by(func.coalesce(Job.enqueued_at, Job.created_at), Job.seq)
         .limit(max_resends)
     )
-    resend = []
+    resend: list[str] = []
     for job_id, last_sent in session.execute(stale).all():
         # another reaper may have re-sent it since the SELECT: only one of them wins this UPDATE
         unchanged = Job.enqueued_at.is_(None) if last_sent is None else Job.enqueued_at == last_sent
         claim = update(Job).where(Job.id == job_id, Job.status == QUEUED, unchanged)
-        if session.execute(claim.values(enqueued_at=now, resends=Job.resends + 1)).rowcount == 1:
+        if _write(session, claim.values(enqueued_at=now, resends=Job.resends + 1)).rowcount == 1:
             resend.append(job_id)
     session.commit()
     return ReapReport(requeued=requeued, failed=failed, resend=resend)
 
 
 def set_webhook_state(session: Session, job_id: str, state: str, attempts: int) -> None:
+    """Record the webhook's delivery state (``retrying``, ``delivered``, ``failed``) and its attempts so
+    far on the job's row.
+    """
     session.execute(
         update(Job).where(Job.id == job_id).values(webhook_status=state, webhook_attempts=attempts)
     )
@@ -589,6 +626,10 @@ def check_idempotency(session: Session, tenant: str, key: str, request_hash: str
 def save_idempotency(
     session: Session, tenant: str, key: str, request_hash: str, kind: str, resource_id: str
 ) -> None:
+    """Record that ``key`` created ``resource_id`` (a job or batch) from the request with digest
+    ``request_hash``; the flush raises ``IntegrityError`` when a concurrent request saved the same key
+    first.
+    """
     session.add(
         IdempotencyRecord(
             tenant=tenant, key=key, request_hash=request_hash, kind=kind, resource_id=resource_id
@@ -601,6 +642,7 @@ def save_idempotency(
 
 
 def create_batch(session: Session, tenant: str, meta: dict) -> Batch:
+    """A new batch of ``tenant`` (flushed, not committed)."""
     batch = Batch(id=new_id(), tenant=tenant, meta=meta, created_at=time.time())
     session.add(batch)
     session.flush()
@@ -608,6 +650,9 @@ def create_batch(session: Session, tenant: str, meta: dict) -> Batch:
 
 
 def get_batch(session: Session, tenant: str, batch_id: str) -> Batch:
+    """The batch, if it exists and belongs to ``tenant``; ``BatchNotFound`` otherwise (another tenant's
+    batch is reported the same way).
+    """
     batch = session.scalars(select(Batch).where(Batch.id == batch_id, Batch.tenant == tenant)).first()
     if batch is None:
         raise BatchNotFound(batch_id)
@@ -615,10 +660,12 @@ def get_batch(session: Session, tenant: str, batch_id: str) -> Batch:
 
 
 def batch_jobs(session: Session, batch_id: str) -> list[Job]:
+    """The jobs of the batch, in submission order."""
     return list(session.scalars(select(Job).where(Job.batch_id == batch_id).order_by(Job.seq)))
 
 
 def create_upload(session: Session, tenant: str, filename: str, size: int) -> Upload:
+    """A new open upload of ``tenant`` declared ``size`` bytes long (flushed, not committed)."""
     upload = Upload(id=new_id(), tenant=tenant, filename=filename, size=size, created_at=time.time())
     session.add(upload)
     session.flush()
@@ -626,6 +673,7 @@ def create_upload(session: Session, tenant: str, filename: str, size: int) -> Up
 
 
 def open_uploads(session: Session, tenant: str) -> int:
+    """How many open (not yet committed) uploads ``tenant`` holds."""
     query = select(func.count()).where(Upload.tenant == tenant, Upload.status == "open")
     return int(session.scalar(query) or 0)
 
@@ -641,6 +689,9 @@ def jobs_reading(session: Session, key: str) -> list[str]:
 
 
 def get_upload(session: Session, tenant: str, upload_id: str) -> Upload:
+    """The upload, if it exists and belongs to ``tenant``; ``UploadNotFound`` otherwise (another tenant's
+    upload is reported the same way).
+    """
     upload = session.scalars(select(Upload).where(Upload.id == upload_id, Upload.tenant == tenant)).first()
     if upload is None:
         raise UploadNotFound(upload_id)

@@ -76,6 +76,9 @@ class Lease:
         self._fd: int | None = None
 
     def start(self) -> None:
+        """Fork the heartbeat child, which renews the lease every third of ``lease_seconds`` and
+        reports a cancel flag or a lost lease back through a pipe (read by ``check``).
+        """
         read_fd, write_fd = os.pipe()
         parent = os.getpid()
         pid = os.fork()
@@ -92,6 +95,7 @@ class Lease:
         self._pid, self._fd = pid, read_fd
 
     def stop(self) -> None:
+        """Stop and reap the heartbeat child and close its pipe; safe to call twice."""
         if self._pid is not None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self._pid, signal.SIGTERM)
@@ -128,6 +132,9 @@ class Lease:
             self.lost = True
 
     def check(self) -> None:
+        """Raises ``LeaseLost`` when the lease is no longer this attempt's and ``JobCancelled`` when the
+        client cancelled the job: called at stage boundaries, where the attempt can stop cleanly.
+        """
         self._poll()
         if self.lost:
             raise LeaseLost(f"lease on job {self.job_id} lost")

@@ -55,6 +55,10 @@ def reap_once(settings: Settings, send: TaskSender, store: ArtifactStore | None 
 
 
 class Reaper(threading.Thread):
+    """The lease reaper of one worker machine: a daemon thread running ``reap_once`` every
+    ``reaper_interval_seconds`` until ``stopped`` is set.
+    """
+
     def __init__(self, settings: Settings, send: TaskSender):
         super().__init__(name="c2r3d-reaper", daemon=True)
         self.settings, self.send = settings, send
@@ -62,6 +66,7 @@ class Reaper(threading.Thread):
         self.stopped = threading.Event()
 
     def run(self) -> None:
+        """Reaper passes until stopped; a failed pass is logged and the next one runs as usual."""
         while not self.stopped.wait(self.settings.reaper_interval_seconds):
             try:
                 reap_once(self.settings, self.send, self.store)
@@ -70,6 +75,9 @@ class Reaper(threading.Thread):
 
 
 def build_worker_app(settings: Settings, reconstruct: ReconstructFn | None = None) -> Celery:
+    """The worker's Celery app with its tasks registered; ``reconstruct`` replaces the pipeline
+    (``models.reconstruct.reconstruct``) when given.
+    """
     app = create_celery_app(settings)
     register_tasks(app, settings, reconstruct=reconstruct)
     return app

@@ -149,10 +149,12 @@ class Settings(BaseSettings):
 
     @property
     def resolved_database_url(self) -> str:
+        """``database_url``, or the SQLite file ``jobs.sqlite3`` in ``data_dir`` when it is unset."""
         return self.database_url or f"sqlite:///{(self.data_dir / 'jobs.sqlite3').resolve()}"
 
     @property
     def resolved_artifact_root(self) -> Path:
+        """``artifact_root``, or ``artifacts`` in ``data_dir`` when it is unset; an absolute path."""
         return (self.artifact_root or self.data_dir / "artifacts").resolve()
 
 

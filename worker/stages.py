@@ -33,6 +33,7 @@ import dataclasses
 import hashlib
 import io
 import json
+from typing import Any
 
 import numpy as np
 
@@ -171,11 +172,13 @@ def _mesh_from(data, prefix: str, header: dict) -> Mesh:
 
 
 def encode_cloud(cloud: PointCloud) -> bytes:
+    """A point cloud as one ``.npz`` (arrays and a JSON header), no pickles."""
     arrays, header = _cloud_parts(cloud, "")
     return _header(arrays, header)
 
 
 def decode_cloud(path) -> PointCloud:
+    """The point cloud of an ``.npz`` written by ``encode_cloud``."""
     with np.load(path, allow_pickle=False) as data:
         return _cloud_from(data, "", json.loads(data["header"].tobytes()))
 
@@ -203,15 +206,20 @@ def encode_result(result: ReconstructionResult) -> bytes:
     return _header(arrays, header)
 
 
+def _scene_object(record: dict[str, Any]) -> SceneObject:
+    """A scene object's record from its JSON form (its coordinate lists back to tuples)."""
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in record.items()}
+    return SceneObject(**fields)
+
+
 def decode_result(path) -> ReconstructionResult:
+    """The ``ReconstructionResult`` of an ``.npz`` written by ``encode_result``."""
     with np.load(path, allow_pickle=False) as data:
         header = json.loads(data["header"].tobytes())
         completed = header["completed"]
         objects = tuple(
             ObjectResult(
-                record=SceneObject(
-                    **{k: tuple(v) if isinstance(v, list) else v for k, v in item["record"].items()}
-                ),
+                record=_scene_object(item["record"]),
                 mesh=_mesh_from(data, f"object{i}.", item["mesh"]),
                 metrics=item["metrics"],
             )

@@ -79,6 +79,8 @@ class JobRequest:
 
 @dataclass(frozen=True)
 class InputInfo:
+    """What the input check found: the scan's format and how many points it holds."""
+
     format: str
     points: int
     """points read (exact when parsed, estimated from the size otherwise)"""
@@ -100,6 +102,9 @@ class Estimate:
     """what the estimate was made from (parsed points, a region's extent, or the size alone)"""
 
     def as_dict(self) -> dict:
+        """The estimate as stored on the job and answered by ``/estimate``: seconds rounded, the tile plan
+        reduced to its summary.
+        """
         out: dict = {
             "memory_bytes": self.memory_bytes,
             "seconds": round(self.seconds, 1),
@@ -128,7 +133,10 @@ def request_hash(parts: dict) -> str:
 
 
 def _local(store: ArtifactStore, staged: StagedFile) -> Path:
-    return staged.path if staged.path is not None else store.local_path(staged.key)
+    if staged.path is not None:
+        return staged.path
+    assert staged.key is not None, "a staged file is on local disk or in the store"
+    return store.local_path(staged.key)
 
 
 def inspect_input(path: Path, filename: str, size: int, settings: Settings) -> InputInfo:
@@ -155,6 +163,10 @@ def inspect_input(path: Path, filename: str, size: int, settings: Settings) -> I
 
 
 def inspect_reference(path: Path, filename: str) -> str:
+    """The format of a reference mesh, recognised from its head bytes and read once in full;
+    ``InvalidInput`` ``unsupported_format`` when it is not a mesh format, the reader's error when it
+    cannot be read.
+    """
     from models.io import detect_format, read_mesh
 
     with open(path, "rb") as fh:
@@ -257,15 +269,21 @@ def estimate_job(
     kept = min(kept, settings.max_points)
 
     plan = None
-    if method in OCCUPANCY_PROVIDERS and tiling.mode != "off" and (known is not None or extent is not None):
-        rate = {
-            "queries_per_second": QUERIES_PER_SECOND.get(method),
-            "build_seconds": BUILD_SECONDS.get(method, 0.0),
-        }
+    if (
+        method is not None
+        and method in OCCUPANCY_PROVIDERS
+        and tiling.mode != "off"
+        and (known is not None or extent is not None)
+    ):
+        rate = QUERIES_PER_SECOND.get(method)
+        build = BUILD_SECONDS.get(method, 0.0)
         if known is not None:
-            plan = plan_tiles(known, resolution, tiling, **rate)
+            plan = plan_tiles(known, resolution, tiling, queries_per_second=rate, build_seconds=build)
         else:
-            plan = plan_extent(extent[0], extent[1], resolution, tiling, **rate)
+            assert extent is not None  # the condition above: the points or the region's extent
+            plan = plan_extent(
+                extent[0], extent[1], resolution, tiling, queries_per_second=rate, build_seconds=build
+            )
         if plan.tiles > tiling.max_tiles:
             # the worker would refuse the same plan (models.scene.providers.run_maybe_tiled)
             raise InvalidInput(
@@ -292,6 +310,7 @@ def estimate_job(
         memory = int(base + BYTES_PER_CELL * cells)
         seconds = BASE_SECONDS + SECONDS_PER_POINT * kept + SECONDS_PER_CELL * cells
         return Estimate(memory_bytes=memory, seconds=seconds, kept_points=kept, basis=basis)
+    assert method is not None  # a tile plan is made only for an occupancy provider
     b = tiling.tile_cells
     block_nodes = (b + 4 * 2 * 2 + 1) ** 3  # a haloed block at full resolution (HALO 2, 4x refinement)
     slab = math.ceil(plan.occupied_tiles / max(plan.blocks))
@@ -361,6 +380,7 @@ def preflight(
 
 
 def check_method(name: str) -> None:
+    """``UnknownComponent`` (listing the valid names) unless ``name`` is a registered method."""
     from models.pipeline import get_method
 
     get_method(name)
@@ -447,6 +467,7 @@ def prepare(
 def _store(store: ArtifactStore, key_prefix_job: str, staged: StagedFile) -> str:
     if staged.key is not None:
         return staged.key
+    assert staged.path is not None, "a staged file is on local disk or in the store"
     key = input_key(key_prefix_job, staged.filename)
     store.put_file(key, staged.path, move=True)
     return key
@@ -531,7 +552,9 @@ def submit_job(
     except IntegrityError:  # a concurrent request with the same key won the race
         session.rollback()
         store.delete_prefix(f"inputs/{job.id}")
-        record = jobs.check_idempotency(session, tenant, idempotency_key, digest)
+        record = jobs.check_idempotency(session, tenant, idempotency_key, digest) if idempotency_key else None
+        if record is None:  # not a lost race on the key: the constraint failure is the error
+            raise
         return jobs.get_job(session, tenant, record.resource_id), False
     send_all(session, send, [job.id])
     return job, True
@@ -576,7 +599,9 @@ def submit_batch(
         session.rollback()
         for job in created:
             store.delete_prefix(f"inputs/{job.id}")
-        record = jobs.check_idempotency(session, tenant, idempotency_key, digest)
+        record = jobs.check_idempotency(session, tenant, idempotency_key, digest) if idempotency_key else None
+        if record is None:  # not a lost race on the key: the constraint failure is the error
+            raise
         return jobs.get_batch(session, tenant, record.resource_id), False
     send_all(session, send, [job.id for job in created])
     return batch, True

@@ -22,17 +22,15 @@ def register_tasks(app: Celery, settings: Settings, reconstruct: ReconstructFn |
     """
     send_webhook = webhook_sender(app, settings)
 
-    extra = {} if reconstruct is None else {"reconstruct": reconstruct}
-
     @app.task(name=RECONSTRUCT_TASK, acks_late=True, ignore_result=True)
     def reconstruct_task(job_id: str) -> None:
-        run_job(
-            job_id,
-            settings=settings,
-            store=get_store(settings.resolved_artifact_root),
-            **extra,
-            send_webhook=send_webhook,
-        )
+        store = get_store(settings.resolved_artifact_root)
+        if reconstruct is None:
+            run_job(job_id, settings=settings, store=store, send_webhook=send_webhook)
+        else:
+            run_job(
+                job_id, settings=settings, store=store, reconstruct=reconstruct, send_webhook=send_webhook
+            )
 
     @app.task(
         name=WEBHOOK_TASK,

@@ -20,6 +20,10 @@ KEY_PREFIX = "c2r3d_"
 
 
 class ApiKey(Base):
+    """An API key of a tenant: only its SHA-256 and a short hint are stored; a revoked key keeps its row
+    with ``revoked_at`` set.
+    """
+
     __tablename__ = "c2r3d_api_keys"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
@@ -32,6 +36,7 @@ class ApiKey(Base):
 
 
 def hash_key(key: str) -> str:
+    """The stored form of an API key: its SHA-256, hex."""
     return hashlib.sha256(key.encode()).hexdigest()
 
 
@@ -46,6 +51,7 @@ def create_key(session: Session, tenant: str) -> str:
 
 
 def tenant_for_key(session: Session, key: str) -> str | None:
+    """The tenant of an unrevoked ``key``, or None for an unknown or revoked one."""
     row = session.scalars(
         select(ApiKey).where(ApiKey.key_hash == hash_key(key), ApiKey.revoked_at.is_(None))
     ).first()
@@ -53,10 +59,14 @@ def tenant_for_key(session: Session, key: str) -> str | None:
 
 
 def any_keys(session: Session) -> bool:
+    """Whether any unrevoked key exists: once one does, key-less loopback access is off
+    (``service.deps.get_tenant``).
+    """
     return bool(session.scalar(select(func.count()).select_from(ApiKey).where(ApiKey.revoked_at.is_(None))))
 
 
 def revoke_key(session: Session, hint: str) -> int:
+    """Revoke every unrevoked key whose hint is ``hint``; returns how many were revoked."""
     rows = list(session.scalars(select(ApiKey).where(ApiKey.hint == hint, ApiKey.revoked_at.is_(None))))
     for row in rows:
         row.revoked_at = time.time()

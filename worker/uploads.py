@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
 from worker import jobs
-from worker.artifacts import LocalArtifactStore, iter_file, safe_name, upload_prefix
+from worker.artifacts import ArtifactStore, iter_file, safe_name, upload_prefix
 from worker.errors import ExceedsDeclaredSize, RateLimited, UploadStateConflict
 from worker.submit import StagedFile
 
@@ -28,10 +28,11 @@ MAX_PARTS = 10_000
 
 
 def part_key(upload_id: str, number: int) -> str:
+    """The store key of part ``number`` of an upload (zero-padded, so keys sort in part order)."""
     return f"{upload_prefix(upload_id)}/parts/{number:05d}"
 
 
-def parts_of(store: LocalArtifactStore, upload_id: str) -> dict[int, int]:
+def parts_of(store: ArtifactStore, upload_id: str) -> dict[int, int]:
     """Part number -> size of the parts stored so far"""
     out = {}
     for key in store.list(f"{upload_prefix(upload_id)}/parts"):
@@ -40,13 +41,16 @@ def parts_of(store: LocalArtifactStore, upload_id: str) -> dict[int, int]:
 
 
 def check_part(upload: jobs.Upload, number: int) -> None:
+    """``UploadStateConflict`` unless the upload is still open, ``InvalidInput`` ``invalid_part`` unless
+    ``number`` is between 1 and ``MAX_PARTS``.
+    """
     if upload.status != "open":
         raise UploadStateConflict(f"upload {upload.id} is {upload.status}", details={"upload_id": upload.id})
     if not 1 <= number <= MAX_PARTS:
         raise InvalidInput(f"part numbers run from 1 to {MAX_PARTS}", code="invalid_part")
 
 
-def check_part_fits(store: LocalArtifactStore, upload: jobs.Upload, number: int, part_bytes: int) -> None:
+def check_part_fits(store: ArtifactStore, upload: jobs.Upload, number: int, part_bytes: int) -> None:
     """``ExceedsDeclaredSize`` when the stored parts (part ``number`` replaced by ``part_bytes``)
     would hold more than the upload's declared size.
     """
@@ -55,7 +59,7 @@ def check_part_fits(store: LocalArtifactStore, upload: jobs.Upload, number: int,
         raise ExceedsDeclaredSize(upload.id, upload.size, others + part_bytes)
 
 
-def delete_upload(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> None:
+def delete_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -> None:
     """Remove the upload, its parts and its assembled file. A committed upload whose file a job
     still reads is ``UploadStateConflict(upload_in_use)``: deleting it would lose that job's input.
     """
@@ -71,7 +75,7 @@ def delete_upload(session: Session, store: LocalArtifactStore, upload: jobs.Uplo
     session.commit()
 
 
-def _remove(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> None:
+def _remove(session: Session, store: ArtifactStore, upload: jobs.Upload) -> None:
     """The upload's parts or assembled file, and its row (the caller commits)."""
     store.delete_prefix(upload_prefix(upload.id))
     session.delete(upload)
@@ -87,7 +91,7 @@ def check_open_quota(session: Session, tenant: str, limit: int) -> None:
         )
 
 
-def sweep_expired_uploads(session: Session, store: LocalArtifactStore, max_age_seconds: float) -> int:
+def sweep_expired_uploads(session: Session, store: ArtifactStore, max_age_seconds: float) -> int:
     """Delete open uploads older than ``max_age_seconds`` with their parts; returns how many."""
     expired = jobs.open_uploads_before(session, time.time() - max_age_seconds)
     for upload in expired:
@@ -96,7 +100,7 @@ def sweep_expired_uploads(session: Session, store: LocalArtifactStore, max_age_s
     return len(expired)
 
 
-def commit_upload(session: Session, store: LocalArtifactStore, upload: jobs.Upload) -> jobs.Upload:
+def commit_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -> jobs.Upload:
     """Assemble the parts in order; refuses when bytes are missing or extra."""
     if upload.status == "committed":
         return upload
@@ -131,6 +135,9 @@ def commit_upload(session: Session, store: LocalArtifactStore, upload: jobs.Uplo
 
 
 def staged_from_upload(upload: jobs.Upload) -> StagedFile:
+    """The committed upload's assembled file as the input of a job; ``UploadStateConflict``
+    ``upload_not_committed`` while it is not committed.
+    """
     if upload.status != "committed" or upload.key is None:
         raise UploadStateConflict(
             f"upload {upload.id} is not committed",
@@ -141,6 +148,7 @@ def staged_from_upload(upload: jobs.Upload) -> StagedFile:
 
 
 def check_size(size: int, limit: int) -> None:
+    """``UploadTooLarge`` when a declared ``size`` is over ``limit`` bytes."""
     if size > limit:
         from worker.errors import UploadTooLarge
 

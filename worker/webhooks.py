@@ -34,11 +34,15 @@ TIMESTAMP_HEADER = "X-C2R3D-Timestamp"
 
 
 def sign(secret: str, timestamp: str, body: bytes) -> str:
+    """The ``X-C2R3D-Signature`` value of ``body`` sent at ``timestamp``:
+    ``sha256=<hex HMAC-SHA256(secret, "<timestamp>.<body>")>``.
+    """
     mac = hmac.new(secret.encode(), timestamp.encode() + b"." + body, hashlib.sha256)
     return "sha256=" + mac.hexdigest()
 
 
 def verify(secret: str, timestamp: str, body: bytes, signature: str) -> bool:
+    """Whether ``signature`` is the one ``sign`` gives (compared in constant time)."""
     return hmac.compare_digest(sign(secret, timestamp, body), signature)
 
 
@@ -49,7 +53,8 @@ Resolver = Callable[[str, int], list[str]]
 def resolve_host(host: str, port: int) -> list[str]:
     """The system resolver's addresses of ``host`` (duplicates dropped, order kept)."""
     infos = socket.getaddrinfo(host, port, proto=socket.IPPROTO_TCP)
-    return list(dict.fromkeys(info[4][0] for info in infos))
+    # a TCP lookup yields only IPv4/IPv6 socket addresses, whose first item is the address string
+    return list(dict.fromkeys(str(info[4][0]) for info in infos))
 
 
 def _is_public(address: str) -> bool:
@@ -213,6 +218,7 @@ def deliver_job_webhook(job_id: str, settings, attempt: int) -> str:
 
 
 def mark_webhook_failed(settings, job_id: str, attempts: int) -> None:
+    """Record on the job's row that delivering its webhook was given up after ``attempts`` tries."""
     from worker import jobs
     from worker.db import session_scope
 

@@ -42,7 +42,7 @@ def download_name(name: str) -> str:
     return name.replace("/", "_")
 
 
-def check_range(request: Request, response: FileResponse, size: int, name: str) -> None:
+def check_range(request: Request, response: Response, size: int, name: str) -> None:
     """Refuse a bad ``Range`` before streaming, as typed errors in the one JSON shape (Starlette's
     FileResponse would answer them in plain text): malformed -> 400 ``malformed_range``, outside
     the file -> 416 ``range_not_satisfiable`` with ``Content-Range: bytes */size``.

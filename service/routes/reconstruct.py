@@ -207,21 +207,31 @@ async def create_batch(
     idempotency_key: IdempotencyKey = None,
 ) -> BatchPublic:
     """Many scans at once: multipart ``files`` + shared options, or a JSON manifest of committed uploads."""
-    common = dict(
-        session=session,
-        store=store,
-        send=send,
-        settings=settings,
-        tenant=tenant,
-        idempotency_key=idempotency_key,
-    )
     if request.headers.get("content-type", "").startswith("application/json"):
         body = BatchCreate.model_validate_json(await request.body())
-        batch = await run_in_threadpool(submission.batch_from_manifest, body, **common)
+        batch = await run_in_threadpool(
+            submission.batch_from_manifest,
+            body,
+            session=session,
+            store=store,
+            send=send,
+            settings=settings,
+            tenant=tenant,
+            idempotency_key=idempotency_key,
+        )
     else:
         form = await parse_multipart(request, submission.incoming_dir(settings))
         try:
-            batch = await run_in_threadpool(submission.batch_from_form, form, **common)
+            batch = await run_in_threadpool(
+                submission.batch_from_form,
+                form,
+                session=session,
+                store=store,
+                send=send,
+                settings=settings,
+                tenant=tenant,
+                idempotency_key=idempotency_key,
+            )
         finally:
             form.cleanup()
     response.headers["Location"] = f"/batches/{batch.id}"
