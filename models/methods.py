@@ -30,7 +30,9 @@ MAX_VIEWS = 16
 
 
 class ProgressFn(Protocol):
-    def __call__(self, stage: str, fraction: float) -> None:
+    """A progress callback: ``progress(stage, fraction)``, positional, as the pipeline calls it."""
+
+    def __call__(self, stage: str, fraction: float, /) -> None:
         """stage: a pipeline stage name; fraction: 0..1 within that stage."""
 
 
@@ -117,6 +119,9 @@ class LazyCallable:
         self._resolved: Callable | None = None
 
     def resolve(self) -> Callable:
+        """The named callable, imported on first use (with the bound keywords applied);
+        ``MethodUnavailable`` when its module cannot be imported.
+        """
         if self._resolved is None:
             import importlib
 
@@ -131,6 +136,7 @@ class LazyCallable:
         return self._resolved
 
     def __call__(self, *args, **kwargs):
+        """Call the resolved callable with these arguments."""
         return self.resolve()(*args, **kwargs)
 
     def __repr__(self) -> str:
@@ -159,6 +165,9 @@ class LazyMesh(LazyCallable):
     """
 
     def __call__(self, *args, **kwargs) -> MethodResult:
+        """The surface function's mesh, as a ``MethodResult`` with no completed cloud and no
+        report.
+        """
         return MethodResult(mesh=self.resolve()(*args, **kwargs))
 
 

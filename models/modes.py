@@ -6,6 +6,7 @@ service's schema and the CLI offer their values. Light: the standard library and
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Any
 
 from models.errors import InvalidInput
 
@@ -75,7 +76,7 @@ class TilingMode(StrEnum):
     OFF = "off"
 
 
-def checked(mode_type: type[StrEnum], value: object, name: str) -> StrEnum:
+def checked(mode_type: type[StrEnum], value: Any, name: str) -> StrEnum:
     """``value`` as a member of ``mode_type``; ``InvalidInput(invalid_option)`` naming the valid
     values otherwise.
     """

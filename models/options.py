@@ -19,13 +19,13 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import itertools
 import sys
 import textwrap
 import types
 import typing
 from dataclasses import dataclass
 from enum import StrEnum
-from functools import cache
 from typing import Any, Union
 
 from models.errors import InvalidInput
@@ -119,7 +119,8 @@ def _number(value: float) -> str:
 
 def field_docs(cls: type) -> dict[str, str]:
     """Field name -> the docstring written under it, over ``cls`` and its dataclass bases (a
-    subclass's own docstring wins)."""
+    subclass's own docstring wins).
+    """
     docs: dict[str, str] = {}
     for klass in reversed(cls.__mro__):
         if dataclasses.is_dataclass(klass):
@@ -127,12 +128,11 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-@cache
 def _own_field_docs(cls: type) -> dict[str, str]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
     docs = {}
-    for statement, following in zip(body, body[1:], strict=False):
+    for statement, following in itertools.pairwise(body):
         if (
             isinstance(statement, ast.AnnAssign)
             and isinstance(statement.target, ast.Name)
@@ -173,16 +173,26 @@ def _option_kind(annotation: Any) -> type | None:
 def _evaluated(annotation: Any, owner: type) -> Any:
     """A field's annotation as a type: postponed annotations (strings) are evaluated in the module
     that declares the field, one field at a time, so a name imported only for type checking in a
-    field that is not an option never needs to resolve."""
+    field that is not an option never needs to resolve.
+    """
     if not isinstance(annotation, str):
         return annotation
     return eval(annotation, dict(vars(sys.modules[owner.__module__])))
 
 
-@cache
+_OPTION_FIELDS: dict[type, tuple[OptionField, ...]] = {}
+
+
 def option_fields(cls: type) -> tuple[OptionField, ...]:
     """The options ``cls`` (a dataclass) declares, in field order: every field of an option type
-    that ``INTERNAL`` does not exclude."""
+    that ``INTERNAL`` does not exclude.
+    """
+    if cls not in _OPTION_FIELDS:
+        _OPTION_FIELDS[cls] = _declared_options(cls)
+    return _OPTION_FIELDS[cls]
+
+
+def _declared_options(cls: type) -> tuple[OptionField, ...]:
     docs = field_docs(cls)
     out = []
     for f in dataclasses.fields(cls):
@@ -219,7 +229,8 @@ def option_defaults(cls: type) -> dict[str, Any]:
 
 def check_value(spec: OptionField, value: Any) -> Any:
     """``value`` checked against ``spec``: a mode's string as its enum member, a number within its
-    bounds; ``InvalidInput(invalid_option)`` naming the option otherwise."""
+    bounds; ``InvalidInput(invalid_option)`` naming the option otherwise.
+    """
     if value is None:
         if spec.nullable:
             return None
@@ -250,7 +261,8 @@ def _invalid(spec: OptionField, value: Any, reason: str) -> InvalidInput:
 
 def check_options(instance: Any) -> None:
     """Validate every option of a frozen dataclass ``instance`` (``check_value``), storing a mode
-    given as a string as its enum member; call it from ``__post_init__``."""
+    given as a string as its enum member; call it from ``__post_init__``.
+    """
     for spec in option_fields(type(instance)):
         value = check_value(spec, getattr(instance, spec.name))
         if value is not getattr(instance, spec.name):

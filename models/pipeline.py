@@ -119,7 +119,8 @@ MAX_SEED = 2**32 - 1
 
 def method_option(name: str) -> Any:
     """A ``ReconstructOptions`` field for the method option ``name``, with the default of its one
-    declaration (``models.registry.METHOD_OPTION_FIELDS``), where its help and bounds also live."""
+    declaration (``models.registry.METHOD_OPTION_FIELDS``), where its help and bounds also live.
+    """
     option = next(o for o in METHOD_OPTION_FIELDS if o.name == name)
     return field(default=option.default, metadata={"option": False, "method_option": True})
 
@@ -223,7 +224,8 @@ class ReconstructOptions:
 
     def method_options(self, sight: SightLines | None = None) -> MethodOptions:
         """The options of ``method`` (its ``MethodSpec.options``) from these, with the lines of
-        sight ``sight``; ``InvalidInput`` for an option the method does not take."""
+        sight ``sight``; ``InvalidInput`` for an option the method does not take.
+        """
         return method_options(
             self.method, self._method_values(), seed=self.seed, device=self.device, sight=sight
         )
@@ -289,7 +291,7 @@ def estimate_oriented_normals(cloud: PointCloud, k: int = 16, orient: str = "aut
         inside = bool(((poses >= lo) & (poses <= hi)).all(axis=1).any())
         implausible = None if orient == "scanner" or inside else implausible_viewpoint(cloud)
         if orient == "scanner" or not (inside or implausible):
-            towards = orient_towards_viewpoints(cloud.points, normals, poses, cloud.scan_index)
+            towards = orient_towards_viewpoints(cloud.points, normals, np.asarray(poses), cloud.scan_index)
             return cloud.with_points(cloud.points, normals=towards), "estimated, towards the scanners"
         why = "a scanner pose inside the scan's bounding box" if inside else implausible
         note = f"estimated, outward ({why} was ignored)"
@@ -380,6 +382,7 @@ def lines_of_sight(
     if not method.uses_sight_lines:
         return None, {"used": False, "reason": f"{method.name} does not take lines of sight"}
     t0 = time.perf_counter()
+    sight: SightLines | None
     if given is not None and transform is not None:
         sight, source = given.transformed(transform.center, transform.scale), "scene"
     else:

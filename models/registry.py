@@ -197,7 +197,8 @@ def method_options(
 def ignored_options(name: str, values: Mapping[str, Any]) -> list[str]:
     """The method options in ``values`` set to something other than their default that method
     ``name`` does not take (``poisson`` has no test-time views): the pipeline reports them, so
-    a caller never believes such an option was applied."""
+    a caller never believes such an option was applied.
+    """
     taken = {option.name for option in option_fields(get_method(name).options)}
     return [
         option.name

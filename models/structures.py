@@ -10,6 +10,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from models.errors import InvalidInput
+
 #: metres per unit for every unit name the readers understand
 METRES_PER_UNIT: dict[str, float] = {
     "m": 1.0,
@@ -95,6 +97,14 @@ class PointCloud:
             intensity=pick(self.intensity),
             scan_index=pick(self.scan_index),
         )
+
+    def require_normals(self) -> np.ndarray:
+        """The normals (N, 3) of a cloud that must have them (the pipeline estimates them for
+        every method that ``needs_normals``); ``InvalidInput(invalid_input)`` when there are none.
+        """
+        if self.normals is None:
+            raise InvalidInput("this step needs a cloud with normals", code="invalid_input")
+        return self.normals
 
     def with_points(self, points: np.ndarray, normals: np.ndarray | None = None) -> PointCloud:
         """A new cloud with new geometry; per-point attributes that no longer match are dropped."""

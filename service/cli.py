@@ -308,7 +308,7 @@ def info(
 
     with user_errors():
         facts = probe(scan)
-    data = {
+    data: dict[str, Any] = {
         "format": facts.format,
         "points": facts.point_count,
         "bbox_min": list(facts.bbox_min),

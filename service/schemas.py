@@ -14,7 +14,7 @@ from pydantic_core import PydanticCustomError
 from models.errors import InvalidInput
 from models.export import ExportOptions
 from models.io.builder import normalise_unit
-from models.options import OptionField, option_fields
+from models.options import Bounds, OptionField, option_fields
 from models.pipeline import ReconstructOptions
 from models.registry import METHOD_OPTION_FIELDS
 from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, SceneOptions, parse_vector, scene_options_from
@@ -26,11 +26,17 @@ from worker.submit import DEFAULT_OUTPUTS, OUTPUTS, JobRequest
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
+#: pydantic's ``create_model``, untyped: its overloads cannot type a field table built at runtime
+_model_from_fields: Any = create_model
+
+
 def _ts(value: float | None) -> datetime | None:
     return None if value is None else datetime.fromtimestamp(value, UTC)
 
 
 class ErrorDetail(BaseModel):
+    """What went wrong: a stable machine-readable ``code``, a sentence for people, and context."""
+
     code: str = Field(examples=["job_not_found"])
     message: str = Field(examples=["no job '3f2a...'"])
     details: dict = Field(default_factory=dict)
@@ -133,13 +139,16 @@ def _form_field(option: OptionField) -> tuple[Any, Any]:
         annotation: Any = list[float] | None
     else:
         annotation = option.kind | None if option.nullable and option.default is None else option.kind
-    limits = {}
-    if option.bounds is not None:
-        limits = {k: v for k, v in vars(option.bounds).items() if v is not None}
-        if option.kind is float:
-            limits["allow_inf_nan"] = False
-    examples = {"examples": [option.default.value, *option.choices[1:2]]} if option.choices else {}
-    return annotation, Field(option.default, description=option.help, **limits, **examples)
+    bounds = option.bounds or Bounds()
+    return annotation, Field(
+        option.default,
+        description=option.help,
+        ge=bounds.ge,
+        le=bounds.le,
+        gt=bounds.gt,
+        allow_inf_nan=False if option.kind is float else None,
+        examples=[option.default.value, *option.choices[1:2]] if option.choices else None,
+    )
 
 
 class _ReconstructFields(BaseModel):
@@ -226,12 +235,12 @@ class _ReconstructFields(BaseModel):
         if self.units:
             options["units"] = self.units
         return JobRequest(
-            method=self.method, options=options, meta=self.metadata, callback_url=self.callback_url
+            method=dict(self)["method"], options=options, meta=self.metadata, callback_url=self.callback_url
         )
 
 
 def _reconstruct_create() -> type[_ReconstructFields]:
-    return create_model(
+    return _model_from_fields(
         "ReconstructCreate",
         __base__=_ReconstructFields,
         __doc__="""Options of ``POST /reconstruct``: plain form fields beside ``file`` (or ``upload_id``).
@@ -270,7 +279,7 @@ def method_options_schema(options: type) -> dict:
     and help; the method-independent options are ``ReconstructCreate``'s own.
     """
     fields = {o.name: _form_field(o) for o in option_fields(options) if o.service}
-    model = create_model(f"{options.__name__}Public", __doc__=options.__doc__, **fields)
+    model = _model_from_fields(f"{options.__name__}Public", __doc__=options.__doc__, **fields)
     return inlined_schema(model.model_json_schema())
 
 
@@ -310,6 +319,7 @@ class _JobRestartOptions(BaseModel):
 def _optional(name: str):
     """``ReconstructCreate``'s field ``name`` as an optional restart field (same type, bounds, docs)."""
     info = ReconstructCreate.model_fields[name]
+    assert info.annotation is not None  # every field of a generated model has its type
     return info.annotation | None, FieldInfo.merge_field_infos(info, default=None, default_factory=None)
 
 
@@ -319,12 +329,15 @@ NOT_RESTARTABLE = ("upload_id", "callback_url", "metadata")
 #: every /reconstruct option, optional, generated from ``ReconstructCreate`` (one declaration of
 #: types, bounds and docs); the whole set is validated again with the job's other options by
 #: ``ReconstructCreate`` (``service.submission``)
-JobRestart = create_model(
-    "JobRestart",
-    __base__=_JobRestartOptions,
-    __doc__=_JobRestartOptions.__doc__,
-    **{name: _optional(name) for name in ReconstructCreate.model_fields if name not in NOT_RESTARTABLE},
-)
+if TYPE_CHECKING:
+    JobRestart = _JobRestartOptions
+else:
+    JobRestart = _model_from_fields(
+        "JobRestart",
+        __base__=_JobRestartOptions,
+        __doc__=_JobRestartOptions.__doc__,
+        **{name: _optional(name) for name in ReconstructCreate.model_fields if name not in NOT_RESTARTABLE},
+    )
 
 #: restart fields an explicit null resets to /reconstruct's unset default
 RESTART_UNSETTABLE = {
@@ -334,12 +347,16 @@ RESTART_UNSETTABLE = {
 
 
 class JobError(BaseModel):
+    """Why a job failed: the error code (``models.errors`` / the worker's table) and its message."""
+
     code: str
     message: str | None = None
     details: dict = Field(default_factory=dict)
 
 
 class ArtifactPublic(BaseModel):
+    """One file a job wrote: its name, size in bytes, media type and download link."""
+
     name: str
     size: int
     sha256: str
@@ -348,6 +365,10 @@ class ArtifactPublic(BaseModel):
 
 
 class JobPublic(BaseModel):
+    """A job as clients see it: state, progress, options, error, artifacts and the links to act on
+    it.
+    """
+
     id: str
     status: Status
     stage: str
@@ -372,6 +393,9 @@ class JobPublic(BaseModel):
 
     @classmethod
     def from_row(cls, job, base: str = "") -> JobPublic:
+        """The public view of job row ``job``, with links under ``base`` (the request's root
+        URL).
+        """
         # only the actions the job's state allows: cancel while it can still run, restart after
         action = "restart" if job.status in TERMINAL else "cancel"
         links = {"self": f"{base}/jobs/{job.id}", action: f"{base}/jobs/{job.id}/{action}"}
@@ -418,7 +442,7 @@ class JobPublic(BaseModel):
             webhook={"status": job.webhook_status, "attempts": job.webhook_attempts}
             if job.callback_url
             else None,
-            created_at=_ts(job.created_at),
+            created_at=datetime.fromtimestamp(job.created_at, UTC),
             started_at=_ts(job.started_at),
             finished_at=_ts(job.finished_at),
             links=links,
@@ -426,12 +450,14 @@ class JobPublic(BaseModel):
 
 
 class JobList(BaseModel):
+    """A page of jobs, newest first, and the cursor of the next page."""
+
     data: list[JobPublic]
     count: int
     next_cursor: str | None = Field(None, description="pass as ?cursor= for the next page")
 
 
-class BatchManifestItem(ReconstructCreate):  # type: ignore[valid-type,misc]  # generated at import
+class BatchManifestItem(ReconstructCreate):
     """One job of a JSON batch manifest: ``upload_id`` required, options as in /reconstruct."""
 
     upload_id: str
@@ -447,6 +473,10 @@ class BatchCreate(BaseModel):
 
 
 class EstimateInput(BaseModel):
+    """The scan an estimate is for: its file name, size in bytes, format and points (read, or
+    estimated from the size).
+    """
+
     filename: str
     bytes: int
     format: str
@@ -467,6 +497,8 @@ class EstimatePublic(BaseModel):
 
 
 class BatchPublic(BaseModel):
+    """A batch as clients see it: its jobs and how many are in each state."""
+
     id: str
     metadata: dict
     counts: dict[str, int] = Field(
@@ -479,6 +511,8 @@ class BatchPublic(BaseModel):
 
 
 class UploadCreate(BaseModel):
+    """Body of ``POST /uploads``: the file a resumable upload will receive, in parts."""
+
     model_config = ConfigDict(extra="forbid")
 
     filename: str = Field(examples=["hall-3.e57"])
@@ -486,6 +520,8 @@ class UploadCreate(BaseModel):
 
 
 class UploadPublic(BaseModel):
+    """A resumable upload: the parts received so far, the part size limit and its links."""
+
     id: str
     filename: str
     size: int
@@ -498,6 +534,8 @@ class UploadPublic(BaseModel):
 
 
 class MethodPublic(BaseModel):
+    """A reconstruction method and the JSON schema of the options it takes."""
+
     name: str
     description: str
     learned: bool
@@ -506,11 +544,15 @@ class MethodPublic(BaseModel):
 
 
 class UnavailablePublic(BaseModel):
+    """A registered method this process cannot run, and why."""
+
     method: str
     reason: str = Field(description="why it cannot run in this process (e.g. torch is not installed)")
 
 
 class MethodList(BaseModel):
+    """The methods this deployment offers, and those it cannot run."""
+
     data: list[MethodPublic]
     count: int
     unavailable: list[UnavailablePublic] = Field(
@@ -519,15 +561,21 @@ class MethodList(BaseModel):
 
 
 class HealthPublic(BaseModel):
+    """The process answers (liveness; ``/readyz`` checks its dependencies)."""
+
     status: Literal["ok"] = "ok"
 
 
 class CheckPublic(BaseModel):
+    """One readiness check: whether it passed and what it found."""
+
     ok: bool
     detail: str = ""
 
 
 class ReadyPublic(BaseModel):
+    """Readiness: every dependency's check (database, broker, storage, weights)."""
+
     status: Literal["ready", "not_ready"]
     checks: dict[str, CheckPublic]
 
@@ -545,12 +593,13 @@ def batch_public(batch, job_rows: list, base: str = "") -> BatchPublic:
         counts=counts,
         total=len(job_rows),
         jobs=[JobPublic.from_row(j, base) for j in job_rows],
-        created_at=_ts(batch.created_at),
+        created_at=datetime.fromtimestamp(batch.created_at, UTC),
         links={"self": f"{base}/batches/{batch.id}", "jobs": f"{base}/jobs?batch_id={batch.id}"},
     )
 
 
 def upload_public(upload, parts: dict[int, int], part_size_limit: int, base: str = "") -> UploadPublic:
+    """The public view of upload row ``upload`` with its received ``parts`` (number -> bytes)."""
     return UploadPublic(
         id=upload.id,
         filename=upload.filename,

@@ -48,7 +48,9 @@ def _one_scan(
     if options.upload_id:
         scan = staged_from_upload(jobs.get_upload(session, tenant, options.upload_id))
     else:
-        scan = _single_file(form, "file", required=True)
+        required = _single_file(form, "file", required=True)
+        assert required is not None  # required=True raises instead of answering None
+        scan = required
     return options, scan, _single_file(form, "reference", required=False)
 
 
@@ -62,6 +64,9 @@ def job_from_form(
     tenant: str,
     idempotency_key: str | None,
 ) -> jobs.Job:
+    """``POST /reconstruct``: the form's options and scan (or committed upload) -> one queued job;
+    typed errors for bad options, files or an estimate over the limits.
+    """
     options, scan, reference = _one_scan(form, session, tenant)
     job, _created = submit.submit_job(
         session,
@@ -183,4 +188,5 @@ def restart_from_body(
 
 
 def incoming_dir(settings: Settings):
+    """Where request bodies are spooled before they become a job's input."""
     return settings.data_dir.resolve() / "incoming"

@@ -23,7 +23,7 @@ import numpy as np
 
 from models.errors import C2R3DError
 from models.io import read_cloud, read_mesh
-from models.pipeline import ReconstructOptions
+from models.pipeline import ReconstructionResult, ReconstructOptions
 from models.reconstruct import reconstruct as pipeline_reconstruct
 from models.scene.options import SCENE_DEFAULTS, scene_options_from
 from models.scene.region import apply_region
@@ -37,7 +37,7 @@ from worker.settings import Settings
 
 log = logging.getLogger(__name__)
 
-ReconstructFn = Callable[..., object]
+ReconstructFn = Callable[..., ReconstructionResult]
 """``models.reconstruct.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
 
 #: exception type name -> error code for failures that are not C2R3DErrors
@@ -222,7 +222,7 @@ def run_job(
                 reconstruct_started = time.perf_counter()
                 result = reconstruct(cloud, _options_for(job, reference, settings), lease)
                 lease.check()
-                if "worker_region" in cloud.meta and isinstance(getattr(result, "metrics", None), dict):
+                if "worker_region" in cloud.meta:
                     # the pipeline's own region report counts what it was given, the region already
                     result.metrics["worker_region"] = cloud.meta["worker_region"]
                 if time.perf_counter() - reconstruct_started >= settings.stage_cache_min_seconds:
@@ -231,8 +231,9 @@ def run_job(
             write_prefix = stages.stage_prefix(prefix, "write")
             outputs = write_outputs(job, result, store, write_prefix, scratch)
             lease.check()
-            write = stages.checkpoint(write_fp, outputs["artifacts"], {"prefix": write_prefix, **outputs})
-            run.record("write", write)
+            written = stages.checkpoint(write_fp, outputs["artifacts"], {"prefix": write_prefix, **outputs})
+            run.record("write", written)
+            write = written
         lease("write", 0.5)
         artifacts = publish(job_id, store, write)
         lease.check()
@@ -300,7 +301,9 @@ def run_job(
         job_id,
         store,
         settings,
-        keep=published_prefix(job_id, write["data"]["prefix"]) if status == jobs.SUCCEEDED else None,
+        keep=published_prefix(job_id, write["data"]["prefix"])
+        if write and status == jobs.SUCCEEDED
+        else None,
     )
     if job.callback_url and send_webhook is not None:
         try:

@@ -124,9 +124,9 @@ def keep_largest_component(mesh: o3d.geometry.TriangleMesh) -> o3d.geometry.Tria
         return mesh
     with o3d.utility.VerbosityContextManager(QUIET):
         labels, counts, _ = mesh.cluster_connected_triangles()
-    labels = np.asarray(labels)
-    counts = np.asarray(counts)
-    if len(counts) > 1:
-        mesh.remove_triangles_by_mask(labels != int(np.argmax(counts)))
+    cluster_of = np.asarray(labels)
+    sizes = np.asarray(counts)
+    if len(sizes) > 1:
+        mesh.remove_triangles_by_mask((cluster_of != int(np.argmax(sizes))).tolist())
         mesh.remove_unreferenced_vertices()
     return mesh

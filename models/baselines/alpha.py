@@ -95,6 +95,8 @@ def reconstruct_alpha(
         if _is_closed(mesh):
             log.debug("alpha: closed at alpha=%.3g", alpha)
             break
+    if mesh is None:
+        raise ReconstructionFailed("alpha shapes need at least one alpha to try", details={"method": "alpha"})
     result = checked_mesh(mesh, "alpha", cloud.units, cloud.points)
     return Mesh(
         vertices=result.vertices,

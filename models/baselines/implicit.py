@@ -24,7 +24,7 @@ import numpy as np
 from jaxtyping import Float
 
 from models.errors import InvalidInput, ReconstructionFailed
-from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
+from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
 from models.methods import GridOptions, ProgressFn, no_progress
 from models.ops.knn import KnnIndex
 from models.structures import Mesh, PointCloud
@@ -95,13 +95,16 @@ class HoppeOccupancy:
         return sdf
 
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
+        """(M,) float32 occupancy in [0, 1]: a logistic of the smoothed signed distance, 1
+        inside.
+        """
         sdf = self.signed_distance(query)
         return (1.0 / (1.0 + np.exp(np.clip(sdf / self.width, -60, 60)))).astype(np.float32)
 
 
 def hoppe_provider(cloud: PointCloud) -> HoppeOccupancy:
     """The occupancy provider: a tile's cloud (unit sphere, outward normals) -> its occupancy."""
-    return HoppeOccupancy(cloud.points, cloud.normals)
+    return HoppeOccupancy(cloud.points, cloud.require_normals())
 
 
 def meshing_config(resolution: int) -> MeshingConfig:
@@ -116,7 +119,7 @@ def reconstruct_hoppe(cloud: PointCloud, params: GridOptions, progress: Progress
     """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh; with
     ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``).
     """
-    field = hoppe_provider(cloud)
+    field: Occupancy = hoppe_provider(cloud)
     if params.sight is not None:
         from models.preprocess.sight import CarvedOccupancy, removed_volume
 

@@ -89,7 +89,7 @@ def reconstruct_poisson(
         threshold,
     )
     if trimmed.any():
-        mesh.remove_vertices_by_mask(trimmed)
+        mesh.remove_vertices_by_mask(trimmed.tolist())
         density = density[~trimmed]
     # carry the density through the clean-up below by storing it as a colour channel, which
     # open3d filters together with the vertices

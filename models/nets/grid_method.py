@@ -17,7 +17,7 @@ import torch
 
 from models.baselines.implicit import meshing_config
 from models.errors import ReconstructionFailed, WeightsUnavailable
-from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
+from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
 from models.methods import GridOptions, MethodResult, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
 from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
@@ -76,6 +76,9 @@ class GridPriorField:
         self.queries = 0
 
     def logits(self, query: np.ndarray) -> np.ndarray:
+        """(M,) float32 occupancy logits of query points (M, 3) in the unit sphere; counts them
+        in ``queries``.
+        """
         q = np.ascontiguousarray(query, dtype=np.float32)
         t = query_terms(self.terms, q, self.config)
         with torch.no_grad():
@@ -84,6 +87,7 @@ class GridPriorField:
         return out[0].numpy()
 
     def __call__(self, query: np.ndarray) -> np.ndarray:
+        """(M,) float32 occupancy probabilities (the logits' sigmoid)."""
         return (1.0 / (1.0 + np.exp(-np.clip(self.logits(query), -60, 60)))).astype(np.float32)
 
 
@@ -103,19 +107,20 @@ def reconstruct_grid_prior(
     """
     net = load_grid_prior(Path(checkpoint_dir))
     progress("encode", 0.0)
-    field = GridPriorField(net, cloud.points, cloud.normals, params.sight)
-    occupancy = field
+    field = GridPriorField(net, cloud.points, cloud.require_normals(), params.sight)
+    occupancy: Occupancy = field
+    carved = None
     if params.sight is not None:
         from models.preprocess.sight import CarvedOccupancy
 
-        occupancy = CarvedOccupancy(field, params.sight)
+        carved = occupancy = CarvedOccupancy(field, params.sight)
     result = extract_coarse_to_fine(
         occupancy, grid_meshing_config(params.resolution), lambda s, f: progress("decode", f)
     )
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the grid prior's field has no surface")
     mesh = clean_mesh(result.mesh)
-    if params.sight is not None:
-        params.sight.usage.update(occupancy.report())
+    if carved is not None and params.sight is not None:
+        params.sight.usage.update(carved.report())
     info = {"network": "grid-prior", "queries": field.queries}
     return MethodResult(mesh=mesh, report={"inference": info})

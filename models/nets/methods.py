@@ -28,7 +28,7 @@ from jaxtyping import Float
 
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, LoadedNetworks, load_networks
 from models.errors import InvalidInput, ReconstructionFailed
-from models.meshing import MeshingConfig, clean_mesh, extract_coarse_to_fine
+from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
 from models.methods import MethodResult, NetworkOptions, ProgressFn, check_views, no_progress
 from models.nets.anchor import AnchorConfig, anchored_field, should_anchor
 from models.nets.graph import build_encoder_graph, collate_graphs
@@ -145,6 +145,9 @@ class NetworkOccupancy:
         return torch.autocast(self.autocast_device, dtype=torch.bfloat16, enabled=self.autocast)
 
     def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
+        """(M,) float32 occupancy probabilities of query points in the unit sphere, decoded in
+        chunks.
+        """
         q = self._to_network(np.asarray(points, dtype=np.float64))
         out = np.empty(len(q), dtype=np.float32)
         step = self.config.query_chunk
@@ -192,9 +195,11 @@ class AveragedOccupancy:
 
     @property
     def queries(self) -> int:
+        """Network decodings so far, over every view."""
         return sum(f.queries for f in self.fields)
 
     def __call__(self, points: Float[np.ndarray, "M 3"]) -> Float[np.ndarray, " M"]:
+        """(M,) float32 occupancy: the mean of every view's field."""
         total = self.fields[0](points).astype(np.float64)
         for f in self.fields[1:]:
             total += f(points)
@@ -268,10 +273,12 @@ def reconstruct_network(
     anchor, anchor_report = should_anchor(
         params.anchor, scan.points, scan.normals, inference.anchor, scan.scan_index
     )
-    occupancy = network
+    occupancy: Occupancy = network
     cell = 2.0 * config.half_extent / params.resolution
     if anchor:
-        occupancy = anchored_field(network, scan.points, scan.normals, cell, level, inference.anchor)
+        occupancy = anchored_field(
+            network, scan.points, scan.require_normals(), cell, level, inference.anchor
+        )
     support_report: dict = {"applied": False}
     if params.anchor != "off":
         height, support_report = support_plane(
@@ -293,7 +300,7 @@ def reconstruct_network(
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
     mesh = clean_mesh(result.mesh)
-    if carved is not None:
+    if carved is not None and params.sight is not None:
         params.sight.usage.update(carved.report())
     info = {
         "views": inference.views,

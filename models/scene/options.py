@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from models.errors import InvalidInput
 from models.export.frame import parse_up
@@ -29,7 +29,8 @@ _POSITIVE = Bounds(gt=0)
 @dataclass(frozen=True, kw_only=True)
 class SceneOptions:
     """The scene options as plain values, declared once (``models.options``): the CLI's flags, the
-    service's form fields and a job row's keys; ``scene_options_from`` maps them to configs."""
+    service's form fields and a job row's keys; ``scene_options_from`` maps them to configs.
+    """
 
     crop: Annotated[tuple[float, ...], Vector((6,))] | None = None
     """keep an axis-aligned box x0,y0,z0,x1,y1,z1 (true frame, scan units)"""
@@ -107,6 +108,10 @@ def parse_vector(value, name: str) -> list[float] | None:
     return parse_numbers(value, VECTOR_COUNTS[name], name)
 
 
+def _xyz(numbers: list[float]) -> tuple[float, float, float]:
+    return (numbers[0], numbers[1], numbers[2])
+
+
 def scene_options_from(values: Mapping) -> dict:
     """Scene options (keys of ``SCENE_DEFAULTS``; other keys ignored, missing/None = default;
     vectors as ``"x,y,z"`` strings or number lists) -> ``{"crop": Box | None, "roi": Ball | None,
@@ -116,7 +121,7 @@ def scene_options_from(values: Mapping) -> dict:
     [+ yaw [+ pitch, roll]] in degrees; giving both is ``InvalidInput(invalid_option)``, as is any
     value the configs refuse.
     """
-    v = {
+    v: dict[str, Any] = {
         o.name: check_value(o, o.default if values.get(o.name) is None else values[o.name])
         if o.vector is None
         else values.get(o.name)
@@ -130,16 +135,16 @@ def scene_options_from(values: Mapping) -> dict:
     box = None
     if vectors["crop"] is not None:
         corners = vectors["crop"]
-        box = Box.from_corners(tuple(corners[:3]), tuple(corners[3:]))
+        box = Box.from_corners(_xyz(corners[:3]), _xyz(corners[3:]))
     if vectors["crop_box"] is not None:
         oriented = vectors["crop_box"]
-        box = Box.oriented(tuple(oriented[:3]), tuple(oriented[3:6]), *oriented[6:])
+        box = Box.oriented(_xyz(oriented[:3]), _xyz(oriented[3:6]), *oriented[6:])
     ball = vectors["roi"]
     clean = SceneCleanConfig(
         max_range=v["max_range"],
         remove_floor=bool(v["remove_floor"]),
         remove_walls=bool(v["remove_walls"]),
-        up=None if vectors["up"] is None else tuple(vectors["up"]),
+        up=None if vectors["up"] is None else _xyz(vectors["up"]),
         plane_threshold=v["plane_threshold"],
         radius=v["radius_outliers"],
         statistical_std_ratio=v["statistical_outliers"],
@@ -151,7 +156,7 @@ def scene_options_from(values: Mapping) -> dict:
     )
     return {
         "crop": box,
-        "roi": None if ball is None else Ball(tuple(ball[:3]), ball[3]),
+        "roi": None if ball is None else Ball(_xyz(ball[:3]), ball[3]),
         "scene": SceneConfig(mode=v["mode"], clean=clean, cluster=cluster),
         "tiling": TilingConfig(mode=v["tiling"], detail=v["detail"], tile_cells=int(v["tile_cells"])),
     }

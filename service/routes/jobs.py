@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
@@ -14,13 +14,6 @@ from service.routes.common import errors
 from service.schemas import JobList, JobPublic, JobRestart, Status
 from worker import jobs, submit
 from worker.artifacts import job_prefix
-
-if TYPE_CHECKING:
-    # ``JobRestart`` is built by ``create_model`` at import time, so a type checker knows the body
-    # only as the class it extends; FastAPI reads the annotation at runtime and gets ``JobRestart``
-    from service.schemas import _JobRestartOptions as JobRestartBody
-else:
-    JobRestartBody = JobRestart
 
 router = APIRouter(tags=["jobs"])
 
@@ -93,7 +86,7 @@ async def restart_job(
     settings: SettingsDep,
     send: SenderDep,
     tenant: SubmitterDep,
-    body: JobRestartBody | None = None,
+    body: JobRestart | None = None,
 ) -> JobPublic:
     """Run a finished, failed or cancelled job again, optionally with changed options (any of
     /reconstruct's, scene options included, validated as /reconstruct validates them).
