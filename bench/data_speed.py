@@ -14,7 +14,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -26,19 +25,9 @@ from models.data.generate import generate, make_sample
 from models.data.parts import FAMILIES, make_part
 from models.data.sampling import inside, occupancy_samples, surface_samples, winding_inside
 from models.data.scanner import SCANNER_PRESETS, scan_mesh
+from models.versions import cpu_model
 
 OUT = Path(__file__).resolve().parent / "results" / "data_speed.json"
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor() or "unknown"
 
 
 def timed(fn, *args, **kwargs) -> tuple[float, object]:

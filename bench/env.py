@@ -17,24 +17,14 @@ import platform
 import subprocess
 from pathlib import Path
 
+from models.versions import cpu_model
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 #: results of ``--quick`` runs of benches owned by others go here, so a smoke run never replaces
 #: a full run's committed numbers (``bench/report.py`` falls back to them, labelled "quick")
 QUICK_RESULTS = RESULTS / "quick"
 FIGURES = ROOT / "docs" / "figures"
-
-
-def cpu_model() -> str:
-    """``lscpu``'s model name (``platform.processor()`` when lscpu is missing)."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def gpu_name() -> str | None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -37,19 +36,10 @@ from models.meshing import MeshingConfig, extract_coarse_to_fine
 from models.metrics import compare_meshes, sample_surface
 from models.ops.knn import KnnIndex
 from models.structures import Mesh
+from models.versions import cpu_model
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATS = ("glb", "ply", "obj", "stl", "usdz")
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        return next(
-            line.split(":", 1)[1].strip() for line in out.splitlines() if line.startswith("Model name")
-        )
-    except (OSError, StopIteration, subprocess.TimeoutExpired):
-        return platform.processor() or "unknown"
 
 
 def pipeline_like_mesh(path: Path, resolution: int) -> tuple[Mesh, dict]:

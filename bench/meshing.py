@@ -24,7 +24,6 @@ import itertools
 import json
 import os
 import platform
-import subprocess
 import time
 from pathlib import Path
 
@@ -36,6 +35,7 @@ import typer
 from models.meshing import MeshingConfig, extract_coarse_to_fine, extract_dense, is_watertight
 from models.metrics import compare_meshes
 from models.ops.knn import KnnIndex
+from models.versions import cpu_model
 
 
 def sphere(p: np.ndarray) -> np.ndarray:
@@ -115,17 +115,6 @@ class Timed:
         out = self.fn(p)
         self.seconds += time.perf_counter() - t
         return out
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor() or "unknown"
 
 
 def run_one(name: str, fn, resolution: int) -> dict:

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from models.versions import cpu_model
+
 ROOT = Path(__file__).resolve().parent.parent
 GOAL_POINTS_PER_S = 20e6
 GOAL_PEAK_BYTES = 1.5e9
@@ -44,16 +46,6 @@ peak_kib = min(peak_kib, hwm_kib)
 print(json.dumps({"points": len(cloud), "seconds": seconds, "peak_kib": peak_kib, "before_read_kib": base,
                   "format": cloud.source_format}))
 """
-
-
-def cpu_model() -> str:
-    try:
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return platform.processor() or "unknown"
 
 
 def write_files(folder: Path, n: int) -> dict[str, Path]:

@@ -13,8 +13,6 @@ one run only. Prints one JSON line per setting and writes them all to ``--out``.
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -26,6 +24,7 @@ import torch.nn.functional as F
 from models.nets.config import get_net_config
 from models.nets.graph import build_encoder_graph, collate_graphs, query_neighbours
 from models.nets.occupancy import OccupancyNetwork, count_parameters
+from models.versions import cpu_model
 
 SETTINGS = [
     # (preset, batch, points, queries)
@@ -34,17 +33,6 @@ SETTINGS = [
     ("paper", 4, 2048, 1024),
     ("paper", 8, 3000, 2048),
 ]
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return platform.processor()
 
 
 def make_batch(cfg, b: int, n: int, q: int, seed: int = 0):

@@ -1,7 +1,7 @@
 """Options declared once, as fields of frozen dataclasses, for every caller that needs them.
 
 An option is a dataclass field with a scalar type (``int``, ``float``, ``str``, ``bool``, a
-``StrEnum`` of modes, a tuple of numbers for a vector, each optionally ``| None``), a default,
+``Path``, a ``StrEnum`` of modes, a tuple of numbers, each optionally ``| None``), a default,
 bounds where it has them (``Annotated[int, Bounds(ge=16, le=512)]``) and its help text: the
 docstring under the field, as the house style writes every config field. From that one
 declaration ``option_fields`` gives the CLI its flags (``service.cli``), the service its form and
@@ -26,6 +26,7 @@ import types
 import typing
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 from typing import Any, Union
 
 from models.errors import InvalidInput
@@ -84,7 +85,7 @@ class OptionField:
 
     name: str
     kind: type
-    """``int``, ``float``, ``str``, ``bool``, a ``StrEnum`` subclass, or ``tuple`` (a vector)"""
+    """``int``, ``float``, ``str``, ``bool``, ``Path``, a ``StrEnum`` subclass, or ``tuple`` (numbers)"""
     default: Any
     help: str
     """the docstring under the field, whitespace collapsed"""
@@ -92,6 +93,8 @@ class OptionField:
     """None is a valid value (the declared type is ``X | None``)"""
     bounds: Bounds | None = None
     vector: Vector | None = None
+    element: type | None = None
+    """the numbers' type (``int`` or ``float``) of a ``tuple`` option"""
     service: bool = True
     """offered by the service's form and schema, not only by the command line"""
     owner: str = ""
@@ -160,13 +163,16 @@ def _unwrap(annotation: Any) -> tuple[Any, bool, list]:
     return annotation, nullable, extras
 
 
-def _option_kind(annotation: Any) -> type | None:
-    if annotation in (int, float, str, bool):
-        return annotation
+def _option_kind(annotation: Any) -> tuple[type, type | None] | None:
+    """(kind, element type of a tuple) of an option's annotation; None: not an option."""
+    if annotation in (int, float, str, bool, Path):
+        return annotation, None
     if isinstance(annotation, type) and issubclass(annotation, StrEnum):
-        return annotation
-    if typing.get_origin(annotation) is tuple and set(typing.get_args(annotation)) <= {float, Ellipsis}:
-        return tuple
+        return annotation, None
+    if typing.get_origin(annotation) is tuple:
+        numbers = set(typing.get_args(annotation)) - {Ellipsis}
+        if len(numbers) == 1 and numbers <= {int, float}:
+            return tuple, numbers.pop()
     return None
 
 
@@ -200,9 +206,10 @@ def _declared_options(cls: type) -> tuple[OptionField, ...]:
             continue
         owner = next(k for k in cls.__mro__ if f.name in getattr(k, "__annotations__", {}))
         annotation, nullable, extras = _unwrap(_evaluated(f.type, owner))
-        kind = _option_kind(annotation)
-        if kind is None:
+        kinds = _option_kind(annotation)
+        if kinds is None:
             continue
+        kind, element = kinds
         if f.name not in docs:
             raise TypeError(f"option {cls.__name__}.{f.name} has no docstring under it (its help text)")
         default = f.default if f.default is not dataclasses.MISSING else None
@@ -215,6 +222,7 @@ def _declared_options(cls: type) -> tuple[OptionField, ...]:
                 nullable=nullable,
                 bounds=next((e for e in extras if isinstance(e, Bounds)), None),
                 vector=next((e for e in extras if isinstance(e, Vector)), None),
+                element=element,
                 service=f.metadata.get("service", True),
                 owner=owner.__name__,
             )

@@ -17,7 +17,6 @@ anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
-import inspect
 import json
 import sys
 import time
@@ -31,6 +30,7 @@ import typer
 from models.errors import C2R3DError, InvalidInput
 from models.export.artifacts import ExportOptions
 from models.options import OptionField, option_fields
+from models.options_cli import with_option_flags
 from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods, unavailable_methods
 from models.registry import METHOD_OPTION_FIELDS
 from models.scene.options import SCENE_DEFAULTS, SceneOptions, scene_options_from
@@ -259,7 +259,7 @@ def reconstruct(
 
 #: the option flags of ``reconstruct``, by help panel, each generated from its one declaration
 #: (``models.options``): the method and its options, the pipeline's, the export's, the scene's
-RECONSTRUCT_OPTIONS: dict[str, tuple[OptionField, ...]] = {
+RECONSTRUCT_OPTIONS: dict[str | None, tuple[OptionField, ...]] = {
     "Method": (*option_fields(ReconstructOptions)[:1], *METHOD_OPTION_FIELDS),
     "Pipeline": option_fields(ReconstructOptions)[1:],
     "Mesh export": option_fields(ExportOptions),
@@ -267,35 +267,7 @@ RECONSTRUCT_OPTIONS: dict[str, tuple[OptionField, ...]] = {
 }
 
 
-def _flag(option: OptionField, panel: str) -> inspect.Parameter:
-    """A typer keyword parameter for ``option``: a boolean is a ``--name`` switch; a mode and a
-    vector (``x,y,z``) are strings that the pipeline validates, so that a wrong value is the
-    one-line ``invalid_option`` error naming the valid ones.
-    """
-    flag = f"--{option.name.replace('_', '-')}"
-    default = option.default.value if option.choices else option.default
-    if option.kind is bool:
-        annotation: Any = bool
-    elif option.vector is not None or option.choices:
-        annotation = str | None if default is None else str
-    else:
-        annotation = option.kind | None if default is None else option.kind
-    info = typer.Option(flag, help=option.describe(), rich_help_panel=panel)
-    return inspect.Parameter(
-        option.name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=Annotated[annotation, info]
-    )
-
-
-def _with_generated_flags(command: Callable) -> Callable:
-    """``command`` with its ``**options`` replaced, for typer, by one flag per ``RECONSTRUCT_OPTIONS`` entry."""
-    parameters = inspect.signature(command, eval_str=True).parameters.values()
-    fixed = [p for p in parameters if p.kind is not p.VAR_KEYWORD]
-    generated = [_flag(option, panel) for panel, group in RECONSTRUCT_OPTIONS.items() for option in group]
-    command.__signature__ = inspect.Signature([*fixed, *generated], return_annotation=None)  # type: ignore[attr-defined]
-    return command
-
-
-app.command("reconstruct")(_with_generated_flags(reconstruct))
+app.command("reconstruct")(with_option_flags(reconstruct, RECONSTRUCT_OPTIONS))
 
 
 @app.command()

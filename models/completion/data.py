@@ -184,26 +184,28 @@ def main() -> None:
     or, with ``--chunk``, as numbered files of that many parts each (existing ones are skipped, so a
     stopped build resumes).
     """
-    import argparse  # a data-prep entry point of one folder argument; no config merging
+    import typer
 
-    ap = argparse.ArgumentParser(description="build the completion pair cache from dataset shards")
-    ap.add_argument("--shards", type=Path, required=True)
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--limit", type=int, default=None)
-    ap.add_argument("--presets", default=",".join(TRAIN_PRESETS))
-    ap.add_argument("--chunk", type=int, default=0, help="parts per cache file (0: one file)")
-    a = ap.parse_args()
-    shards = sorted(a.shards.glob("*.npz"))[: a.limit]
-    cfg = PairConfig(presets=tuple(a.presets.split(",")))
-    if a.chunk <= 0:
-        print(build_cache(shards, a.out, cfg, log=lambda m: print(m, flush=True)), flush=True)
-        return
-    # chunked: training can start on the first files while the rest are cut; existing files
-    # are kept, so a restarted build resumes
-    for k in range(0, len(shards), a.chunk):
-        out = a.out.with_name(f"{a.out.stem}_{k // a.chunk:03d}.npz")
-        if not out.exists():
-            print(out.name, build_cache(shards[k : k + a.chunk], out, cfg, log=lambda m: None), flush=True)
+    def build(
+        shards: Path = typer.Option(..., help="folder of dataset shards (*.npz)"),
+        out: Path = typer.Option(..., help="the cache file (with --chunk: the stem of numbered files)"),
+        limit: int | None = typer.Option(None, help="use the first LIMIT shards only"),
+        presets: str = typer.Option(",".join(TRAIN_PRESETS), help="scanner presets, comma-separated"),
+        chunk: int = typer.Option(0, help="parts per cache file (0: one file)"),
+    ) -> None:
+        """Build the completion pair cache from dataset shards."""
+        paths = sorted(shards.glob("*.npz"))[:limit]
+        cfg = PairConfig(presets=tuple(presets.split(",")))
+        if chunk <= 0:
+            print(build_cache(paths, out, cfg, log=lambda m: print(m, flush=True)), flush=True)
+            return
+        # chunked: training can start on the first files while the rest are cut
+        for k in range(0, len(paths), chunk):
+            part = out.with_name(f"{out.stem}_{k // chunk:03d}.npz")
+            if not part.exists():
+                print(part.name, build_cache(paths[k : k + chunk], part, cfg, log=lambda m: None), flush=True)
+
+    typer.run(build)
 
 
 if __name__ == "__main__":

@@ -129,8 +129,8 @@ class TilePlan:
         return asdict(self)
 
 
-#: refined queries per tile_cells^2 of an occupied block (bench/results/scene_scale.json, the
-#: rods: 23-28 measured at tile_cells 32, rounded up)
+#: refined queries per tile_cells^2 of an occupied block, for the pre-flight estimate: the most
+#: ``python -m bench.scene_scale`` observed, rounded up (docs/benchmarks.md)
 FINE_QUERIES_PER_FACE = 30
 
 

@@ -43,6 +43,7 @@ import signal
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -441,39 +442,22 @@ def export(run: Path, checkpoint_dir: Path) -> dict:
 def _cli() -> None:
     import typer
 
-    d = TrainConfig()
+    from models.options import option_fields
+    from models.options_cli import config_values, with_option_flags
 
     def main(
-        run: Path = d.run,
-        train_glob: str = d.train_glob,
-        val_cache: Path = d.val_cache,
-        steps: int = d.steps,
-        batch_size: int = d.batch_size,
-        lr: float = d.lr,
-        lr_final: float = d.lr_final,
-        seed: int = d.seed,
-        device: str = d.device,
-        threads: int = d.threads,
-        val_every: int = d.val_every,
-        val_pairs: int = d.val_pairs,
-        max_wall_s: float = d.max_wall_s,
-        normal_weight: float = d.normal_weight,
-        normal_k: int = d.normal_k,
-        init_from: Path | None = None,
-        export_dir: str = "",
+        export_dir: str = typer.Option(
+            "", help="export the run's best.pt as the shipped weights here, instead of training"
+        ),
+        **options: Any,
     ) -> None:
-        if export_dir:  # export best.pt as the shipped weights and exit
-            print(json.dumps(export(run, Path(export_dir)), indent=2))
+        """Train (or resume) the completion network; every option but --export-dir is a field of TrainConfig."""
+        if export_dir:
+            print(json.dumps(export(Path(options["run"]), Path(export_dir)), indent=2))
             return
-        cfg = TrainConfig(
-            run=run, train_glob=train_glob, val_cache=val_cache, steps=steps, batch_size=batch_size, lr=lr,
-            lr_final=lr_final, seed=seed, device=device, threads=threads, val_every=val_every,
-            val_pairs=val_pairs, max_wall_s=max_wall_s, normal_weight=normal_weight, normal_k=normal_k,
-            init_from=init_from,
-        )  # fmt: skip
-        print(json.dumps(train(cfg)))
+        print(json.dumps(train(TrainConfig(**config_values(TrainConfig, options)))))
 
-    typer.run(main)
+    typer.run(with_option_flags(main, {None: option_fields(TrainConfig)}))
 
 
 if __name__ == "__main__":

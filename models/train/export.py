@@ -16,8 +16,6 @@ validation parts (partial scans, uniform queries) is chosen from a fixed ladder 
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
 from pathlib import Path
 
 import torch
@@ -25,20 +23,9 @@ import torch
 from models.checkpoints import save_weights
 from models.nets.config import NetConfig
 from models.nets.occupancy import OccupancyNetwork
+from models.versions import cpu_model
 
 MAX_BYTES = 25 * 1024 * 1024
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``lscpu``, else ``platform.processor()``), for the record of a run."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return platform.processor()
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor()
 
 
 LEVELS: tuple[float, ...] = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)

@@ -27,6 +27,7 @@ import time
 import zlib
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -216,19 +217,24 @@ def load_example(path: Path) -> dict:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Settings of a grid-prior training run: the net preset, examples per batch, queries drawn per
-    example, Adam's learning rate (times 0.3 at each step of ``lr_decay_at``), total steps, steps
-    between validations, and the seed.
-    """
+    """Settings of a grid-prior training run (written into the run's checkpoints)."""
 
     preset: str = "small"
+    """network preset (``models.nets.grid_prior.GRID_PRESETS``)"""
     batch: int = 8
+    """examples per optimiser step"""
     queries: int = 2048
+    """occupancy queries drawn per example and step"""
     lr: float = 1e-3
+    """Adam's learning rate, times 0.3 at each step of ``lr_decay_at``"""
     steps: int = 8_000
+    """total optimiser steps (a resumed run continues up to this count)"""
     val_every: int = 250
+    """steps between validations (each writes the resumable last checkpoint)"""
     lr_decay_at: tuple[int, ...] = (5_500, 7_200)
+    """steps where the learning rate is multiplied by 0.3"""
     seed: int = 0
+    """seed of the example order and the query draws"""
     init: Path | None = None
     """start a new run from these weights (a ``grid_prior.pt`` state dict: fine-tuning the
     shipped prior on more examples) instead of from scratch; ignored when the run resumes"""
@@ -409,52 +415,47 @@ def export(run_dir: Path, checkpoint_dir: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     """Command line: ``generate`` examples, ``train`` (or resume) a run, or ``export`` its best weights."""
-    import argparse
+    import typer
 
-    parser = argparse.ArgumentParser(prog="python -m models.train.grid_prior")
-    sub = parser.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("generate", help="write examples")
-    g.add_argument("--folder", type=Path, default=Path("data/grid_prior"))
-    g.add_argument("--split", default="train")
-    g.add_argument("--start", type=int, default=0)
-    g.add_argument("--count", type=int, default=1000)
-    g.add_argument("--step", type=int, default=1)
-    g.add_argument("--preset", default="small")
-    t = sub.add_parser("train", help="train or resume")
-    t.add_argument("--folder", type=Path, default=Path("data/grid_prior"))
-    t.add_argument("--run", type=Path, default=Path("runs/grid_prior"))
-    t.add_argument("--preset", default="small")
-    t.add_argument("--steps", type=int, default=TrainConfig.steps)
-    t.add_argument("--batch", type=int, default=TrainConfig.batch)
-    t.add_argument("--threads", type=int, default=1)
-    t.add_argument(
-        "--decay", default=",".join(map(str, TrainConfig.lr_decay_at)), help="steps where lr x 0.3"
-    )
-    t.add_argument("--lr", type=float, default=TrainConfig.lr)
-    t.add_argument(
-        "--init", type=Path, help="weights to start from (fine-tuning), e.g. models/weights/grid_prior.pt"
-    )
-    e = sub.add_parser("export", help="best checkpoint -> shipped weights")
-    e.add_argument("--run", type=Path, default=Path("runs/grid_prior"))
-    e.add_argument("--to", type=Path, default=Path("models/weights"))
-    args = parser.parse_args(argv)
-    if args.command == "export":
-        print(json.dumps(export(args.run, args.to), indent=2))
-    elif args.command == "generate":
+    from models.options import option_fields
+    from models.options_cli import config_values, with_option_flags
+
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True)
+
+    @app.command("generate")
+    def generate_command(
+        folder: Path = typer.Option(Path("data/grid_prior"), help="where the example files go"),
+        split: str = typer.Option("train", help="the synthetic split the parts come from"),
+        start: int = typer.Option(0, help="first part index"),
+        count: int = typer.Option(1000, help="examples to write"),
+        step: int = typer.Option(1, help="part index stride"),
+        preset: str = typer.Option("small", help="network preset the examples are rasterised for"),
+    ) -> None:
+        """Write examples (one part index each; existing files are kept, so a stopped run resumes)."""
         torch.set_num_threads(1)
-        generate(args.folder, args.split, args.start, args.count, args.preset, args.step)
-    else:
-        torch.set_num_threads(args.threads)
-        decay = tuple(int(s) for s in args.decay.split(",") if s)
-        config = TrainConfig(
-            preset=args.preset,
-            steps=args.steps,
-            batch=args.batch,
-            lr_decay_at=decay,
-            lr=args.lr,
-            init=args.init,
-        )
-        train(args.folder, args.run, config)
+        generate(folder, split, start, count, preset, step)
+
+    def train_command(
+        folder: Path = typer.Option(Path("data/grid_prior"), help="the examples (generate's folder)"),
+        run: Path = typer.Option(Path("runs/grid_prior"), help="run directory; an existing run is resumed"),
+        threads: int = typer.Option(1, help="torch threads"),
+        **options: Any,
+    ) -> None:
+        """Train or resume a run; every option but --folder, --run and --threads is a field of TrainConfig."""
+        torch.set_num_threads(threads)
+        train(folder, run, TrainConfig(**config_values(TrainConfig, options)))
+
+    app.command("train")(with_option_flags(train_command, {None: option_fields(TrainConfig)}))
+
+    @app.command("export")
+    def export_command(
+        run: Path = typer.Option(Path("runs/grid_prior"), help="the run whose best checkpoint ships"),
+        to: Path = typer.Option(Path("models/weights"), help="the weights folder"),
+    ) -> None:
+        """Best checkpoint -> shipped weights (``grid_prior.pt`` and its record)."""
+        print(json.dumps(export(run, to), indent=2))
+
+    app(args=argv, prog_name="python -m models.train.grid_prior")
 
 
 if __name__ == "__main__":

@@ -435,42 +435,16 @@ def train(cfg: TrainConfig) -> dict:
 def _cli() -> None:
     import typer
 
-    defaults = TrainConfig()
+    from models.options_cli import config_command
 
-    def main(
-        config: str = defaults.config,
-        run: Path = defaults.run,
-        steps: int = defaults.steps,
-        batch_size: int = defaults.batch_size,
-        input_points: int = defaults.input_points,
-        queries: int = defaults.queries,
-        lr: float = defaults.lr,
-        lr_final: float = defaults.lr_final,
-        bf16: bool = defaults.bf16,
-        seed: int = defaults.seed,
-        source: str = defaults.source,
-        data_dir: Path | None = None,
-        val_dir: Path | None = None,
-        val_parts: int = defaults.val_parts,
-        val_every: int = defaults.val_every,
-        checkpoint_every_s: float = defaults.checkpoint_every_s,
-        log_every: int = defaults.log_every,
-        workers: int = defaults.workers,
-        threads: int = defaults.threads,
-        device: str = defaults.device,
-        partial_share: float = defaults.partial_share,
-        max_wall_s: float = defaults.max_wall_s,
-        completion_share: float = defaults.completion_share,
-        completion_cache: Path | None = None,
-        offset_scale: float = defaults.offset_scale,
-        ablate: str = defaults.ablate,
-        init_from: Path | None = None,
-    ) -> None:
-        """Train the C2R3D occupancy network; every option is a field of TrainConfig."""
-        kw = dict(locals())
-        print(json.dumps(train(TrainConfig(**kw)), default=str))
+    def run(config: TrainConfig) -> None:
+        print(json.dumps(train(config), default=str))
 
-    typer.run(main)
+    typer.run(
+        config_command(
+            TrainConfig, run, "Train the C2R3D occupancy network; every option is a field of TrainConfig."
+        )
+    )
 
 
 if __name__ == "__main__":

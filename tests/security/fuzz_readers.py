@@ -1,4 +1,4 @@
-"""Coverage-guided fuzzing of every reader in ``models/io`` with atheris (issue 8, row 5).
+"""Coverage-guided fuzzing of every reader in ``models/io`` with atheris.
 
 One harness per reader (the format is forced, so the bytes reach that reader and not the
 detector), seeded with the real samples in ``samples/`` plus small valid files generated here

@@ -1,4 +1,4 @@
-"""Scene form fields (issue 9 pass-through): ``crop``/``crop_box``/``roi``/``mode``/... in
+"""Scene form fields (passed through): ``crop``/``crop_box``/``roi``/``mode``/... in
 ``ReconstructCreate`` as comma-separated strings or number lists, typed 422 errors in the one
 JSON shape naming the field, stored on the job (only those off their default), the same for
 batches; ``mode=all`` artifacts with a slash in their name download through

@@ -1,4 +1,4 @@
-"""The export options of ``ReconstructCreate`` / ``JobRestart`` (issue 10): parsing of form values,
+"""The export options of ``ReconstructCreate`` / ``JobRestart``: parsing of form values,
 typed validation errors, and what is stored on the job.
 """
 

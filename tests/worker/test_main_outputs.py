@@ -1,4 +1,4 @@
-"""Digital-twin outputs end to end (issue 10) against real processes: a uvicorn API and a
+"""Digital-twin outputs end to end against real processes: a uvicorn API and a
 ``python -m worker`` Celery worker on the machine's Redis and a fresh PostgreSQL database.
 Submit a real sample with ``outputs=glb,stl,usdz&lod=true``, poll to ``succeeded``, download
 ``mesh_lod1.glb`` and ``mesh.usdz`` and read them back with trimesh and pxr.

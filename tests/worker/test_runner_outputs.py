@@ -1,4 +1,4 @@
-"""run_job's digital-twin outputs (issue 10): the job's ``outputs``/``faces``/``lod``/``smooth``/
+"""run_job's digital-twin outputs: the job's ``outputs``/``faces``/``lod``/``smooth``/
 ``center`` go through ``models.export.export``; every artifact is stored with its media type and
 the export report lands in metrics.json. The runner is called directly with a stand-in
 reconstruction that returns a small watertight sphere (mm, off the origin).

@@ -1,4 +1,4 @@
-"""The worker's ``load`` stage with a crop/roi (issue 9: "applied right after loading, before
+"""The worker's ``load`` stage with a crop/roi ("applied right after loading, before
 anything costly"): the region is cut from the scan as read (up to ``region_read_max_points``),
 and only the points inside are capped at ``max_points``, so a crop of a dense scan sees the same
 points in the service as in the CLI (``read_cloud(max_points=None)`` + ``apply_region``).

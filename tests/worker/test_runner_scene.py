@@ -1,4 +1,4 @@
-"""run_job with scene options (issue 9 pass-through): the stored options reach
+"""run_job with scene options (passed through): the stored options reach
 ``models.pipeline.reconstruct`` as the CLI maps them (``models.scene.options.scene_options_from``),
 and with ``mode=all`` every object's mesh and ``scene.glb`` are stored as artifacts. The real
 pipeline runs (``implicit-hoppe`` at resolution 32) on a synthetic cloud of two separate
