@@ -26,6 +26,7 @@ from jaxtyping import Float
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
 from models.methods import GridOptions, ProgressFn, no_progress
+from models.ops.hoppe import hoppe_distance
 from models.ops.knn import KnnIndex
 from models.structures import Mesh, PointCloud
 
@@ -82,12 +83,7 @@ class HoppeOccupancy:
     def signed_distance(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
         """(M,) float32 smoothed signed distance, negative inside."""
         q = np.ascontiguousarray(query, dtype=np.float32)
-        res = self.index.query(q, self.k)
-        d2 = res.dists.astype(np.float32) ** 2
-        w = np.exp(-(d2 - d2[:, :1]) / self.h2)
-        diff = q[:, None, :] - self.points[res.idx]
-        s = np.einsum("mkc,mkc->mk", diff, self.normals[res.idx])
-        sdf = (w * s).sum(axis=1) / w.sum(axis=1)
+        sdf, _ = hoppe_distance(self.index, self.normals, q, self.k, self.h2)
         if self.box is not None:
             centre, half = self.box
             # intersection with the box: the larger of the two signed distances

@@ -37,6 +37,7 @@ from jaxtyping import Float
 from torch import nn
 
 from models.errors import UnknownComponent
+from models.ops.hoppe import hoppe_distance
 from models.ops.knn import KnnIndex
 
 GRID_CHANNELS = (
@@ -132,12 +133,7 @@ class LocalTerms:
     def __call__(self, query: Float[np.ndarray, "M 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Query (M, 3) -> (hoppe (M,), distance (M,), box (M,)) float32."""
         q = np.ascontiguousarray(query, dtype=np.float32)
-        res = self.index.query(q, self.k)
-        d2 = res.dists.astype(np.float32) ** 2
-        w = np.exp(-(d2 - d2[:, :1]) / self.h2)
-        diff = q[:, None, :] - self.points[res.idx]
-        s = np.einsum("mkc,mkc->mk", diff, self.normals[res.idx])
-        hoppe = (w * s).sum(axis=1) / w.sum(axis=1)
+        hoppe, res = hoppe_distance(self.index, self.normals, q, self.k, self.h2)
         box = (np.abs(q - self.box_centre) - self.box_half).max(axis=1)
         return hoppe.astype(np.float32), res.dists[:, 0].astype(np.float32), box.astype(np.float32)
 
