@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, create_model, field_validator
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
@@ -78,6 +78,17 @@ def _scene_vector(value, name: str):
         return parse_vector(value, name)
     except InvalidInput as exc:
         raise PydanticCustomError("invalid_option", "{reason}", {"reason": exc.message}) from None
+
+
+def _storable(value: str) -> str:
+    """``value`` if the job store can hold it: PostgreSQL's text refuses NUL characters."""
+    if "\x00" in value:
+        raise PydanticCustomError("invalid_option", "text fields cannot contain NUL characters")
+    return value
+
+
+#: a string the job store keeps (a file name, a URL, a metadata key or value)
+StoredText = Annotated[str, AfterValidator(_storable)]
 
 
 def _flat_metadata(value: dict) -> dict[str, str]:
@@ -170,11 +181,11 @@ class _ReconstructFields(BaseModel):
     units: str | None = Field(
         None, examples=["mm"], description="override the file's units (m, mm, cm, in, ft, ...)"
     )
-    callback_url: str | None = Field(None, examples=["https://twin.example.com/hooks/c2r3d"])
-    metadata: dict[str, str] = Field(
+    callback_url: StoredText | None = Field(None, examples=["https://twin.example.com/hooks/c2r3d"])
+    metadata: dict[StoredText, StoredText] = Field(
         default_factory=dict, examples=[{"asset_id": "PUMP-0042", "station": "S3"}]
     )
-    upload_id: str | None = Field(None, description="a committed resumable upload instead of 'file'")
+    upload_id: StoredText | None = Field(None, description="a committed resumable upload instead of 'file'")
 
     @field_validator("outputs", mode="before")
     @classmethod
@@ -460,7 +471,7 @@ class JobList(BaseModel):
 class BatchManifestItem(ReconstructCreate):
     """One job of a JSON batch manifest: ``upload_id`` required, options as in /reconstruct."""
 
-    upload_id: str
+    upload_id: StoredText
 
 
 class BatchCreate(BaseModel):
@@ -469,7 +480,7 @@ class BatchCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     items: list[BatchManifestItem] = Field(min_length=1, max_length=1000)
-    metadata: dict[str, str] = Field(default_factory=dict)
+    metadata: dict[StoredText, StoredText] = Field(default_factory=dict)
 
 
 class EstimateInput(BaseModel):
@@ -515,7 +526,7 @@ class UploadCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    filename: str = Field(examples=["hall-3.e57"])
+    filename: StoredText = Field(examples=["hall-3.e57"])
     size: int = Field(gt=0, description="total size in bytes", examples=[4_800_000_000])
 
 

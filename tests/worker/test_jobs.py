@@ -9,7 +9,14 @@ from sqlalchemy import update
 
 from worker import jobs
 from worker.db import session_scope
-from worker.errors import IdempotencyConflict, JobNotFound, JobStateConflict, LeaseLost
+from worker.errors import (
+    BatchNotFound,
+    IdempotencyConflict,
+    JobNotFound,
+    JobStateConflict,
+    LeaseLost,
+    UploadNotFound,
+)
 
 
 def make_job(settings, tenant="acme", **fields):
@@ -212,3 +219,13 @@ def test_counts_by_status_covers_every_state(settings):
     with session_scope(settings.resolved_database_url) as s:
         counts = jobs.counts_by_status(s)
     assert set(counts) == set(jobs.STATUSES) and counts["queued"] == 1
+
+
+def test_an_id_with_a_nul_is_not_found_without_asking_the_store(settings):
+    with session_scope(settings.resolved_database_url) as s:
+        with pytest.raises(JobNotFound):
+            jobs.get_job(s, "acme", "ab\x00cd")
+        with pytest.raises(UploadNotFound):
+            jobs.get_upload(s, "acme", "ab\x00cd")
+        with pytest.raises(BatchNotFound):
+            jobs.get_batch(s, "acme", "ab\x00cd")

@@ -357,3 +357,17 @@ async def test_estimate_refuses_what_reconstruct_would_refuse(client, sender, se
     err = assert_error(await client.post("/estimate", files=files), 422, "exceeds_worker_capacity")
     assert err["details"]["limits"]["memory_bytes"] == 1024
     assert sender.sent == []
+
+
+async def test_text_the_job_store_cannot_hold_is_a_422_and_a_nul_in_a_file_name_is_dropped(
+    client, scan_bytes
+):
+    # PostgreSQL's text refuses NUL: refused at the door, never a 500 from the database
+    for data in ({"metadata": '{"asset": "P\\u0000-1"}'}, {"callback_url": "http://example.com/\x00"}):
+        r = await client.post("/reconstruct", files={"file": ("scan.ply", scan_bytes)}, data=data)
+        assert_error(r, 422, "validation_error")
+    r = await client.post("/uploads", json={"filename": "hall\x00.e57", "size": 10})
+    assert_error(r, 422, "validation_error")
+    r = await client.post("/reconstruct", files={"file": ("part\x00.ply", scan_bytes)})
+    assert r.status_code == 202, r.text
+    assert (await client.get("/jobs/ab%00cd")).status_code == 404
