@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
 from models.export import EXPORTERS
+from models.methods import GridOptions
 from worker import jobs
 from worker.artifacts import ArtifactStore, input_key
 from worker.errors import ExceedsCapacity, RateLimited
@@ -400,7 +401,7 @@ def check_restart(job: jobs.Job, request: JobRequest, store: ArtifactStore, sett
     estimate = job.estimate or {}
     preflight(
         int(estimate.get("points") or max(1, job.input_bytes // 16)),
-        int(request.options.get("resolution", 128)),
+        int(request.options.get("resolution", GridOptions.resolution)),
         settings,
         method=request.method,
         options=request.options,
@@ -451,7 +452,7 @@ def prepare(
         )
     info = inspect_input(_local(store, scan), scan.filename, scan.size, settings)
     ref_format = inspect_reference(_local(store, reference), reference.filename) if reference else None
-    resolution = int(request.options.get("resolution", 128))
+    resolution = int(request.options.get("resolution", GridOptions.resolution))
     estimate = preflight(
         info.points,
         resolution,
