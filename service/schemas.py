@@ -87,8 +87,19 @@ def _storable(value: str) -> str:
     return value
 
 
-#: a string the job store keeps (a file name, a URL, a metadata key or value)
+#: a string the job store keeps (a URL, an id, a metadata key or value)
 StoredText = Annotated[str, AfterValidator(_storable)]
+
+
+def printable_name(value: str) -> str:
+    """A file name's printable characters: a name is shown and read for its extension, and control
+    characters (NUL among them, which the job store cannot hold) carry nothing of either.
+    """
+    return "".join(ch for ch in value if ch.isprintable())
+
+
+#: a client's file name, as stored: its printable characters (as a multipart file name's)
+FileName = Annotated[str, AfterValidator(printable_name)]
 
 
 def _flat_metadata(value: dict) -> dict[str, str]:
@@ -526,7 +537,7 @@ class UploadCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    filename: StoredText = Field(examples=["hall-3.e57"])
+    filename: FileName = Field(examples=["hall-3.e57"])
     size: int = Field(gt=0, description="total size in bytes", examples=[4_800_000_000])
 
 

@@ -33,6 +33,7 @@ from starlette.requests import Request
 
 from models.errors import InvalidInput
 from service.errors import DISK_FULL_ERRNOS, InsufficientStorage, RequestBodyTimeout, error_response
+from service.schemas import printable_name
 from worker.errors import UploadTooLarge
 from worker.submit import StagedFile
 
@@ -256,10 +257,7 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
         if b"filename" in options:
             if len(opened) >= max_files:
                 raise InvalidInput(f"at most {max_files} files per request", code="too_many_files")
-            # a file name is shown and read for its extension; control characters (NUL among them,
-            # which the job store cannot hold) carry nothing of either
-            name = options[b"filename"].decode("utf-8", "replace")
-            part.filename = "".join(ch for ch in name if ch.isprintable())
+            part.filename = printable_name(options[b"filename"].decode("utf-8", "replace"))
             part.path = incoming / f"{uuid.uuid4().hex}.part"
             part.handle = open(part.path, "wb")  # noqa: SIM115  (closed in on_part_end or on error)
             part.writer = _GuardedWriter(part.handle, part.path, guard)

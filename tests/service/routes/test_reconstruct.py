@@ -359,7 +359,7 @@ async def test_estimate_refuses_what_reconstruct_would_refuse(client, sender, se
     assert sender.sent == []
 
 
-async def test_text_the_job_store_cannot_hold_is_a_422_and_a_nul_in_a_file_name_is_dropped(
+async def test_text_the_job_store_cannot_hold_is_a_422_and_a_file_name_keeps_its_printable_part(
     client, scan_bytes
 ):
     # PostgreSQL's text refuses NUL: refused at the door, never a 500 from the database
@@ -367,7 +367,8 @@ async def test_text_the_job_store_cannot_hold_is_a_422_and_a_nul_in_a_file_name_
         r = await client.post("/reconstruct", files={"file": ("scan.ply", scan_bytes)}, data=data)
         assert_error(r, 422, "validation_error")
     r = await client.post("/uploads", json={"filename": "hall\x00.e57", "size": 10})
-    assert_error(r, 422, "validation_error")
+    assert r.status_code == 201, r.text
+    assert r.json()["filename"] == "hall.e57"
     r = await client.post("/reconstruct", files={"file": ("part\x00.ply", scan_bytes)})
     assert r.status_code == 202, r.text
     assert (await client.get("/jobs/ab%00cd")).status_code == 404
