@@ -209,6 +209,10 @@ def reconstruct(
             o.name: options[o.name] for o in (*option_fields(ReconstructOptions), *METHOD_OPTION_FIELDS)
         }
         run_options = ReconstructOptions(**scene_fields, **pipeline_fields, reference=options_reference)
+        ignored = run_options.ignored_options()
+        if ignored and not quiet:
+            flags = ", ".join(f"--{name.replace('_', '-')}" for name in ignored)
+            typer.echo(f"c2r3d: note: method {run_options.method} does not take {flags}; ignored", err=True)
         with progress_bar(not quiet and sys.stderr.isatty()) as progress:
             progress("load", 0.0)
             started = time.perf_counter()

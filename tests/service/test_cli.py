@@ -237,3 +237,20 @@ def test_console_entry_point_exits_2_without_a_traceback(tmp_path):
     assert (
         proc.stderr.strip().startswith("c2r3d: error: [unreadable_file]") and "Traceback" not in proc.stderr
     )
+
+
+def test_reconstruct_names_the_flags_the_method_does_not_take_and_records_them(samples_dir, tmp_path):
+    report = tmp_path / "m.json"
+    args = [
+        "reconstruct",
+        str(samples_dir / "milk.pcd"),
+        "-o",
+        str(tmp_path / "o.ply"),
+        "--metrics",
+        str(report),
+    ]
+    result = runner.invoke(app, [*args, "--method", "alpha", "--views", "3", "--resolution", "64"])
+    assert result.exit_code == 0, result.output
+    assert "method alpha does not take --resolution, --views; ignored" in result.output
+    metrics = json.loads(report.read_text())
+    assert metrics["ignored_options"] == ["resolution", "views"] and metrics["method_options"] == {}
