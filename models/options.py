@@ -131,7 +131,16 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+_FIELD_DOCS: dict[type, dict[str, str]] = {}
+
+
 def _own_field_docs(cls: type) -> dict[str, str]:
+    if cls not in _FIELD_DOCS:
+        _FIELD_DOCS[cls] = _parsed_field_docs(cls)
+    return _FIELD_DOCS[cls]
+
+
+def _parsed_field_docs(cls: type) -> dict[str, str]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
     docs = {}

@@ -55,7 +55,7 @@ def parsed(option: OptionField, value: Any) -> Any:
     return value
 
 
-def with_option_flags(command: Callable, groups: Mapping[str | None, Iterable[OptionField]]) -> Callable:
+def with_option_flags(command: Callable, groups: Mapping[str, Iterable[OptionField]]) -> Callable:
     """``command`` (its last parameter ``**options``) with that parameter replaced, for typer, by
     one flag per option of ``groups`` (help panel -> options); typer then passes each flag's
     value to ``command`` by the option's name.
@@ -81,4 +81,4 @@ def config_command(config: type, run: Callable[[Any], object], doc: str) -> Call
         run(config(**config_values(config, options)))
 
     command.__doc__ = doc
-    return with_option_flags(command, {None: option_fields(config)})
+    return with_option_flags(command, {"Options": option_fields(config)})

@@ -51,12 +51,13 @@ from typing import Annotated, Any
 import numpy as np
 
 from models.errors import InvalidInput
+from models.export.artifacts import ExportOptions
 from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.methods import MethodOptions, MethodResult, MethodSpec, ProgressFn, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
 from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode
-from models.options import CLI_ONLY, INTERNAL, Bounds, check_options, check_value, option_fields
+from models.options import CLI_ONLY, INTERNAL, Bounds, OptionField, check_options, check_value, option_fields
 from models.postprocess.refine import RefineConfig
 from models.preprocess import (
     CleanConfig,
@@ -85,6 +86,7 @@ from models.registry import (
     missing_requirement,
 )
 from models.scene.config import SceneConfig
+from models.scene.options import SceneOptions
 from models.scene.region import Ball, Box
 from models.scene.tiling import TilingConfig
 from models.structures import METRES_PER_UNIT, Mesh, PointCloud, Transform
@@ -212,7 +214,7 @@ class ReconstructOptions:
         check_options(self)
         for option in METHOD_OPTION_FIELDS:
             object.__setattr__(self, option.name, check_value(option, getattr(self, option.name)))
-        self.method_options()
+        get_method(self.method)
         if self.max_points is not None and self.max_points < self.min_points:
             raise InvalidInput(
                 f"max_points must be at least {self.min_points}, got {self.max_points}", code="invalid_option"
@@ -236,6 +238,22 @@ class ReconstructOptions:
 
     def _method_values(self) -> dict[str, Any]:
         return {option.name: getattr(self, option.name) for option in METHOD_OPTION_FIELDS}
+
+
+def _option_groups() -> dict[str, tuple[OptionField, ...]]:
+    own = option_fields(ReconstructOptions)
+    return {
+        "Method": (*own[:1], *METHOD_OPTION_FIELDS),
+        "Pipeline": own[1:],
+        "Mesh export": option_fields(ExportOptions),
+        "Scene": option_fields(SceneOptions),
+    }
+
+
+#: every option a caller gives one reconstruction, by group, in the order they are offered: the
+#: method and its options, the pipeline's, the export's and the scene's; the CLI's flags (its help
+#: panels) and the service's form fields are both generated from this table
+OPTION_GROUPS: dict[str, tuple[OptionField, ...]] = _option_groups()
 
 
 @dataclass(frozen=True)

@@ -29,11 +29,18 @@ import typer
 
 from models.errors import C2R3DError, InvalidInput
 from models.export.artifacts import ExportOptions
-from models.options import OptionField, option_fields
+from models.options import option_fields
 from models.options_cli import with_option_flags
-from models.pipeline import DEFAULT_METHOD, STAGES, ReconstructOptions, available_methods, unavailable_methods
+from models.pipeline import (
+    DEFAULT_METHOD,
+    OPTION_GROUPS,
+    STAGES,
+    ReconstructOptions,
+    available_methods,
+    unavailable_methods,
+)
 from models.registry import METHOD_OPTION_FIELDS
-from models.scene.options import SCENE_DEFAULTS, SceneOptions, scene_options_from
+from models.scene.options import SCENE_DEFAULTS, scene_options_from
 
 #: exit status for every error the user can fix (bad file, bad option, failed method)
 EXIT_USER_ERROR = 2
@@ -199,16 +206,12 @@ def reconstruct(
         scene_fields = scene_options_from({k: options[k] for k in SCENE_DEFAULTS})
         export_fields = {o.name: options[o.name] for o in option_fields(ExportOptions)}
         max_points, seed = options["max_points"], options["seed"]
-        # a region or scene stage must see the whole scan: the pipeline subsamples after them
-        scene_first = (
-            scene_fields["crop"] is not None
-            or scene_fields["roi"] is not None
-            or scene_fields["scene"].active
-        )
         pipeline_fields = {
             o.name: options[o.name] for o in (*option_fields(ReconstructOptions), *METHOD_OPTION_FIELDS)
         }
         run_options = ReconstructOptions(**scene_fields, **pipeline_fields, reference=options_reference)
+        # a region or scene stage must see the whole scan: the pipeline subsamples after them
+        scene_first = run_options.needs_scene_layer
         ignored = run_options.ignored_options()
         if ignored and not quiet:
             flags = ", ".join(f"--{name.replace('_', '-')}" for name in ignored)
@@ -261,17 +264,8 @@ def reconstruct(
         )
 
 
-#: the option flags of ``reconstruct``, by help panel, each generated from its one declaration
-#: (``models.options``): the method and its options, the pipeline's, the export's, the scene's
-RECONSTRUCT_OPTIONS: dict[str | None, tuple[OptionField, ...]] = {
-    "Method": (*option_fields(ReconstructOptions)[:1], *METHOD_OPTION_FIELDS),
-    "Pipeline": option_fields(ReconstructOptions)[1:],
-    "Mesh export": option_fields(ExportOptions),
-    "Scene": option_fields(SceneOptions),
-}
-
-
-app.command("reconstruct")(with_option_flags(reconstruct, RECONSTRUCT_OPTIONS))
+# one flag per option, in the help panels of ``models.pipeline.OPTION_GROUPS``
+app.command("reconstruct")(with_option_flags(reconstruct, OPTION_GROUPS))
 
 
 @app.command()

@@ -12,15 +12,13 @@ from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from models.errors import InvalidInput
-from models.export import ExportOptions
 from models.io.builder import normalise_unit
 from models.options import Bounds, OptionField, option_fields
-from models.pipeline import ReconstructOptions
-from models.registry import METHOD_OPTION_FIELDS
-from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, SceneOptions, parse_vector, scene_options_from
+from models.pipeline import OPTION_GROUPS
+from models.scene.options import SCENE_DEFAULTS, VECTOR_COUNTS, parse_vector, scene_options_from
 from models.structures import METRES_PER_UNIT
 from worker.jobs import STATUSES as JOB_STATUSES
-from worker.jobs import TERMINAL
+from worker.jobs import TERMINAL, storable
 from worker.submit import DEFAULT_OUTPUTS, OUTPUTS, JobRequest
 
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -82,7 +80,7 @@ def _scene_vector(value, name: str):
 
 def _storable(value: str) -> str:
     """``value`` if the job store can hold it: PostgreSQL's text refuses NUL characters."""
-    if "\x00" in value:
+    if not storable(value):
         raise PydanticCustomError("invalid_option", "text fields cannot contain NUL characters")
     return value
 
@@ -136,15 +134,7 @@ def _known_unit(value: str | None) -> str | None:
 #: (``models.options``): the method's name and the method options (``models.registry``), the
 #: pipeline's, the export's and the scene's; ``ReconstructCreate`` has one field per option
 FORM_OPTIONS: tuple[OptionField, ...] = tuple(
-    option
-    for option in (
-        *option_fields(ReconstructOptions)[:1],
-        *METHOD_OPTION_FIELDS,
-        *option_fields(ReconstructOptions)[1:],
-        *option_fields(ExportOptions),
-        *option_fields(SceneOptions),
-    )
-    if option.service
+    option for group in OPTION_GROUPS.values() for option in group if option.service
 )
 
 #: the options every job row records, given or not (the others only when they differ from

@@ -185,7 +185,7 @@ class IdempotencyRecord(Base):
 # --------------------------------------------------------------------------- reads
 
 
-def _storable(text: str) -> bool:
+def storable(text: str) -> bool:
     """Whether the job store can hold or look up ``text``: PostgreSQL's text refuses NUL, and no
     id the store generated has one.
     """
@@ -194,7 +194,7 @@ def _storable(text: str) -> bool:
 
 def get_job(session: Session, tenant: str | None, job_id: str) -> Job:
     """The job, if it exists and belongs to ``tenant`` (None: any tenant; workers only)."""
-    if not _storable(job_id):
+    if not storable(job_id):
         raise JobNotFound(job_id)
     query = select(Job).where(Job.id == job_id)
     if tenant is not None:
@@ -662,7 +662,7 @@ def get_batch(session: Session, tenant: str, batch_id: str) -> Batch:
     """The batch, if it exists and belongs to ``tenant``; ``BatchNotFound`` otherwise (another tenant's
     batch is reported the same way).
     """
-    if not _storable(batch_id):
+    if not storable(batch_id):
         raise BatchNotFound(batch_id)
     batch = session.scalars(select(Batch).where(Batch.id == batch_id, Batch.tenant == tenant)).first()
     if batch is None:
@@ -703,7 +703,7 @@ def get_upload(session: Session, tenant: str, upload_id: str) -> Upload:
     """The upload, if it exists and belongs to ``tenant``; ``UploadNotFound`` otherwise (another tenant's
     upload is reported the same way).
     """
-    if not _storable(upload_id):
+    if not storable(upload_id):
         raise UploadNotFound(upload_id)
     upload = session.scalars(select(Upload).where(Upload.id == upload_id, Upload.tenant == tenant)).first()
     if upload is None:

@@ -457,7 +457,7 @@ def _cli() -> None:
             return
         print(json.dumps(train(TrainConfig(**config_values(TrainConfig, options)))))
 
-    typer.run(with_option_flags(main, {None: option_fields(TrainConfig)}))
+    typer.run(with_option_flags(main, {"Options": option_fields(TrainConfig)}))
 
 
 if __name__ == "__main__":

@@ -445,7 +445,7 @@ def main(argv: list[str] | None = None) -> None:
         torch.set_num_threads(threads)
         train(folder, run, TrainConfig(**config_values(TrainConfig, options)))
 
-    app.command("train")(with_option_flags(train_command, {None: option_fields(TrainConfig)}))
+    app.command("train")(with_option_flags(train_command, {"Options": option_fields(TrainConfig)}))
 
     @app.command("export")
     def export_command(
