@@ -61,6 +61,7 @@ from bench.env import FIGURES, RESULTS, ROOT, code_fingerprint, publish, pyplot,
 from models.data.generate import part_of, scan_seed
 from models.data.scanner import SCANNER_PRESETS
 from models.errors import C2R3DError, WeightsUnavailable
+from models.metrics.solidity import HOLLOW_VOLUME_RATIO
 from models.structures import Mesh, PointCloud
 
 MANIFEST = ROOT / "models" / "data" / "test_manifest.json"
@@ -83,6 +84,8 @@ METRIC_KEYS: dict[str, tuple[str, str]] = {
     "f@1.5cm": ("reference_metric", "fscore@1.5cm"),
     "f@2cm": ("reference_metric", "fscore@2cm"),
     "fidelity@1%diag": ("input_fidelity", "share_within@1%diag"),
+    "volume_ratio": ("reference_solidity", "volume_ratio"),
+    "shell_rel": ("solidity", "shell_thickness_relative"),
 }
 #: columns of the per-input tables, in order (labels as printed)
 TABLE_COLUMNS = (
@@ -96,6 +99,10 @@ TABLE_COLUMNS = (
     "f@2cm",
     "nc",
     "iou",
+    "hollow",
+    "volume_ratio",
+    "genus_ok",
+    "unseen_r@1%",
     "watertight",
     "components",
     "fidelity@1%diag",
@@ -103,7 +110,7 @@ TABLE_COLUMNS = (
     "seconds",
 )
 #: lower is better for these (the plots say so)
-LOWER_IS_BETTER = {"cd_l1", "cd_l2", "seconds", "components", "fidelity_mean"}
+LOWER_IS_BETTER = {"cd_l1", "cd_l2", "seconds", "components", "fidelity_mean", "hollow"}
 
 
 @dataclass(frozen=True)
@@ -353,6 +360,20 @@ def run_case(
     for key in ("removed_share", "removed_face_share", "free_queries", "queries", "seconds"):
         if key in sight_report:
             row[f"sight_{key}"] = sight_report[key]
+    solid = m.get("reference_solidity", {})
+    if solid.get("volume_ratio") is not None:
+        # as 0/1 so that the mean over inputs is the hollow share
+        row["hollow"] = float(solid["volume_ratio"] < HOLLOW_VOLUME_RATIO)
+    row["genus"] = solid.get("genus")
+    row["reference_genus"] = solid.get("reference_genus")
+    if solid.get("genus_error") is not None:
+        row["genus_ok"] = float(abs(solid["genus_error"]) <= 2)
+    elif solid.get("reference_genus") is not None:
+        row["genus_ok"] = 0.0  # no single closed surface where the part has one
+    for part in ("seen", "unseen"):
+        block = solid.get(f"completeness_{part}") or {}
+        if "recall@0.01" in block:
+            row[f"{part}_r@1%"] = float(block["recall@0.01"])
     fid = m["input_fidelity"]
     diag = fid["taus"]["1%diag"] / 0.01
     row["fidelity_mean"] = float(fid["mean"]) / diag if diag > 0 else None

@@ -56,6 +56,7 @@ from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.methods import MethodOptions, MethodResult, MethodSpec, ProgressFn, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
+from models.metrics.solidity import reference_solidity, solidity
 from models.modes import AnchorMode, CompletionMode, OrientMode, RefineMode, SightMode
 from models.options import CLI_ONLY, INTERNAL, Bounds, OptionField, check_options, check_value, option_fields
 from models.postprocess.refine import RefineConfig
@@ -69,12 +70,14 @@ from models.preprocess import (
     validate_geometry,
 )
 from models.preprocess.clean import CleanReport
+from models.preprocess.open_surface import OPEN_SURFACE_METHOD, open_surface_reason
 from models.preprocess.sight import (
     SightLines,
     build_sight_lines,
     config_for,
     implausible_viewpoint,
     sight_report,
+    usable_poses,
 )
 from models.preprocess.up import infer_up
 from models.registry import (
@@ -347,17 +350,25 @@ def _input_fidelity(points: np.ndarray, mesh: Mesh, units: str, limit: int, seed
 
 
 def reference_metrics(
-    mesh: Mesh, reference: Mesh, offset: np.ndarray, units: str, options: ReconstructOptions
+    mesh: Mesh,
+    reference: Mesh,
+    offset: np.ndarray,
+    units: str,
+    options: ReconstructOptions,
+    scanner_positions: np.ndarray | None = None,
 ) -> dict:
-    """``{"reference": unit-cube metrics[, "reference_metric": metrics in real units]}`` of a mesh
-    in the scan's local frame against ``reference`` in its true frame (``offset`` apart).
+    """``{"reference": unit-cube metrics, "reference_solidity": volume ratio, genus error and
+    seen/unseen completeness[, "reference_metric": metrics in real units]}`` of a mesh in the
+    scan's local frame against ``reference`` in its true frame (``offset`` apart);
+    ``scanner_positions`` in the local frame split completeness by what the scanners saw.
     """
     ref_local = replace(reference, vertices=np.asarray(reference.vertices, dtype=np.float64) - offset)
     n = options.metric_points
     out = {
         "reference": compare_meshes(
             mesh, ref_local, n_samples=n, seed=options.seed, normalise="unit_cube", iou_points=n
-        )
+        ),
+        "reference_solidity": reference_solidity(mesh, ref_local, scanner_positions, seed=options.seed),
     }
     if units != "unknown" and units in METRES_PER_UNIT:
         taus = tuple(m / METRES_PER_UNIT[units] for m in METRIC_TAUS.values())
@@ -371,6 +382,77 @@ def reference_metrics(
         metric["units"] = units
         out["reference_metric"] = metric
     return out
+
+
+def metrics_summary(metrics: dict) -> dict:
+    """The short block at the top of metrics.json: watertight, genus, volume (scan units cubed),
+    the observed share of the surface, reference scores when there is a reference, and every
+    warning a user should read (thin shell, genus, an assumed up, a method chosen for them).
+    """
+    mesh, solid = metrics["mesh"], metrics["solidity"]
+    warnings = list(solid["warnings"])
+    if metrics["up"].get("source") == "default":
+        warnings.append(
+            {
+                "code": "up_assumed",
+                "message": "nothing in the scan says which way is up: +Z was assumed (set --up if it opens on its side)",
+            }
+        )
+    choice = metrics["method_choice"]
+    if choice["used"] != choice["requested"]:
+        warnings.append({"code": "method_chosen", "message": f"ran {choice['used']}: {choice['reason']}"})
+    summary: dict = {
+        "method": metrics["method"],
+        "watertight": mesh["watertight"],
+        "genus": mesh["genus"],
+        "volume": solid["volume"],
+        "units": metrics["units"],
+        "shell_thickness_relative": solid["shell_thickness_relative"],
+        "observed_surface_share": (metrics.get("provenance") or {}).get("observed_surface_share"),
+        "up": metrics["up"].get("up_axis") or metrics["up"].get("up"),
+        "up_source": metrics["up"].get("source"),
+    }
+    if "reference" in metrics:
+        ref, solid_ref = metrics["reference"], metrics["reference_solidity"]
+        summary["reference"] = {
+            "iou": ref["iou"],
+            "chamfer_l1": ref["chamfer_l1"],
+            "fscore@0.01": ref.get("fscore@0.01"),
+            "volume_ratio": solid_ref["volume_ratio"],
+            "genus_error": solid_ref["genus_error"],
+        }
+    summary["warnings"] = warnings
+    return summary
+
+
+def choose_method(cloud: PointCloud, options: ReconstructOptions) -> tuple[ReconstructOptions, dict]:
+    """The options a job runs with and ``metrics.method_choice`` (requested, used, why): the
+    default method is a part prior, so an open 2.5-D scan (``open_surface_reason``) runs
+    ``OPEN_SURFACE_METHOD`` instead; any other request runs as asked.
+    """
+    requested = options.method
+    reason = open_surface_reason(cloud.points, cloud.units) if requested == DEFAULT_METHOD else None
+    if reason is None or not _method_available(OPEN_SURFACE_METHOD):
+        return options, {"requested": requested, "used": requested, "reason": "as requested"}
+    chosen = replace(options, method=OPEN_SURFACE_METHOD)
+    return chosen, {
+        "requested": requested,
+        "used": OPEN_SURFACE_METHOD,
+        "reason": f"{reason}; {requested} is a prior of solid parts",
+    }
+
+
+def _method_available(name: str) -> bool:
+    return any(spec.name == name for spec in available_methods())
+
+
+def _local_scanner_positions(cloud: PointCloud) -> np.ndarray | None:
+    """The scan's usable scanner positions in the local frame (the points' frame), or None when
+    it has none that can be a viewpoint (``models.preprocess.sight.usable_poses``).
+    """
+    if cloud.scanner_positions is None or not usable_poses(cloud)[0]:
+        return None
+    return np.asarray(cloud.scanner_positions, dtype=np.float64)
 
 
 def subsample(cloud: PointCloud, options: ReconstructOptions) -> PointCloud:
@@ -550,11 +632,12 @@ def reconstruct_object(
     ``ReconstructionFailed`` when the method yields no surface, ``WeightsUnavailable`` for a
     learned method without weights.
     """
-    method = get_method(options.method)
     if options.needs_scene_layer:
         raise ValueError(
             "a region or scene clean-up is the outer layer's: call models.reconstruct.reconstruct"
         )
+    options, method_choice = choose_method(cloud, options)
+    method = get_method(options.method)
     up = infer_up(cloud, options.scene.clean.up)
     clock = StageClock(progress)
     prepared = prepare_input(cloud, options, method, clock)
@@ -606,6 +689,7 @@ def reconstruct_object(
     points = prepared.cleaned.points.astype(np.float64)
     result_metrics: dict = {
         "method": method.name,
+        "method_choice": method_choice,
         "resolution": options.resolution,
         "method_options": {o.name: _plain(getattr(params, o.name)) for o in option_fields(method.options)},
         "ignored_options": options.ignored_options(),
@@ -622,8 +706,12 @@ def reconstruct_object(
         "mesh": mesh_quality(local),
         "input_fidelity": _input_fidelity(points, local, cloud.units, options.metric_points, options.seed),
     }
+    result_metrics["solidity"] = solidity(local, cloud.units, result_metrics["mesh"], seed=options.seed)
     if options.reference is not None:
-        result_metrics.update(reference_metrics(local, options.reference, offset, cloud.units, options))
+        positions = _local_scanner_positions(prepared.cleaned)
+        result_metrics.update(
+            reference_metrics(local, options.reference, offset, cloud.units, options, positions)
+        )
     end("metrics")
 
     timings["total"] = time.perf_counter() - clock.start
@@ -636,6 +724,7 @@ def reconstruct_object(
     inference = result.report.get("inference")  # learned methods: views, queries, anchor
     if inference:
         result_metrics["inference"] = dict(inference)
+    result_metrics = {"summary": metrics_summary(result_metrics), **result_metrics}
     return ReconstructionResult(
         mesh=mesh, metrics=result_metrics, completed=completed, timings=timings, up=up
     )
@@ -647,8 +736,10 @@ __all__ = [
     "ReconstructOptions",
     "ReconstructionResult",
     "available_methods",
+    "choose_method",
     "estimate_oriented_normals",
     "get_method",
+    "metrics_summary",
     "prepare_input",
     "reconstruct_object",
     "reference_metrics",

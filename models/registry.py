@@ -103,6 +103,16 @@ _SPECS = (
         options=GridOptions,
     ),
     MethodSpec(
+        name="grid-prior-v1",
+        run=LazyCallable("models.nets.grid_method:reconstruct_grid_prior", release="v1"),
+        description="the grid prior's first release (trained on thin-walled parts only, no behind "
+        "channel, no global code): the baseline the current prior is measured against",
+        needs_normals=True,
+        learned=True,
+        uses_sight_lines=True,
+        options=GridOptions,
+    ),
+    MethodSpec(
         name="c2r3d",
         run=LazyCallable("models.completion.method:reconstruct_two_stage"),
         description="C2R3D two stages: PCN-style completion network (observed points kept, gaps filled; "

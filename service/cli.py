@@ -255,13 +255,58 @@ def reconstruct(
                 _write_json(report, metrics)
             progress("write", 1.0)
     if not quiet:
-        quality = result.metrics["mesh"]
-        typer.echo(
-            f"wrote {', '.join(map(str, written))}: {quality['faces']} faces, "
-            f"{'watertight' if quality['watertight'] else 'NOT watertight'}, {quality['components']} component(s), "
-            f"method {result.metrics['method']}, units {result.metrics['units']}, "
-            f"{result.timings['total'] + load_seconds:.1f} s"
+        typer.echo(summary_line(report, written, result.timings["total"] + load_seconds))
+        for warning in report["summary"]["warnings"]:
+            typer.echo(f"c2r3d: warning: [{warning['code']}] {warning['message']}", err=True)
+
+
+#: what each up source means, for ``info`` (models.export.frame.UP_SOURCES)
+_UP_WHY = {
+    "option": "as given",
+    "floor": "the floor found under the scanners",
+    "format": "the format's convention or the file's own metadata; pass --up if the scan was stored otherwise",
+    "camera": "a depth camera's optical frame (Y down)",
+    "default": "nothing says which way is up, +Z assumed; pass --up",
+}
+
+
+def summary_line(report: dict, written: list[Path], seconds: float) -> str:
+    """The line ``reconstruct`` prints: what was written (faces after decimation), whether it is
+    closed, its genus and volume, the method, the up direction and its source, and the reference
+    scores when there was a reference.
+    """
+    summary, quality = report["summary"], report["mesh"]
+    levels = report.get("export", {}).get("levels") or []
+    faces = levels[0]["faces_out"] if levels else quality["faces"]
+    parts = [
+        f"{faces} faces",
+        "watertight" if quality["watertight"] else "NOT watertight",
+        f"{quality['components']} component(s)",
+    ]
+    if summary["genus"] is not None:
+        parts.append(f"genus {summary['genus']}")
+    if summary["volume"] is not None:
+        parts.append(f"volume {summary['volume']:.4g} {summary['units']}^3")
+    method = summary["method"]
+    choice = report["method_choice"]
+    parts.append(
+        f"method {method}"
+        + (f" (chosen for {choice['requested']})" if choice["used"] != choice["requested"] else "")
+    )
+    parts.append(f"units {summary['units']}")
+    parts.append(
+        f"up {summary['up']}"
+        + (" (assumed)" if summary["up_source"] == "default" else f" ({summary['up_source']})")
+    )
+    reference = summary.get("reference")
+    if reference:
+        parts.append(
+            f"vs reference: IoU {reference['iou']:.3f}, F@1% {reference['fscore@0.01']:.3f}, "
+            f"CD-L1 {reference['chamfer_l1']:.4f}"
+            + (f", volume x{reference['volume_ratio']:.2f}" if reference["volume_ratio"] is not None else "")
         )
+    parts.append(f"{seconds:.1f} s")
+    return f"wrote {', '.join(map(str, written))}: " + ", ".join(parts)
 
 
 # one flag per option, in the help panels of ``models.pipeline.OPTION_GROUPS``
@@ -273,11 +318,13 @@ def info(
     scan: Annotated[Path, typer.Argument(help="point cloud or mesh file")],
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of text")] = False,
 ) -> None:
-    """Format, point count, bounding box and units of a scan."""
-    from models.io import probe
+    """Format, point count, bounding box, units of a scan, and the up direction a job would use."""
+    from models.io import probe, read_cloud
+    from models.preprocess.up import infer_up
 
     with user_errors():
         facts = probe(scan)
+        up = infer_up(read_cloud(scan, max_points=20_000))
     data: dict[str, Any] = {
         "format": facts.format,
         "points": facts.point_count,
@@ -287,6 +334,12 @@ def info(
         "units": facts.units,
         "scans": facts.scans,
         "extra": facts.extra,
+        "up": {
+            "axis": up.to_dict().get("up_axis"),
+            "vector": list(up.up),
+            "source": up.source,
+            "why": _UP_WHY[up.source],
+        },
     }
     if as_json:
         _write_json(data, None)
@@ -300,6 +353,7 @@ def info(
     typer.echo(f"bbox max {fmt(f'{v:.6g}' for v in data['bbox_max'])}")
     typer.echo(f"size     {fmt(f'{v:.6g}' for v in data['size'])}")
     typer.echo(f"scans    {data['scans']}")
+    typer.echo(f"up       {data['up']['axis'] or data['up']['vector']} ({up.source}: {data['up']['why']})")
     attributes = [name for name in ("normals", "colors", "intensity") if facts.extra.get(name)]
     typer.echo(f"has      {', '.join(attributes) or '-'}")
 
@@ -307,31 +361,51 @@ def info(
 @app.command()
 def evaluate(
     pred: Annotated[Path, typer.Argument(help="predicted mesh (GLB, PLY, OBJ, STL, OFF)")],
-    reference: Annotated[Path, typer.Argument(help="reference mesh in the same units and frame")],
+    reference: Annotated[
+        Path, typer.Argument(help="reference mesh (its frame; units from --reference-units)")
+    ],
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="write the JSON here instead of stdout")
     ] = None,
+    units: Annotated[
+        str | None,
+        typer.Option(help="the prediction's unit (default: what the file records; a GLB is metres)"),
+    ] = None,
+    reference_units: Annotated[
+        str | None,
+        typer.Option(help="the reference's unit (default: what the file records; STL and OFF record none)"),
+    ] = None,
     normalise: Annotated[
-        str, typer.Option(help="unit_cube (Occupancy Networks) or none (mesh units)")
+        str, typer.Option(help="unit_cube (Occupancy Networks) or none (the prediction's units)")
     ] = "unit_cube",
     samples: Annotated[int, typer.Option(help="surface samples per mesh")] = 100_000,
     seed: Annotated[int, typer.Option(help="sampling seed")] = 0,
 ) -> None:
-    """Compare a mesh with a reference: Chamfer, F-score, normal consistency, IoU, Hausdorff, quality."""
-    from models.io import read_mesh
-    from models.metrics import compare_meshes, mesh_quality
+    """Compare a mesh with a reference: Chamfer, F-score, normal consistency, IoU, volume ratio,
+    genus error, shell thickness. Both are brought into one unit first; boxes an order of magnitude
+    apart with a unit only assumed are refused (scale_mismatch).
+    """
+    from models.io import read_mesh, recorded_mesh_units
+    from models.metrics.evaluate import evaluate_meshes
 
     with user_errors():
-        predicted, ref = read_mesh(pred), read_mesh(reference)
+        predicted = read_mesh(pred, units=units)
+        ref = read_mesh(reference, units=reference_units)
         data = {
             "prediction": str(pred),
             "reference": str(reference),
-            "compare": compare_meshes(
-                predicted, ref, n_samples=samples, seed=seed, normalise=normalise, iou_points=samples
+            **evaluate_meshes(
+                predicted,
+                ref,
+                pred_known=units is not None or recorded_mesh_units(pred) is not None,
+                ref_known=reference_units is not None or recorded_mesh_units(reference) is not None,
+                samples=samples,
+                seed=seed,
+                normalise=normalise,
             ),
-            "quality": mesh_quality(predicted),
-            "reference_quality": mesh_quality(ref),
         }
+        for warning in data["units"]["warnings"] + data["solidity"]["warnings"]:
+            typer.echo(f"c2r3d: warning: [{warning['code']}] {warning['message']}", err=True)
         _write_json(data, out)
 
 

@@ -293,7 +293,10 @@ def submit(
     key: Annotated[str | None, typer.Option(envvar="C2R3D_API_KEY", help="API key")] = None,
     wait: Annotated[bool, typer.Option(help="poll until the job ends, then download its mesh")] = False,
     out: Annotated[
-        Path | None, typer.Option(help="where --wait puts the mesh (default: SCAN with the mesh's suffix)")
+        Path | None,
+        typer.Option(
+            help="where --wait puts the mesh (default: SCAN's name with the mesh's suffix, in the working directory)"
+        ),
     ] = None,
     resumable_above: Annotated[
         int, typer.Option(help="files larger than this many bytes go by the resumable upload")
@@ -322,7 +325,8 @@ def submit(
             job = _wait(client, job["id"], poll=0.5)
             if job["status"] == "succeeded":
                 name = _main_mesh(fields)
-                target = out or scan.with_suffix(Path(name).suffix)
+                # the working directory, never the scan's folder (a scan store may be read-only or shared)
+                target = out or Path.cwd() / (scan.stem + Path(name).suffix)
                 target.write_bytes(_check_bytes(client.get(f"/jobs/{job['id']}/artifacts/{name}")))
                 typer.echo(f"wrote {target}", err=True)
     typer.echo(json.dumps(job, indent=2))

@@ -567,6 +567,7 @@ class MethodList(BaseModel):
 
     data: list[MethodPublic]
     count: int
+    default: str = Field(description="the method a request without one runs (the web page pre-selects it)")
     unavailable: list[UnavailablePublic] = Field(
         default_factory=list, description="method modules that failed to load; their methods are missing"
     )

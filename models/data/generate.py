@@ -23,7 +23,7 @@ import numpy as np
 import typer
 
 from models.data.dataset import FORMAT_VERSION, PartSample, ScanArrays, content_hash, read_arrays, save_part
-from models.data.parts import FAMILIES, make_part, params_dict, part_params
+from models.data.parts import LEGACY_FAMILIES, make_part, params_dict, part_params
 from models.data.sampling import NEAR_SIGMAS, occupancy_samples, surface_samples
 from models.data.scanner import SCANNER_PRESETS, scan_mesh_detailed
 from models.errors import InvalidInput
@@ -31,8 +31,9 @@ from models.versions import library_versions
 
 #: first seed of each split; part i of a split has seed SPLIT_SEEDS[split] + i
 SPLIT_SEEDS: dict[str, int] = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000}
-#: families in round-robin order (registry order)
-FAMILY_ORDER: tuple[str, ...] = tuple(FAMILIES)
+#: families in round-robin order: the registry's thin-walled families, so the committed test
+#: split's manifest stays valid when families are added (the grid prior draws from all of them)
+FAMILY_ORDER: tuple[str, ...] = LEGACY_FAMILIES
 #: the fixed test split: this many parts per family
 TEST_PARTS_PER_FAMILY = 2
 

@@ -866,6 +866,15 @@ FAMILIES: dict[str, PartFamily] = {
 }
 
 
+#: the families of the fixed synthetic test split, in its round-robin order
+LEGACY_FAMILIES: tuple[str, ...] = tuple(FAMILIES)
+
+# the solid families import this module's field helpers, so they join the registry last
+from models.data.solids import SOLID_FAMILIES  # noqa: E402
+
+FAMILIES.update(SOLID_FAMILIES)
+
+
 def get_family(name: str) -> PartFamily:
     try:
         return FAMILIES[name]

@@ -221,6 +221,26 @@ def read_mesh(
         return _guarded(MESH_READERS[fmt], opened, units=units)
 
 
+def recorded_mesh_units(source: SourceLike, *, format: str | None = None) -> str | None:
+    """The unit a mesh file records itself (a GLB: its ``extras.units``, metres by the glTF
+    spec; a PLY or OBJ: its ``units`` comment), or None for a file that records none (STL, OFF,
+    a PLY or OBJ without the comment), whose unit ``read_mesh`` can only assume.
+    """
+    from models.io.builder import normalise_unit
+    from models.io.meshes import read_glb_metadata
+    from models.io.ply import parse_header
+
+    with open_source(source, None) as opened:
+        fmt = _resolve_format(opened, format, MESH_FORMATS)
+        if fmt == "glb":
+            return normalise_unit(str(read_glb_metadata(opened.buffer).get("units", "m"))) or "m"
+        if fmt == "obj":
+            return _comment_units(opened)
+        if fmt == "ply":
+            return parse_header(opened.buffer).units()
+    return None
+
+
 def _target_format(path, format: str | None, valid) -> str:
     fmt = (format or extension_of(str(path)) or "").lower().lstrip(".")
     if fmt not in valid:

@@ -96,16 +96,25 @@ def grid_meshing_config(resolution: int) -> MeshingConfig:
     return replace(meshing_config(resolution), chunk_size=131_072)
 
 
+#: earlier releases of the weights, kept beside the current ones as benchmark baselines
+RELEASES: dict[str, Path] = {
+    "current": DEFAULT_CHECKPOINT_DIR,
+    "v1": DEFAULT_CHECKPOINT_DIR / "grid_prior_v1",
+}
+
+
 def reconstruct_grid_prior(
     cloud: PointCloud,
     params: GridOptions,
     progress: ProgressFn = no_progress,
-    checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
+    checkpoint_dir: Path | None = None,
+    release: str = "current",
 ) -> MethodResult:
     """Cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
-    ``params.sight`` the scanners' free space is outside.
+    ``params.sight`` the scanners' free space is outside. ``checkpoint_dir`` (default: the
+    weights of ``RELEASES[release]``) holds ``grid_prior.pt`` and its record.
     """
-    net = load_grid_prior(Path(checkpoint_dir))
+    net = load_grid_prior(Path(checkpoint_dir) if checkpoint_dir is not None else RELEASES[release])
     progress("encode", 0.0)
     field = GridPriorField(net, cloud.points, cloud.require_normals(), params.sight)
     occupancy: Occupancy = field
@@ -122,5 +131,9 @@ def reconstruct_grid_prior(
     mesh = clean_mesh(result.mesh)
     if carved is not None and params.sight is not None:
         params.sight.usage.update(carved.report())
-    info = {"network": "grid-prior", "queries": field.queries}
+    info = {
+        "network": "grid-prior",
+        "release": release if checkpoint_dir is None else str(checkpoint_dir),
+        "queries": field.queries,
+    }
     return MethodResult(mesh=mesh, report={"inference": info})

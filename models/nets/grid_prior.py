@@ -23,7 +23,14 @@ Input channels per cell (``GRID_CHANNELS``), all dimensionless:
   inside), in cells, clipped to +-``clip`` (``implicit-hoppe`` intersects its field with that box;
   here it is evidence, since a learned prior must also fill in beyond it, behind a one-sided scan);
 - ``free``: a scanner looked through the cell centre; ``near``: the centre lies in a seen
-  depth bin's band; ``posed``: 1 everywhere when lines of sight were given (0: unknown, not free).
+  depth bin's band; ``posed``: 1 everywhere when lines of sight were given (0: unknown, not free);
+  ``behind``: the centre lies behind a return along some scanner's line of sight (occluded by the
+  seen surface, not seen empty by any scanner). With poses, ``posed - free - near - behind`` is the
+  space no scanner looked towards; without poses all four are 0.
+
+The U-Net's coarsest level is also pooled over the whole grid into one global code, broadcast back
+into the decoder level: closing a part needs to know its whole seen extent, which a few 3x3x3
+convolutions at a coarse level do not span.
 """
 
 from __future__ import annotations
@@ -52,7 +59,10 @@ GRID_CHANNELS = (
     "free",
     "near",
     "posed",
+    "behind",
 )
+#: the channels of the first release of the prior (weights with ``input_channels`` of 11)
+LEGACY_CHANNELS = 11
 #: per-query local terms fed to the decoder beside the sampled features
 QUERY_TERMS = ("hoppe", "distance", "box")
 
@@ -75,6 +85,10 @@ class GridPriorConfig:
     """nearest points of the Hoppe distance"""
     hoppe_bandwidth: float = 2.0
     """Gaussian weight radius of the Hoppe distance, in point spacings"""
+    input_channels: int = len(GRID_CHANNELS)
+    """the first this many of ``GRID_CHANNELS`` are the network's input"""
+    global_context: bool = True
+    """pool the coarsest level into a global code fed back into the decoder level"""
 
     @property
     def cell(self) -> float:
@@ -90,6 +104,9 @@ class GridPriorConfig:
         """The config a ``to_dict`` dict describes (``widths`` read back as a tuple)."""
         d = dict(d)
         d["widths"] = tuple(d["widths"])
+        # records written before these fields existed describe the first release's network
+        d.setdefault("input_channels", LEGACY_CHANNELS)
+        d.setdefault("global_context", False)
         return cls(**d)
 
 
@@ -182,12 +199,13 @@ def grid_inputs(
     first = GRID_CHANNELS.index("hoppe")
     out[first : first + len(QUERY_TERMS)] = query_terms(terms, centres, config).T
     if sight is not None:
-        from models.preprocess.sight import FREE, NEAR
+        from models.preprocess.sight import BEHIND, FREE, NEAR
 
         label = sight.classify(centres)
         out[GRID_CHANNELS.index("free")] = label == FREE
         out[GRID_CHANNELS.index("near")] = label == NEAR
         out[GRID_CHANNELS.index("posed")] = 1.0
+        out[GRID_CHANNELS.index("behind")] = label == BEHIND
     return out.reshape(len(GRID_CHANNELS), r, r, r)
 
 
@@ -214,10 +232,10 @@ class GridPriorNet(nn.Module):
         c0, c1, c2 = config.widths
         # one convolution at full resolution: it is where a CPU spends its time; context comes
         # from the half- and quarter-resolution levels
-        self.enc0 = _conv(len(GRID_CHANNELS), c0)
+        self.enc0 = _conv(config.input_channels, c0)
         self.enc1 = _block(c0, c1)
         self.enc2 = _block(c1, c2)
-        self.dec1 = _conv(c2 + c1, c1)
+        self.dec1 = _conv(c2 + c1 + (c2 if config.global_context else 0), c1)
         self.head = nn.Sequential(
             nn.Linear(c0 + c1 + len(QUERY_TERMS), config.hidden),
             nn.ReLU(inplace=True),
@@ -227,11 +245,16 @@ class GridPriorNet(nn.Module):
         )
 
     def encode(self, grid: Float[torch.Tensor, "B C R R R"]) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> (full (B, c0, R, R, R), half (B, c1, R/2, R/2, R/2)) feature grids."""
-        e0 = self.enc0(grid)
+        """-> (full (B, c0, R, R, R), half (B, c1, R/2, R/2, R/2)) feature grids; ``grid`` may
+        carry more channels than the network takes (the first ``config.input_channels`` are read).
+        """
+        e0 = self.enc0(grid[:, : self.config.input_channels])
         e1 = self.enc1(F.max_pool3d(e0, 2))
         e2 = self.enc2(F.max_pool3d(e1, 2))
-        d1 = self.dec1(torch.cat([F.interpolate(e2, size=e1.shape[2:], mode="trilinear"), e1], 1))
+        levels = [F.interpolate(e2, size=e1.shape[2:], mode="trilinear"), e1]
+        if self.config.global_context:
+            levels.append(e2.mean(dim=(2, 3, 4), keepdim=True).expand(-1, -1, *e1.shape[2:]))
+        d1 = self.dec1(torch.cat(levels, 1))
         return e0, d1
 
     def decode(
@@ -259,3 +282,26 @@ class GridPriorNet(nn.Module):
 def count_parameters(net: nn.Module) -> int:
     """Scalar parameters in ``net`` (trainable or not)."""
     return sum(p.numel() for p in net.parameters())
+
+
+def widen_state(old: dict[str, torch.Tensor], net: GridPriorNet) -> dict[str, torch.Tensor]:
+    """A state dict for ``net`` from one of a narrower network (fewer input channels, no global
+    code): tensors of equal shape are copied, a wider convolution keeps the old weights on its
+    first input channels and zeros on the new ones, so the widened network starts out computing
+    exactly what the old one did.
+    """
+    state = net.state_dict()
+    out = {}
+    for name, target in state.items():
+        source = old.get(name)
+        if source is None:
+            raise ValueError(f"{name} is missing from the state dict being widened")
+        if source.shape == target.shape:
+            out[name] = source.clone()
+        elif source.dim() == 5 and source.shape[0] == target.shape[0] and source.shape[1] < target.shape[1]:
+            widened = torch.zeros_like(target)
+            widened[:, : source.shape[1]] = source
+            out[name] = widened
+        else:
+            raise ValueError(f"{name}: {tuple(source.shape)} cannot be widened to {tuple(target.shape)}")
+    return out

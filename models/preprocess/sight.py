@@ -9,7 +9,9 @@ couple of the view's own angular steps wide); a query point is
 - ``FREE`` when, in some view, its direction falls in an observed bin and it is nearer to the
   scanner than that bin's depth minus a margin;
 - ``NEAR`` (near surface) when it lies within the margin of an observed depth;
-- ``UNKNOWN`` otherwise (behind the surface, or in a direction with no return).
+- ``BEHIND`` when it lies behind a bin's own returns (occluded by the seen surface: inside the
+  part or behind it, no scanner can tell);
+- ``UNKNOWN`` otherwise (a direction no scanner had a return in: never looked at).
 
 A gridded scan records the directions it fired into without a return
 (``PointCloud.no_return_directions``); with ``SightConfig.no_return_rays`` (``sight_lines=misses``)
@@ -45,7 +47,7 @@ from models.ops.knn import KnnIndex
 from models.preprocess.normals import noise_estimate
 from models.structures import PointCloud
 
-UNKNOWN, NEAR, FREE = 0, 1, 2
+UNKNOWN, NEAR, FREE, BEHIND = 0, 1, 2, 3
 
 #: the depth of a direction that returned nothing: farther than anything a query can be
 EMPTY_RAY = np.float32(3.0e38)
@@ -146,8 +148,9 @@ class SightLines:
         return SightLines(views=views, config=self.config)
 
     def classify(self, query: Float[np.ndarray, "M 3"]) -> np.ndarray:
-        """(M,) int8: ``FREE`` (2), ``NEAR`` (1) or ``UNKNOWN`` (0), the most informative over views
-        (free wins over near: a point seen through by one scanner is empty whatever another saw).
+        """(M,) int8: ``FREE`` (2), ``NEAR`` (1), ``BEHIND`` (3) or ``UNKNOWN`` (0), the most
+        informative over views (free wins over near, near over behind: a point seen through by one
+        scanner is empty whatever another saw).
         """
         q = np.asarray(query, dtype=np.float32).reshape(-1, 3)
         label = np.zeros(len(q), dtype=np.int8)
@@ -157,7 +160,11 @@ class SightLines:
             free = seen & (r < depth - view.margin)
             # between the conservative free boundary and the bin's own farthest return
             near = seen & ~free & (r <= own + view.margin)
-            label = np.where(near & (label == UNKNOWN), NEAR, label)
+            # behind a bin's own returns, trusted for free space or not (a bin beside a dropout
+            # still has a surface in front of what lies behind it)
+            behind = np.isfinite(own) & (r > own + view.margin)
+            label = np.where(behind & (label == UNKNOWN), BEHIND, label)
+            label = np.where(near & ((label == UNKNOWN) | (label == BEHIND)), NEAR, label)
             label = np.where(free, FREE, label)
         return label
 

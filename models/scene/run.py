@@ -28,7 +28,8 @@ import numpy as np
 from models.errors import InvalidInput
 from models.methods import ProgressFn, no_progress
 from models.metrics import mesh_quality
-from models.pipeline import ReconstructionResult, ReconstructOptions, reconstruct_object
+from models.metrics.solidity import solidity
+from models.pipeline import ReconstructionResult, ReconstructOptions, metrics_summary, reconstruct_object
 from models.preprocess.sight import SightLines, build_sight_lines, config_for
 from models.preprocess.up import infer_up
 from models.scene.cleanup import clean_scene
@@ -182,6 +183,9 @@ def reconstruct_scene(
         "objects": [{"name": o.record.name, **o.record.to_dict(), "metrics": o.metrics} for o in objects],
         "timings": timings,
     }
+    metrics["solidity"] = solidity(local, cloud.units, metrics["mesh"])
+    metrics["method_choice"] = objects[0].metrics["method_choice"]
+    metrics = {"summary": metrics_summary(metrics), **metrics}
     return ReconstructionResult(
         mesh=mesh, metrics=metrics, completed=None, timings=timings, objects=tuple(objects), up=up
     )

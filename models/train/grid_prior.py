@@ -8,9 +8,16 @@ sphere, oriented normals, lines of sight), so the network trains on exactly what
 service. Stored per example (``.npz``, float16 where lossless enough):
 
 - ``grid``: (C, R, R, R) the rasterised input (``grid_inputs``);
-- ``queries``: (Q, 3) unit sphere, half near the true surface, half uniform in the box;
+- ``queries``: (Q, 3) unit sphere (``QUERY_MIX``): near the true surface, uniform in the box,
+  in the space the scan cannot see (behind the first return along a line of sight, or far from
+  every point without poses) and deep inside the part, so that the prior is taught what lies on
+  the unseen side and not only next to the seen surface;
 - ``terms``: (Q, T) the decoder's local terms at the queries (``QUERY_TERMS``);
 - ``inside``: (Q,) bool labels by winding number on the part's mesh in the unit frame.
+
+Parts come from every family of ``models.data.parts.FAMILIES`` (``prior_part_of``): half of the
+examples from the solid families (``models.data.solids``), half from the thin-walled ones, so that
+the prior meets the whole thickness range of real parts.
 
 Examples are written by ``python -m models.train.grid_prior generate`` (one part index each,
 deterministic, resumable: existing files are skipped) and read by ``train``, which rescans the
@@ -33,8 +40,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from models.data.generate import part_of
-from models.data.parts import make_part
+from models.data.generate import SPLIT_SEEDS
+from models.data.parts import FAMILIES, LEGACY_FAMILIES, make_part
 from models.data.scanner import SCANNER_PRESETS, ScannerConfig, scan_mesh_detailed
 from models.nets.grid_prior import (
     GRID_CHANNELS,
@@ -45,12 +52,28 @@ from models.nets.grid_prior import (
     get_grid_config,
     grid_inputs,
     query_terms,
+    widen_state,
 )
 from models.structures import PointCloud
 from models.train.data import inside_mesh
 
 #: point budgets are drawn log-uniformly from this range
 POINT_BUDGET = (3_000, 120_000)
+#: share of an example's queries per kind: near the true surface, uniform in the meshing box,
+#: in the space the scan cannot see, inside the part
+QUERY_MIX = {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "interior": 0.2}
+
+
+def prior_part_of(split: str, index: int) -> tuple[str, int]:
+    """(family, seed) of the grid prior's example ``index`` of ``split``: even indices take the
+    solid families, odd ones the thin-walled ones, each round-robin; seeds as in the synthetic
+    splits (``SPLIT_SEEDS[split] + index``), so the prior's splits never share a part either.
+    """
+    solids = [name for name in FAMILIES if name not in LEGACY_FAMILIES]
+    seed = SPLIT_SEEDS[split] + index
+    if index % 2 == 0:
+        return solids[(index // 2) % len(solids)], seed
+    return LEGACY_FAMILIES[(index // 2) % len(LEGACY_FAMILIES)], seed
 
 
 @dataclass(frozen=True)
@@ -120,7 +143,7 @@ def make_example(
 
     config = config or GridPriorConfig()
     spec, rng = draw_spec(split, index)
-    family, part_seed = part_of(split, index)
+    family, part_seed = prior_part_of(split, index)
     mesh = _rotate_z(make_part(family, part_seed), spec.rotation_deg)
     size_m = float(np.max(mesh.extents)) / 1000.0
     scanner = random_scanner(rng, size_m) if spec.scanner == "random" else SCANNER_PRESETS[spec.scanner]
@@ -141,14 +164,9 @@ def make_example(
 
     t = prepared.transform
     vertices = (np.asarray(mesh.vertices) - t.center) * t.scale
-    n_near = queries // 2
-    surface, _ = _surface_samples(vertices, np.asarray(mesh.faces), n_near, rng)
-    sigma = np.where(rng.random(n_near) < 0.5, 0.01, 0.04)[:, None]
-    near = surface + rng.normal(size=surface.shape) * sigma
-    h = config.half_extent
-    uniform = rng.uniform(-h, h, (queries - n_near, 3))
-    q = np.clip(np.concatenate([near, uniform]), -h, h).astype(np.float32)
-    inside = inside_mesh(vertices, np.asarray(mesh.faces), q)
+    faces = np.asarray(mesh.faces)
+    q = _draw_queries(vertices, faces, terms, prepared.params.sight, config, queries, rng)
+    inside = inside_mesh(vertices, faces, q)
     arrays = {
         "grid": grid.astype(np.float16),
         "queries": q.astype(np.float16),
@@ -158,6 +176,48 @@ def make_example(
         "config": np.frombuffer(json.dumps(config.to_dict()).encode(), dtype=np.uint8),
     }
     return arrays, spec
+
+
+def _draw_queries(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    terms: LocalTerms,
+    sight,
+    config: GridPriorConfig,
+    queries: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(queries, 3) float32 unit-sphere queries in the proportions of ``QUERY_MIX``.
+
+    Unseen: uniform draws kept where the lines of sight say behind the surface or never looked at
+    (without poses: farther than two cells from every point). Interior: uniform draws in the part's
+    box kept where they are inside it. A kind whose draws come up short is topped up uniformly.
+    """
+    h = config.half_extent
+    counts = {k: int(round(v * queries)) for k, v in QUERY_MIX.items()}
+    counts["uniform"] += queries - sum(counts.values())
+    surface, _ = _surface_samples(vertices, faces, counts["near"], rng)
+    sigma = np.where(rng.random(counts["near"]) < 0.5, 0.01, 0.04)[:, None]
+    parts = [surface + rng.normal(size=surface.shape) * sigma, rng.uniform(-h, h, (counts["uniform"], 3))]
+
+    pool = rng.uniform(-h, h, (8 * counts["unseen"], 3)).astype(np.float32)
+    if sight is not None:
+        from models.preprocess.sight import BEHIND, UNKNOWN
+
+        label = sight.classify(pool)
+        keep = (label == BEHIND) | (label == UNKNOWN)
+    else:
+        keep = terms(pool)[1] > 2.0 * config.cell
+    parts.append(pool[keep][: counts["unseen"]])
+
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    pool = rng.uniform(lo, hi, (4 * counts["interior"], 3))
+    parts.append(pool[inside_mesh(vertices, faces, pool)][: counts["interior"]])
+
+    short = queries - sum(len(p) for p in parts)
+    if short > 0:
+        parts.append(rng.uniform(-h, h, (short, 3)))
+    return np.clip(np.concatenate(parts), -h, h).astype(np.float32)
 
 
 def _surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator):
@@ -237,7 +297,8 @@ class TrainConfig:
     """seed of the example order and the query draws"""
     init: Path | None = None
     """start a new run from these weights (a ``grid_prior.pt`` state dict: fine-tuning the
-    shipped prior on more examples) instead of from scratch; ignored when the run resumes"""
+    shipped prior on more examples; a narrower network's weights are widened with
+    ``widen_state``) instead of from scratch; ignored when the run resumes"""
 
 
 class ExampleSet:
@@ -325,7 +386,7 @@ def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_
         opt.load_state_dict(state["optimizer"])
         step, best = state["step"], state["best_iou"]
     elif config.init is not None:
-        net.load_state_dict(torch.load(config.init, map_location="cpu", weights_only=True))
+        net.load_state_dict(widen_state(torch.load(config.init, map_location="cpu", weights_only=True), net))
     rng = np.random.default_rng(config.seed + step)
     train_set, val_set = ExampleSet(folder, "train"), ExampleSet(folder, "val")
     val = [load_example(p) for p in val_set.paths[:max_val]]

@@ -49,7 +49,7 @@ def metrics(request: Request) -> Response:
 @router.get("/methods", response_model=MethodList)
 def methods() -> MethodList:
     """The reconstruction methods this deployment offers, with their option schemas."""
-    from models.pipeline import available_methods, unavailable_methods
+    from models.pipeline import DEFAULT_METHOD, available_methods, unavailable_methods
 
     data = [
         MethodPublic(
@@ -62,4 +62,4 @@ def methods() -> MethodList:
         for m in available_methods()
     ]
     missing = [UnavailablePublic(**m) for m in unavailable_methods()]
-    return MethodList(data=data, count=len(data), unavailable=missing)
+    return MethodList(data=data, count=len(data), default=DEFAULT_METHOD, unavailable=missing)

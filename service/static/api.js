@@ -61,8 +61,9 @@ export async function getJson(path) {
   return (await request(path)).json();
 }
 
+/** The methods and the one a request without a method runs: {data, default}. */
 export async function listMethods() {
-  return (await getJson("/methods")).data;
+  return await getJson("/methods");
 }
 
 export async function listJobs(limit = 50) {

@@ -51,13 +51,15 @@ $("#key-clear").addEventListener("click", () => {
 async function loadMethods() {
   const select = $("#method");
   try {
-    const methods = await api.listMethods();
+    const listing = await api.listMethods();
+    const methods = listing.data;
     select.replaceChildren(...methods.map((m) => {
       const o = new Option(m.learned ? `${m.name} (learned)` : m.name, m.name);
       o.title = m.description;
       return o;
     }));
-    select.value = methods.some((m) => m.name === "poisson") ? "poisson" : methods[0]?.name;
+    // the registry's default, so a web user's first mesh is the one the CLI and the API give
+    select.value = methods.some((m) => m.name === listing.default) ? listing.default : methods[0]?.name;
     const describe = () => {
       const m = methods.find((x) => x.name === select.value);
       $("#method-description").textContent = m ? m.description : "";

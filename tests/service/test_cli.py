@@ -254,3 +254,95 @@ def test_reconstruct_names_the_flags_the_method_does_not_take_and_records_them(s
     assert "method alpha does not take --resolution, --views; ignored" in result.output
     metrics = json.loads(report.read_text())
     assert metrics["ignored_options"] == ["resolution", "views"] and metrics["method_options"] == {}
+
+
+def test_evaluate_a_metre_glb_against_a_millimetre_stl_needs_the_reference_units(part_run, samples_dir):
+    """The GLB records metres (glTF), an STL records nothing: unsaid, the boxes are 1000x apart and
+    the comparison is refused instead of scoring a right mesh at zero.
+    """
+    _, out = part_run
+    stl = str(samples_dir / "obj_06.stl")
+    refused = runner.invoke(app, ["evaluate", str(out / "part.glb"), stl, "--samples", "5000"])
+    _one_line_error(refused, "scale_mismatch")
+    assert "--reference-units" in refused.output
+    scores = {}
+    for name in ("part.glb", "part.ply"):
+        target = out / f"{name}.json"
+        args = [
+            "evaluate",
+            str(out / name),
+            stl,
+            "--reference-units",
+            "mm",
+            "--samples",
+            "5000",
+            "-o",
+            str(target),
+        ]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        scores[name] = json.loads(target.read_text())
+    glb, ply = scores["part.glb"], scores["part.ply"]
+    assert glb["units"]["units"] == "m" and ply["units"]["units"] == "mm"
+    assert glb["compare"]["fscore@0.01"] > 0.9 and glb["compare"]["iou"] > 0.85
+    # unit-cube metrics do not depend on the unit the two were brought into
+    assert glb["compare"]["fscore@0.01"] == pytest.approx(ply["compare"]["fscore@0.01"], abs=0.02)
+    assert glb["compare"]["iou"] == pytest.approx(ply["compare"]["iou"], abs=0.02)
+    assert glb["reference_solidity"]["volume_ratio"] == pytest.approx(1.0, abs=0.15)
+
+
+def test_info_prints_the_up_direction_a_job_would_use_and_its_source(samples_dir):
+    data = json.loads(runner.invoke(app, ["info", str(samples_dir / "milk.pcd"), "--json"]).stdout)
+    assert data["up"]["axis"] == "-y" and data["up"]["source"] == "camera"
+    text = runner.invoke(app, ["info", str(samples_dir / "data.xyz")]).stdout
+    assert "up       +z (default: nothing says which way is up" in text
+
+
+def test_the_summary_line_gives_the_faces_written_and_the_reference_scores(samples_dir, tmp_path):
+    args = [
+        "reconstruct",
+        str(samples_dir / "4096_obj_06.pcd"),
+        "-o",
+        str(tmp_path / "part.glb"),
+        "--units",
+        "mm",
+        "--method",
+        "poisson",
+        "--faces",
+        "2000",
+        "--reference",
+        str(samples_dir / "obj_06.stl"),
+        "--metrics",
+        str(tmp_path / "m.json"),
+    ]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    written = trimesh.load(tmp_path / "part.glb", force="mesh", process=False)
+    assert f"{len(written.faces)} faces" in result.stdout and len(written.faces) <= 2000
+    assert "vs reference: IoU 0." in result.stdout and "F@1% " in result.stdout
+    summary = json.loads((tmp_path / "m.json").read_text())["summary"]
+    assert summary["reference"]["iou"] > 0.8 and summary["watertight"] is True
+
+
+def test_the_default_method_reconstructs_the_shipped_aerial_samples(samples_dir, tmp_path):
+    """An aerial tile has no inside to close: the default (a part prior) hands it to a field that
+    follows an open surface, and says so.
+    """
+    for name in ("simple.las", "1.2-with-color.ptx"):
+        report = tmp_path / f"{name}.json"
+        args = [
+            "reconstruct",
+            str(samples_dir / name),
+            "-o",
+            str(tmp_path / f"{name}.glb"),
+            "--metrics",
+            str(report),
+        ]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        metrics = json.loads(report.read_text())
+        assert metrics["method_choice"]["requested"] == DEFAULT_METHOD
+        assert metrics["method_choice"]["used"] == metrics["method"] == "implicit-hoppe"
+        assert "open 2.5-D surface" in metrics["method_choice"]["reason"]
+        assert "method_chosen" in {w["code"] for w in metrics["summary"]["warnings"]}
+        assert metrics["mesh"]["watertight"]

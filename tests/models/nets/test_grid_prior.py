@@ -12,6 +12,7 @@ from models.nets.grid_prior import (
     get_grid_config,
     grid_inputs,
     query_terms,
+    widen_state,
 )
 
 from .conftest import sphere_points
@@ -84,6 +85,39 @@ def test_grid_sight_channels_are_zero_without_poses_and_mark_free_space_with_the
         (np.abs(centres[..., :2]) < [90.0, 50.0]).all(-1) & (centres[..., 2] > 10) & (centres[..., 2] < 70)
     )
     assert inside.sum() > 20 and with_sight[free][inside].max() == 0
+
+
+def test_grid_behind_channel_marks_the_occluded_inside_of_a_scanned_box():
+    unit, sight, transform = _box_scan_in_unit_sphere()
+    grid = grid_inputs(unit.points, unit.normals, sight, SMALL)
+    behind = grid[GRID_CHANNELS.index("behind")]
+    centres = transform.inverse_points(cell_centres(SMALL)).reshape(16, 16, 16, 3)
+    inside = (
+        (np.abs(centres[..., :2]) < [80.0, 40.0]).all(-1) & (centres[..., 2] > 15) & (centres[..., 2] < 65)
+    )
+    assert inside.sum() > 10 and behind[inside].mean() > 0.8
+    assert (behind * grid[GRID_CHANNELS.index("free")]).sum() == 0  # never both
+
+
+def test_a_widened_network_starts_out_computing_what_the_narrow_one_did():
+    narrow_config = GridPriorConfig.from_dict(
+        {**SMALL.to_dict(), "input_channels": 11, "global_context": False}
+    )
+    torch.manual_seed(0)
+    narrow = GridPriorNet(narrow_config).eval()
+    wide = GridPriorNet(SMALL).eval()
+    wide.load_state_dict(widen_state(narrow.state_dict(), wide))
+    grid = torch.rand(1, len(GRID_CHANNELS), 16, 16, 16)
+    queries = torch.rand(1, 50, 3) * 2 - 1
+    terms = torch.rand(1, 50, len(QUERY_TERMS))
+    with torch.no_grad():
+        assert torch.allclose(narrow(grid, queries, terms), wide(grid, queries, terms), atol=1e-5)
+
+
+def test_records_without_the_new_fields_describe_the_first_release():
+    record = {k: v for k, v in SMALL.to_dict().items() if k not in ("input_channels", "global_context")}
+    config = GridPriorConfig.from_dict(record)
+    assert config.input_channels == 11 and config.global_context is False
 
 
 def test_query_terms_are_clipped_cell_distances():

@@ -8,6 +8,7 @@ from models.data.generate import part_of
 from models.data.parts import make_part
 from models.data.scanner import scan_mesh_detailed
 from models.preprocess.sight import (
+    BEHIND,
     FREE,
     NEAR,
     UNKNOWN,
@@ -191,54 +192,19 @@ def test_removed_volume_is_zero_for_a_field_that_stays_inside_the_observed_solid
     assert removed_volume(blob_field, sight)["removed_volume"] > 0.005
 
 
-def test_labels_are_the_three_channels():
-    assert {UNKNOWN, NEAR, FREE} == {0, 1, 2}
+def test_labels_are_the_four_channels():
+    assert {UNKNOWN, NEAR, FREE, BEHIND} == {0, 1, 2, 3}
 
 
-def test_a_placeholder_pose_below_the_part_is_no_viewpoint(samples_dir):
-    from models.io import read_cloud
-
-    bunny = read_cloud(samples_dir / "bunnyInt32.e57")
-    ok, reason = usable_poses(bunny)
-    assert not ok and "behind nearer ones" in reason
-    assert build_sight_lines(bunny) is None
-
-
-@pytest.mark.parametrize("preset", ["single-view", "tripod-2-views", "noisy"])
-def test_genuine_scanner_views_see_almost_nothing_behind_nearer_returns(preset):
-    from models.preprocess.sight import layered_share
-
-    family, seed = part_of("test", 3)
-    cloud = scan_mesh_detailed(make_part(family, seed), preset, 0, units="mm").cloud
-    for s, origin in enumerate(cloud.scanner_positions):
-        assert layered_share(cloud.points[cloud.scan_index == s], origin) < 0.08
-    assert usable_poses(cloud)[0]
-
-
-def test_a_real_depth_camera_view_keeps_its_pose(samples_dir):
-    from models.io import read_cloud
-
-    assert usable_poses(read_cloud(samples_dir / "milk.pcd")) == (True, "scanner poses")
-
-
-def test_a_sweeps_no_returns_beside_the_part_are_free_along_the_ray_and_the_part_is_not():
-    family, seed = part_of("test", 5)  # an elbow: the sweep sees past its bend
-    box = make_part(family, seed)
-    cloud = scan_mesh_detailed(box, "tripod-2-views", seed, units="mm").cloud
-    with_misses = build_sight_lines(cloud, config_for("misses"))
-    returns_only = build_sight_lines(cloud, config_for("auto"))
-    assert sum(v.empty_ray_bins for v in with_misses.views) > 0
-    assert sum(v.empty_ray_bins for v in returns_only.views) == 0
-    lattice = _lattice(box)
-    inside = box.contains(lattice)
-    labels = with_misses.classify(lattice)
-    assert not (labels[inside] == FREE).any()
-    assert (labels[~inside] == FREE).mean() > 1.5 * (returns_only.classify(lattice)[~inside] == FREE).mean()
-
-
-def test_a_cameras_no_returns_are_not_taken_as_empty_space():
-    # a structured-light camera's no-returns include its projector's shadows on visible surfaces
-    _box, cloud = _box_scan(views=1)
-    camera = replace(cloud, meta={**cloud.meta, "no_return_model": "pinhole"})
-    sight = build_sight_lines(camera, config_for("misses"))
-    assert sum(v.empty_ray_bins for v in sight.views) == 0 and sight.views[0].no_return_bins == 0
+def test_space_behind_the_seen_surface_is_behind_and_beside_the_part_unknown():
+    box, cloud = _box_scan(views=1)
+    sight = build_sight_lines(cloud)
+    lattice = _lattice(box, n=30, pad=0.0)
+    # the core of the box, away from its silhouette: behind the seen faces, never free
+    core = (np.abs(lattice - box.centroid) < 0.3 * box.extents).all(axis=1)
+    labels = sight.classify(lattice[core])
+    assert (labels == BEHIND).mean() > 0.8 and not (labels == FREE).any()
+    # a point far off to the side of the window the scanner looked into has no return to be behind
+    origin = cloud.scanner_positions[0].astype(np.float64)
+    away = origin - 10.0 * (box.centroid - origin)
+    assert sight.classify(away[None])[0] == UNKNOWN

@@ -4,12 +4,15 @@ import numpy as np
 import pytest
 import torch
 
+from models.data.parts import LEGACY_FAMILIES
+from models.data.solids import SOLID_FAMILIES
 from models.errors import WeightsUnavailable
 from models.methods import GridOptions
 from models.nets.grid_method import GRID_RECORD, load_grid_prior, reconstruct_grid_prior, save_grid_weights
 from models.nets.grid_prior import GRID_CHANNELS, QUERY_TERMS, GridPriorNet, get_grid_config
 from models.structures import PointCloud
 from models.train.grid_prior import (
+    QUERY_MIX,
     TrainConfig,
     draw_spec,
     example_path,
@@ -17,6 +20,7 @@ from models.train.grid_prior import (
     generate,
     load_example,
     make_example,
+    prior_part_of,
     train,
 )
 
@@ -44,9 +48,19 @@ def test_example_holds_the_prepared_scan_and_labelled_queries(examples):
     assert e["grid"].shape == (len(GRID_CHANNELS), 16, 16, 16)
     assert e["queries"].shape == (6000, 3) and e["terms"].shape == (6000, len(QUERY_TERMS))
     assert np.abs(e["queries"].astype(np.float32)).max() <= TINY.half_extent + 1e-3
-    # a part fills a real share of its own box, and the uniform half is mostly outside
-    assert 0.05 < e["inside"].mean() < 0.7
-    assert e["inside"][3000:].mean() < 0.5
+    # the mix of QUERY_MIX in its order: near, uniform, unseen, interior
+    n = {k: int(round(v * 6000)) for k, v in QUERY_MIX.items()}
+    uniform = e["inside"][n["near"] : n["near"] + n["uniform"]]
+    interior = e["inside"][6000 - n["interior"] :]
+    assert 0.05 < e["inside"].mean() < 0.8
+    assert uniform.mean() < 0.5 and interior.mean() > 0.9
+
+
+def test_half_the_examples_are_solid_parts_and_every_family_is_drawn():
+    families = [prior_part_of("train", i)[0] for i in range(2 * len(LEGACY_FAMILIES))]
+    assert set(families[0::2]) == set(SOLID_FAMILIES) and set(families[1::2]) == set(LEGACY_FAMILIES)
+    seeds = [prior_part_of(split, 5)[1] for split in ("train", "val", "test")]
+    assert len(set(seeds)) == 3
 
 
 def test_specs_span_presets_random_scanners_budgets_and_missing_poses():
