@@ -384,6 +384,26 @@ def reference_metrics(
     return out
 
 
+def run_record(method: MethodSpec) -> dict:
+    """What made this result: the c2r3d version, the UTC time, and the weights' SHA-256 for a
+    method that ships weights (None for a classical one).
+    """
+    import datetime
+
+    from models.versions import c2r3d_version
+
+    weights = None
+    if method.ready is not None:
+        record = method.ready()
+        if isinstance(record, dict) and "sha256" in record:
+            weights = {"file": record.get("file"), "sha256": record["sha256"]}
+    return {
+        "c2r3d_version": c2r3d_version(),
+        "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "weights": weights,
+    }
+
+
 def metrics_summary(metrics: dict) -> dict:
     """The short block at the top of metrics.json: watertight, genus, volume (scan units cubed),
     the observed share of the surface, reference scores when there is a reference, and every
@@ -724,6 +744,7 @@ def reconstruct_object(
     inference = result.report.get("inference")  # learned methods: views, queries, anchor
     if inference:
         result_metrics["inference"] = dict(inference)
+    result_metrics["run"] = run_record(method)
     result_metrics = {"summary": metrics_summary(result_metrics), **result_metrics}
     return ReconstructionResult(
         mesh=mesh, metrics=result_metrics, completed=completed, timings=timings, up=up

@@ -26,6 +26,14 @@ def library_versions(names: tuple[str, ...] = RESULT_LIBRARIES) -> dict[str, str
     return versions
 
 
+def c2r3d_version() -> str:
+    """The installed c2r3d distribution's version ("unknown" when run from an uninstalled tree)."""
+    try:
+        return metadata.version("c2r3d")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def cpu_model() -> str:
     """``lscpu``'s model name (``platform.processor()`` when lscpu is missing), for the record of a
     training run or a bench result.

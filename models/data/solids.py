@@ -89,11 +89,12 @@ class RandomCsgParams:
 def _primitive(rng: np.random.Generator, size: float, centre: np.ndarray) -> Manifold:
     kind = int(rng.integers(3))
     dims = size * rng.uniform(0.35, 1.0, 3)
+    where = [float(c) for c in centre]
     if kind == 0:
-        return box(dims, centre)
+        return box([float(d) for d in dims], where)
     if kind == 1:
         axis = "xyz"[int(rng.integers(3))]
-        return cylinder(dims[0] / 2, dims[1], centre, axis=axis)
+        return cylinder(float(dims[0]) / 2, float(dims[1]), where, axis=axis)
     return Manifold.sphere(1.0, SEGMENTS).scale(tuple(float(d / 2) for d in dims)).translate(tuple(centre))
 
 

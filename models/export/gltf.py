@@ -83,7 +83,31 @@ def _primitive(builder: _Builder, mesh: Mesh, origin: np.ndarray) -> dict:
     indices = builder.add(
         np.asarray(mesh.faces, dtype=np.uint32).reshape(-1), "SCALAR", _UINT32, _ELEMENT_ARRAY_BUFFER
     )
-    return {"attributes": attributes, "indices": indices, "mode": 4}
+    return {"attributes": attributes, "indices": indices, "mode": 4, "material": 0}
+
+
+#: one plain PBR material, so importers that expect one (and viewers' lighting) have it
+DEFAULT_MATERIAL = {
+    "name": "c2r3d_default",
+    "pbrMetallicRoughness": {
+        "baseColorFactor": [0.78, 0.78, 0.8, 1.0],
+        "metallicFactor": 0.0,
+        "roughnessFactor": 0.6,
+    },
+}
+
+
+def asset_name(metadata: dict) -> str:
+    """The name of the mesh's node: the metadata's ``name``, else its source file's stem, else "mesh"."""
+    name = metadata.get("name") or Path(str(metadata.get("source") or "")).stem
+    return str(name) if name else "mesh"
+
+
+def generator() -> str:
+    """``asset.generator``: c2r3d and its version."""
+    from models.versions import c2r3d_version
+
+    return f"c2r3d {c2r3d_version()}"
 
 
 def root_node(frame: UpFrame, children: list[int]) -> dict:
@@ -137,17 +161,19 @@ def write_glb(
                 "extras": {"lod": k, "faces": int(len(level.faces)), "vertices": int(len(level.vertices))},
             }
         )
-        node: dict = {"name": "mesh" if k == 0 else f"mesh_lod{k}", "mesh": k}
+        name = asset_name(metadata)
+        node: dict = {"name": name if k == 0 else f"{name}_lod{k}", "mesh": k}
         if np.any(origin != 0.0):
             node["translation"] = [float(x) for x in origin]
         nodes.append(node)
     gltf: dict = {
-        "asset": {"version": "2.0", "generator": "c2r3d", "extras": metadata},
+        "asset": {"version": "2.0", "generator": generator(), "extras": metadata},
         "extras": metadata,
         "scene": 0,
         "scenes": [{"name": "c2r3d", "nodes": [0], "extras": metadata}],
         "nodes": nodes,
         "meshes": meshes,
+        "materials": [DEFAULT_MATERIAL],
     }
     if lower_levels:
         nodes[1]["extensions"] = {"MSFT_lod": {"ids": list(range(2, len(levels) + 1))}}

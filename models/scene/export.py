@@ -23,7 +23,7 @@ import numpy as np
 from models.errors import InvalidInput
 from models.export import ExportOptions, ExportResult, export, json_safe
 from models.export.frame import DEFAULT_FRAME, UpFrame
-from models.export.gltf import _Builder, _primitive, root_node, write_document
+from models.export.gltf import DEFAULT_MATERIAL, _Builder, _primitive, generator, root_node, write_document
 from models.export.metadata import GENERATOR
 from models.export.units import float32_origin, scale_to_metres
 from models.structures import Mesh
@@ -72,12 +72,13 @@ def write_scene_glb(
         {"generator": GENERATOR, **metadata, "units": "m", "frame": "scan", "up": frame.to_dict()}
     )
     gltf = {
-        "asset": {"version": "2.0", "generator": "c2r3d", "extras": meta},
+        "asset": {"version": "2.0", "generator": generator(), "extras": meta},
         "extras": meta,
         "scene": 0,
         "scenes": [{"name": "scene", "nodes": [0], "extras": meta}],
         "nodes": nodes,
         "meshes": meshes,
+        "materials": [DEFAULT_MATERIAL],
     }
     tmp = path.with_name(f".tmp{os.getpid()}-{path.name}")
     try:

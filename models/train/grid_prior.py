@@ -211,8 +211,8 @@ def _draw_queries(
     parts.append(pool[keep][: counts["unseen"]])
 
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    pool = rng.uniform(lo, hi, (4 * counts["interior"], 3))
-    parts.append(pool[inside_mesh(vertices, faces, pool)][: counts["interior"]])
+    box_pool = rng.uniform(lo, hi, (4 * counts["interior"], 3))
+    parts.append(box_pool[inside_mesh(vertices, faces, box_pool)][: counts["interior"]])
 
     short = queries - sum(len(p) for p in parts)
     if short > 0:

@@ -71,9 +71,23 @@ def check_range(request: Request, response: Response, size: int, name: str) -> N
         raise RangeNotSatisfiable(name, size) from None
 
 
+def not_modified(request: Request, etag: str) -> bool:
+    """RFC 9110 13.1.2: ``If-None-Match`` is ``*`` (any current representation) or lists a tag
+    equal to ``etag`` by weak comparison (``W/"x"`` matches ``"x"``).
+    """
+    header = request.headers.get("if-none-match")
+    if header is None:
+        return False
+    tags = [t.strip() for t in header.split(",") if t.strip()]
+    if "*" in tags:
+        return True
+    opaque = etag.removeprefix("W/")
+    return any(t.removeprefix("W/") == opaque for t in tags)
+
+
 def file_response(request: Request, path, etag: str, media_type: str, filename: str) -> Response:
     """FileResponse (streams, answers Range with 206) plus conditional GET on the ETag."""
-    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+    if not_modified(request, etag):
         return Response(status_code=304, headers={"ETag": etag})
     stat = os.stat(path)
     response = FileResponse(
@@ -93,7 +107,7 @@ def stream_response(request: Request, store, key: str, etag: str, media_type: st
     streamed from the store, one ``Range`` -> 206 (one ranged GetObject). Several ranges are
     answered with the whole object (200), which RFC 9110 allows.
     """
-    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+    if not_modified(request, etag):
         return Response(status_code=304, headers={"ETag": etag})
     size, _ = store.stat(key)
     headers = {
@@ -103,6 +117,9 @@ def stream_response(request: Request, store, key: str, etag: str, media_type: st
         "Content-Disposition": f'attachment; filename="{filename}"',
     }
     check_range(request, Response(headers={"ETag": etag}), size, filename)
+    if request.method == "HEAD":
+        headers["Content-Length"] = str(size)
+        return Response(status_code=200, media_type=media_type, headers=headers)
     http_range, if_range = request.headers.get("range"), request.headers.get("if-range")
     ranges = []
     if http_range is not None and (if_range is None or if_range == etag):
@@ -135,6 +152,27 @@ def get_artifact(
     format (glb, ply, obj, stl, usdz, usd), ``completed.ply``, ``metrics.json``, ``preview.png``;
     with ``mode=all`` also ``objects/NN/mesh.<ext>`` (+ LODs) and ``scene.glb``.
     """
+    return artifact_response(job_id, name, request, session, store, tenant)
+
+
+@router.head(
+    "/jobs/{job_id}/artifacts/{name:path}",
+    response_class=Response,
+    responses={
+        200: {"description": "the artifact's headers (size, ETag, type), no body"},
+        304: {"description": "not modified"},
+        **errors(401, 404, 409),
+    },
+)
+def head_artifact(
+    job_id: str, name: str, request: Request, session: SessionDep, store: StoreDep, tenant: TenantDep
+) -> Response:
+    """The headers a GET of the artifact would answer with (Content-Length, ETag, Content-Type), no body."""
+    return artifact_response(job_id, name, request, session, store, tenant)
+
+
+def artifact_response(job_id: str, name: str, request: Request, session, store, tenant) -> Response:
+    """The GET or HEAD answer for one artifact (conditional, ranged, streamed)."""
     artifact = artifact_of(jobs.get_job(session, tenant, job_id), name)
     if not isinstance(store, LocalArtifactStore):
         etag = f'"{artifact["sha256"]}"'

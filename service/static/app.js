@@ -11,7 +11,8 @@ const $ = (sel) => document.querySelector(sel);
 const ACTIVE = new Set(["queued", "running"]);
 const POLL_ACTIVE_MS = 1000;
 const POLL_IDLE_MS = 5000;
-const OUTPUTS = "glb,ply,completed,metrics,preview";
+// what the viewer needs beside the chosen mesh formats
+const VIEWER_OUTPUTS = ["completed", "metrics", "preview"];
 const INPUT_COLOR = 0xffa64d;
 const COMPLETED_COLOR = 0x4dd2ff;
 const DISTANCE_ATTRIBUTE = "_distance_to_scan"; // GLTFLoader lower-cases unknown attribute names
@@ -64,7 +65,8 @@ async function loadMethods() {
       const m = methods.find((x) => x.name === select.value);
       $("#method-description").textContent = m ? m.description : "";
       const res = m?.options?.properties?.resolution;
-      if (res?.default) $("#resolution").placeholder = String(res.default);
+      $("#resolution").placeholder = res?.default ? String(res.default) : "default";
+      $("#resolution").disabled = !res;
     };
     select.addEventListener("change", describe);
     describe();
@@ -97,12 +99,19 @@ $("#submit-form").addEventListener("submit", async (ev) => {
   const button = $("#submit-button");
   button.disabled = true;
   try {
-    const jobs = await api.submit(state.files, {
+    const formats = [...document.querySelectorAll("#formats input:checked")].map((i) => i.value);
+    const options = {
       method: $("#method").value,
       completion: $("#completion").value,
-      resolution: $("#resolution").value || "128",
-      outputs: OUTPUTS,
-    });
+      outputs: [...formats, ...VIEWER_OUTPUTS].join(","),
+    };
+    // an empty field is left to the server's default (the method's own, or what the file says)
+    for (const name of ["resolution", "units", "up", "faces"]) {
+      const value = $(`#${name}`).value;
+      if (value) options[name] = value;
+    }
+    if ($("#lod").checked) options.lod = "true";
+    const jobs = await api.submit(state.files, options);
     // a batch answers its jobs in submission order; match by name anyway
     const byName = new Map(state.files.map((f) => [f.name, f]));
     for (const job of jobs) state.inputs.set(job.id, byName.get(job.input?.filename) || state.files[0]);

@@ -159,6 +159,15 @@ def changed_share(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b).max(axis=2) > 24).mean())
 
 
+def test_ui_pre_selects_the_registry_default_and_offers_the_export_fields(page, server):
+    from models.pipeline import DEFAULT_METHOD
+
+    page.wait_for_function("document.querySelectorAll('#method option').length > 0")
+    assert page.input_value("#method") == DEFAULT_METHOD
+    for field in ("#units", "#up", "#faces", "#lod", "#formats input[value=stl]"):
+        assert page.locator(field).count() == 1, field
+
+
 def test_ui_scan_to_mesh_in_the_browser(page, server, artifacts_dir):
     methods = page.eval_on_selector_all("#method option", "els => els.map(e => e.value)")
     assert "poisson" in methods

@@ -315,3 +315,18 @@ def test_export_glb_and_usd_stand_the_scan_up_on_the_viewers_up(tmp_path, up, us
     box = UsdGeom.BBoxCache(Usd.TimeCode.Default(), ["default"]).ComputeWorldBound(stage.GetPseudoRoot())
     size = np.asarray(box.ComputeAlignedRange().GetSize())
     assert np.isclose(size["XYZ".index(usd_axis)], 0.4) and np.isclose(size.sum(), 0.6)
+
+
+def test_glb_names_its_node_after_the_asset_and_carries_a_material_and_the_version(tmp_path):
+    from models.versions import c2r3d_version
+
+    paths = export_artifacts(
+        mc_bracket(24), tmp_path, formats=("glb",), lod=True, metadata={"source": "bracket_scan.e57"}
+    )
+    gltf = read_glb_json(paths["mesh.glb"])
+    names = [n["name"] for n in gltf["nodes"]]
+    assert names[:3] == ["scan_frame", "bracket_scan", "bracket_scan_lod1"]
+    assert gltf["asset"]["generator"] == f"c2r3d {c2r3d_version()}"
+    assert gltf["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] == 0.0
+    assert all(p["material"] == 0 for m in gltf["meshes"] for p in m["primitives"])
+    assert_conforming([paths["mesh.glb"]])

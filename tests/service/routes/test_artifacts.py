@@ -37,6 +37,30 @@ async def test_artifact_glb_loads_with_etag_and_304(client, done_job):
     assert again.status_code == 304 and again.content == b""
 
 
+async def test_if_none_match_star_and_weak_tags_answer_304(client, done_job):
+    job, sender = done_job
+    sender.run(job["id"])
+    url = f"/jobs/{job['id']}/artifacts/mesh.glb"
+    etag = (await client.get(url)).headers["etag"]
+    for header in ("*", f"W/{etag}", f'"other", {etag}', f'"other", W/{etag}'):
+        r = await client.get(url, headers={"If-None-Match": header})
+        assert r.status_code == 304 and r.headers["etag"] == etag, header
+    assert (await client.get(url, headers={"If-None-Match": '"other"'})).status_code == 200
+
+
+async def test_head_on_an_artifact_gives_its_headers_without_a_body(client, done_job):
+    job, sender = done_job
+    sender.run(job["id"])
+    url = f"/jobs/{job['id']}/artifacts/mesh.glb"
+    full = await client.get(url)
+    head = await client.head(url)
+    assert head.status_code == 200 and head.content == b""
+    assert head.headers["etag"] == full.headers["etag"]
+    assert int(head.headers["content-length"]) == len(full.content)
+    assert head.headers["content-type"] == "model/gltf-binary"
+    assert (await client.head(f"/jobs/{job['id']}/artifacts/nope.glb")).status_code == 404
+
+
 async def test_artifact_range_request_returns_206_slice(client, done_job):
     job, sender = done_job
     sender.run(job["id"])
