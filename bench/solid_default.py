@@ -41,6 +41,7 @@ from bench.quality import (
     group_table,
     parse_shard,
     plots,
+    row_label,
     scan_seed,
     summarise,
 )
@@ -55,7 +56,18 @@ RULE_PRESETS = ("tripod-2", "single-view", "sparse")
 SURFACE_TOLERANCE = 0.05
 SOLID_PRESETS = ("tripod-2-views", "single-view")
 QUICK_MESHES = ("obj_06", "plate_holes", "bunny", "abc7")
-COLUMNS = ("cd_l1", "f@1%", "nc", "iou", "hollow", "volume_ratio", "genus_ok", "unseen_r@1%", "watertight", "seconds")
+COLUMNS = (
+    "cd_l1",
+    "f@1%",
+    "nc",
+    "iou",
+    "hollow",
+    "volume_ratio",
+    "genus_ok",
+    "unseen_r@1%",
+    "watertight",
+    "seconds",
+)
 
 
 def solid_synthetic_cases(seeds_per_family: int = 2) -> list[Case]:
@@ -76,7 +88,9 @@ def solid_synthetic_cases(seeds_per_family: int = 2) -> list[Case]:
             for preset in SOLID_PRESETS:
                 scan = scan_mesh_detailed(mesh, preset, scan_seed(seed, preset, 0), units="mm")
                 cloud = scan.cloud.select(np.flatnonzero(~scan.is_floor))
-                cases.append(Case(f"{family} {k}", f"solid synthetic, {preset}", "solid-synthetic", cloud, reference))
+                cases.append(
+                    Case(f"{family} {k}", f"solid synthetic, {preset}", "solid-synthetic", cloud, reference)
+                )
     return cases
 
 
@@ -85,18 +99,19 @@ def verdict(by_group: dict) -> dict:
     share no higher than theirs, every mesh watertight, CD-L1 and F@1 % within
     ``SURFACE_TOLERANCE`` of ``grid-prior-v1``'s. ``passed``: every group passes.
     """
+    candidate, baselines = row_label(CANDIDATE, "auto"), [row_label(b, "auto") for b in BASELINES]
     groups: dict = {}
     for group, entries in by_group.items():
-        if group.startswith("solid synthetic") or CANDIDATE not in entries:
+        if group.startswith("solid synthetic") or candidate not in entries:
             continue
-        c = entries[CANDIDATE]
-        if not c.get("ok") or any(not entries.get(b, {}).get("ok") for b in BASELINES):
+        c = entries[candidate]
+        if not c.get("ok") or any(not entries.get(b, {}).get("ok") for b in baselines):
             groups[group] = {"passed": False, "why": "a candidate produced no mesh"}
             continue
-        v1 = entries["grid-prior-v1"]
+        v1 = entries[row_label("grid-prior-v1", "auto")]
         checks = {
-            "iou": all(c["iou"] > entries[b]["iou"] for b in BASELINES),
-            "hollow": all((c["hollow"] or 0.0) <= (entries[b]["hollow"] or 0.0) for b in BASELINES),
+            "iou": all(c["iou"] > entries[b]["iou"] for b in baselines),
+            "hollow": all((c["hollow"] or 0.0) <= (entries[b]["hollow"] or 0.0) for b in baselines),
             "watertight": c["watertight"] == 1.0 and c["ok"] == c["runs"],
             "cd_l1": c["cd_l1"] <= v1["cd_l1"] * (1 + SURFACE_TOLERANCE),
             "f@1%": c["f@1%"] >= v1["f@1%"] * (1 - SURFACE_TOLERANCE),
@@ -162,7 +177,9 @@ def main(argv: list[str] | None = None) -> dict:
     )
     result["baseline"] = "grid-prior-v1 (the first release) and implicit-hoppe, same inputs, same run"
     if shard != (0, 1):
-        print(f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)")
+        print(
+            f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"
+        )
         return result
     result["verdict"] = verdict(result["by_group"])
     result["by_family"] = summarise(result["rows"], "family")

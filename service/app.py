@@ -17,6 +17,7 @@ from fastapi import Depends, FastAPI, Request
 from fastapi.routing import APIRoute
 from prometheus_client import CollectorRegistry, Counter
 
+from models.versions import c2r3d_version
 from service.deps import RateLimiter, TenantDep
 from service.errors import install_error_handlers
 from service.health import JobStoreCollector
@@ -113,6 +114,13 @@ def document_extras(schema: dict) -> dict:
     body middleware, not by the route).
     """
     paths = schema["paths"]
+    # keys are optional on a keyless local server and required where keys exist (service.deps):
+    # declared so that Swagger's Authorize works and generated clients send the key
+    schema.setdefault("components", {})["securitySchemes"] = {
+        "ApiKeyHeader": {"type": "apiKey", "in": "header", "name": "X-API-Key"},
+        "BearerKey": {"type": "http", "scheme": "bearer", "description": "the API key as a bearer token"},
+    }
+    schema["security"] = [{"ApiKeyHeader": []}, {"BearerKey": []}, {}]
     operation_ids = {(p, m): op["operationId"] for p, ops in paths.items() for m, op in ops.items()}
     for (path, method, status), links in OPENAPI_LINKS.items():
         # a renamed route drops its links rather than breaking /openapi.json (the link test catches it)
@@ -199,7 +207,15 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
             uploads.sweep_expired_uploads(session, app.state.store, settings.upload_expiry_seconds)
         yield
 
-    app = FastAPI(title="C2R3D", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(
+        title="C2R3D",
+        version=c2r3d_version(),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        # operation ids are the route functions' names (get_job, get_artifact): what generated
+        # clients name their calls
+        generate_unique_id_function=lambda route: route.name,
+    )
     app.state.settings = settings
     app.state.store = get_store(settings.resolved_artifact_root)
     app.state.sender = sender or _LazyCelerySender(settings)

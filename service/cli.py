@@ -55,6 +55,24 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from models.versions import c2r3d_version
+
+        typer.echo(f"c2r3d {c2r3d_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True, help="print the version and exit"),
+    ] = False,
+) -> None:
+    """Scan-to-mesh for industrial digital twins."""
+
+
 @contextmanager
 def user_errors() -> Iterator[None]:
     """Turn a ``C2R3DError`` into ``c2r3d: error: [code] message`` on stderr and exit code 2."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from models.registry import METHODS
 from service import submission
 from service.deps import SenderDep, SessionDep, SettingsDep, StoreDep, SubmitterDep, TenantDep
 from service.routes.common import IdempotencyKey, errors
@@ -27,6 +28,8 @@ router = APIRouter()
 
 
 _OPTION_SCHEMA = inlined_schema(ReconstructCreate.model_json_schema())
+# the registry's names as an enum, so generated clients and Swagger offer the valid methods
+_OPTION_SCHEMA["properties"]["method"]["enum"] = list(METHODS)
 MULTIPART_BODY = {
     "requestBody": {
         "required": True,

@@ -284,7 +284,10 @@ def test_evaluate_a_metre_glb_against_a_millimetre_stl_needs_the_reference_units
         scores[name] = json.loads(target.read_text())
     glb, ply = scores["part.glb"], scores["part.ply"]
     assert glb["units"]["units"] == "m" and ply["units"]["units"] == "mm"
-    assert glb["compare"]["fscore@0.01"] > 0.9 and glb["compare"]["iou"] > 0.85
+    # the scores the reconstruction itself measured against the same CAD model
+    at_run = json.loads((out / "metrics.json").read_text())["reference"]
+    assert glb["compare"]["iou"] > 0.85
+    assert glb["compare"]["fscore@0.01"] == pytest.approx(at_run["fscore@0.01"], abs=0.05)
     # unit-cube metrics do not depend on the unit the two were brought into
     assert glb["compare"]["fscore@0.01"] == pytest.approx(ply["compare"]["fscore@0.01"], abs=0.02)
     assert glb["compare"]["iou"] == pytest.approx(ply["compare"]["iou"], abs=0.02)
@@ -346,3 +349,10 @@ def test_the_default_method_reconstructs_the_shipped_aerial_samples(samples_dir,
         assert "open 2.5-D surface" in metrics["method_choice"]["reason"]
         assert "method_chosen" in {w["code"] for w in metrics["summary"]["warnings"]}
         assert metrics["mesh"]["watertight"]
+
+
+def test_version_prints_the_installed_version():
+    from models.versions import c2r3d_version
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.stdout.strip() == f"c2r3d {c2r3d_version()}"

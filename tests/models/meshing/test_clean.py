@@ -1,7 +1,7 @@
 import numpy as np
 import trimesh
 
-from models.meshing import clean_mesh, is_watertight
+from models.meshing import clean_mesh, drop_enclosed_cavities, is_watertight
 from models.ops.topology import signed_volume
 from models.structures import Mesh
 
@@ -57,3 +57,16 @@ def test_clean_mesh_orients_a_cavity_wall_inward():
     total = signed_volume(out.vertices, out.faces)
     expected = 4 / 3 * np.pi * (1.0 - 0.125)
     assert abs(total - expected) / expected < 0.05
+
+
+def test_an_enclosed_cavity_is_filled_and_a_separate_body_kept():
+    outer, inner = _sphere(1.0), _sphere(0.5)
+    hollow = clean_mesh(_concat(outer, (inner[0], inner[1])))
+    solid = drop_enclosed_cavities(hollow)
+    assert is_watertight(solid)
+    expected = 4 / 3 * np.pi
+    assert abs(signed_volume(solid.vertices, solid.faces) - expected) / expected < 0.05
+    # a second body beside the first is not a cavity
+    beside = _sphere(0.5)
+    two = clean_mesh(_concat(outer, (beside[0] + [3.0, 0.0, 0.0], beside[1])))
+    assert len(drop_enclosed_cavities(two).faces) == len(two.faces)

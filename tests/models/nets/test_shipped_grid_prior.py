@@ -68,3 +68,33 @@ def test_shipped_grid_prior_needs_its_grid_and_its_local_terms(scene, monkeypatc
     without_terms = _iou(_field(net, prepared), queries, truth)
     assert full > without_grid + INPUT_MARGIN
     assert full > without_terms + INPUT_MARGIN
+
+
+#: the volume of a one-view reconstruction of a solid part may differ from the part's by this share
+SOLID_VOLUME_TOLERANCE = 0.2
+
+
+@pytest.fixture(scope="module")
+def one_view_solid():
+    """A smooth solid body of the test split's seed range (never trained on), one scanner view."""
+    from models.data.parts import make_part
+    from models.data.scanner import scan_mesh_detailed
+
+    mesh = make_part("organic", 3_000_003)
+    scan = scan_mesh_detailed(mesh, "single-view", 3, units="mm")
+    return mesh, scan.cloud.select(np.flatnonzero(~scan.is_floor))
+
+
+@pytest.mark.parametrize("method, closes", [("grid-prior", True), ("grid-prior-v1", False)])
+def test_a_solid_part_seen_from_one_side_comes_out_solid(one_view_solid, method, closes):
+    """The shipped prior fills in the unseen side of a solid part; its first release, trained on
+    thin-walled parts only, leaves a shell (the test would fail with those weights).
+    """
+    from models.pipeline import ReconstructOptions
+    from models.reconstruct import reconstruct
+
+    mesh, cloud = one_view_solid
+    result = reconstruct(cloud, ReconstructOptions(method=method, metric_points=5_000))
+    assert result.metrics["mesh"]["watertight"]
+    ratio = result.metrics["mesh"]["volume"] / mesh.volume
+    assert (abs(ratio - 1.0) <= SOLID_VOLUME_TOLERANCE) is closes, ratio

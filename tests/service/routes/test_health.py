@@ -144,3 +144,27 @@ def test_weights_check_loads_the_default_methods_weights(settings, monkeypatch):
     assert "cannot run" in health.check_weights(settings)
     with pytest.raises(WeightsUnavailable):
         health.check_weights(settings.model_copy(update={"require_weights": True}))
+
+
+async def test_openapi_declares_the_key_schemes_readable_ids_and_the_method_enum(client):
+    from models.registry import METHODS
+
+    spec = (await client.get("/openapi.json")).json()
+    schemes = spec["components"]["securitySchemes"]
+    assert schemes["ApiKeyHeader"] == {"type": "apiKey", "in": "header", "name": "X-API-Key"}
+    assert schemes["BearerKey"]["scheme"] == "bearer"
+    assert {"ApiKeyHeader": []} in spec["security"]
+    ids = [op["operationId"] for ops in spec["paths"].values() for op in ops.values()]
+    assert len(ids) == len(set(ids)) and {"reconstruct", "get_job", "get_artifact", "head_artifact"} <= set(
+        ids
+    )
+    body = spec["paths"]["/reconstruct"]["post"]["requestBody"]["content"]["multipart/form-data"]["schema"]
+    assert body["properties"]["method"]["enum"] == list(METHODS)
+
+
+async def test_methods_names_the_default_the_web_page_pre_selects(client):
+    from models.pipeline import DEFAULT_METHOD
+
+    listing = (await client.get("/methods")).json()
+    assert listing["default"] == DEFAULT_METHOD
+    assert DEFAULT_METHOD in {m["name"] for m in listing["data"]}
