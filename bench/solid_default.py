@@ -5,9 +5,10 @@
     python -m bench.solid_default                       # then: publishes from the row cache
     python -m bench.solid_default --quick               # 4 real meshes, tripod-2 and single-view
 
-Candidates, in one run on the same inputs: ``grid-prior`` (the current weights), ``grid-prior-v1``
-(the first release, trained on thin-walled parts) and ``implicit-hoppe`` (the classical field),
-each with the product's defaults (``refine=auto``, lines of sight when the scan has poses).
+Candidates, in one run on the same inputs: ``grid-prior-solid`` (the solid release), ``grid-prior``
+(the default's weights, the first release, trained on thin-walled parts) and ``implicit-hoppe`` (the
+classical field), each with the product's defaults (``refine=auto``, lines of sight when the scan has
+poses).
 
 Inputs (ADR 0037's rule):
 
@@ -30,7 +31,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench.env import FIGURES, RESULTS, publish
+from bench.env import FIGURES, RESULTS, ROOT, publish
 from bench.quality import (
     FULL,
     Case,
@@ -49,8 +50,9 @@ from bench.real_meshes import DATA_ROOT, real_cases
 from models.structures import Mesh
 
 OUT = RESULTS / "solid_default.json"
+DOC = ROOT / "docs" / "solid_default.md"
 ROW_CACHE = RESULTS / "cache" / "solid_default"
-CANDIDATE, BASELINES = "grid-prior", ("grid-prior-v1", "implicit-hoppe")
+CANDIDATE, BASELINES = "grid-prior-solid", ("grid-prior", "implicit-hoppe")
 RULE_PRESETS = ("tripod-2", "single-view", "sparse")
 #: the largest loss of CD-L1 and F@1 % against today's weights the rule allows
 SURFACE_TOLERANCE = 0.05
@@ -97,7 +99,7 @@ def solid_synthetic_cases(seeds_per_family: int = 2) -> list[Case]:
 def verdict(by_group: dict) -> dict:
     """ADR 0037's rule per rule group: the candidate's mean IoU above both baselines', its hollow
     share no higher than theirs, every mesh watertight, CD-L1 and F@1 % within
-    ``SURFACE_TOLERANCE`` of ``grid-prior-v1``'s. ``passed``: every group passes.
+    ``SURFACE_TOLERANCE`` of the default's (``BASELINES[0]``). ``passed``: every group passes.
     """
     candidate, baselines = row_label(CANDIDATE, "auto"), [row_label(b, "auto") for b in BASELINES]
     groups: dict = {}
@@ -108,7 +110,7 @@ def verdict(by_group: dict) -> dict:
         if not c.get("ok") or any(not entries.get(b, {}).get("ok") for b in baselines):
             groups[group] = {"passed": False, "why": "a candidate produced no mesh"}
             continue
-        v1 = entries[row_label("grid-prior-v1", "auto")]
+        v1 = entries[baselines[0]]
         checks = {
             "iou": all(c["iou"] > entries[b]["iou"] for b in baselines),
             "hollow": all((c["hollow"] or 0.0) <= (entries[b]["hollow"] or 0.0) for b in baselines),
@@ -142,6 +144,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--data-root", type=Path, default=DATA_ROOT)
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--figures", type=Path, default=FIGURES)
+    parser.add_argument("--doc", type=Path, default=DOC, help="the generated tables page")
     parser.add_argument("--shard", help="i/n: measure every n-th input from the i-th into the cache only")
     parser.add_argument("--fresh", action="store_true", help="measure every row again")
     parser.add_argument("--cache", type=Path, default=ROW_CACHE)
@@ -175,7 +178,7 @@ def main(argv: list[str] | None = None) -> dict:
         "share with genus within the reference's +-2; unseen_r@1% = share of the reference surface no "
         "scanner saw within 1 % of the mesh"
     )
-    result["baseline"] = "grid-prior-v1 (the first release) and implicit-hoppe, same inputs, same run"
+    result["baseline"] = "grid-prior (the default's weights) and implicit-hoppe, same inputs, same run"
     if shard != (0, 1):
         print(
             f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"
@@ -183,7 +186,25 @@ def main(argv: list[str] | None = None) -> dict:
         return result
     result["verdict"] = verdict(result["by_group"])
     result["by_family"] = summarise(result["rows"], "family")
-    return publish(result, args, plots, markdown)
+    published = publish(result, args, plots, markdown)
+    if not args.quick:
+        write_tables(published, args.doc)
+    return published
+
+
+def write_tables(result: dict, path: Path) -> Path:
+    """The run's tables as a markdown page (generated: rerun the bench to change it)."""
+    machine = result.get("machine", {})
+    head = (
+        "# Solid parts: the decision run of ADR 0037 (generated)\n\n"
+        f"Written by `python -m bench.solid_default` from `bench/results/solid_default.json`: commit "
+        f"{result.get('commit')}, {result.get('utc')}, machine {machine}, "
+        f"{len(result['rows'])} rows, {result['config']['resolution']}^3, "
+        f"{result['config']['metric_points']} metric samples. Convention: {result['convention']}. "
+        f"Baselines: {result['baseline']}. Prose and decision: [solid_parts.md](solid_parts.md).\n\n"
+    )
+    path.write_text(head + markdown(result) + "\n")
+    return path
 
 
 if __name__ == "__main__":

@@ -103,13 +103,14 @@ _SPECS = (
         options=GridOptions,
     ),
     MethodSpec(
-        name="grid-prior-v1",
-        run=LazyCallable("models.nets.grid_method:reconstruct_grid_prior", release="v1"),
-        description="the grid prior's first release (trained on thin-walled parts only, no behind "
-        "channel, no global code): the baseline the current prior is measured against",
+        name="grid-prior-solid",
+        run=LazyCallable("models.nets.grid_method:reconstruct_grid_prior", release="solid"),
+        description="grid prior trained on solid and thin-walled parts, with a behind-the-surface "
+        "channel and a global code: closes solid parts seen from one side (ADR 0037; opt-in)",
         needs_normals=True,
         learned=True,
         uses_sight_lines=True,
+        ready=LazyCallable("models.nets.weights:grid_prior_record", release="solid"),
         options=GridOptions,
     ),
     MethodSpec(

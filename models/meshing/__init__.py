@@ -1,6 +1,6 @@
 """Occupancy -> mesh: dense and coarse-to-fine grids, marching cubes, clean-up."""
 
-from models.meshing.clean import clean_mesh, is_watertight
+from models.meshing.clean import clean_mesh, drop_enclosed_cavities, is_watertight
 from models.meshing.extract import (
     MeshingConfig,
     MeshingResult,
@@ -15,6 +15,7 @@ __all__ = [
     "MeshingResult",
     "Occupancy",
     "clean_mesh",
+    "drop_enclosed_cavities",
     "extract_coarse_to_fine",
     "extract_dense",
     "is_watertight",

@@ -102,6 +102,27 @@ def clean_mesh(mesh: Mesh, min_component_share: float = 0.01) -> Mesh:
     return Mesh(vertices=v, faces=np.ascontiguousarray(f, dtype=np.int64), units=mesh.units)
 
 
+def drop_enclosed_cavities(mesh: Mesh) -> Mesh:
+    """``mesh`` without its cavity walls (components enclosed by an odd number of others).
+
+    A scanner never sees inside a closed solid, so a void a field encloses there is the field's
+    guess, not something measured: a digital twin's volume, mass and sections should not carry it.
+    ``mesh``: as ``clean_mesh`` returns it (cavity walls oriented inward).
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0:
+        return mesh
+    n_comp, labels = face_components(f)
+    if n_comp < 2:
+        return mesh
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    cavity = nesting_depths(v, f, labels, n_comp) % 2 == 1
+    if not cavity.any():
+        return mesh
+    v, f = merge_vertices(v, f[~cavity[labels]])
+    return Mesh(vertices=v, faces=np.ascontiguousarray(f, dtype=np.int64), units=mesh.units)
+
+
 def is_watertight(mesh: Mesh) -> bool:
     """Closed and consistently wound after welding coincident vertices (every edge has exactly
     two faces, traversing it in opposite directions).

@@ -17,10 +17,23 @@ import torch
 
 from models.baselines.implicit import meshing_config
 from models.errors import ReconstructionFailed, WeightsUnavailable
-from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
+from models.meshing import (
+    MeshingConfig,
+    Occupancy,
+    clean_mesh,
+    drop_enclosed_cavities,
+    extract_coarse_to_fine,
+)
 from models.methods import GridOptions, MethodResult, ProgressFn, no_progress
 from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
-from models.nets.weights import DEFAULT_CHECKPOINT_DIR, GRID_FILE, GRID_RECORD, grid_prior_record, sha256_file
+from models.nets.weights import (
+    DEFAULT_CHECKPOINT_DIR,
+    GRID_FILE,
+    GRID_RECORD,
+    SOLID_DIR,
+    grid_prior_record,
+    sha256_file,
+)
 from models.structures import PointCloud
 
 
@@ -96,11 +109,8 @@ def grid_meshing_config(resolution: int) -> MeshingConfig:
     return replace(meshing_config(resolution), chunk_size=131_072)
 
 
-#: earlier releases of the weights, kept beside the current ones as benchmark baselines
-RELEASES: dict[str, Path] = {
-    "current": DEFAULT_CHECKPOINT_DIR,
-    "v1": DEFAULT_CHECKPOINT_DIR / "grid_prior_v1",
-}
+#: the weights each release of the method reads (``grid-prior``: current, ``grid-prior-solid``: solid)
+RELEASES: dict[str, Path] = {"current": DEFAULT_CHECKPOINT_DIR, "solid": DEFAULT_CHECKPOINT_DIR / SOLID_DIR}
 
 
 def reconstruct_grid_prior(
@@ -129,6 +139,8 @@ def reconstruct_grid_prior(
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the grid prior's field has no surface")
     mesh = clean_mesh(result.mesh)
+    if release == "solid":  # a solid prior's enclosed voids are guesses; the default stays as it shipped
+        mesh = drop_enclosed_cavities(mesh)
     if carved is not None and params.sight is not None:
         params.sight.usage.update(carved.report())
     info = {

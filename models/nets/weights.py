@@ -18,6 +18,8 @@ DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "weights"
 GRID_FILE = "grid_prior.pt"
 GRID_RECORD = "grid_prior.json"
 GRID_HINT = "train with `python -m models.train.grid_prior` and export with `export`"
+#: the folder (under the weights folder) of the solid release of the grid prior (ADR 0037)
+SOLID_DIR = "grid_prior_solid"
 
 
 def sha256_file(path: Path) -> str:
@@ -29,11 +31,12 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def grid_prior_record(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> dict:
+def grid_prior_record(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR, release: str = "current") -> dict:
     """The grid prior's record (config, SHA-256, provenance) once its weights file matches it;
-    ``WeightsUnavailable`` saying what is wrong otherwise.
+    ``WeightsUnavailable`` saying what is wrong otherwise. ``release="solid"`` reads the solid
+    release's folder instead of ``checkpoint_dir``.
     """
-    checkpoint_dir = Path(checkpoint_dir)
+    checkpoint_dir = Path(checkpoint_dir) if release == "current" else DEFAULT_CHECKPOINT_DIR / SOLID_DIR
     record_path, path = checkpoint_dir / GRID_RECORD, checkpoint_dir / GRID_FILE
     if not record_path.is_file() or not path.is_file():
         raise WeightsUnavailable(f"grid prior weights missing in {checkpoint_dir} ({GRID_HINT})")

@@ -12,8 +12,8 @@ from bench.solid_default import verdict
 from models.structures import Mesh
 
 CAND, V1, HOPPE = (
+    row_label("grid-prior-solid", "auto"),
     row_label("grid-prior", "auto"),
-    row_label("grid-prior-v1", "auto"),
     row_label("implicit-hoppe", "auto"),
 )
 

@@ -85,10 +85,10 @@ def one_view_solid():
     return mesh, scan.cloud.select(np.flatnonzero(~scan.is_floor))
 
 
-@pytest.mark.parametrize("method, closes", [("grid-prior", True), ("grid-prior-v1", False)])
+@pytest.mark.parametrize("method, closes", [("grid-prior-solid", True), ("grid-prior", False)])
 def test_a_solid_part_seen_from_one_side_comes_out_solid(one_view_solid, method, closes):
-    """The shipped prior fills in the unseen side of a solid part; its first release, trained on
-    thin-walled parts only, leaves a shell (the test would fail with those weights).
+    """The solid release fills in the unseen side of a solid part; the default's weights, trained
+    on thin-walled parts only, leave a shell (the test fails with them).
     """
     from models.pipeline import ReconstructOptions
     from models.reconstruct import reconstruct
@@ -97,4 +97,4 @@ def test_a_solid_part_seen_from_one_side_comes_out_solid(one_view_solid, method,
     result = reconstruct(cloud, ReconstructOptions(method=method, metric_points=5_000))
     assert result.metrics["mesh"]["watertight"]
     ratio = result.metrics["mesh"]["volume"] / mesh.volume
-    assert (abs(ratio - 1.0) <= SOLID_VOLUME_TOLERANCE) is closes, ratio
+    assert bool(abs(ratio - 1.0) <= SOLID_VOLUME_TOLERANCE) is closes, ratio
