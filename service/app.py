@@ -166,6 +166,10 @@ class _LazyCelerySender:
         self._send(job_id)
 
 
+#: the HTTP methods counted by name in ``c2r3d_http_requests``; any other is counted as "other"
+KNOWN_HTTP_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+
+
 class _RequestCounter:
     """Pure ASGI middleware counting responses by method, route template and status."""
 
@@ -187,7 +191,9 @@ class _RequestCounter:
         finally:
             route = scope.get("route")
             path = getattr(route, "path", "unmatched")
-            self.counter.labels(scope["method"], path, str(status["code"])).inc()
+            # labels from a closed set: a made-up method or path must not add a series per request
+            method = scope["method"] if scope["method"] in KNOWN_HTTP_METHODS else "other"
+            self.counter.labels(method, path, str(status["code"])).inc()
 
 
 def create_app(settings: Settings | None = None, *, sender: TaskSender | None = None) -> FastAPI:

@@ -228,3 +228,22 @@ def test_submit_resumes_an_earlier_upload_after_its_stored_parts(server, tmp_pat
     )
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["input"]["bytes"] == len(data)
+
+
+def test_submit_wait_without_out_writes_to_the_working_directory_not_beside_the_scan(
+    server, tmp_path, monkeypatch
+):
+    url, _ = server
+    store = tmp_path / "scans"
+    store.mkdir()
+    scan = write_scan(store / "part.ply", n=300)
+    store.chmod(0o555)  # a read-only scan store
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    try:
+        result = CliRunner().invoke(cli, ["submit", str(scan), "--server", url, "--wait"])
+    finally:
+        store.chmod(0o755)
+    assert result.exit_code == 0, result.output
+    assert (work / "part.glb").is_file() and not (store / "part.glb").exists()

@@ -68,6 +68,20 @@ async def test_metrics_exposes_jobs_by_state_and_stage_seconds(client, sender, t
     assert 'c2r3d_http_requests_total{method="POST",route="/reconstruct",status="202"} 2.0' in text
 
 
+async def test_made_up_http_methods_and_paths_add_no_metric_series(client):
+    before = (await client.get("/metrics")).text
+    for k in range(30):
+        await client.request(f"BREW{k}", "/healthz")
+        await client.get(f"/no/such/path/{k}")
+    text = (await client.get("/metrics")).text
+    assert "BREW" not in text and "/no/such/path" not in text
+    series = [line for line in text.splitlines() if line.startswith("c2r3d_http_requests_total")]
+    assert (
+        len(series)
+        <= len([line for line in before.splitlines() if line.startswith("c2r3d_http_requests_total")]) + 4
+    )
+
+
 async def test_methods_lists_registry_with_option_schemas(client):
     body = (await client.get("/methods")).json()
     names = [m["name"] for m in body["data"]]
