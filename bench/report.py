@@ -333,6 +333,7 @@ QUALITY_TITLES = {
     "quality_grid_candidate": "Fine-tuning check, synthetic split: the fine-tuned candidate (ADR 0004)",
     "quality_grid": "Synthetic test split: grid-prior against the baselines (ADR 0004, refine off)",
     "quality_grid_refine": "Synthetic test split: grid-prior with its default refinement",
+    "solid_default": "Solid parts: grid-prior-solid, the default and implicit-hoppe (ADR 0037's decision run)",
 }
 #: headline metrics against Poisson (which way is better: ``bench.quality.LOWER_IS_BETTER``)
 HEADLINE_METRICS = ("cd_l1", "f@1%", "nc", "iou")
@@ -734,6 +735,7 @@ RENDERERS: dict[str, Callable[[Result, Path], Section]] = {
     "train_sweep": render_train_sweep,
     "refine_variants": render_refine_variants,
     "real_meshes": render_quality,
+    "solid_default": render_quality,
     "sight_lines": render_sight_lines,
 }
 

@@ -265,8 +265,9 @@ def reconstruct(
                 )
             report = {
                 **result.metrics,
-                "source": {"path": str(scan), "format": cloud.source_format, "load_seconds": load_seconds},
-                "outputs": [str(p) for p in written],
+                # file names, not machine paths: the metrics travel with the mesh to other machines
+                "source": {"name": scan.name, "format": cloud.source_format, "load_seconds": load_seconds},
+                "outputs": [p.name for p in written],
                 "export": export_report,
             }
             if metrics is not None:

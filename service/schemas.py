@@ -628,3 +628,77 @@ def upload_public(upload, parts: dict[int, int], part_size_limit: int, base: str
             "commit": f"{base}/uploads/{upload.id}/commit",
         },
     )
+
+
+class MetricsWarning(BaseModel):
+    """One thing a user should read before trusting a mesh (``thin_shell``, ``up_assumed``, ...)."""
+
+    code: str
+    message: str
+
+
+class MetricsReferenceSummary(BaseModel):
+    """The reference scores of a job that had a reference (unit cube of the reference)."""
+
+    iou: float | None
+    chamfer_l1: float
+    fscore_at_1pct: float | None = Field(alias="fscore@0.01")
+    volume_ratio: float | None = Field(description="enclosed volume over the reference's (winding numbers)")
+    genus_error: int | None
+
+
+class MetricsSummary(BaseModel):
+    """The block at the top of every metrics.json."""
+
+    method: str
+    watertight: bool
+    genus: int | None = Field(description="None unless the mesh is one closed surface")
+    volume: float | None = Field(description="in the scan's units cubed; None for an open mesh")
+    units: str
+    shell_thickness_relative: float | None = Field(
+        description="median distance from the surface inwards to the next surface, over the longest extent"
+    )
+    observed_surface_share: float | None
+    up: str | list[float] | None
+    up_source: str | None
+    reference: MetricsReferenceSummary | None = None
+    warnings: list[MetricsWarning]
+
+
+class MetricsDocument(BaseModel):
+    """A job's metrics.json (artifact ``metrics.json``; the CLI's ``--metrics``): the summary, then
+    the sections every reconstruction writes. Sections not named here may be added; the named ones
+    are always present.
+    """
+
+    model_config = ConfigDict(extra="allow")
+
+    summary: MetricsSummary
+    method: str
+    method_choice: dict = Field(
+        description="requested, used and why (an open 2.5-D scan runs another method)"
+    )
+    units: str
+    mesh: dict = Field(description="topology, area, volume (models.metrics.quality.mesh_quality)")
+    solidity: dict = Field(description="volume, genus, shell thickness, warnings (models.metrics.solidity)")
+    up: dict = Field(description="the up vector, its axis, source and both matrices")
+    timings: dict = Field(description="seconds per stage")
+    run: dict = Field(description="c2r3d version, UTC time, the weights' SHA-256")
+
+
+class JobMetricsDocument(BaseModel):
+    """A service job's ``metrics.json`` artifact: the summary first, the job, then the pipeline's
+    metrics (``MetricsDocument``, what the CLI's ``--metrics`` writes) and the export report.
+    """
+
+    model_config = ConfigDict(extra="allow")
+
+    summary: MetricsSummary
+    job_id: str
+    method: str
+    options: dict
+    input: str | None
+    metrics: MetricsDocument
+    timings: dict
+    export: dict
+    artifacts: list[str]

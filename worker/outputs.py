@@ -113,7 +113,9 @@ def write_outputs(
         render_preview(result.mesh.vertices, result.mesh.faces, files["preview.png"])
     if "metrics" in outputs:
         files["metrics.json"] = scratch / "metrics.json"
+        # the summary first, as in the CLI's metrics.json (service.schemas.JobMetricsDocument)
         document = {
+            "summary": metrics.get("summary"),
             "job_id": job.id,
             "method": job.method,
             "options": job.options,
@@ -123,7 +125,7 @@ def write_outputs(
             "export": export_report,
             "artifacts": sorted(files),
         }
-        files["metrics.json"].write_text(json.dumps(document, indent=2, sort_keys=True))
+        files["metrics.json"].write_text(json.dumps(document, indent=2))
     artifacts = {}
     for name, path in files.items():
         key = f"{prefix}/{name}"

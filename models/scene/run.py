@@ -185,6 +185,7 @@ def reconstruct_scene(
     }
     metrics["solidity"] = solidity(local, cloud.units, metrics["mesh"])
     metrics["method_choice"] = objects[0].metrics["method_choice"]
+    metrics["run"] = objects[0].metrics["run"]
     metrics = {"summary": metrics_summary(metrics), **metrics}
     return ReconstructionResult(
         mesh=mesh, metrics=metrics, completed=None, timings=timings, objects=tuple(objects), up=up

@@ -11,8 +11,10 @@ from service.routes.common import errors
 from service.schemas import (
     CheckPublic,
     HealthPublic,
+    JobMetricsDocument,
     MethodList,
     MethodPublic,
+    MetricsDocument,
     ReadyPublic,
     UnavailablePublic,
     method_options_schema,
@@ -44,6 +46,20 @@ def readyz(settings: SettingsDep, store: StoreDep) -> ReadyPublic:
 def metrics(request: Request) -> Response:
     """Prometheus text format: jobs by state, queue depth, stage seconds, HTTP requests."""
     return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
+
+
+@router.get("/schemas/metrics.json", response_model=dict)
+def metrics_schema() -> dict:
+    """The JSON Schema of a job's ``metrics.json`` artifact (docs/schemas/job-metrics.schema.json)."""
+    return JobMetricsDocument.model_json_schema(by_alias=True)
+
+
+@router.get("/schemas/pipeline-metrics.json", response_model=dict)
+def pipeline_metrics_schema() -> dict:
+    """The JSON Schema of the CLI's ``--metrics`` file, the artifact's ``metrics`` section
+    (docs/schemas/metrics.schema.json).
+    """
+    return MetricsDocument.model_json_schema(by_alias=True)
 
 
 @router.get("/methods", response_model=MethodList)

@@ -96,7 +96,9 @@ def test_reconstruct_writes_the_metrics_json_with_reference_metrics(part_run):
     assert metrics["reference"]["chamfer_l1"] < 0.02 and metrics["reference"]["iou"] > 0.85
     assert metrics["reference_metric"]["fscore@1cm"] > 0.95
     assert set(metrics["timings"]) >= {"clean", "normalise", "reconstruct", "metrics", "total"}
-    assert metrics["outputs"] == [str(out / "part.glb"), str(out / "part.ply")]
+    # names, never this machine's paths
+    assert metrics["outputs"] == ["part.glb", "part.ply"] and metrics["source"]["name"] == "4096_obj_06.pcd"
+    assert str(out) not in (out / "metrics.json").read_text()
 
 
 def test_reconstruct_real_quickstart_scan_gives_a_watertight_glb_in_the_scan_frame(samples_dir, tmp_path):

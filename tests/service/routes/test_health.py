@@ -182,3 +182,27 @@ async def test_methods_names_the_default_the_web_page_pre_selects(client):
     listing = (await client.get("/methods")).json()
     assert listing["default"] == DEFAULT_METHOD
     assert DEFAULT_METHOD in {m["name"] for m in listing["data"]}
+
+
+async def test_the_metrics_schema_is_served_published_and_fits_a_real_job(client, sender, tmp_path):
+    import json
+    from pathlib import Path
+
+    import jsonschema
+
+    served = (await client.get("/schemas/metrics.json")).json()
+    section = (await client.get("/schemas/pipeline-metrics.json")).json()
+    docs = Path(__file__).parents[3] / "docs" / "schemas"
+    # the published copies are these schemas (scripts/write_schemas.py writes them)
+    assert served == json.loads((docs / "job-metrics.schema.json").read_text())
+    assert section == json.loads((docs / "metrics.schema.json").read_text())
+    from models.reconstruct import reconstruct
+
+    data = write_scan(tmp_path / "s.ply", n=300).read_bytes()
+    form = {"method": "implicit-hoppe", "resolution": "32"}
+    job = (await client.post("/reconstruct", files={"file": ("a.ply", data)}, data=form)).json()
+    sender.run(job["id"], reconstruct=reconstruct)  # the real pipeline, whose metrics the schema describes
+    metrics = (await client.get(f"/jobs/{job['id']}/artifacts/metrics.json")).json()
+    jsonschema.validate(metrics, served)
+    jsonschema.validate(metrics["metrics"], section)
+    assert next(iter(metrics)) == "summary" and next(iter(metrics["metrics"])) == "summary"
