@@ -26,9 +26,11 @@ def open_surface_reason(points: Float[np.ndarray, "N 3"], units: str) -> str | N
     """Why ``points`` (N, 3) in ``units`` are an open 2.5-D surface, or None when they may be a
     part (including when the units are unknown: size cannot be judged).
     """
-    if units not in METRES_PER_UNIT or units == "unknown" or len(points) < 10:
-        return None
     p = np.asarray(points, dtype=np.float64)
+    # runs before the input is validated: unusable points are the validation's to report
+    p = p[np.isfinite(p).all(axis=1)]
+    if units not in METRES_PER_UNIT or units == "unknown" or len(p) < 10:
+        return None
     extent_m = float(np.ptp(p, axis=0).max()) * METRES_PER_UNIT[units]
     if extent_m < SITE_SIZE_M:
         return None

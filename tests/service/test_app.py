@@ -29,6 +29,7 @@ async def test_every_call_with_garbage_answers_below_500_in_the_error_shape(clie
                 r = await client.request(method.upper(), path, params=params, **body)
                 checked += 1
                 assert r.status_code < 500, (method, path, body, r.text)
-                if r.status_code >= 400:
+                # a HEAD answer has no body (RFC 9110 9.3.2): its error is in the status alone
+                if r.status_code >= 400 and method != "head":
                     assert set(r.json()) == {"error"}, (method, path, r.text)
     assert checked > 30

@@ -276,11 +276,9 @@ def test_evaluate_a_metre_glb_against_a_millimetre_stl_needs_the_reference_units
             stl,
             "--reference-units",
             "mm",
-            "--samples",
-            "5000",
             "-o",
             str(target),
-        ]
+        ]  # evaluate's default sampling, the run's own: F-score depends on the sampling density
         result = runner.invoke(app, args)
         assert result.exit_code == 0, result.output
         scores[name] = json.loads(target.read_text())
