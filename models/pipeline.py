@@ -98,6 +98,8 @@ from models.structures import METRES_PER_UNIT, Mesh, PointCloud, Transform
 #: (it beat the watertight classical field on both the synthetic split and the real-mesh set);
 #: ``implicit-hoppe`` needs no weights and no torch and is one option away
 DEFAULT_METHOD = "grid-prior"
+#: the method a thin-shell warning points to (ADR 0037)
+SOLID_METHOD = "grid-prior-solid"
 
 #: pipeline stages in the order ``reconstruct`` runs them (the names ``progress`` receives)
 STAGES = (
@@ -410,7 +412,11 @@ def metrics_summary(metrics: dict) -> dict:
     warning a user should read (thin shell, genus, an assumed up, a method chosen for them).
     """
     mesh, solid = metrics["mesh"], metrics["solidity"]
-    warnings = list(solid["warnings"])
+    warnings = [dict(w) for w in solid["warnings"]]
+    if metrics["method"] != SOLID_METHOD:
+        for warning in warnings:
+            if warning["code"] == "thin_shell":
+                warning["message"] += f"; --method {SOLID_METHOD} closes solid parts seen from one side"
     if metrics["up"].get("source") == "default":
         warnings.append(
             {

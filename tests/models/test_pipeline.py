@@ -389,3 +389,27 @@ def test_estimate_oriented_normals_ignores_a_placeholder_pose_below_the_part(sam
     bunny = read_cloud(samples_dir / "bunnyInt32.e57")
     _, note = estimate_oriented_normals(bunny)
     assert note.startswith("estimated, outward") and "behind nearer ones" in note
+
+
+def test_the_summary_gathers_every_warning_a_user_should_read():
+    from models.pipeline import SOLID_METHOD, metrics_summary
+
+    thin = {"code": "thin_shell", "message": "the mesh is a thin shell"}
+    metrics = {
+        "method": "implicit-hoppe",
+        "method_choice": {
+            "requested": "grid-prior",
+            "used": "implicit-hoppe",
+            "reason": "an open 2.5-D surface",
+        },
+        "units": "m",
+        "mesh": {"watertight": True, "genus": 0},
+        "solidity": {"volume": 1.0, "shell_thickness_relative": 0.01, "warnings": [thin]},
+        "up": {"up": [0.0, 0.0, 1.0], "up_axis": "+z", "source": "default"},
+    }
+    summary = metrics_summary(metrics)
+    codes = [w["code"] for w in summary["warnings"]]
+    assert codes == ["thin_shell", "up_assumed", "method_chosen"]
+    assert SOLID_METHOD in summary["warnings"][0]["message"]
+    assert thin["message"] == "the mesh is a thin shell"  # the solidity block itself is left as it is
+    assert summary["up"] == "+z" and summary["up_source"] == "default" and "reference" not in summary
