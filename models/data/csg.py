@@ -66,6 +66,17 @@ def revolve_profile(
     return Manifold.revolve(CrossSection([pts]), segments, float(degrees))
 
 
+def drop_repeated(points: Sequence[tuple[float, float]], tol: float = 1e-6) -> list[tuple[float, float]]:
+    """``points`` without a point that repeats its predecessor within ``tol`` in both coordinates
+    (a profile with equal neighbouring radii), which a polygon must not hold.
+    """
+    kept = [points[0]]
+    for q in points[1:]:
+        if abs(q[0] - kept[-1][0]) > tol or abs(q[1] - kept[-1][1]) > tol:
+            kept.append(q)
+    return kept
+
+
 def extrude_polygon(polygon: Sequence[tuple[float, float]], height: float, z0: float = 0.0) -> Manifold:
     """Extrude a closed (x, y) polygon from ``z0`` to ``z0 + height``."""
     pts = [(float(x), float(y)) for x, y in polygon]

@@ -29,6 +29,7 @@ from models.data.csg import (
     along,
     box,
     cylinder,
+    drop_repeated,
     extrude_polygon,
     extrude_yz,
     revolve_profile,
@@ -432,12 +433,7 @@ def build_shaft(p: ShaftParams) -> Manifold:
     for i in range(1, n):
         profile += [(diam[i - 1] / 2, z[i]), (diam[i] / 2, z[i])]
     profile += [(diam[-1] / 2, z[-1] - c1), (diam[-1] / 2 - c1, z[-1]), (0.0, z[-1])]
-    # drop repeated points (equal neighbouring diameters)
-    clean = [profile[0]]
-    for q in profile[1:]:
-        if abs(q[0] - clean[-1][0]) > 1e-6 or abs(q[1] - clean[-1][1]) > 1e-6:
-            clean.append(q)
-    shaft = revolve_profile(clean)
+    shaft = revolve_profile(drop_repeated(profile))  # equal neighbouring diameters repeat points
     if p.keyway and n >= 2:
         k = peak + 1 if peak + 1 < n else peak - 1
         d, length = diam[k], lengths[k]

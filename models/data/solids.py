@@ -23,6 +23,7 @@ from models.data.csg import (
     SEGMENTS,
     box,
     cylinder,
+    drop_repeated,
     extrude_polygon,
     revolve_profile,
     rounded_rectangle,
@@ -155,11 +156,7 @@ def build_hub(p: HubParams) -> Manifold:
     ]
     if rb == 0.0:
         profile = [(0.0, -lh / 2), *profile[1:-1], (0.0, lh / 2)]
-    clean = [profile[0]]
-    for q in profile[1:]:
-        if abs(q[0] - clean[-1][0]) > 1e-6 or abs(q[1] - clean[-1][1]) > 1e-6:
-            clean.append(q)
-    hub = revolve_profile(clean)
+    hub = revolve_profile(drop_repeated(profile))
     return hub if p.on_side else hub.rotate((90.0, 0.0, 0.0))
 
 
