@@ -358,11 +358,13 @@ def reference_metrics(
     units: str,
     options: ReconstructOptions,
     scanner_positions: np.ndarray | None = None,
+    quality: dict | None = None,
 ) -> dict:
     """``{"reference": unit-cube metrics, "reference_solidity": volume ratio, genus error and
     seen/unseen completeness[, "reference_metric": metrics in real units]}`` of a mesh in the
     scan's local frame against ``reference`` in its true frame (``offset`` apart);
-    ``scanner_positions`` in the local frame split completeness by what the scanners saw.
+    ``scanner_positions`` in the local frame split completeness by what the scanners saw;
+    ``quality``: the mesh's ``mesh_quality`` when the caller has it.
     """
     ref_local = replace(reference, vertices=np.asarray(reference.vertices, dtype=np.float64) - offset)
     n = options.metric_points
@@ -370,7 +372,9 @@ def reference_metrics(
         "reference": compare_meshes(
             mesh, ref_local, n_samples=n, seed=options.seed, normalise="unit_cube", iou_points=n
         ),
-        "reference_solidity": reference_solidity(mesh, ref_local, scanner_positions, seed=options.seed),
+        "reference_solidity": reference_solidity(
+            mesh, ref_local, scanner_positions, seed=options.seed, quality=quality
+        ),
     }
     if units != "unknown" and units in METRES_PER_UNIT:
         taus = tuple(m / METRES_PER_UNIT[units] for m in METRIC_TAUS.values())
@@ -736,7 +740,9 @@ def reconstruct_object(
     if options.reference is not None:
         positions = _local_scanner_positions(prepared.cleaned)
         result_metrics.update(
-            reference_metrics(local, options.reference, offset, cloud.units, options, positions)
+            reference_metrics(
+                local, options.reference, offset, cloud.units, options, positions, result_metrics["mesh"]
+            )
         )
     end("metrics")
 

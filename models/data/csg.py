@@ -39,6 +39,14 @@ def cylinder(
     return along(c, axis).translate(tuple(map(float, center)))
 
 
+def ellipsoid(
+    radii: Sequence[float] | np.ndarray, center: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0)
+) -> Manifold:
+    """An axis-aligned ellipsoid with semi-axes ``radii`` (x, y, z), centred on ``center``."""
+    sphere = Manifold.sphere(1.0, SEGMENTS).scale(tuple(float(r) for r in radii))
+    return sphere.translate(tuple(float(c) for c in center))
+
+
 def tube(
     outer: float, inner: float, height: float, center: Sequence[float] = (0.0, 0.0, 0.0), axis: str = "z"
 ) -> Manifold:

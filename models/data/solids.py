@@ -24,6 +24,7 @@ from models.data.csg import (
     box,
     cylinder,
     drop_repeated,
+    ellipsoid,
     extrude_polygon,
     revolve_profile,
     rounded_rectangle,
@@ -96,7 +97,7 @@ def _primitive(rng: np.random.Generator, size: float, centre: np.ndarray) -> Man
     if kind == 1:
         axis = "xyz"[int(rng.integers(3))]
         return cylinder(float(dims[0]) / 2, float(dims[1]), where, axis=axis)
-    return Manifold.sphere(1.0, SEGMENTS).scale(tuple(float(d / 2) for d in dims)).translate(tuple(centre))
+    return ellipsoid(dims / 2, centre)
 
 
 def build_random_csg(p: RandomCsgParams) -> Manifold:
@@ -173,14 +174,13 @@ def build_organic(p: OrganicParams) -> Manifold:
     rng = np.random.default_rng(p.seed)
     axes = np.array([p.elongation, rng.uniform(0.7, 1.0), 1.0]) * p.size / (2 * p.elongation)
     axes[0] = p.size / 2
-    solids = [Manifold.sphere(1.0, SEGMENTS).scale(tuple(float(a) for a in axes))]
+    solids = [ellipsoid(axes)]
     for _ in range(p.lobes - 1):
         direction = rng.normal(size=3)
         direction /= max(float(np.linalg.norm(direction)), 1e-9)
         centre = direction * p.spread * p.size * rng.uniform(0.5, 1.0)
         radii = p.size * rng.uniform(0.15, 0.35, 3)
-        lobe = Manifold.sphere(1.0, SEGMENTS).scale(tuple(float(r) for r in radii))
-        lobe = lobe.rotate(tuple(float(a) for a in rng.uniform(0, 180, 3))).translate(tuple(centre))
+        lobe = ellipsoid(radii).rotate(tuple(float(a) for a in rng.uniform(0, 180, 3))).translate(tuple(centre))
         solids.append(lobe)
     # smoothing the union's creases turns the lobes into one organic body
     return union(solids).as_original().refine(2).smooth_out(60.0, 0.5) if p.lobes > 1 else solids[0]

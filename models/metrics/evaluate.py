@@ -90,16 +90,18 @@ def evaluate_meshes(
     ``scanner_positions`` in the prediction's frame and unit are given), both meshes' quality.
     """
     aligned, units = align_units(pred, ref, pred_known, ref_known)
-    quality = mesh_quality(pred)
+    quality, reference_quality = mesh_quality(pred), mesh_quality(aligned)
     return {
         "units": units,
         "compare": compare_meshes(
             pred, aligned, n_samples=samples, seed=seed, normalise=normalise, iou_points=samples
         ),
         "solidity": solidity(pred, pred.units, quality, seed=seed),
-        "reference_solidity": reference_solidity(pred, aligned, scanner_positions, seed=seed),
+        "reference_solidity": reference_solidity(
+            pred, aligned, scanner_positions, seed=seed, quality=quality, reference_quality=reference_quality
+        ),
         "quality": quality,
-        "reference_quality": mesh_quality(aligned),
+        "reference_quality": reference_quality,
     }
 
 

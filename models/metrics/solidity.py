@@ -161,15 +161,19 @@ def reference_solidity(
     taus: tuple[float, ...] = (0.01, 0.02),
     samples: int = 20_000,
     seed: int = 0,
+    quality: dict | None = None,
+    reference_quality: dict | None = None,
 ) -> dict:
     """Volume ratio, genus error, ``hollow`` and completeness split by what the scanners saw.
 
     mesh, reference: in one frame and unit. ``scanner_positions (S, 3)`` in that frame; without
     them the split is left out. Completeness (``recall@tau``: the share of reference samples within
     tau of the reconstruction; ``mean``: their mean distance) is over the reference's longest
-    extent, as in ``compare_meshes``' unit-cube convention.
+    extent, as in ``compare_meshes``' unit-cube convention. ``quality``, ``reference_quality``: the
+    meshes' ``mesh_quality`` when the caller has it already.
     """
-    q_mesh, q_ref = mesh_quality(mesh), mesh_quality(reference)
+    q_mesh = quality or mesh_quality(mesh)
+    q_ref = reference_quality or mesh_quality(reference)
     ratio = volume_ratio(mesh, reference, seed=seed) if len(mesh.faces) else 0.0
     genus_error = (
         q_mesh["genus"] - q_ref["genus"]

@@ -30,7 +30,7 @@ from models.nets.weights import (
     DEFAULT_CHECKPOINT_DIR,
     GRID_FILE,
     GRID_RECORD,
-    SOLID_DIR,
+    GRID_RELEASES,
     grid_prior_record,
     sha256_file,
 )
@@ -109,10 +109,6 @@ def grid_meshing_config(resolution: int) -> MeshingConfig:
     return replace(meshing_config(resolution), chunk_size=131_072)
 
 
-#: the weights each release of the method reads (``grid-prior``: current, ``grid-prior-solid``: solid)
-RELEASES: dict[str, Path] = {"current": DEFAULT_CHECKPOINT_DIR, "solid": DEFAULT_CHECKPOINT_DIR / SOLID_DIR}
-
-
 def reconstruct_grid_prior(
     cloud: PointCloud,
     params: GridOptions,
@@ -122,9 +118,9 @@ def reconstruct_grid_prior(
 ) -> MethodResult:
     """Cloud in the unit sphere with outward normals -> watertight mesh in the same frame; with
     ``params.sight`` the scanners' free space is outside. ``checkpoint_dir`` (default: the
-    weights of ``RELEASES[release]``) holds ``grid_prior.pt`` and its record.
+    weights of ``GRID_RELEASES[release]``) holds ``grid_prior.pt`` and its record.
     """
-    net = load_grid_prior(Path(checkpoint_dir) if checkpoint_dir is not None else RELEASES[release])
+    net = load_grid_prior(Path(checkpoint_dir) if checkpoint_dir is not None else GRID_RELEASES[release])
     progress("encode", 0.0)
     field = GridPriorField(net, cloud.points, cloud.require_normals(), params.sight)
     occupancy: Occupancy = field

@@ -18,8 +18,11 @@ DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "weights"
 GRID_FILE = "grid_prior.pt"
 GRID_RECORD = "grid_prior.json"
 GRID_HINT = "train with `python -m models.train.grid_prior` and export with `export`"
-#: the folder (under the weights folder) of the solid release of the grid prior (ADR 0037)
-SOLID_DIR = "grid_prior_solid"
+#: the weights folder of each release of the grid prior (``grid-prior``: current, ``grid-prior-solid``: solid)
+GRID_RELEASES: dict[str, Path] = {
+    "current": DEFAULT_CHECKPOINT_DIR,
+    "solid": DEFAULT_CHECKPOINT_DIR / "grid_prior_solid",
+}
 
 
 def sha256_file(path: Path) -> str:
@@ -31,12 +34,12 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def grid_prior_record(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR, release: str = "current") -> dict:
+def grid_prior_record(checkpoint_dir: Path | None = None, release: str = "current") -> dict:
     """The grid prior's record (config, SHA-256, provenance) once its weights file matches it;
-    ``WeightsUnavailable`` saying what is wrong otherwise. ``release="solid"`` reads the solid
-    release's folder instead of ``checkpoint_dir``.
+    ``WeightsUnavailable`` saying what is wrong otherwise. ``checkpoint_dir`` (default: the folder
+    of ``GRID_RELEASES[release]``) holds ``grid_prior.pt`` and its record.
     """
-    checkpoint_dir = Path(checkpoint_dir) if release == "current" else DEFAULT_CHECKPOINT_DIR / SOLID_DIR
+    checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir is not None else GRID_RELEASES[release]
     record_path, path = checkpoint_dir / GRID_RECORD, checkpoint_dir / GRID_FILE
     if not record_path.is_file() or not path.is_file():
         raise WeightsUnavailable(f"grid prior weights missing in {checkpoint_dir} ({GRID_HINT})")
