@@ -8,7 +8,9 @@ x-c2r3d-env: &c2r3d-env
   C2R3D_BROKER_URL: redis://redis:6379/0
   C2R3D_DATA_DIR: /data
   C2R3D_API_KEYS_REQUIRED: "true"
-  C2R3D_WEBHOOK_SECRET: ${C2R3D_WEBHOOK_SECRET:-change-me}
+  # no default: compose refuses to start without one (openssl rand -hex 32 > .env as
+  # C2R3D_WEBHOOK_SECRET=...), so that no receiver trusts a signature made with a public key
+  C2R3D_WEBHOOK_SECRET: ${C2R3D_WEBHOOK_SECRET:?set C2R3D_WEBHOOK_SECRET (e.g. in .env) to sign webhooks}
 
 services:
   redis:

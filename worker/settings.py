@@ -124,8 +124,10 @@ class Settings(BaseSettings):
     max_active_jobs_per_tenant: int = 100
     """queued + running jobs a tenant may hold; 429 beyond it"""
 
-    webhook_secret: str = "change-me"
-    """HMAC-SHA256 key of webhook signatures"""
+    webhook_secret: str | None = None
+    """HMAC-SHA256 key of webhook signatures; unset: the deployment sends no webhooks and a job that
+    asks for one is refused (422 ``webhooks_not_configured``), so that no receiver ever trusts a
+    signature made with a key everyone knows"""
     webhook_allow_private: bool = False
     """allow callbacks to loopback, private and link-local addresses"""
     webhook_allowed_networks: list[str] = []

@@ -440,6 +440,12 @@ def prepare(
     """Every check that can refuse a job, run before anything is stored."""
     check_method(request.method)
     if request.callback_url:
+        if not settings.webhook_secret:
+            raise InvalidInput(
+                "this deployment sends no webhooks: C2R3D_WEBHOOK_SECRET is not set (poll "
+                "GET /jobs/{id} instead, or ask the operator to set the secret)",
+                code="webhooks_not_configured",
+            )
         check_callback_url(
             request.callback_url,
             allow_private=settings.webhook_allow_private,

@@ -20,6 +20,7 @@ import hashlib
 import hmac
 import ipaddress
 import json
+import logging
 import socket
 import time
 from collections.abc import Callable, Iterable
@@ -28,6 +29,8 @@ from urllib.parse import urlsplit
 import httpx
 
 from models.errors import InvalidInput
+
+log = logging.getLogger(__name__)
 
 SIGNATURE_HEADER = "X-C2R3D-Signature"
 TIMESTAMP_HEADER = "X-C2R3D-Timestamp"
@@ -193,6 +196,11 @@ def deliver_job_webhook(job_id: str, settings, attempt: int) -> str:
         if job is None or not job.callback_url:
             return "skipped"
         payload, target = job_payload(job), job.callback_url
+    if not settings.webhook_secret:  # accepted while a secret was set; never sign with none
+        log.error("webhook of job %s not sent: C2R3D_WEBHOOK_SECRET is not set", job_id)
+        with session_scope(url) as session:
+            jobs.set_webhook_state(session, job_id, "refused", attempt)
+        return "refused"
     try:
         status = deliver(
             target,

@@ -24,6 +24,7 @@ def settings(tmp_path):
         max_part_bytes=64 * 1024,
         lease_seconds=5,
         webhook_allow_private=False,
+        webhook_secret="test-webhook-secret",
         rate_limit_per_minute=1000,
     )
     init_db(s.resolved_database_url)

@@ -39,3 +39,20 @@ def test_dockerfiles_pass_the_syntax_check():
 def test_worker_image_is_cuda_based_and_runs_the_worker():
     text = (ROOT / "docker" / "Dockerfile.worker").read_text()
     assert "nvidia/cuda" in text and 'CMD ["python", "-m", "worker"]' in text
+
+
+def test_compose_has_no_default_webhook_secret():
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    secret = compose["services"]["worker"]["environment"]["C2R3D_WEBHOOK_SECRET"]
+    # ${VAR:?message}: compose refuses to start when it is unset
+    assert secret.startswith("${C2R3D_WEBHOOK_SECRET:?") and "change-me" not in secret
+
+
+def test_worker_image_has_a_healthcheck_that_pings_its_worker():
+    text = (ROOT / "docker" / "Dockerfile.worker").read_text()
+    assert "HEALTHCHECK" in text and "python -m worker.health" in text
+
+
+def test_dockerignore_keeps_state_and_local_environments_out_of_the_build_context():
+    ignored = set((ROOT / ".dockerignore").read_text().split())
+    assert {".git", ".venv", "c2r3d-data", "data", "runs"} <= ignored

@@ -10,6 +10,8 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -103,6 +105,10 @@ def test_submit_sample_poll_to_succeeded_and_download_glb(stack, tmp_path):
             deadline = time.monotonic() + 30
             while not receiver.received and time.monotonic() < deadline:
                 time.sleep(0.1)
+        health = subprocess.run(
+            [sys.executable, "-m", "worker.health"], env=stack.env, capture_output=True, text=True, timeout=60
+        )
+        assert health.returncode == 0 and "answers" in health.stdout, health.stdout + health.stderr
         headers, body = receiver.received[0]
         assert webhooks.verify(
             SECRET, headers[webhooks.TIMESTAMP_HEADER], body, headers[webhooks.SIGNATURE_HEADER]

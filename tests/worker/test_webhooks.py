@@ -122,3 +122,29 @@ def test_deliver_job_webhook_records_retrying_then_delivered(settings):
     with session_scope(settings.resolved_database_url) as s:
         job = jobs.get_job(s, None, job_id)
         assert (job.webhook_status, job.webhook_attempts) == ("refused", 3)
+
+
+def test_deliver_job_webhook_without_a_secret_sends_nothing_and_records_refused(settings):
+    from worker import jobs
+    from worker.db import session_scope
+
+    with session_scope(settings.resolved_database_url) as s:
+        job_id = jobs.create_job(
+            s,
+            tenant="acme",
+            method="poisson",
+            input_key="k",
+            input_format="ply",
+            callback_url="https://example.com/hook",
+        ).id
+        s.commit()
+    unsigned = settings.model_copy(update={"webhook_secret": None})
+
+    def must_not_send(*args, **kwargs):
+        raise AssertionError("a webhook was sent without a secret")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(webhooks, "deliver", must_not_send)
+        assert webhooks.deliver_job_webhook(job_id, unsigned, attempt=1) == "refused"
+    with session_scope(settings.resolved_database_url) as s:
+        assert jobs.get_job(s, None, job_id).webhook_status == "refused"

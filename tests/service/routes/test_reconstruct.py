@@ -112,6 +112,17 @@ async def test_reconstruct_private_callback_url_refused(client, scan_bytes):
     assert_error(r, 422, "unsafe_callback_url")
 
 
+async def test_reconstruct_callback_without_a_webhook_secret_is_refused(client, settings, sender, scan_bytes):
+    settings.webhook_secret = None
+    r = await client.post(
+        "/reconstruct",
+        files={"file": ("a.ply", scan_bytes)},
+        data={"callback_url": "https://example.com/hook"},
+    )
+    assert_error(r, 422, "webhooks_not_configured")
+    assert "C2R3D_WEBHOOK_SECRET" in r.json()["error"]["message"] and sender.sent == []
+
+
 async def test_reconstruct_body_over_limit_is_413_from_content_length(client):
     r = await client.post("/reconstruct", files={"file": ("big.ply", b"x" * (2 * 1024**2))})
     err = assert_error(r, 413, "upload_too_large")
