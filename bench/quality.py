@@ -301,9 +301,11 @@ def run_case(
     views: int | None = None,
     anchor: str = "auto",
     sight: str = "auto",
+    method_values: dict | None = None,
 ) -> dict:
     """One (input, method[, refine mode, views, anchor mode, sight-lines mode]): a row with every
     metric, or with ``status`` saying why there is none; its method is labelled by ``row_label``.
+    ``method_values``: further ``ReconstructOptions`` fields (method options), recorded in the row.
     """
     from models.pipeline import ReconstructOptions, get_method
     from models.reconstruct import reconstruct
@@ -328,7 +330,9 @@ def run_case(
         views=views,
         anchor=anchor,
         sight_lines=sight,
+        **(method_values or {}),
     )
+    row.update(method_values or {})
     t0 = time.perf_counter()
     try:
         result = reconstruct(case.cloud, options)

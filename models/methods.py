@@ -69,6 +69,17 @@ class GridOptions(MethodOptions):
 
 
 @dataclass(frozen=True, kw_only=True)
+class GridPriorOptions(GridOptions):
+    """Options of the grid prior's releases (``grid-prior``, ``grid-prior-solid``)."""
+
+    unseen_bias: Annotated[float, Bounds(ge=-4.0, le=4.0)] | None = None
+    """how readily the prior closes space no scan point is near: a logit taken off its occupancy
+    three grid cells and more from every point (ramped in from one cell); above 0 it closes less
+    (open containers, thin sheets), below 0 more; unset: the release's value, chosen on the
+    validation split (``bench.unseen_bias``)"""
+
+
+@dataclass(frozen=True, kw_only=True)
 class NetworkOptions(GridOptions):
     """Options of the occupancy networks (``c2r3d-nocomplete`` and its ablations)."""
 

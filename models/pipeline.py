@@ -163,6 +163,7 @@ class ReconstructOptions:
     completion: CompletionMode = method_option("completion")
     views: int | None = method_option("views")
     anchor: AnchorMode = method_option("anchor")
+    unseen_bias: float | None = method_option("unseen_bias")
     max_points: Annotated[int, Bounds(ge=16)] | None = 200_000
     """use at most this many points of the scan (a seeded uniform subsample); unset: all"""
     clean: CleanConfig = field(default_factory=CleanConfig)
@@ -700,6 +701,9 @@ def reconstruct_object(
     refine_report: dict = {"mode": refine_mode}
     if refine_mode == "observed":
         unit_mesh, refine_report = refine_observed(unit_mesh, unit, options)
+        for key in ("mean_move", "max_move"):  # measured in the unit sphere; reported in the scan's units
+            refine_report[key] = float(refine_report[key]) / transform.scale
+        refine_report["length_units"] = cloud.units
     refine_report["requested"] = options.refine
     # every method's mesh says per vertex whether the scan saw it or the method inferred it,
     # measured on the final vertices (refinement moves them)

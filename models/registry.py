@@ -16,6 +16,7 @@ from typing import Any
 from models.errors import UnknownComponent
 from models.methods import (
     GridOptions,
+    GridPriorOptions,
     LazyCallable,
     LazyMesh,
     MethodOptions,
@@ -100,7 +101,7 @@ _SPECS = (
         learned=True,
         uses_sight_lines=True,
         ready=LazyCallable("models.nets.weights:grid_prior_record"),
-        options=GridOptions,
+        options=GridPriorOptions,
     ),
     MethodSpec(
         name="grid-prior-solid",
@@ -111,7 +112,7 @@ _SPECS = (
         learned=True,
         uses_sight_lines=True,
         ready=LazyCallable("models.nets.weights:grid_prior_record", release="solid"),
-        options=GridOptions,
+        options=GridPriorOptions,
     ),
     MethodSpec(
         name="c2r3d",

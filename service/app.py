@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.routing import APIRoute
-from prometheus_client import CollectorRegistry, Counter
+from prometheus_client import CollectorRegistry, Counter, Histogram
 
 from models.versions import c2r3d_version
 from service.deps import RateLimiter, TenantDep
@@ -170,16 +170,24 @@ class _LazyCelerySender:
 KNOWN_HTTP_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
 
 
-class _RequestCounter:
-    """Pure ASGI middleware counting responses by method, route template and status."""
+#: upper bounds (seconds) of the request latency histogram: polls answer in milliseconds, an
+#: upload of a large scan takes minutes
+LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0)
 
-    def __init__(self, app, counter: Counter):
-        self.app, self.counter = app, counter
+
+class _RequestCounter:
+    """Pure ASGI middleware counting responses by method, route template and status, and timing
+    them in a histogram by method and route template (cumulative, so ``rate()`` and latency SLOs work).
+    """
+
+    def __init__(self, app, counter: Counter, latency: Histogram):
+        self.app, self.counter, self.latency = app, counter, latency
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         status = {"code": 500}
+        started = time.perf_counter()
 
         async def watch(message):
             if message["type"] == "http.response.start":
@@ -194,6 +202,7 @@ class _RequestCounter:
             # labels from a closed set: a made-up method or path must not add a series per request
             method = scope["method"] if scope["method"] in KNOWN_HTTP_METHODS else "other"
             self.counter.labels(method, path, str(status["code"])).inc()
+            self.latency.labels(method, path).observe(time.perf_counter() - started)
 
 
 def create_app(settings: Settings | None = None, *, sender: TaskSender | None = None) -> FastAPI:
@@ -234,6 +243,13 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     requests = Counter(
         "c2r3d_http_requests", "HTTP responses", ["method", "route", "status"], registry=registry
     )
+    latency = Histogram(
+        "c2r3d_http_request_duration_seconds",
+        "HTTP request latency, first byte received to response sent",
+        ["method", "route"],
+        buckets=LATENCY_BUCKETS,
+        registry=registry,
+    )
     app.state.registry = registry
     install_error_handlers(app)
     for module in (reconstruct, jobs, batches, artifacts, health, ui):
@@ -258,7 +274,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
         idle_timeout_s=settings.body_idle_timeout_seconds,
         min_bytes_per_second=settings.body_min_bytes_per_second,
     )
-    app.add_middleware(_RequestCounter, counter=requests)
+    app.add_middleware(_RequestCounter, counter=requests, latency=latency)
     if settings.cors_origins:
         from fastapi.middleware.cors import CORSMiddleware
 

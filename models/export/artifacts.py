@@ -237,7 +237,6 @@ def export(
             "units": {"original": mesh.units, "scale_to_metres": factor},
             "frame": "centered" if options.center else "scan",
             "center_offset": offset,
-            "up": options.up.to_dict(),
             "bytes": sizes,
             "seconds": {"postprocess": t_post, "write": write_seconds, "total": time.perf_counter() - t0},
         }

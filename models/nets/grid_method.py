@@ -24,8 +24,15 @@ from models.meshing import (
     drop_enclosed_cavities,
     extract_coarse_to_fine,
 )
-from models.methods import GridOptions, MethodResult, ProgressFn, no_progress
-from models.nets.grid_prior import GridPriorConfig, GridPriorNet, LocalTerms, grid_inputs, query_terms
+from models.methods import GridPriorOptions, MethodResult, ProgressFn, no_progress
+from models.nets.grid_prior import (
+    QUERY_TERMS,
+    GridPriorConfig,
+    GridPriorNet,
+    LocalTerms,
+    grid_inputs,
+    query_terms,
+)
 from models.nets.weights import (
     DEFAULT_CHECKPOINT_DIR,
     GRID_FILE,
@@ -73,15 +80,26 @@ def load_grid_prior(checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR) -> GridPriorN
     return net.eval()
 
 
+def release_unseen_bias(checkpoint_dir: Path) -> float:
+    """The unseen bias a release's record was calibrated with (``calibration.unseen_bias``; 0 when
+    the record has none, as the first release's).
+    """
+    record = json.loads((Path(checkpoint_dir) / GRID_RECORD).read_text())
+    return float(record.get("calibration", {}).get("unseen_bias", 0.0))
+
+
 class GridPriorField:
     """The network's occupancy of one scan: callable (M, 3) unit sphere -> (M,) float32 in [0, 1].
 
-    points: (N, 3) float32 unit sphere; normals: (N, 3) outward; sight: optional SightLines.
+    points: (N, 3) float32 unit sphere; normals: (N, 3) outward; sight: optional SightLines;
+    unseen_bias: logit taken off queries far from every point (``unseen_ramp``).
     The feature grid is computed once here; each call decodes only its queries.
     """
 
-    def __init__(self, net: GridPriorNet, points: np.ndarray, normals: np.ndarray, sight=None):
-        self.net, self.config = net, net.config
+    def __init__(
+        self, net: GridPriorNet, points: np.ndarray, normals: np.ndarray, sight=None, unseen_bias: float = 0.0
+    ):
+        self.net, self.config, self.unseen_bias = net, net.config, float(unseen_bias)
         self.terms = LocalTerms(points, normals, self.config.hoppe_k, self.config.hoppe_bandwidth)
         grid = grid_inputs(points, normals, sight, self.config, self.terms)
         with torch.no_grad():
@@ -97,11 +115,22 @@ class GridPriorField:
         with torch.no_grad():
             out = self.net.decode(self.features, torch.from_numpy(q)[None], torch.from_numpy(t)[None])
         self.queries += len(q)
-        return out[0].numpy()
+        logits = out[0].numpy()
+        if self.unseen_bias:
+            logits = logits - self.unseen_bias * unseen_ramp(t[:, QUERY_TERMS.index("distance")])
+        return logits.astype(np.float32, copy=False)
 
     def __call__(self, query: np.ndarray) -> np.ndarray:
         """(M,) float32 occupancy probabilities (the logits' sigmoid)."""
         return (1.0 / (1.0 + np.exp(-np.clip(self.logits(query), -60, 60)))).astype(np.float32)
+
+
+def unseen_ramp(distance_cells: np.ndarray) -> np.ndarray:
+    """(M,) nearest-point distances in grid cells -> (M,) weights of the unseen bias: 0 within
+    one cell of the scan, where the points decide the surface, rising to 1 at three cells, where
+    only the prior does.
+    """
+    return np.clip((np.asarray(distance_cells, np.float32) - 1.0) / 2.0, 0.0, 1.0)
 
 
 def grid_meshing_config(resolution: int) -> MeshingConfig:
@@ -111,7 +140,7 @@ def grid_meshing_config(resolution: int) -> MeshingConfig:
 
 def reconstruct_grid_prior(
     cloud: PointCloud,
-    params: GridOptions,
+    params: GridPriorOptions,
     progress: ProgressFn = no_progress,
     checkpoint_dir: Path | None = None,
     release: str = "current",
@@ -120,9 +149,11 @@ def reconstruct_grid_prior(
     ``params.sight`` the scanners' free space is outside. ``checkpoint_dir`` (default: the
     weights of ``GRID_RELEASES[release]``) holds ``grid_prior.pt`` and its record.
     """
-    net = load_grid_prior(Path(checkpoint_dir) if checkpoint_dir is not None else GRID_RELEASES[release])
+    folder = Path(checkpoint_dir) if checkpoint_dir is not None else GRID_RELEASES[release]
+    net = load_grid_prior(folder)
+    bias = params.unseen_bias if params.unseen_bias is not None else release_unseen_bias(folder)
     progress("encode", 0.0)
-    field = GridPriorField(net, cloud.points, cloud.require_normals(), params.sight)
+    field = GridPriorField(net, cloud.points, cloud.require_normals(), params.sight, unseen_bias=bias)
     occupancy: Occupancy = field
     carved = None
     if params.sight is not None:
@@ -143,5 +174,6 @@ def reconstruct_grid_prior(
         "network": "grid-prior",
         "release": release if checkpoint_dir is None else str(checkpoint_dir),
         "queries": field.queries,
+        "unseen_bias": bias,
     }
     return MethodResult(mesh=mesh, report={"inference": info})

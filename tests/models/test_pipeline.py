@@ -176,6 +176,8 @@ def test_reconstruct_refine_observed_pulls_a_mesh_that_is_off_onto_the_scan_and_
     report = refined.metrics["refine"]
     assert report["mode"] == "observed" and report["normals"].startswith("estimated")
     assert report["moved_share"] > 0.9
+    # the surface was 1 mm inside (2 % of 50 mm): the move is reported in the scan's millimetres
+    assert report["length_units"] == "mm" and 0.5 < report["mean_move"] < 1.5
     assert refined.metrics["mesh"]["watertight"] and len(refined.mesh.faces) == len(plain.mesh.faces)
     centre = np.asarray(part_mm.vertices).mean(axis=0) + OFFSET
 

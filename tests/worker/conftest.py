@@ -18,7 +18,13 @@ def settings(request, tmp_path):
         dispose_all()
         return
     with postgres_database() as url:
-        s = Settings(data_dir=tmp_path, database_url=url, lease_seconds=5, max_attempts=2, webhook_secret="test-webhook-secret")
+        s = Settings(
+            data_dir=tmp_path,
+            database_url=url,
+            lease_seconds=5,
+            max_attempts=2,
+            webhook_secret="test-webhook-secret",
+        )
         init_db(url)
         yield s
 

@@ -68,6 +68,17 @@ async def test_metrics_exposes_jobs_by_state_and_stage_seconds(client, sender, t
     assert 'c2r3d_http_requests_total{method="POST",route="/reconstruct",status="202"} 2.0' in text
 
 
+async def test_request_latency_is_a_cumulative_histogram_with_buckets(client):
+    for _ in range(3):
+        await client.get("/healthz")
+    text = (await client.get("/metrics")).text
+    series = 'c2r3d_http_request_duration_seconds_bucket{le="+Inf",method="GET",route="/healthz"}'
+    assert f"{series} 3.0" in text
+    assert 'c2r3d_http_request_duration_seconds_bucket{le="0.005",method="GET",route="/healthz"}' in text
+    await client.get("/healthz")
+    assert f"{series} 4.0" in (await client.get("/metrics")).text  # counts only grow
+
+
 async def test_made_up_http_methods_and_paths_add_no_metric_series(client):
     before = (await client.get("/metrics")).text
     for k in range(30):
