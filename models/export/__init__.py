@@ -7,6 +7,7 @@ from models.export.artifacts import (
     ExportResult,
     export,
     export_artifacts,
+    export_result,
     media_type,
     validate_options,
 )
@@ -22,6 +23,7 @@ __all__ = [
     "Exporter",
     "export",
     "export_artifacts",
+    "export_result",
     "json_safe",
     "media_type",
     "scale_to_metres",

@@ -244,6 +244,20 @@ def export(
     return ExportResult(artifacts, report)
 
 
+def export_result(
+    result, out_dir: Path | str, options: ExportOptions | None = None, metadata: dict | None = None
+) -> ExportResult:
+    """A ``reconstruct`` result (``models.pipeline.ReconstructionResult``) -> its artifacts, as the
+    CLI and the workers write them: stood on the job's up (``result.up``) unless ``options`` names
+    another, with the job's method and metrics embedded (``metadata`` adds to them).
+    """
+    options = ExportOptions(up=result.up) if options is None else options
+    if options.up == DEFAULT_FRAME:
+        options = replace(options, up=result.up)
+    embedded = {"method": result.metrics.get("method"), "metrics": result.metrics, **(metadata or {})}
+    return export(result.mesh, Path(out_dir), options, embedded)
+
+
 def export_artifacts(
     mesh: Mesh,
     out_dir: Path,
