@@ -148,10 +148,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--shard", help="i/n: measure every n-th input from the i-th into the cache only")
     parser.add_argument("--fresh", action="store_true", help="measure every row again")
     parser.add_argument("--cache", type=Path, default=ROW_CACHE)
+    parser.add_argument(
+        "--presets",
+        help=f"comma-separated real-mesh presets, real meshes only (default: {','.join(RULE_PRESETS)})",
+    )
+    parser.add_argument("--with-poses-only", action="store_true", help="real meshes with scanner poses only")
     args = parser.parse_args(argv)
     shard = parse_shard(parser, args.shard)
     methods = _csv(args.methods) or (CANDIDATE, *BASELINES)
-    presets = ("tripod-2", "single-view") if args.quick else RULE_PRESETS
+    presets = ("tripod-2", "single-view") if args.quick else (_csv(args.presets) or RULE_PRESETS)
     config = QualityConfig(
         parts=FULL.parts,
         presets=("tripod-2-views",),
@@ -162,16 +167,17 @@ def main(argv: list[str] | None = None) -> dict:
         max_points=None,
         refine=("auto",),
     )
-    real, missing = real_cases(QUICK_MESHES if args.quick else None, presets, (True, False), args.data_root)
+    poses = (True,) if args.with_poses_only else (True, False)
+    real, missing = real_cases(QUICK_MESHES if args.quick else None, presets, poses, args.data_root)
     cases = real
-    if not args.quick:
+    if not args.quick and not args.presets:
         from bench.quality import synthetic_cases
 
         cases = real + synthetic_cases(config) + solid_synthetic_cases()
     name = "rows" if shard == (0, 1) else f"shard-{shard[0]}-of-{shard[1]}"
     cache = RowCache(args.cache, config, name, read=not args.fresh)
     result = evaluate(config, cache=cache, shard=shard, cases=cases, bench="solid_default")
-    result["config"].update(missing_meshes=missing, real_presets=list(presets))
+    result["config"].update(missing_meshes=missing, real_presets=list(presets), real_poses=list(poses))
     result["convention"] = (
         "unit cube of the reference (lengths / its longest bbox side; F at 1 %); hollow = share of "
         "inputs whose mesh encloses under 80 % of the reference's volume (winding numbers); genus_ok = "

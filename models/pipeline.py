@@ -702,8 +702,9 @@ def reconstruct_object(
     if refine_mode == "observed":
         unit_mesh, refine_report = refine_observed(unit_mesh, unit, options)
         for key in ("mean_move", "max_move"):  # measured in the unit sphere; reported in the scan's units
-            refine_report[key] = float(refine_report[key]) / transform.scale
-        refine_report["length_units"] = cloud.units
+            if key in refine_report:
+                refine_report[key] = float(refine_report[key]) / transform.scale
+                refine_report["length_units"] = cloud.units
     refine_report["requested"] = options.refine
     # every method's mesh says per vertex whether the scan saw it or the method inferred it,
     # measured on the final vertices (refinement moves them)
