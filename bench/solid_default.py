@@ -72,8 +72,16 @@ COLUMNS = (
 )
 
 
-def solid_synthetic_cases(seeds_per_family: int = 2) -> list[Case]:
-    """Solid parts of the test split's seed range scanned with ``SOLID_PRESETS``."""
+def solid_synthetic_cases(
+    seeds_per_family: int = 2,
+    split: str = "test",
+    presets: tuple[str, ...] = SOLID_PRESETS,
+    group: str = "solid synthetic",
+    family_label: str = "solid-synthetic",
+) -> list[Case]:
+    """Solid parts of ``split``'s seed range (never trained on) scanned with ``presets``, in the
+    group ``"<group>, <preset>"``.
+    """
     import numpy as np
 
     from models.data.generate import SPLIT_SEEDS
@@ -84,15 +92,13 @@ def solid_synthetic_cases(seeds_per_family: int = 2) -> list[Case]:
     cases = []
     for family in SOLID_FAMILIES:
         for k in range(seeds_per_family):
-            seed = SPLIT_SEEDS["test"] + 500_000 + k
+            seed = SPLIT_SEEDS[split] + 500_000 + k
             mesh = make_part(family, seed)
             reference = Mesh.from_trimesh(mesh, units="mm")
-            for preset in SOLID_PRESETS:
+            for preset in presets:
                 scan = scan_mesh_detailed(mesh, preset, scan_seed(seed, preset, 0), units="mm")
                 cloud = scan.cloud.select(np.flatnonzero(~scan.is_floor))
-                cases.append(
-                    Case(f"{family} {k}", f"solid synthetic, {preset}", "solid-synthetic", cloud, reference)
-                )
+                cases.append(Case(f"{family} {k}", f"{group}, {preset}", family_label, cloud, reference))
     return cases
 
 

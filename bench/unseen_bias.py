@@ -20,10 +20,9 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from bench.env import RESULTS, ROOT, stamp, write_json
 from bench.quality import FULL, Case, group_table, parse_shard, run_case, summarise, synthetic_cases
+from bench.solid_default import solid_synthetic_cases
 
 OUT = RESULTS / "unseen_bias.json"
 DOC = ROOT / "docs" / "unseen_bias.md"
@@ -36,35 +35,13 @@ THIN_PARTS = tuple(range(0, 16, 2))
 COLUMNS = ("iou", "hollow", "volume_ratio", "genus_ok", "cd_l1", "f@1%", "nc", "watertight", "seconds")
 
 
-def solid_val_cases(presets: tuple[str, ...], seeds_per_family: int = 2) -> list[Case]:
-    """Solid parts of the val split's seed range (never trained on), scanned with ``presets``."""
-    from bench.quality import scan_seed
-    from models.data.generate import SPLIT_SEEDS
-    from models.data.parts import make_part
-    from models.data.scanner import scan_mesh_detailed
-    from models.data.solids import SOLID_FAMILIES
-    from models.structures import Mesh
-
-    cases = []
-    for family in SOLID_FAMILIES:
-        for k in range(seeds_per_family):
-            seed = SPLIT_SEEDS["val"] + 500_000 + k
-            mesh = make_part(family, seed)
-            reference = Mesh.from_trimesh(mesh, units="mm")
-            for preset in presets:
-                scan = scan_mesh_detailed(mesh, preset, scan_seed(seed, preset, 0), units="mm")
-                cloud = scan.cloud.select(np.flatnonzero(~scan.is_floor))
-                cases.append(Case(f"{family} {k}", f"solid, {preset}", "solid", cloud, reference))
-    return cases
-
-
 def cases(quick: bool) -> list[Case]:
     """The inputs: thin-walled val parts, then solid val parts, each with every preset."""
     presets = PRESETS[:1] if quick else PRESETS
     config = replace(FULL, split="val", presets=presets, samples=False)
     thin = synthetic_cases(replace(config, parts=THIN_PARTS[:1] if quick else THIN_PARTS))
     thin = [replace(c, group=f"thin-walled, {c.group}") for c in thin]
-    solid = solid_val_cases(presets, seeds_per_family=1)
+    solid = solid_synthetic_cases(1, split="val", presets=presets, group="solid", family_label="solid")
     return thin + (solid[:1] if quick else solid)
 
 

@@ -251,7 +251,7 @@ def export_result(
     CLI and the workers write them: stood on the job's up (``result.up``) unless ``options`` names
     another, with the job's method and metrics embedded (``metadata`` adds to them).
     """
-    options = ExportOptions(up=result.up) if options is None else options
+    options = ExportOptions() if options is None else options
     if options.up == DEFAULT_FRAME:
         options = replace(options, up=result.up)
     embedded = {"method": result.metrics.get("method"), "metrics": result.metrics, **(metadata or {})}

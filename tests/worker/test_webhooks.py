@@ -80,6 +80,19 @@ def test_deliver_posts_signed_json_to_a_local_receiver():
     assert webhooks.verify("k", headers[webhooks.TIMESTAMP_HEADER], body, headers[webhooks.SIGNATURE_HEADER])
 
 
+def job_with_callback(settings, callback_url: str) -> str:
+    """A queued job row of tenant acme whose webhook goes to ``callback_url``; its id."""
+    from worker import jobs
+    from worker.db import session_scope
+
+    with session_scope(settings.resolved_database_url) as s:
+        job_id = jobs.create_job(
+            s, tenant="acme", method="poisson", input_key="k", input_format="ply", callback_url=callback_url
+        ).id
+        s.commit()
+    return job_id
+
+
 def test_deliver_job_webhook_records_retrying_then_delivered(settings):
     from worker import jobs
     from worker.db import session_scope
@@ -99,16 +112,7 @@ def test_deliver_job_webhook_records_retrying_then_delivered(settings):
     threading.Thread(target=server.serve_forever, daemon=True).start()
     local = settings.model_copy(update={"webhook_allow_private": True})
     try:
-        with session_scope(settings.resolved_database_url) as s:
-            job_id = jobs.create_job(
-                s,
-                tenant="acme",
-                method="poisson",
-                input_key="k",
-                input_format="ply",
-                callback_url=f"http://127.0.0.1:{server.server_port}/h",
-            ).id
-            s.commit()
+        job_id = job_with_callback(settings, f"http://127.0.0.1:{server.server_port}/h")
         with pytest.raises(webhooks.WebhookFailed):
             webhooks.deliver_job_webhook(job_id, local, attempt=1)
         with session_scope(settings.resolved_database_url) as s:
@@ -128,16 +132,7 @@ def test_deliver_job_webhook_without_a_secret_sends_nothing_and_records_refused(
     from worker import jobs
     from worker.db import session_scope
 
-    with session_scope(settings.resolved_database_url) as s:
-        job_id = jobs.create_job(
-            s,
-            tenant="acme",
-            method="poisson",
-            input_key="k",
-            input_format="ply",
-            callback_url="https://example.com/hook",
-        ).id
-        s.commit()
+    job_id = job_with_callback(settings, "https://example.com/hook")
     unsigned = settings.model_copy(update={"webhook_secret": None})
 
     def must_not_send(*args, **kwargs):
