@@ -7,7 +7,7 @@ import torch
 from models.data.parts import LEGACY_FAMILIES
 from models.data.solids import SOLID_FAMILIES
 from models.errors import WeightsUnavailable
-from models.methods import GridOptions
+from models.methods import GridPriorOptions
 from models.nets.grid_method import GRID_RECORD, load_grid_prior, reconstruct_grid_prior, save_grid_weights
 from models.nets.grid_prior import GRID_CHANNELS, QUERY_TERMS, GridPriorNet, get_grid_config
 from models.structures import PointCloud
@@ -123,7 +123,7 @@ def test_method_meshes_the_scan_through_shipped_weights(tmp_path):
     p = np.random.default_rng(0).normal(size=(4000, 3)).astype(np.float32)
     n = p / np.linalg.norm(p, axis=1, keepdims=True)
     result = reconstruct_grid_prior(
-        PointCloud(0.7 * n, normals=n), GridOptions(resolution=64), checkpoint_dir=weights
+        PointCloud(0.7 * n, normals=n), GridPriorOptions(resolution=64), checkpoint_dir=weights
     )
     r = np.linalg.norm(result.mesh.vertices, axis=1)
     assert abs(np.median(r) - 0.7) < 0.02 and result.report["inference"]["queries"] > 0
