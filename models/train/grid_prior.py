@@ -8,10 +8,12 @@ sphere, oriented normals, lines of sight), so the network trains on exactly what
 service. Stored per example (``.npz``, float16 where lossless enough):
 
 - ``grid``: (C, R, R, R) the rasterised input (``grid_inputs``);
-- ``queries``: (Q, 3) unit sphere (``QUERY_MIX``): near the true surface, uniform in the box,
-  in the space the scan cannot see (behind the first return along a line of sight, or far from
-  every point without poses) and deep inside the part, so that the prior is taught what lies on
-  the unseen side and not only next to the seen surface;
+- ``queries``: (Q, 3) unit sphere (``QUERY_MIX``): near the true surface, uniform in the meshing
+  box, in the space the scan cannot see (behind the first return along a line of sight, or far
+  from every point without poses) and uniform in the part's own box, so that the prior is taught
+  what lies on the unseen side and not only next to the seen surface. Every kind is drawn without
+  looking at the labels: a kind kept only where the part is would teach the prior that ambiguous
+  space is inside more often than it is;
 - ``terms``: (Q, T) the decoder's local terms at the queries (``QUERY_TERMS``);
 - ``inside``: (Q,) bool labels by winding number on the part's mesh in the unit frame.
 
@@ -60,8 +62,8 @@ from models.train.data import inside_mesh
 #: point budgets are drawn log-uniformly from this range
 POINT_BUDGET = (3_000, 120_000)
 #: share of an example's queries per kind: near the true surface, uniform in the meshing box,
-#: in the space the scan cannot see, inside the part
-QUERY_MIX = {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "interior": 0.2}
+#: in the space the scan cannot see, uniform in the part's box (a tenth wider on each side)
+QUERY_MIX = {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "part_box": 0.2}
 
 
 def prior_part_of(split: str, index: int) -> tuple[str, int]:
@@ -190,8 +192,9 @@ def _draw_queries(
     """(queries, 3) float32 unit-sphere queries in the proportions of ``QUERY_MIX``.
 
     Unseen: uniform draws kept where the lines of sight say behind the surface or never looked at
-    (without poses: farther than two cells from every point). Interior: uniform draws in the part's
-    box kept where they are inside it. A kind whose draws come up short is topped up uniformly.
+    (without poses: farther than two cells from every point). Part box: uniform in the part's box
+    widened by a tenth of its size on each side, inside or not. A kind whose draws come up short
+    is topped up uniformly.
     """
     h = config.half_extent
     counts = {k: int(round(v * queries)) for k, v in QUERY_MIX.items()}
@@ -211,8 +214,8 @@ def _draw_queries(
     parts.append(pool[keep][: counts["unseen"]])
 
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    box_pool = rng.uniform(lo, hi, (4 * counts["interior"], 3))
-    parts.append(box_pool[inside_mesh(vertices, faces, box_pool)][: counts["interior"]])
+    margin = 0.1 * (hi - lo)
+    parts.append(rng.uniform(lo - margin, hi + margin, (counts["part_box"], 3)))
 
     short = queries - sum(len(p) for p in parts)
     if short > 0:
@@ -370,7 +373,8 @@ def evaluate(net: GridPriorNet, examples: list[dict]) -> dict:
 
 def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_val: int = 64) -> None:
     """Train (or resume from ``run_dir/last.pt``) until ``config.steps``; every ``val_every``
-    steps the val split's IoU goes to ``run_dir/log.jsonl`` and the best weights to ``best.pt``.
+    steps the val split's IoU goes to ``run_dir/log.jsonl``, the step's weights to
+    ``snapshot_path(run_dir, step)`` and the best ones by query IoU to ``best.pt``.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -441,23 +445,33 @@ def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_
                 "config": net_config.to_dict(),
                 "train": config.__dict__,
             }
+            snapshot = {"model": net.state_dict(), "config": net_config.to_dict(), "step": step, "val": metrics}
+            # query IoU is a proxy: the mesh-level choice among the snapshots is a bench's
+            # (bench.prior_checkpoints), so every validated step is kept
+            snapshot_path(run_dir, step).parent.mkdir(exist_ok=True)
+            torch.save(snapshot, snapshot_path(run_dir, step))
             if metrics and metrics["iou"] > best:
                 best = state["best_iou"] = metrics["iou"]
-                torch.save(
-                    {"model": net.state_dict(), "config": net_config.to_dict(), "step": step, "val": metrics},
-                    run_dir / "best.pt",
-                )
+                torch.save(snapshot, run_dir / "best.pt")
             torch.save(state, run_dir / "last.tmp")
             os.replace(run_dir / "last.tmp", last)
 
 
-def export(run_dir: Path, checkpoint_dir: Path) -> dict:
-    """``run_dir/best.pt`` -> the shipped weights and record, with the run's provenance."""
+def snapshot_path(run_dir: Path, step: int) -> Path:
+    """The weights of ``step`` of a run (written at every validation)."""
+    return Path(run_dir) / "checkpoints" / f"step_{step:06d}.pt"
+
+
+def export(run_dir: Path, checkpoint_dir: Path, step: int | None = None) -> dict:
+    """``run_dir/best.pt`` (or the snapshot of ``step``) -> the shipped weights and record, with
+    the run's provenance.
+    """
     from models.nets.grid_method import save_grid_weights
     from models.versions import library_versions
 
     run_dir = Path(run_dir)
-    best = torch.load(run_dir / "best.pt", map_location="cpu", weights_only=False)
+    source = run_dir / "best.pt" if step is None else snapshot_path(run_dir, step)
+    best = torch.load(source, map_location="cpu", weights_only=False)
     net = GridPriorNet(GridPriorConfig.from_dict(best["config"]))
     net.load_state_dict(best["model"])
     rows = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines() if line.strip()]
@@ -512,9 +526,10 @@ def main(argv: list[str] | None = None) -> None:
     def export_command(
         run: Path = typer.Option(Path("runs/grid_prior"), help="the run whose best checkpoint ships"),
         to: Path = typer.Option(Path("models/weights"), help="the weights folder"),
+        step: int | None = typer.Option(None, help="ship this validated step instead of the best one"),
     ) -> None:
-        """Best checkpoint -> shipped weights (``grid_prior.pt`` and its record)."""
-        print(json.dumps(export(run, to), indent=2))
+        """Best checkpoint (or a chosen step) -> shipped weights (``grid_prior.pt`` and its record)."""
+        print(json.dumps(export(run, to, step), indent=2))
 
     app(args=argv, prog_name="python -m models.train.grid_prior")
 

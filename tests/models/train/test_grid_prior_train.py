@@ -21,6 +21,7 @@ from models.train.grid_prior import (
     load_example,
     make_example,
     prior_part_of,
+    snapshot_path,
     train,
 )
 
@@ -48,12 +49,13 @@ def test_example_holds_the_prepared_scan_and_labelled_queries(examples):
     assert e["grid"].shape == (len(GRID_CHANNELS), 16, 16, 16)
     assert e["queries"].shape == (6000, 3) and e["terms"].shape == (6000, len(QUERY_TERMS))
     assert np.abs(e["queries"].astype(np.float32)).max() <= TINY.half_extent + 1e-3
-    # the mix of QUERY_MIX in its order: near, uniform, unseen, interior
+    # the mix of QUERY_MIX in its order: near, uniform, unseen, part box
     n = {k: int(round(v * 6000)) for k, v in QUERY_MIX.items()}
     uniform = e["inside"][n["near"] : n["near"] + n["uniform"]]
-    interior = e["inside"][6000 - n["interior"] :]
+    part_box = e["inside"][6000 - n["part_box"] :]
     assert 0.05 < e["inside"].mean() < 0.8
-    assert uniform.mean() < 0.5 and interior.mean() > 0.9
+    # drawn without looking at the labels: both kinds in the part's box, denser inside than the meshing box
+    assert 0.0 < part_box.mean() < 1.0 and part_box.mean() > uniform.mean()
 
 
 def test_half_the_examples_are_solid_parts_and_every_family_is_drawn():
@@ -81,6 +83,7 @@ def test_training_lowers_the_val_loss_and_resumes_from_its_checkpoint(examples, 
     assert [r["step"] for r in rows] == [10, 20, 30, 40, 50, 60, 70, 80]
     assert rows[-1]["val_bce"] < first["val_bce"]
     assert torch.load(run / "last.pt", weights_only=False)["step"] == 80
+    assert torch.load(snapshot_path(run, 30), weights_only=False)["step"] == 30
 
 
 def test_export_ships_the_best_checkpoint_with_its_provenance(examples, tmp_path):
@@ -95,6 +98,7 @@ def test_export_ships_the_best_checkpoint_with_its_provenance(examples, tmp_path
     assert shipped.config == TINY
     for key, value in shipped.state_dict().items():
         assert torch.equal(value, best["model"][key])
+    assert export(run, tmp_path / "step5", step=5)["step"] == 5
 
 
 def _hoppe_following_net():
