@@ -1,6 +1,7 @@
-# C2R3D at scale on one host: Redis broker, PostgreSQL job store, the API and a GPU worker, with
-# the artifact store on a shared volume. More workers: `docker compose up --scale worker=4`
-# (one per GPU; give each its own device_ids). Needs the NVIDIA container toolkit for the worker.
+# C2R3D at scale on one host: Redis broker, PostgreSQL job store, the API, a GPU worker and the
+# webhook pool (its own queue and processes, so a slow receiver never holds a GPU slot), with the
+# artifact store on a shared volume. More workers: `docker compose up --scale worker=4` (one per
+# GPU; give each its own device_ids). Needs the NVIDIA container toolkit for the worker.
 name: c2r3d
 
 x-c2r3d-env: &c2r3d-env
@@ -50,6 +51,7 @@ services:
     build:
       context: .
       dockerfile: docker/Dockerfile.worker
+    command: ["python", "-m", "worker", "reconstruct"]
     environment:
       <<: *c2r3d-env
       C2R3D_DEVICE: cuda
@@ -65,6 +67,24 @@ services:
             - driver: nvidia
               count: 1
               capabilities: [gpu]
+
+  webhooks:
+    # the API's image: delivering a webhook needs neither a GPU nor torch
+    build:
+      context: .
+      dockerfile: docker/Dockerfile.api
+    command: ["python", "-m", "worker", "webhooks"]
+    environment: *c2r3d-env
+    depends_on:
+      redis: {condition: service_healthy}
+      postgres: {condition: service_healthy}
+    restart: unless-stopped
+    healthcheck:
+      test: ["CMD", "python", "-m", "worker.health", "webhooks"]
+      interval: 30s
+      timeout: 15s
+      start_period: 60s
+      retries: 3
 
 volumes:
   redis-data:

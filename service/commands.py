@@ -49,7 +49,11 @@ def serve(
 
 
 def worker(
-    queues: Annotated[str | None, typer.Option(help="comma-separated queues (default: gpu,cpu)")] = None,
+    role: Annotated[
+        str,
+        typer.Option(help="all (reconstructions and a webhook pool), reconstruct, or webhooks"),
+    ] = "all",
+    queues: Annotated[str | None, typer.Option(help="comma-separated queues (default: the role's)")] = None,
     concurrency: Annotated[
         int | None, typer.Option(help="jobs at once (default: C2R3D_WORKER_CONCURRENCY)")
     ] = None,
@@ -60,11 +64,16 @@ def worker(
     """Run a worker for scale-out (Redis/RabbitMQ broker and PostgreSQL from settings or flags)."""
     import logging
 
-    from worker.main import run_worker
+    from worker.main import ROLES, run_worker
 
+    if role not in ROLES:
+        raise typer.BadParameter(f"{role!r} is not one of {', '.join(ROLES)}", param_hint="--role")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     run_worker(
-        _settings(data_dir, broker, db), queues=queues.split(",") if queues else None, concurrency=concurrency
+        _settings(data_dir, broker, db),
+        role=role,
+        queues=queues.split(",") if queues else None,
+        concurrency=concurrency,
     )
 
 

@@ -11,28 +11,19 @@ if it dies. Everything stops when the API stops.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import os
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
-from worker.settings import Settings
+from worker.settings import Settings, settings_env
+from worker.supervise import ChildSupervisor, die_with_parent, stop_process_group
 
 log = logging.getLogger(__name__)
-
-
-def _die_with_parent() -> None:
-    """preexec_fn: on Linux, SIGTERM this child when ``serve`` dies, even by SIGKILL (no orphans)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _free_port() -> int:
@@ -50,19 +41,6 @@ def _wait_port(port: int, timeout: float, proc: subprocess.Popen) -> None:
             return
         time.sleep(0.05)
     raise TimeoutError(f"embedded broker did not open port {port} within {timeout} s")
-
-
-def _stop(proc: subprocess.Popen | None, timeout: float = 20) -> None:
-    if proc is None or proc.poll() is not None:
-        return
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
 
 
 class EmbeddedBroker:
@@ -106,71 +84,14 @@ class EmbeddedBroker:
             "warning",
         ]
         self.proc = subprocess.Popen(
-            argv, start_new_session=True, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL
+            argv, start_new_session=True, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL
         )
         _wait_port(self.port, timeout, self.proc)
         return self.url
 
     def stop(self) -> None:
         """Stop the broker (SIGTERM, SIGKILL after a grace period); nothing when it is not running."""
-        _stop(self.proc)
-
-
-def settings_env(settings: Settings) -> dict[str, str]:
-    """The settings as ``C2R3D_*`` variables, so a child process rebuilds the same object."""
-    env = {}
-    for name, value in settings.model_dump(mode="json").items():
-        if value is None:
-            continue
-        text = (
-            json.dumps(value)
-            if isinstance(value, (dict, list))
-            else str(value).lower()
-            if isinstance(value, bool)
-            else str(value)
-        )
-        env[f"C2R3D_{name.upper()}"] = text
-    return env
-
-
-class WorkerSupervisor(threading.Thread):
-    """Keeps one ``python -m worker`` child alive (restarts it with backoff if it dies)."""
-
-    def __init__(self, settings: Settings):
-        super().__init__(name="c2r3d-worker-supervisor", daemon=True)
-        self.env = {**os.environ, **settings_env(settings)}
-        self.stopped = threading.Event()
-        self.proc: subprocess.Popen | None = None
-        self.restarts = 0
-
-    def _spawn(self) -> subprocess.Popen:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "worker"],
-            env=self.env,
-            start_new_session=True,
-            preexec_fn=_die_with_parent,
-        )
-        return self.proc
-
-    def run(self) -> None:
-        """Start the worker, then restart it whenever it exits (1 s backoff, doubling up to 30 s)
-        until ``stop``.
-        """
-        proc = self._spawn()
-        backoff = 1.0
-        while not self.stopped.wait(1.0):
-            if proc.poll() is not None and not self.stopped.is_set():
-                log.warning("worker exited with %s; restarting in %.0f s", proc.returncode, backoff)
-                if self.stopped.wait(backoff):
-                    break
-                self.restarts += 1
-                backoff = min(backoff * 2, 30)
-                proc = self._spawn()
-
-    def stop(self) -> None:
-        """Stop supervising and stop the worker child (SIGTERM, SIGKILL after a grace period)."""
-        self.stopped.set()
-        _stop(self.proc)
+        stop_process_group(self.proc)
 
 
 def _exit_on_sigterm(signum, frame) -> None:
@@ -199,7 +120,9 @@ def serve(
             settings = settings.model_copy(update={"broker_url": broker.start()})
         settings = settings.model_copy(update={"data_dir": settings.data_dir.resolve()})
         init_db(settings.resolved_database_url)
-        supervisor = WorkerSupervisor(settings)
+        supervisor = ChildSupervisor(
+            [sys.executable, "-m", "worker"], {**os.environ, **settings_env(settings)}, "worker"
+        )
         supervisor.start()
         log.info(
             "c2r3d serving on http://%s:%d (data in %s, broker %s)",

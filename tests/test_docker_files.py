@@ -24,11 +24,14 @@ def test_compose_file_and_dockerfiles_parse_with_no_problems():
     assert checker.main() == 0
 
 
-def test_compose_file_has_redis_postgres_api_and_a_gpu_worker():
+def test_compose_file_has_redis_postgres_api_a_gpu_worker_and_a_webhook_pool():
     services = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
-    assert {"redis", "postgres", "api", "worker"} <= set(services)
+    assert {"redis", "postgres", "api", "worker", "webhooks"} <= set(services)
     devices = services["worker"]["deploy"]["resources"]["reservations"]["devices"]
     assert any("gpu" in d.get("capabilities", []) for d in devices)
+    # each consumes its own queue: a slow webhook receiver never holds a GPU slot
+    assert services["worker"]["command"][-1] == "reconstruct"
+    assert services["webhooks"]["command"][-1] == "webhooks" and "deploy" not in services["webhooks"]
 
 
 def test_dockerfile_checker_flags_an_unknown_instruction(tmp_path):

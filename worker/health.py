@@ -1,5 +1,5 @@
-"""``python -m worker.health``: exit 0 when this host's worker answers a Celery ping through the
-broker, 1 otherwise; the worker image's ``HEALTHCHECK``, so an orchestrator restarts a worker whose
+"""``python -m worker.health [ROLE|NODE]``: exit 0 when this host's worker (or its webhook pool,
+role ``webhooks``) answers a Celery ping through the broker, 1 otherwise; the worker image's ``HEALTHCHECK``, so an orchestrator restarts a worker whose
 process lives but no longer consumes (a lost broker connection, a wedged pool).
 """
 
@@ -11,9 +11,12 @@ import sys
 from worker.settings import Settings
 
 
-def worker_node(hostname: str | None = None) -> str:
-    """The Celery node name ``python -m worker`` runs as on this host (Celery's default)."""
-    return f"celery@{hostname or socket.gethostname()}"
+def worker_node(hostname: str | None = None, role: str = "all") -> str:
+    """The Celery node name ``python -m worker ROLE`` runs as on this host: Celery's default, and
+    ``webhooks@<host>`` for a webhook pool.
+    """
+    host = hostname or socket.gethostname()
+    return f"webhooks@{host}" if role == "webhooks" else f"celery@{host}"
 
 
 def worker_answers(app, node: str, timeout: float) -> bool:
@@ -28,7 +31,8 @@ def main(argv: list[str] | None = None, settings: Settings | None = None) -> int
     from worker.settings import get_settings
 
     args = sys.argv[1:] if argv is None else argv
-    node = args[0] if args else worker_node()
+    # an argument is a role (``webhooks``: this host's webhook pool) or a node name
+    node = worker_node(role=args[0]) if args and "@" not in args[0] else (args[0] if args else worker_node())
     app = create_celery_app(settings or get_settings())
     try:
         alive = worker_answers(app, node, timeout=5.0)

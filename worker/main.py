@@ -1,12 +1,18 @@
-"""Worker process entry point (``c2r3d worker``) and the lease reaper that runs inside it.
+"""Worker process entry point (``c2r3d worker``, ``python -m worker [ROLE]``) and the lease
+reaper that runs inside it.
 
-The reaper runs as a thread of the worker's main process, one per worker machine; several
-reapers at once are safe because every change they make is a guarded UPDATE.
+Roles (``ROLES``): ``reconstruct`` consumes the GPU queue; ``webhooks`` consumes the webhook queue
+in a pool of its own, so that a slow receiver never holds a reconstruction slot; ``all`` (the
+default) is a reconstruction worker that keeps a webhook pool as a supervised child process.
+The reaper runs as a thread of a reconstruction worker's main process, one per worker machine;
+several reapers at once are safe because every change they make is a guarded UPDATE.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import sys
 import threading
 
 from celery import Celery
@@ -16,11 +22,17 @@ from worker import db, jobs
 from worker.artifacts import ArtifactStore, get_store
 from worker.celery_app import create_celery_app, task_sender
 from worker.runner import ReconstructFn, remove_abandoned_attempts
-from worker.settings import Settings
+from worker.settings import Settings, settings_env
 from worker.submit import TaskSender
+from worker.supervise import ChildSupervisor
 from worker.tasks import register_tasks
 
 log = logging.getLogger(__name__)
+
+#: what a worker process consumes (module docstring)
+ROLES = ("all", "reconstruct", "webhooks")
+#: the Celery node name of a webhook pool (``%h``: the host name)
+WEBHOOK_NODE = "webhooks@%h"
 
 
 def reap_once(settings: Settings, send: TaskSender, store: ArtifactStore | None = None) -> jobs.ReapReport:
@@ -106,19 +118,56 @@ def _after_fork(**_kwargs) -> None:
     db.reset_after_fork()
 
 
+def worker_argv(
+    settings: Settings,
+    role: str,
+    queues: list[str] | None = None,
+    concurrency: int | None = None,
+    loglevel: str = "INFO",
+    hostname: str | None = None,
+) -> list[str]:
+    """The Celery worker arguments of ``role``: its queues, pool size and node name."""
+    webhooks = role == "webhooks"
+    default_queues = [settings.cpu_queue] if webhooks else [settings.gpu_queue]
+    pool_size = settings.webhook_concurrency if webhooks else settings.worker_concurrency
+    argv = [
+        "worker",
+        f"--queues={','.join(queues or default_queues)}",
+        f"--concurrency={concurrency or pool_size}",
+        "--pool=prefork",
+        f"--loglevel={loglevel}",
+        "--without-gossip",
+        "--without-mingle",
+    ]
+    if hostname or webhooks:
+        argv.append(f"--hostname={hostname or WEBHOOK_NODE}")
+    return argv
+
+
 def run_worker(
     settings: Settings,
     *,
+    role: str = "all",
     queues: list[str] | None = None,
     concurrency: int | None = None,
     reconstruct: ReconstructFn | None = None,
     loglevel: str = "INFO",
     hostname: str | None = None,
 ) -> None:
-    """Run a Celery worker (prefork pool, so time limits apply) plus the reaper; blocks until stopped."""
+    """Run a Celery worker of ``role`` (prefork pool, so time limits apply); a reconstruction
+    worker also runs the reaper, and with role ``all`` its webhook pool. Blocks until stopped.
+    """
+    if role not in ROLES:
+        raise ValueError(f"unknown worker role {role!r}; one of {', '.join(ROLES)}")
     db.init_db(settings.resolved_database_url)
-    settings.resolved_artifact_root.mkdir(parents=True, exist_ok=True)
     app = build_worker_app(settings, reconstruct)
+    argv = worker_argv(settings, role, queues, concurrency, loglevel, hostname)
+    if role == "webhooks":
+        _configure_orm()
+        worker_process_init.connect(_after_fork, weak=False)
+        app.worker_main(argv)
+        return
+    settings.resolved_artifact_root.mkdir(parents=True, exist_ok=True)
     # Import the method registry here, once, before the reaper thread starts and before the pool
     # forks: children inherit the loaded modules and never import native libraries themselves.
     # Importing in each child (a warm-up thread, then the task waiting for it) hung a child on its
@@ -129,26 +178,28 @@ def run_worker(
     worker_process_init.connect(_after_fork, weak=False)
     reaper = Reaper(settings, task_sender(app, settings))
     reaper.start()
-    argv = [
-        "worker",
-        f"--queues={','.join(queues or [settings.gpu_queue, settings.cpu_queue])}",
-        f"--concurrency={concurrency or settings.worker_concurrency}",
-        "--pool=prefork",
-        f"--loglevel={loglevel}",
-        "--without-gossip",
-        "--without-mingle",
-    ]
-    if hostname:
-        argv.append(f"--hostname={hostname}")
+    webhook_pool = None
+    if role == "all":
+        env = {**os.environ, **settings_env(settings)}
+        webhook_pool = ChildSupervisor([sys.executable, "-m", "worker", "webhooks"], env, "webhook pool")
+        webhook_pool.start()
     try:
         app.worker_main(argv)
     finally:
         reaper.stopped.set()
+        if webhook_pool is not None:
+            webhook_pool.stop()
 
 
-def main() -> None:
-    """``python -m worker``: a worker configured from the environment (``C2R3D_*``)."""
+def main(argv: list[str] | None = None) -> None:
+    """``python -m worker [ROLE]``: a worker of ``ROLE`` (default ``all``) configured from the
+    environment (``C2R3D_*``).
+    """
     from worker.settings import get_settings
 
+    args = sys.argv[1:] if argv is None else argv
+    role = args[0] if args else "all"
+    if role not in ROLES:
+        sys.exit(f"usage: python -m worker [{'|'.join(ROLES)}]")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    run_worker(get_settings())
+    run_worker(get_settings(), role=role)

@@ -7,6 +7,7 @@ Every field can be set with an environment variable ``C2R3D_<FIELD>`` (e.g. ``C2
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -84,7 +85,8 @@ class Settings(BaseSettings):
     gpu_queue: str = "gpu"
     """queue of reconstruction tasks"""
     cpu_queue: str = "cpu"
-    """queue of light tasks (webhooks)"""
+    """queue of webhook deliveries, served by the webhook pool only (``python -m worker webhooks``,
+    or the child pool of a worker of role ``all``), never by a reconstruction slot"""
 
     device: str = "cpu"
     """torch device of learned methods on this worker (``cuda`` on GPU workers)"""
@@ -138,7 +140,9 @@ class Settings(BaseSettings):
     webhook_backoff_seconds: float = 2.0
     """first retry delay; doubles each retry"""
     webhook_timeout_seconds: float = 10.0
-    """timeout of one webhook POST"""
+    """deadline of one webhook delivery in all: connect, send, the status line, headers and body"""
+    webhook_concurrency: int = 4
+    """webhook deliveries at once (processes of the webhook pool)"""
 
     require_weights: bool = False
     """``/readyz`` fails when a learned method's weights are unavailable"""
@@ -164,3 +168,20 @@ class Settings(BaseSettings):
 def get_settings() -> Settings:
     """The process's settings, read once from the environment."""
     return Settings()
+
+
+def settings_env(settings: Settings) -> dict[str, str]:
+    """The settings as ``C2R3D_*`` variables, so a child process rebuilds the same object."""
+    env = {}
+    for name, value in settings.model_dump(mode="json").items():
+        if value is None:
+            continue
+        text = (
+            json.dumps(value)
+            if isinstance(value, (dict, list))
+            else str(value).lower()
+            if isinstance(value, bool)
+            else str(value)
+        )
+        env[f"C2R3D_{name.upper()}"] = text
+    return env

@@ -38,6 +38,8 @@ def register_tasks(app: Celery, settings: Settings, reconstruct: ReconstructFn |
         acks_late=True,
         ignore_result=True,
         max_retries=max(0, settings.webhook_max_attempts - 1),
+        # a backstop only: a delivery ends at its own deadline; past this the pool child is replaced
+        time_limit=int(settings.webhook_timeout_seconds) + 30,
     )
     def webhook_task(self, job_id: str) -> None:
         try:

@@ -12,6 +12,11 @@ DNS rebinding: a delivery resolves the host once, checks every address it got, a
 first one itself (the URL's host replaced by the address, ``Host`` and TLS SNI/certificate check
 still the name), so a second resolution that answers an internal address is never made. Proxies
 from the environment are not used: a proxy would resolve the name again.
+
+Slow receivers: ``timeout`` is a deadline on the whole delivery (connect, TLS, send, the status
+line, every header and the whole body), not a per-read timeout: a receiver that trickles one byte
+at a time cannot hold a delivery past it. Deliveries run on their own queue and worker pool
+(``worker.main``, role ``webhooks``), never in a reconstruction slot.
 """
 
 from __future__ import annotations
@@ -22,10 +27,12 @@ import ipaddress
 import json
 import logging
 import socket
+import ssl
 import time
 from collections.abc import Callable, Iterable
 from urllib.parse import urlsplit
 
+import httpcore
 import httpx
 
 from models.errors import InvalidInput
@@ -119,6 +126,74 @@ def check_callback_url(
     return addresses
 
 
+class DeliveryError(Exception):
+    """The receiver could not be reached or answered too slowly or not in HTTP."""
+
+
+class _Deadline:
+    """The end of one delivery: every network operation's timeout is cut to the time left."""
+
+    def __init__(self, seconds: float):
+        self.end = time.monotonic() + seconds
+
+    def clip(self, timeout: float | None, expired: type[Exception]) -> float:
+        left = self.end - time.monotonic()
+        if left <= 0:
+            raise expired("the webhook delivery's deadline passed")
+        return left if timeout is None else min(timeout, left)
+
+
+class _DeadlineStream(httpcore.NetworkStream):
+    def __init__(self, stream: httpcore.NetworkStream, deadline: _Deadline):
+        self._stream, self._deadline = stream, deadline
+
+    def read(self, max_bytes: int, timeout: float | None = None) -> bytes:
+        return self._stream.read(max_bytes, self._deadline.clip(timeout, httpcore.ReadTimeout))
+
+    def write(self, buffer: bytes, timeout: float | None = None) -> None:
+        self._stream.write(buffer, self._deadline.clip(timeout, httpcore.WriteTimeout))
+
+    def close(self) -> None:
+        self._stream.close()
+
+    def start_tls(
+        self, ssl_context: ssl.SSLContext, server_hostname: str | None = None, timeout: float | None = None
+    ) -> httpcore.NetworkStream:
+        clipped = self._deadline.clip(timeout, httpcore.ConnectTimeout)
+        return _DeadlineStream(self._stream.start_tls(ssl_context, server_hostname, clipped), self._deadline)
+
+    def get_extra_info(self, info: str):
+        return self._stream.get_extra_info(info)
+
+
+class _DeadlineBackend(httpcore.NetworkBackend):
+    """httpcore's blocking sockets, each operation bounded by one shared deadline."""
+
+    def __init__(self, deadline: _Deadline):
+        self._backend, self._deadline = httpcore.SyncBackend(), deadline
+
+    def connect_tcp(self, host, port, timeout=None, local_address=None, socket_options=None):
+        clipped = self._deadline.clip(timeout, httpcore.ConnectTimeout)
+        stream = self._backend.connect_tcp(host, port, clipped, local_address, socket_options)
+        return _DeadlineStream(stream, self._deadline)
+
+    def connect_unix_socket(self, path, timeout=None, socket_options=None):
+        raise httpcore.UnsupportedProtocol("webhooks go over TCP")
+
+    def sleep(self, seconds: float) -> None:
+        self._backend.sleep(seconds)
+
+
+_NETWORK_ERRORS = (
+    httpcore.TimeoutException,
+    httpcore.NetworkError,
+    httpcore.ProtocolError,
+    httpcore.UnsupportedProtocol,
+    ssl.SSLError,
+    OSError,
+)
+
+
 def deliver(
     url: str,
     payload: dict,
@@ -129,9 +204,12 @@ def deliver(
     allowed_networks: Iterable[str] = (),
     resolve: Resolver = resolve_host,
 ) -> int:
-    """POST the payload once; returns the HTTP status; raises on network errors and unsafe targets.
+    """POST the payload once within ``timeout`` seconds in all; returns the HTTP status. Raises
+    DeliveryError when the receiver is unreachable, too slow or not speaking HTTP, InvalidInput for
+    an unsafe target.
 
-    The host is resolved once (``resolve``) and the connection goes to the checked address.
+    The host is resolved once (``resolve``) and the connection goes to the checked address; the
+    response body is read (so the receiver sees a clean close) and thrown away.
     """
     addresses = check_callback_url(
         url, allow_private=allow_private, allowed_networks=allowed_networks, resolve=resolve
@@ -152,10 +230,34 @@ def deliver(
         if target.scheme == "https":
             extensions["sni_hostname"] = name  # TLS still sends and verifies the name, not the address
         target = target.copy_with(host=addresses[0])
-    # no redirects: a public URL must not bounce the request to an internal one
-    with httpx.Client(timeout=timeout, follow_redirects=False, trust_env=False) as client:
-        request = client.build_request("POST", target, content=body, headers=headers, extensions=extensions)
-        return client.send(request).status_code
+    limits = {"connect": timeout, "read": timeout, "write": timeout, "pool": timeout}
+    # httpcore rather than an httpx client: only a network backend sees every read, which is what a
+    # whole-delivery deadline needs; httpcore follows no redirects and reads no proxy settings
+    pool = httpcore.ConnectionPool(
+        ssl_context=httpx.create_ssl_context(),
+        network_backend=_DeadlineBackend(_Deadline(timeout)),
+        max_connections=1,
+    )
+    try:
+        with (
+            pool,
+            pool.stream(
+                "POST",
+                str(target),
+                headers=list(headers.items()),
+                content=body,
+                extensions={"timeout": limits, **extensions},
+            ) as response,
+        ):
+            for _ in response.iter_stream():
+                pass
+            return response.status
+    except httpcore.TimeoutException as exc:
+        raise DeliveryError(
+            f"no complete answer within the {timeout:g} s deadline ({type(exc).__name__})"
+        ) from exc
+    except _NETWORK_ERRORS as exc:
+        raise DeliveryError(f"{type(exc).__name__}: {exc}") from exc
 
 
 class WebhookFailed(Exception):
@@ -214,10 +316,10 @@ def deliver_job_webhook(job_id: str, settings, attempt: int) -> str:
         with session_scope(url) as session:
             jobs.set_webhook_state(session, job_id, "refused", attempt)
         return "refused"
-    except httpx.HTTPError as exc:
+    except DeliveryError as exc:
         with session_scope(url) as session:
             jobs.set_webhook_state(session, job_id, "retrying", attempt)
-        raise WebhookFailed(f"{type(exc).__name__}: {exc}") from exc
+        raise WebhookFailed(str(exc)) from exc
     with session_scope(url) as session:
         jobs.set_webhook_state(session, job_id, "delivered" if 200 <= status < 300 else "retrying", attempt)
     if not 200 <= status < 300:

@@ -10,10 +10,9 @@ from pathlib import Path
 import pytest
 import trimesh
 
-from service.embedded import settings_env
 from tests.worker.helpers import write_scan
 from tests.worker.stack import embedded_stack
-from worker.settings import Settings
+from worker.settings import Settings, settings_env
 
 SAMPLES = Path(__file__).resolve().parents[2] / "samples"
 

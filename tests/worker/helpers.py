@@ -9,8 +9,11 @@ import os
 import signal
 import socket
 import subprocess
+import threading
 import time
 import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +112,46 @@ def postgres_database():
 def redis_test_db() -> int:
     """A Redis db number for this run (db 0 belongs to others on the shared machine)."""
     return 9 + (os.getpid() % 6)
+
+
+@dataclass
+class TricklingReceiver:
+    url: str
+    connections: list[float] = field(default_factory=list)
+    """monotonic times at which a delivery connected"""
+
+
+@contextlib.contextmanager
+def trickling_receiver(interval: float = 0.2) -> Iterator[TricklingReceiver]:
+    """A webhook receiver that answers its status line at once, then one header byte every
+    ``interval`` seconds until the client goes away: every read returns in time, the answer never ends.
+    """
+    listener = socket.create_server(("127.0.0.1", 0))
+    receiver = TricklingReceiver(url=f"http://127.0.0.1:{listener.getsockname()[1]}/hook")
+    stop = threading.Event()
+
+    def trickle(conn: socket.socket) -> None:
+        with conn:
+            try:
+                conn.recv(65536)
+                conn.sendall(b"HTTP/1.1 200 OK\r\nX-Slow: ")
+                while not stop.wait(interval):
+                    conn.sendall(b"x")
+            except OSError:
+                return
+
+    def serve() -> None:
+        while not stop.is_set():
+            try:
+                conn, _ = listener.accept()
+            except OSError:
+                return
+            receiver.connections.append(time.monotonic())
+            threading.Thread(target=trickle, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield receiver
+    finally:
+        stop.set()
+        listener.close()

@@ -29,3 +29,8 @@ def test_worker_answers_only_when_its_own_node_replies():
     assert not worker_answers(FakeApp([{"celery@gpu-4": {"ok": "pong"}}]), node, timeout=1.0)
     assert not worker_answers(FakeApp([]), node, timeout=1.0)
     assert not worker_answers(FakeApp(None), node, timeout=1.0)
+
+
+def test_the_webhook_pool_has_a_node_name_of_its_own():
+    assert worker_node("gpu-3", role="webhooks") == "webhooks@gpu-3"
+    assert worker_node("gpu-3", role="reconstruct") == "celery@gpu-3"

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import trimesh
 
-from tests.worker.helpers import write_scan
+from tests.worker.helpers import trickling_receiver, write_scan
 from tests.worker.stack import scale_out_stack
 from worker import webhooks
 
@@ -64,6 +64,7 @@ def stack(tmp_path_factory):
         webhook_allow_private="true",
         webhook_secret=SECRET,
         webhook_backoff_seconds=0.5,
+        webhook_timeout_seconds=30,
         max_upload_bytes=2 * 1024**2,
     ) as s:
         try:
@@ -109,6 +110,14 @@ def test_submit_sample_poll_to_succeeded_and_download_glb(stack, tmp_path):
             [sys.executable, "-m", "worker.health"], env=stack.env, capture_output=True, text=True, timeout=60
         )
         assert health.returncode == 0 and "answers" in health.stdout, health.stdout + health.stderr
+        pool = subprocess.run(
+            [sys.executable, "-m", "worker.health", "webhooks"],
+            env=stack.env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert pool.returncode == 0 and "webhooks@" in pool.stdout, pool.stdout + pool.stderr
         headers, body = receiver.received[0]
         assert webhooks.verify(
             SECRET, headers[webhooks.TIMESTAMP_HEADER], body, headers[webhooks.SIGNATURE_HEADER]
@@ -116,6 +125,30 @@ def test_submit_sample_poll_to_succeeded_and_download_glb(stack, tmp_path):
         assert json.loads(body)["job"]["id"] == job["id"] and json.loads(body)["event"] == "job.succeeded"
     finally:
         receiver.close()
+
+
+def test_a_receiver_trickling_its_answer_never_delays_the_next_job(stack, tmp_path):
+    scan = sample_scan(tmp_path).read_bytes()
+    with trickling_receiver(interval=1.0) as receiver, stack.client() as c:
+        first = c.post(
+            "/reconstruct",
+            files={"file": (SAMPLE.name, scan)},
+            data={"method": "ball-pivoting", "callback_url": receiver.url},
+        )
+        assert first.status_code == 202, first.text
+        assert stack.wait(first.json()["id"], timeout=180, client=c)["status"] == "succeeded"
+        deadline = time.monotonic() + 30
+        while not receiver.connections and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert receiver.connections, "the webhook was never delivered"
+        t0 = time.monotonic()
+        second = c.post("/reconstruct", files={"file": (SAMPLE.name, scan)}, data={"method": "ball-pivoting"})
+        assert second.status_code == 202, second.text
+        job = stack.wait(second.json()["id"], timeout=180, client=c)
+        elapsed = time.monotonic() - t0
+    assert job["status"] == "succeeded", (job, stack.log_tail())
+    # the delivery in flight holds its 30 s deadline in the webhook pool, not the one reconstruction slot
+    assert elapsed < 20, (elapsed, stack.log_tail())
 
 
 def test_batch_of_several_scans_all_succeed(stack, tmp_path):

@@ -5,10 +5,12 @@ from __future__ import annotations
 import http.server
 import json
 import threading
+import time
 
 import pytest
 
 from models.errors import InvalidInput
+from tests.worker.helpers import trickling_receiver
 from worker import webhooks
 
 
@@ -143,3 +145,15 @@ def test_deliver_job_webhook_without_a_secret_sends_nothing_and_records_refused(
         assert webhooks.deliver_job_webhook(job_id, unsigned, attempt=1) == "refused"
     with session_scope(settings.resolved_database_url) as s:
         assert jobs.get_job(s, None, job_id).webhook_status == "refused"
+
+
+def test_a_receiver_trickling_its_headers_cannot_hold_a_delivery_past_its_deadline():
+    with trickling_receiver(interval=0.2) as receiver:
+        t0 = time.monotonic()
+        with pytest.raises(webhooks.DeliveryError, match="deadline"):
+            webhooks.deliver(
+                receiver.url, {"event": "job.succeeded"}, secret="k", timeout=1.0, allow_private=True
+            )
+        elapsed = time.monotonic() - t0
+    # every read returned within its own timeout: only a deadline on the whole delivery stops it
+    assert 0.9 < elapsed < 2.0

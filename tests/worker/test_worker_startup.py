@@ -4,6 +4,8 @@ fork time stays held in the pool child for good.
 
 from __future__ import annotations
 
+import pytest
+
 from worker.db import Base, dispose_all
 from worker.settings import Settings
 
@@ -31,3 +33,23 @@ def test_run_worker_configures_the_orm_before_the_reaper_thread_starts(monkeypat
         dispose_all()
     assert seen["unconfigured_at_reaper_start"] is False
     assert "--pool=prefork" in seen["argv"]
+
+
+def test_each_role_consumes_only_its_own_queue():
+    from worker.main import worker_argv
+
+    settings = Settings(gpu_queue="g", cpu_queue="c", worker_concurrency=1, webhook_concurrency=5)
+    reconstruct = worker_argv(settings, "reconstruct")
+    webhooks = worker_argv(settings, "webhooks")
+    assert "--queues=g" in reconstruct and "--concurrency=1" in reconstruct
+    assert "--queues=c" in webhooks and "--concurrency=5" in webhooks
+    assert worker_argv(settings, "all") == reconstruct
+    # the webhook pool is a node of its own, so a health check can ask for it by name
+    assert "--hostname=webhooks@%h" in webhooks and not any(a.startswith("--hostname") for a in reconstruct)
+
+
+def test_run_worker_refuses_an_unknown_role(tmp_path):
+    import worker.main as worker_main
+
+    with pytest.raises(ValueError, match="unknown worker role"):
+        worker_main.run_worker(Settings(data_dir=tmp_path), role="gpu")
