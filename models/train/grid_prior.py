@@ -445,7 +445,12 @@ def train(folder: Path, run_dir: Path, config: TrainConfig = TrainConfig(), max_
                 "config": net_config.to_dict(),
                 "train": config.__dict__,
             }
-            snapshot = {"model": net.state_dict(), "config": net_config.to_dict(), "step": step, "val": metrics}
+            snapshot = {
+                "model": net.state_dict(),
+                "config": net_config.to_dict(),
+                "step": step,
+                "val": metrics,
+            }
             # query IoU is a proxy: the mesh-level choice among the snapshots is a bench's
             # (bench.prior_checkpoints), so every validated step is kept
             snapshot_path(run_dir, step).parent.mkdir(exist_ok=True)
