@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import given, settings  # noqa: E402
+from hypothesis import example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra.numpy import arrays  # noqa: E402
 
@@ -32,10 +32,38 @@ def cloud(points) -> PointCloud:
     return PointCloud(points=np.asarray(points, dtype=np.float32), units="mm")
 
 
+def stored(points: np.ndarray, scale: float, offset: np.ndarray) -> np.ndarray:
+    """``points * scale + offset`` as a scan stores it (float32)."""
+    return (points.astype(np.float64) * scale + offset).astype(np.float32)
+
+
+def collapses_to_one_point(points: np.ndarray) -> bool:
+    """Float32 storage far from the origin can round a tiny cloud to a single point."""
+    return float(np.ptp(points, axis=0).max()) == 0.0
+
+
+def assert_degenerate(points: np.ndarray) -> None:
+    with pytest.raises(InvalidInput) as err:
+        normalize_unit_sphere(cloud(points))
+    assert err.value.code == "degenerate_points"
+
+
+# a cloud of extent 2e-6 after scaling lands within one float32 step of 1e4
+COLLAPSING = (
+    np.array([[0.0, 0.0, 0.0], [2e-3, 0.0, 0.0], [0.0, 2e-3, 0.0]], np.float32),
+    1e-3,
+    np.full(3, 1e4),
+)
+
+
 @PROPERTY
 @given(unit_clouds, scales, offsets, st.floats(0.0, 0.5))
+@example(*COLLAPSING, 0.0)
 def test_normalisation_round_trip_within_1e5_of_the_scale(points, scale, offset, margin):
-    source = (points.astype(np.float64) * scale + offset).astype(np.float32)
+    source = stored(points, scale, offset)
+    if collapses_to_one_point(source):
+        assert_degenerate(source)
+        return
     normalised, transform = normalize_unit_sphere(cloud(source), margin=margin)
     assert np.isfinite(normalised.points).all()
     radius = np.linalg.norm(normalised.points.astype(np.float64), axis=1).max()
@@ -47,9 +75,13 @@ def test_normalisation_round_trip_within_1e5_of_the_scale(points, scale, offset,
 
 @PROPERTY
 @given(unit_clouds, scales, offsets)
+@example(*COLLAPSING)
 def test_normalised_frame_is_translation_and_scale_invariant(points, scale, offset):
     base, base_t = normalize_unit_sphere(cloud(points))
-    moved = (points.astype(np.float64) * scale + offset).astype(np.float32)
+    moved = stored(points, scale, offset)
+    if collapses_to_one_point(moved):
+        assert_degenerate(moved)
+        return
     other, other_t = normalize_unit_sphere(cloud(moved))
     # float32 storage of the moved cloud limits the agreement to its relative precision
     tolerance = 1e-5 + 4 * np.finfo(np.float32).eps * (
