@@ -6,6 +6,7 @@ Everything is built from the settings held by the app (``create_app(settings)``)
 from __future__ import annotations
 
 import collections
+import hmac
 import threading
 import time
 from collections.abc import Iterator
@@ -33,12 +34,17 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
 def get_session(settings: SettingsDep) -> Iterator[Session]:
-    """A job-store session for one request, closed when the request ends."""
+    """A job-store session for one route call: committed (or rolled back) when the route returns,
+    before its answer is sent.
+    """
     with session_scope(settings.resolved_database_url) as session:
         yield session
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+# "function" scope: with the default request scope the commit would run after the answer went
+# out, so a client acting on a 201 at once could find nothing, and a failed commit would have
+# been answered as a success
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 
 def get_store(request: Request) -> ArtifactStore:
@@ -64,6 +70,17 @@ def _presented_key(request: Request) -> str | None:
     return request.headers.get("x-api-key") or None
 
 
+def _keyless_allowed(request: Request, settings: Settings, session: Session) -> bool:
+    """Whether a request without a key is admitted (``get_tenant``'s rule)."""
+    required = settings.api_keys_required
+    if required is None:
+        host = request.client.host if request.client else ""
+        required = host not in LOOPBACK or tenants.any_keys(session)
+        if not required:
+            check_loopback_host(request, settings.loopback_hosts)
+    return not required
+
+
 def get_tenant(request: Request, settings: SettingsDep, session: SessionDep) -> str:
     """The caller's tenant: from its API key, or the local tenant for key-less loopback use.
 
@@ -80,15 +97,27 @@ def get_tenant(request: Request, settings: SettingsDep, session: SessionDep) -> 
             request.app.state.bad_key_limiter.hit(request.client.host if request.client else "")
             raise Unauthorized("unknown or revoked API key")
         return tenant
-    required = settings.api_keys_required
-    if required is None:
-        host = request.client.host if request.client else ""
-        required = host not in LOOPBACK or tenants.any_keys(session)
-        if not required:
-            check_loopback_host(request, settings.loopback_hosts)
-    if required:
+    if not _keyless_allowed(request, settings, session):
         raise Unauthorized("an API key is required: 'Authorization: Bearer <key>' or 'X-API-Key: <key>'")
     return settings.local_tenant
+
+
+def require_operator(request: Request, settings: SettingsDep, session: SessionDep) -> None:
+    """Admit the operator only: the bearer ``metrics_token`` when it is set, otherwise a client
+    that key-less access admits. A tenant's API key is never enough.
+    """
+    if settings.metrics_token:
+        presented = _presented_key(request) or ""
+        if not hmac.compare_digest(presented.encode(), settings.metrics_token.encode()):
+            raise Unauthorized(
+                "this call needs the operator's token: 'Authorization: Bearer <metrics_token>'"
+            )
+        return
+    if not _keyless_allowed(request, settings, session):
+        raise Unauthorized("operator only: set C2R3D_METRICS_TOKEN and present it as a bearer token")
+
+
+OperatorDep = Depends(require_operator)
 
 
 def request_host(request: Request) -> str:

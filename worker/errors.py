@@ -83,8 +83,8 @@ class JobStateConflict(C2R3DError):
 
 class UploadStateConflict(C2R3DError):
     """The upload is in the wrong state for the call: no longer open, not yet committed
-    (``upload_not_committed``), missing parts or bytes (``upload_incomplete``), or still the input of
-    a job (``upload_in_use``).
+    (``upload_not_committed``), missing parts or bytes (``upload_incomplete``), still the input of
+    a job (``upload_in_use``), or changed by a racing commit or delete (``upload_changed``).
     """
 
     code = "upload_state_conflict"

@@ -74,7 +74,7 @@ def new_id() -> str:
     return uuid.uuid4().hex
 
 
-def _write(session: Session, statement: Executable) -> CursorResult[Any]:
+def guarded_write(session: Session, statement: Executable) -> CursorResult[Any]:
     """The result of an UPDATE or DELETE, whose ``rowcount`` says whether its guard matched: the
     session returns a ``CursorResult`` for such a statement, though its signature says ``Result``.
     """
@@ -304,7 +304,7 @@ def mark_send_failed(session: Session, job_id: str) -> None:
 def _transition(session: Session, job: Job, target: str, action: str, **values) -> Job:
     if job.status not in sources_of(target):
         raise JobStateConflict(job.id, job.status, action)
-    result = _write(
+    result = guarded_write(
         session,
         update(Job)
         .where(Job.id == job.id, Job.status == job.status)
@@ -418,7 +418,7 @@ def claim_job(session: Session, job_id: str, owner: str, lease_seconds: float) -
     """
     now = time.time()
     claimable = (Job.status == QUEUED) | ((Job.status == RUNNING) & (Job.lease_expires_at < now))
-    result = _write(
+    result = guarded_write(
         session,
         update(Job)
         .where(Job.id == job_id, claimable, Job.attempts < Job.max_attempts, Job.cancel_requested.is_(False))
@@ -454,7 +454,7 @@ def renew_lease(
         values["stage"] = stage
     if progress is not None:
         values["progress"] = progress
-    result = _write(
+    result = guarded_write(
         session,
         update(Job).where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING).values(**values),
     )
@@ -469,7 +469,7 @@ def record_checkpoints(session: Session, job_id: str, owner: str, checkpoints: d
     """Record the stages this run has completed (``worker.stages``), only under ``owner``'s live
     lease; LeaseLost otherwise (a stale attempt never records its outputs).
     """
-    result = _write(
+    result = guarded_write(
         session,
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
@@ -485,7 +485,7 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
     if status not in TRANSITIONS[RUNNING] or status == QUEUED:
         raise ValueError(f"not a terminal status: {status}")
     now = time.time()
-    result = _write(
+    result = guarded_write(
         session,
         update(Job)
         .where(Job.id == job_id, Job.lease_owner == owner, Job.status == RUNNING)
@@ -588,7 +588,7 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
                 resends=0,
             )
             target = requeued
-        if _write(session, update(Job).where(*guard).values(**values)).rowcount == 1:
+        if guarded_write(session, update(Job).where(*guard).values(**values)).rowcount == 1:
             target.append(job.id)
     never_sent = Job.enqueued_at.is_(None) & (Job.created_at < now - requeue_queued_after)
     due = (Job.enqueued_at + resend_window(requeue_queued_after) < now) | never_sent
@@ -603,7 +603,7 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
         # another reaper may have re-sent it since the SELECT: only one of them wins this UPDATE
         unchanged = Job.enqueued_at.is_(None) if last_sent is None else Job.enqueued_at == last_sent
         claim = update(Job).where(Job.id == job_id, Job.status == QUEUED, unchanged)
-        if _write(session, claim.values(enqueued_at=now, resends=Job.resends + 1)).rowcount == 1:
+        if guarded_write(session, claim.values(enqueued_at=now, resends=Job.resends + 1)).rowcount == 1:
             resend.append(job_id)
     session.commit()
     return ReapReport(requeued=requeued, failed=failed, resend=resend)

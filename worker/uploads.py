@@ -2,8 +2,13 @@
 
 A dropped connection costs at most one part: the client asks which parts are stored
 (``GET /uploads/{id}``) and sends only the missing ones. Parts live under
-``uploads/<id>/parts/<n>``; commit streams them in order into ``uploads/<id>/<filename>`` and
-deletes them. A committed upload is used by ``POST /reconstruct`` / ``/batches`` via ``upload_id``.
+``uploads/<id>/parts/<n>``; commit streams them in order into ``uploads/<id>/<attempt>/<filename>``
+and deletes them. A committed upload is used by ``POST /reconstruct`` / ``/batches`` via ``upload_id``.
+
+Commits and deletes of one upload may race (a client retrying, two stations, a DELETE while a
+commit runs): every change of the upload's row is a conditional statement on the state the call
+read, so exactly one of the racing calls changes it and the others answer from the row they then
+find (the committed upload, ``UploadNotFound`` or ``UploadStateConflict(upload_changed)``).
 
 Parts never add up to more than the declared size (413 ``exceeds_declared_size``); ``DELETE
 /uploads/{id}`` removes an upload unless a job still reads its file; an open upload expires
@@ -16,12 +21,13 @@ import hashlib
 import time
 from pathlib import PurePosixPath
 
+from sqlalchemy import delete, update
 from sqlalchemy.orm import Session
 
 from models.errors import InvalidInput
 from worker import jobs
 from worker.artifacts import ArtifactStore, iter_file, safe_name, upload_prefix
-from worker.errors import ExceedsDeclaredSize, RateLimited, UploadStateConflict
+from worker.errors import ExceedsDeclaredSize, RateLimited, UploadNotFound, UploadStateConflict
 from worker.submit import StagedFile
 
 MAX_PARTS = 10_000
@@ -33,10 +39,13 @@ def part_key(upload_id: str, number: int) -> str:
 
 
 def parts_of(store: ArtifactStore, upload_id: str) -> dict[int, int]:
-    """Part number -> size of the parts stored so far"""
+    """Part number -> size of the parts stored so far (a part a racing commit just took is left out)"""
     out = {}
     for key in store.list(f"{upload_prefix(upload_id)}/parts"):
-        out[int(PurePosixPath(key).name)] = store.local_path(key).stat().st_size
+        try:
+            out[int(PurePosixPath(key).name)] = store.local_path(key).stat().st_size
+        except FileNotFoundError:
+            continue
     return dict(sorted(out.items()))
 
 
@@ -62,6 +71,8 @@ def check_part_fits(store: ArtifactStore, upload: jobs.Upload, number: int, part
 def delete_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -> None:
     """Remove the upload, its parts and its assembled file. A committed upload whose file a job
     still reads is ``UploadStateConflict(upload_in_use)``: deleting it would lose that job's input.
+    An upload committed or deleted by a racing call meanwhile is ``upload_changed`` or
+    ``UploadNotFound``.
     """
     if upload.key is not None:
         users = jobs.jobs_reading(session, upload.key)
@@ -71,14 +82,40 @@ def delete_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -
                 code="upload_in_use",
                 details={"upload_id": upload.id, "job_ids": users[:100]},
             )
-    _remove(session, store, upload)
+    upload_id = upload.id
+    if not _remove(session, store, upload):
+        current = _reread(session, upload_id)
+        raise UploadStateConflict(
+            f"upload {upload_id} became {current.status} while it was being deleted; read it again",
+            code="upload_changed",
+            details={"upload_id": upload_id, "status": current.status},
+        )
+
+
+def _remove(session: Session, store: ArtifactStore, upload: jobs.Upload) -> bool:
+    """Delete the upload's row if it is still in the state ``upload`` holds, then its files;
+    False (nothing removed) when a racing call changed it first. Commits.
+    """
+    upload_id, status = upload.id, upload.status
+    statement = delete(jobs.Upload).where(jobs.Upload.id == upload_id, jobs.Upload.status == status)
+    removed = (
+        jobs.guarded_write(session, statement.execution_options(synchronize_session=False)).rowcount == 1
+    )
     session.commit()
+    if removed:
+        # the row goes first: a file left without its row is only disk, a row left without its
+        # file would be an upload that cannot be read
+        store.delete_prefix(upload_prefix(upload_id))
+        session.expunge(upload)
+    return removed
 
 
-def _remove(session: Session, store: ArtifactStore, upload: jobs.Upload) -> None:
-    """The upload's parts or assembled file, and its row (the caller commits)."""
-    store.delete_prefix(upload_prefix(upload.id))
-    session.delete(upload)
+def _reread(session: Session, upload_id: str) -> jobs.Upload:
+    """The upload's row as it is now; ``UploadNotFound`` when it is gone."""
+    current = session.get(jobs.Upload, upload_id, populate_existing=True)
+    if current is None:
+        raise UploadNotFound(upload_id)
+    return current
 
 
 def check_open_quota(session: Session, tenant: str, limit: int) -> None:
@@ -94,16 +131,43 @@ def check_open_quota(session: Session, tenant: str, limit: int) -> None:
 def sweep_expired_uploads(session: Session, store: ArtifactStore, max_age_seconds: float) -> int:
     """Delete open uploads older than ``max_age_seconds`` with their parts; returns how many."""
     expired = jobs.open_uploads_before(session, time.time() - max_age_seconds)
-    for upload in expired:
-        _remove(session, store, upload)
-    session.commit()
-    return len(expired)
+    return sum(_remove(session, store, upload) for upload in expired)
 
 
 def commit_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -> jobs.Upload:
-    """Assemble the parts in order; refuses when bytes are missing or extra."""
+    """Assemble the parts in order; refuses when bytes are missing or extra. Each call assembles
+    into a folder of its own, and only the call whose conditional update still finds the upload
+    open keeps its file: racing commits all answer with the one committed upload, a commit racing
+    a DELETE with ``UploadNotFound``.
+    """
     if upload.status == "committed":
         return upload
+    upload_id = upload.id
+    attempt = f"{upload_prefix(upload_id)}/{jobs.new_id()}"
+    try:
+        key, sha256 = _assemble(store, upload, attempt)
+    except (FileNotFoundError, UploadStateConflict) as err:
+        store.delete_prefix(attempt)
+        session.commit()  # nothing of ours is pending; the reread must see the racing call's change
+        if isinstance(err, UploadStateConflict) and _reread(session, upload_id).status == "open":
+            raise  # the parts are incomplete, not taken by a racing commit or delete
+        return _settled(session, upload_id)
+    statement = (
+        update(jobs.Upload)
+        .where(jobs.Upload.id == upload_id, jobs.Upload.status == "open")
+        .values(status="committed", key=key, sha256=sha256)
+    )
+    won = jobs.guarded_write(session, statement.execution_options(synchronize_session=False)).rowcount == 1
+    session.commit()
+    if not won:
+        store.delete_prefix(attempt)
+        return _settled(session, upload_id)
+    store.delete_prefix(f"{upload_prefix(upload_id)}/parts")
+    return _reread(session, upload_id)
+
+
+def _assemble(store: ArtifactStore, upload: jobs.Upload, attempt: str) -> tuple[str, str]:
+    """The parts, checked complete, streamed in order into ``attempt``; its key and SHA-256."""
     parts = parts_of(store, upload.id)
     numbers = list(parts)
     if numbers != list(range(1, len(numbers) + 1)):
@@ -126,12 +190,21 @@ def commit_upload(session: Session, store: ArtifactStore, upload: jobs.Upload) -
                 digest.update(chunk)
                 yield chunk
 
-    key = f"{upload_prefix(upload.id)}/{safe_name(upload.filename, 'scan')}"
+    key = f"{attempt}/{safe_name(upload.filename, 'scan')}"
     store.put_stream(key, chunks())
-    store.delete_prefix(f"{upload_prefix(upload.id)}/parts")
-    upload.status, upload.key, upload.sha256 = "committed", key, digest.hexdigest()
-    session.commit()
-    return upload
+    return key, digest.hexdigest()
+
+
+def _settled(session: Session, upload_id: str) -> jobs.Upload:
+    """After losing a race: the upload as the winner left it (committed), or ``UploadNotFound``."""
+    current = _reread(session, upload_id)
+    if current.status != "committed":
+        raise UploadStateConflict(
+            f"upload {upload_id} changed while it was being committed; commit again",
+            code="upload_changed",
+            details={"upload_id": upload_id},
+        )
+    return current
 
 
 def staged_from_upload(upload: jobs.Upload) -> StagedFile:

@@ -383,3 +383,60 @@ async def test_text_the_job_store_cannot_hold_is_a_422_and_a_file_name_keeps_its
     r = await client.post("/reconstruct", files={"file": ("part\x00.ply", scan_bytes)})
     assert r.status_code == 202, r.text
     assert (await client.get("/jobs/ab%00cd")).status_code == 404
+
+
+async def test_a_created_upload_is_in_the_job_store_before_its_201_leaves(settings, sender):
+    import httpx
+
+    from service.app import create_app
+    from worker import jobs
+
+    app = create_app(settings, sender=sender)
+    stored_when_answered: list[int] = []
+
+    async def watching(scope, receive, send):
+        async def watched_send(message):
+            if message["type"] == "http.response.start":
+                with session_scope(settings.resolved_database_url) as session:
+                    stored_when_answered.append(len(session.scalars(select(jobs.Upload)).all()))
+            await send(message)
+
+        await app(scope, receive, watched_send)
+
+    transport = httpx.ASGITransport(app=watching, client=("127.0.0.1", 5555))
+    async with httpx.AsyncClient(transport=transport, base_url="http://testserver") as client:
+        created = await client.post("/uploads", json={"filename": "a.ply", "size": 10})
+    assert created.status_code == 201
+    # a client that PUTs its first part the moment the 201 arrives must find the upload
+    assert stored_when_answered == [1]
+
+
+async def test_concurrent_commits_and_a_delete_of_one_upload_never_answer_500(client, tmp_path):
+    import asyncio
+
+    data = write_scan(tmp_path / "s.ply", n=3000).read_bytes()
+    for _ in range(3):
+        upload = (await client.post("/uploads", json={"filename": "s.ply", "size": len(data)})).json()
+        for number, start in enumerate(range(0, len(data), 64 * 1024), 1):
+            await client.put(
+                f"/uploads/{upload['id']}/parts/{number}", content=data[start : start + 64 * 1024]
+            )
+        answers = await asyncio.gather(
+            *[client.post(f"/uploads/{upload['id']}/commit") for _ in range(4)],
+            client.delete(f"/uploads/{upload['id']}"),
+        )
+        *commits, deleted = answers
+        assert all(r.status_code in (200, 404, 409) for r in commits), [r.text for r in commits]
+        assert deleted.status_code in (204, 409), deleted.text
+        if deleted.status_code == 409:
+            assert deleted.json()["error"]["code"] == "upload_changed"
+        keys = {r.json()["id"] for r in commits if r.status_code == 200}
+        assert keys <= {upload["id"]}
+
+
+async def test_a_form_of_many_unknown_fields_gets_a_422_that_lists_a_few(client, sender, scan_bytes):
+    unknown = {f"option_{i}": "1" for i in range(200)}
+    r = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)}, data=unknown)
+    details = assert_error(r, 422, "validation_error")["details"]
+    assert len(details["errors"]) == 20 and details["error_count"] == 200
+    assert len(r.content) < 4096 and sender.sent == []
