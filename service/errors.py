@@ -100,6 +100,9 @@ STATUS_BY_CODE: dict[str, int] = {
     "unrecognised_format": 415,
     "unsupported_media_type": 415,
     "too_large": 413,
+    "field_too_large": 413,
+    "form_too_large": 413,
+    "too_many_fields": 413,
     "malformed_multipart": 400,
     "malformed_range": 400,
 }
@@ -144,12 +147,23 @@ def error_response(
     return JSONResponse(body, status_code=status, headers=headers)
 
 
+MAX_LISTED_ERRORS = 20
+"""a 422 lists at most this many field errors (and counts them all): a form of a million unknown
+fields must not get a body that names each"""
+MAX_ERROR_TEXT = 300
+"""characters of one error's message or location part kept in a body"""
+
+
+def _clip(text: str) -> str:
+    return text if len(text) <= MAX_ERROR_TEXT else text[: MAX_ERROR_TEXT - 3] + "..."
+
+
 def _jsonable_errors(errors: Sequence[Any]) -> list[dict]:
     out = []
-    for e in errors:
+    for e in errors[:MAX_LISTED_ERRORS]:
         item = {
-            "loc": [str(p) for p in e.get("loc", ())],
-            "msg": str(e.get("msg")),
+            "loc": [_clip(str(p)) for p in e.get("loc", ())[:8]],
+            "msg": _clip(str(e.get("msg"))),
             "type": str(e.get("type")),
         }
         out.append(item)
@@ -168,11 +182,15 @@ async def _domain(request: Request, exc: C2R3DError) -> JSONResponse:
 
 
 async def _validation(request: Request, exc: RequestValidationError | ValidationError) -> JSONResponse:
-    errors = _jsonable_errors(exc.errors())
+    every = exc.errors()
+    errors = _jsonable_errors(every)
     if any(e["type"] == "json_invalid" for e in errors):
         # a body that is not JSON at all is a malformed request, not a field that failed validation
         return error_response(400, "bad_request", "the request body is not valid JSON", {"errors": errors})
-    return error_response(422, "validation_error", "the request is invalid", {"errors": errors})
+    details: dict[str, Any] = {"errors": errors}
+    if len(every) > len(errors):
+        details["error_count"] = len(every)
+    return error_response(422, "validation_error", "the request is invalid", details)
 
 
 async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -42,6 +42,12 @@ if TYPE_CHECKING:
 
 MAX_FIELD_BYTES = 64 * 1024
 """a non-file form field larger than this is refused (options and metadata are small)"""
+MAX_FIELDS = 256
+"""non-file fields one form may hold (a request names a few dozen options at most)"""
+MAX_FIELDS_TOTAL_BYTES = 1024 * 1024
+"""bytes of all non-file fields of one form together"""
+MAX_PART_HEADER_BYTES = 16 * 1024
+"""bytes of one part's headers"""
 
 
 FREE_SPACE_CHECK_BYTES = 1024 * 1024
@@ -234,17 +240,32 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
     _check_declared_length(request, incoming)
     guard = _guard_of(request)
     form = ParsedForm()
-    state: dict[str, Any] = {"part": None, "header_name": b"", "header_value": b"", "ended": False}
+    state: dict[str, Any] = {
+        "part": None,
+        "header_name": b"",
+        "header_value": b"",
+        "ended": False,
+        "fields": 0,
+        "field_bytes": 0,
+    }
     opened: list[_Part] = []
 
     def on_part_begin() -> None:
         state["part"] = _Part()
 
+    def check_header_size() -> None:
+        if len(state["header_name"]) + len(state["header_value"]) > MAX_PART_HEADER_BYTES:
+            raise InvalidInput(
+                f"a form part's headers exceed {MAX_PART_HEADER_BYTES} bytes", code="malformed_multipart"
+            )
+
     def on_header_field(data: bytes, start: int, end: int) -> None:
         state["header_name"] += data[start:end]
+        check_header_size()
 
     def on_header_value(data: bytes, start: int, end: int) -> None:
         state["header_value"] += data[start:end]
+        check_header_size()
 
     def on_header_end() -> None:
         state["part"].headers[state["header_name"].lower()] = state["header_value"]
@@ -262,13 +283,25 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
             part.handle = open(part.path, "wb")  # noqa: SIM115  (closed in on_part_end or on error)
             part.writer = _GuardedWriter(part.handle, part.path, guard)
             opened.append(part)
+        else:
+            state["fields"] += 1
+            if state["fields"] > MAX_FIELDS:
+                raise InvalidInput(f"at most {MAX_FIELDS} fields per form", code="too_many_fields")
 
     def on_part_data(data: bytes, start: int, end: int) -> None:
         part = state["part"]
         chunk = data[start:end]
         if part.handle is None:
             if len(part.data) + len(chunk) > MAX_FIELD_BYTES:
-                raise InvalidInput(f"form field {part.name!r} is too large", code="field_too_large")
+                raise InvalidInput(
+                    f"form field {printable_name(part.name)[:64]!r} exceeds {MAX_FIELD_BYTES} bytes",
+                    code="field_too_large",
+                )
+            state["field_bytes"] += len(chunk)
+            if state["field_bytes"] > MAX_FIELDS_TOTAL_BYTES:
+                raise InvalidInput(
+                    f"the form's fields exceed {MAX_FIELDS_TOTAL_BYTES} bytes together", code="form_too_large"
+                )
             part.data.extend(chunk)
         else:
             part.writer.write(chunk)

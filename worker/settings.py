@@ -126,6 +126,12 @@ class Settings(BaseSettings):
     max_active_jobs_per_tenant: int = 100
     """queued + running jobs a tenant may hold; 429 beyond it"""
 
+    metrics_token: str | None = None
+    """bearer token ``GET /metrics`` requires from every client (the operator's scraper: the
+    figures cover every tenant's jobs, and a tenant's API key does not open them); unset: only a
+    client that key-less access admits (loopback, no key created yet, or ``api_keys_required``
+    false) may read them"""
+
     webhook_secret: str | None = None
     """HMAC-SHA256 key of webhook signatures; unset: the deployment sends no webhooks and a job that
     asks for one is refused (422 ``webhooks_not_configured``), so that no receiver ever trusts a

@@ -9,7 +9,8 @@ Backends (a dict registry, tried in order):
 - ``open3d`` (MIT; ``simplify_quadric_decimation``): slower, robust on those meshes.
 
 Every candidate is checked (merged vertices, no boundary or non-manifold edges, consistent
-winding, volume change within ``max_volume_change``) when the input was watertight. A failed
+winding, volume change within ``max_volume_change``, more for budgets of a few hundred faces)
+when the input was watertight. A failed
 candidate goes to the next backend, then to a less aggressive target (twice the faces), up to
 the input itself, which is returned unchanged with ``reached_target=False`` so nobody is told
 a mesh is decimated and watertight when it is not.
@@ -85,6 +86,10 @@ class DecimateConfig:
     """keys of ``DECIMATORS``, tried in order for each target"""
     max_volume_change: float = 0.03
     """largest accepted relative change of the enclosed volume (watertight inputs only)"""
+    coarse_volume_faces: float = 8.0
+    """a candidate of F faces may change the volume by up to ``coarse_volume_faces / F`` when that
+    is more than ``max_volume_change``: a closed surface of few faces cannot keep its volume (a
+    sphere of 100 flat faces is about 5 % smaller), so small budgets would otherwise never be met"""
     target_slack: float = 0.10
     """a candidate counts as on target with up to this share more faces than asked"""
     repair: bool = True
@@ -174,7 +179,7 @@ def _judge(
         )
     assert rep.volume is not None  # a watertight mesh has a volume
     change = abs(rep.volume - ref.volume) / ref.volume if ref.volume else 0.0
-    if change > config.max_volume_change:
+    if change > max(config.max_volume_change, config.coarse_volume_faces / len(candidate.faces)):
         return False, rep, change, f"volume changed {change:.1%}"
     return True, rep, change, "ok"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from service.deps import SettingsDep, StoreDep
+from service.deps import OperatorDep, SettingsDep, StoreDep
 from service.health import readiness
 from service.routes.common import errors
 from service.schemas import (
@@ -42,9 +42,16 @@ def readyz(settings: SettingsDep, store: StoreDep) -> ReadyPublic:
     )
 
 
-@router.get("/metrics", response_class=Response, responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}})
+@router.get(
+    "/metrics",
+    response_class=Response,
+    dependencies=[OperatorDep],
+    responses={200: {"content": {CONTENT_TYPE_LATEST: {}}}, **errors(401, 403)},
+)
 def metrics(request: Request) -> Response:
-    """Prometheus text format: jobs by state, queue depth, stage seconds, HTTP requests."""
+    """Prometheus text format: jobs by state, queue depth, stage seconds, HTTP requests (all
+    tenants together, so operator only: the bearer ``metrics_token``, or key-less local access).
+    """
     return Response(generate_latest(request.app.state.registry), media_type=CONTENT_TYPE_LATEST)
 
 

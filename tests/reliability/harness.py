@@ -195,10 +195,15 @@ class ChaosReport:
         return asdict(self)
 
 
-def _counts(client: httpx.Client) -> dict[str, int]:
-    """Job counts by status from the Prometheus endpoint (cluster-wide, one request)."""
+def _counts(client: httpx.Client, stack: Stack) -> dict[str, int]:
+    """Job counts by status from the Prometheus endpoint (cluster-wide, one request; the stack's
+    metrics token when it has one, since tenant keys do not open it).
+    """
+    token = stack.env.get("C2R3D_METRICS_TOKEN")
+    answer = client.get("/metrics", headers={"Authorization": f"Bearer {token}"} if token else {})
+    answer.raise_for_status()
     counts = {}
-    for line in client.get("/metrics").text.splitlines():
+    for line in answer.text.splitlines():
         if line.startswith("c2r3d_jobs{"):
             state = line.split('state="', 1)[1].split('"', 1)[0]
             counts[state] = int(float(line.rsplit(" ", 1)[1]))
@@ -274,7 +279,7 @@ def run_chaos(
         deadline = None
         while True:
             now = time.monotonic() - start
-            counts = _counts(c)
+            counts = _counts(c, stack)
             terminal = sum(counts.get(s, 0) for s in TERMINAL)
             report.timeline.append(
                 (round(now, 2), terminal, counts.get("running", 0), counts.get("queued", 0))

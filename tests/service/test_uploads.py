@@ -56,3 +56,46 @@ async def test_parse_multipart_malformed_or_truncated_body_is_400_and_leaves_no_
         r = await c.post("/echo", content=body, headers={"Content-Type": "multipart/form-data; boundary=B"})
     assert r.status_code == 400 and r.json()["error"]["code"] == "malformed_multipart"
     assert list((tmp_path / "incoming").glob("*")) == []
+
+
+def form_of(fields: list[tuple[str, bytes]], file_bytes: bytes | None = None) -> bytes:
+    """A multipart body (boundary B) of ``fields``, then a file part when given."""
+    out = bytearray()
+    for name, value in fields:
+        out += f'--B\r\nContent-Disposition: form-data; name="{name}"\r\n\r\n'.encode() + value + b"\r\n"
+    if file_bytes is not None:
+        out += (
+            b'--B\r\nContent-Disposition: form-data; name="file"; filename="a.ply"\r\n\r\n'
+            + file_bytes
+            + b"\r\n"
+        )
+    return bytes(out + b"--B--\r\n")
+
+
+@pytest.mark.parametrize(
+    ("fields", "code"),
+    [
+        ([(f"f{i}", b"") for i in range(20_000)], "too_many_fields"),
+        ([(f"f{i}", b"x" * 60_000) for i in range(20)], "form_too_large"),
+        ([("metadata", b"x" * 70_000)], "field_too_large"),
+        ([("a" * 20_000, b"")], "malformed_multipart"),
+    ],
+    ids=["many empty fields", "many large fields", "one huge field", "a huge header"],
+)
+async def test_a_form_flood_is_refused_with_a_short_body_and_leaves_no_file(echo_app, tmp_path, fields, code):
+    body = form_of(fields, file_bytes=b"payload")
+    async with httpx.AsyncClient(transport=httpx.ASGITransport(app=echo_app), base_url="http://t") as c:
+        r = await c.post("/echo", content=body, headers={"Content-Type": "multipart/form-data; boundary=B"})
+    assert r.json()["error"]["code"] == code
+    assert r.status_code == (400 if code == "malformed_multipart" else 413)
+    assert len(r.content) < 1024
+    assert list((tmp_path / "incoming").glob("*")) == []
+
+
+async def test_a_form_at_the_field_limits_is_parsed(echo_app):
+    fields = [(f"f{i}", b"v" * 4000) for i in range(256)]
+    async with httpx.AsyncClient(transport=httpx.ASGITransport(app=echo_app), base_url="http://t") as c:
+        r = await c.post(
+            "/echo", content=form_of(fields), headers={"Content-Type": "multipart/form-data; boundary=B"}
+        )
+    assert r.status_code == 200 and len(r.json()["fields"]) == 256

@@ -125,3 +125,28 @@ def test_decimate_drops_collapsed_faces_instead_of_rejecting(monkeypatch):
     assert report.backend == "collapsed" and report.watertight_out
     f = out.faces
     assert not ((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])).any()
+
+
+@pytest.mark.parametrize("budget", [100, 200])
+def test_a_small_face_budget_is_met_on_a_curved_closed_part(budget):
+    import trimesh
+
+    from models.structures import Mesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    full = Mesh(vertices=np.asarray(sphere.vertices), faces=np.asarray(sphere.faces, dtype=np.int64))
+    out, report = decimate(full, budget)
+    # few flat faces cannot hold a curved part's volume: the budget still counts
+    assert report.reached_target and len(out.faces) <= budget * 1.1, report.attempts
+    assert check_holes(out).watertight and report.volume_change <= 8.0 / len(out.faces)
+
+
+def test_a_volume_change_beyond_the_coarse_allowance_is_still_rejected(monkeypatch):
+    def shrink(vertices, faces, target):
+        v, f = DECIMATORS["fast-simplification"].run(vertices, faces, target)
+        return v * 0.9, f  # watertight, but 27 % of the volume gone
+
+    monkeypatch.setitem(DECIMATORS, "shrink", Decimator(shrink, "test"))
+    full = mc_bracket(48)
+    out, report = decimate(full, 400, DecimateConfig(backends=("shrink",)))
+    assert out is full and not report.reached_target and "volume changed" in report.attempts[0]

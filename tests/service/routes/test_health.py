@@ -217,3 +217,23 @@ async def test_the_metrics_schema_is_served_published_and_fits_a_real_job(client
     jsonschema.validate(metrics, served)
     jsonschema.validate(metrics["metrics"], section)
     assert next(iter(metrics)) == "summary" and next(iter(metrics["metrics"])) == "summary"
+
+
+async def test_metrics_are_for_the_operator_never_a_tenant_key(app, client, remote_client, settings):
+    from worker import tenants
+    from worker.db import session_scope
+
+    assert (await client.get("/metrics")).status_code == 200  # key-less local use: the quickstart
+    assert_error(await remote_client.get("/metrics"), 401, "unauthorized")
+    with session_scope(settings.resolved_database_url) as session:
+        key = tenants.create_key(session, "alpha")
+        session.commit()
+    tenant_key = {"Authorization": f"Bearer {key}"}
+    # once keys exist key-less access ends, and a tenant's key does not open every tenant's figures
+    assert_error(await client.get("/metrics"), 401, "unauthorized")
+    assert_error(await client.get("/metrics", headers=tenant_key), 401, "unauthorized")
+    app.state.settings = settings.model_copy(update={"metrics_token": "scrape-token"})
+    scraper = {"Authorization": "Bearer scrape-token"}
+    assert (await remote_client.get("/metrics", headers=scraper)).status_code == 200
+    assert_error(await client.get("/metrics", headers=tenant_key), 401, "unauthorized")
+    assert_error(await client.get("/metrics", headers={"Authorization": "Bearer wrong"}), 401, "unauthorized")
