@@ -23,7 +23,7 @@ from service.errors import install_error_handlers
 from service.health import JobStoreCollector
 from service.routes import artifacts, batches, health, jobs, reconstruct, ui
 from service.submission import incoming_dir
-from service.uploads import BodyLimitMiddleware, FreeSpaceGuard
+from service.uploads import MAX_JSON_BODY_BYTES, BodyLimitMiddleware, FreeSpaceGuard
 from worker import uploads
 from worker.artifacts import get_store
 from worker.db import init_db, session_scope
@@ -264,9 +264,13 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented override of a method
 
     def limit_for(scope) -> int:
-        return (
-            settings.max_part_bytes if PART_PATH.match(scope.get("path", "")) else settings.max_upload_bytes
-        )
+        if PART_PATH.match(scope.get("path", "")):
+            return settings.max_part_bytes
+        content_type = dict(scope.get("headers") or []).get(b"content-type", b"")
+        if content_type.split(b";", 1)[0].strip().lower() == b"application/json":
+            # JSON bodies (manifests, options) are read whole into memory, unlike streamed files
+            return min(settings.max_upload_bytes, MAX_JSON_BODY_BYTES)
+        return settings.max_upload_bytes
 
     app.add_middleware(
         BodyLimitMiddleware,

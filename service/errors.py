@@ -43,6 +43,7 @@ from worker.errors import (
     NotReady,
     RangeNotSatisfiable,
     RateLimited,
+    ServerBusy,
     Unauthorized,
     UploadNotFound,
     UploadStateConflict,
@@ -90,6 +91,7 @@ STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     RateLimited: 429,
     InsufficientStorage: 507,
     NotReady: 503,
+    ServerBusy: 503,
     WeightsUnavailable: 503,
     MethodUnavailable: 503,
 }
@@ -171,7 +173,7 @@ def _jsonable_errors(errors: Sequence[Any]) -> list[dict]:
 
 
 async def _domain(request: Request, exc: C2R3DError) -> JSONResponse:
-    headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, RateLimited) else None
+    headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, RateLimited | ServerBusy) else None
     if isinstance(exc, Unauthorized):
         headers = {"WWW-Authenticate": "Bearer"}
     if isinstance(exc, RangeNotSatisfiable):

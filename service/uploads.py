@@ -48,6 +48,8 @@ MAX_FIELDS_TOTAL_BYTES = 1024 * 1024
 """bytes of all non-file fields of one form together"""
 MAX_PART_HEADER_BYTES = 16 * 1024
 """bytes of one part's headers"""
+MAX_JSON_BODY_BYTES = 4 * 1024**2
+"""a JSON request body (a batch manifest of 1000 items is a few hundred kB) is refused 413 beyond this"""
 
 
 FREE_SPACE_CHECK_BYTES = 1024 * 1024

@@ -117,6 +117,18 @@ class RateLimited(C2R3DError):
         self.retry_after = retry_after
 
 
+class ServerBusy(C2R3DError):
+    """The API's budget for work done before the 202 (full parses of uploads) is in use; the
+    request stored nothing and can be sent again after ``retry_after`` seconds.
+    """
+
+    code = "server_busy"
+
+    def __init__(self, message: str, retry_after: int):
+        super().__init__(message, details={"retry_after": retry_after})
+        self.retry_after = retry_after
+
+
 class Unauthorized(C2R3DError):
     """No API key where one is required, or a key that is unknown or revoked."""
 

@@ -57,6 +57,12 @@ class Settings(BaseSettings):
     are refused before anything is allocated, in the API's pre-flight and in the worker"""
     parse_check_max_bytes: int = 256 * 1024**2
     """inputs up to this size are fully parsed before the 202; larger ones only have their header checked"""
+    parse_check_concurrency: int = 2
+    """full parses one API process runs at once (each holds the decoded cloud: the API's memory
+    is about this many times the largest parse); further requests wait for a slot"""
+    parse_check_wait_seconds: float = 20.0
+    """how long a request waits for a parse slot before it is answered 503 ``server_busy`` with
+    ``Retry-After`` (nothing stored; send it again)"""
     body_idle_timeout_seconds: float = 30.0
     """a request body that sends nothing for this long is answered 408 and its connection closed"""
     body_min_bytes_per_second: float = 1024.0

@@ -13,9 +13,12 @@ import hashlib
 import json
 import logging
 import math
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sqlalchemy.exc import IntegrityError
@@ -26,7 +29,7 @@ from models.export import EXPORTERS
 from models.methods import GridOptions
 from worker import jobs
 from worker.artifacts import ArtifactStore, input_key
-from worker.errors import ExceedsCapacity, RateLimited
+from worker.errors import ExceedsCapacity, RateLimited, ServerBusy
 from worker.settings import Settings
 from worker.webhooks import check_callback_url
 
@@ -138,6 +141,53 @@ def _local(store: ArtifactStore, staged: StagedFile) -> Path:
         return staged.path
     assert staged.key is not None, "a staged file is on local disk or in the store"
     return store.local_path(staged.key)
+
+
+_PARSE_SLOTS: dict[int, threading.BoundedSemaphore] = {}
+_PARSE_SLOTS_LOCK = threading.Lock()
+
+
+@contextmanager
+def parse_slot(settings: Settings) -> Iterator[None]:
+    """One of this process's ``parse_check_concurrency`` slots for the checks before a 202 (full
+    parse, reference mesh, scene pre-flight), held while the block runs; ``ServerBusy`` when none
+    frees up within ``parse_check_wait_seconds``.
+    """
+    with _PARSE_SLOTS_LOCK:
+        slots = _PARSE_SLOTS.setdefault(
+            settings.parse_check_concurrency, threading.BoundedSemaphore(settings.parse_check_concurrency)
+        )
+    if not slots.acquire(timeout=settings.parse_check_wait_seconds):
+        raise ServerBusy(
+            f"{settings.parse_check_concurrency} uploads are being checked; send this one again shortly",
+            retry_after=max(1, math.ceil(settings.parse_check_wait_seconds / 2)),
+        )
+    try:
+        yield
+    finally:
+        slots.release()
+        release_freed_memory()
+
+
+def release_freed_memory() -> None:
+    """Hand freed heap pages back to the OS (glibc ``malloc_trim``; nothing elsewhere). Each
+    thread that parsed keeps its own malloc arena, so without this the API's resident memory grows
+    with every thread that ever parsed a large scan, though only a few parse at once.
+    """
+    global _MALLOC_TRIM
+    if _MALLOC_TRIM is None:
+        import ctypes
+        import ctypes.util
+
+        name = ctypes.util.find_library("c")
+        libc = ctypes.CDLL(name) if name else None
+        _MALLOC_TRIM = getattr(libc, "malloc_trim", False) if libc is not None else False
+    if _MALLOC_TRIM:
+        _MALLOC_TRIM(0)
+
+
+_MALLOC_TRIM: Any = None
+"""glibc's ``malloc_trim`` once looked up, False where there is none"""
 
 
 def inspect_input(path: Path, filename: str, size: int, settings: Settings) -> InputInfo:
@@ -456,18 +506,20 @@ def prepare(
         raise InvalidInput(
             f"unknown outputs {sorted(unknown)}; valid: {sorted(OUTPUTS)}", code="invalid_option"
         )
-    info = inspect_input(_local(store, scan), scan.filename, scan.size, settings)
-    ref_format = inspect_reference(_local(store, reference), reference.filename) if reference else None
-    resolution = int(request.options.get("resolution", GridOptions.resolution))
-    estimate = preflight(
-        info.points,
-        resolution,
-        settings,
-        method=request.method,
-        options=request.options,
-        scan=_local(store, scan) if info.parsed else None,
-        input_format=info.format,
-    )
+    # the decoding below holds whole clouds and meshes: a bounded number run at once
+    with parse_slot(settings):
+        info = inspect_input(_local(store, scan), scan.filename, scan.size, settings)
+        ref_format = inspect_reference(_local(store, reference), reference.filename) if reference else None
+        resolution = int(request.options.get("resolution", GridOptions.resolution))
+        estimate = preflight(
+            info.points,
+            resolution,
+            settings,
+            method=request.method,
+            options=request.options,
+            scan=_local(store, scan) if info.parsed else None,
+            input_format=info.format,
+        )
     return _Prepared(request, scan, info, reference, ref_format, estimate)
 
 

@@ -77,7 +77,10 @@ def cancel_job(job_id: str, session: SessionDep, tenant: TenantDep) -> JobPublic
 
 
 @router.post(
-    "/jobs/{job_id}/restart", status_code=202, response_model=JobPublic, responses=errors(401, 404, 409, 422)
+    "/jobs/{job_id}/restart",
+    status_code=202,
+    response_model=JobPublic,
+    responses=errors(401, 404, 409, 422, 503),
 )
 async def restart_job(
     job_id: str,

@@ -106,7 +106,7 @@ BATCH_BODY = {
     response_model=JobPublic,
     tags=["jobs"],
     openapi_extra=MULTIPART_BODY,
-    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429, 503),
 )
 async def reconstruct(
     request: Request,
@@ -150,7 +150,7 @@ async def reconstruct(
     response_model=EstimatePublic,
     tags=["jobs"],
     openapi_extra=MULTIPART_BODY,
-    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429, 503),
 )
 async def estimate(
     request: Request, settings: SettingsDep, session: SessionDep, store: StoreDep, tenant: SubmitterDep
@@ -178,7 +178,7 @@ async def estimate(
     response_model=BatchPublic,
     tags=["batches"],
     openapi_extra=BATCH_BODY,
-    responses=errors(400, 401, 404, 409, 413, 415, 422, 429),
+    responses=errors(400, 401, 404, 409, 413, 415, 422, 429, 503),
 )
 async def create_batch(
     request: Request,

@@ -440,3 +440,82 @@ async def test_a_form_of_many_unknown_fields_gets_a_422_that_lists_a_few(client,
     details = assert_error(r, 422, "validation_error")["details"]
     assert len(details["errors"]) == 20 and details["error_count"] == 200
     assert len(r.content) < 4096 and sender.sent == []
+
+
+async def test_a_submission_past_the_parse_budget_is_503_with_retry_after_and_stores_nothing(
+    app, client, sender, settings, scan_bytes
+):
+    import threading
+
+    from worker import jobs
+    from worker.submit import parse_slot
+
+    busy = settings.model_copy(update={"parse_check_concurrency": 1, "parse_check_wait_seconds": 0.3})
+    app.state.settings = busy
+    holding, release = threading.Event(), threading.Event()
+
+    def other_parse():
+        with parse_slot(busy):
+            holding.set()
+            release.wait(10)
+
+    other = threading.Thread(target=other_parse)
+    other.start()
+    try:
+        holding.wait(5)
+        r = await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)})
+        err = assert_error(r, 503, "server_busy")
+        assert r.headers["retry-after"] == "1" and err["details"]["retry_after"] == 1
+    finally:
+        release.set()
+        other.join()
+    with session_scope(settings.resolved_database_url) as session:
+        assert session.scalars(select(jobs.Job)).all() == []
+    assert list((settings.data_dir / "incoming").glob("*")) == [] and sender.sent == []
+    # the slot is free again: the same request is accepted
+    assert (await client.post("/reconstruct", files={"file": ("a.ply", scan_bytes)})).status_code == 202
+
+
+async def committed_upload(client, data: bytes, name: str = "s.ply") -> str:
+    upload = (await client.post("/uploads", json={"filename": name, "size": len(data)})).json()
+    await client.put(f"/uploads/{upload['id']}/parts/1", content=data)
+    assert (await client.post(f"/uploads/{upload['id']}/commit")).status_code == 200
+    return upload["id"]
+
+
+async def test_batch_manifests_empty_huge_or_partly_bad_are_refused_whole_with_short_bodies(
+    client, sender, settings, tmp_path
+):
+    from worker import jobs
+
+    good = await committed_upload(client, write_scan(tmp_path / "s.ply", n=300).read_bytes())
+    assert_error(await client.post("/batches", json={"items": []}), 422, "validation_error")
+    huge = await client.post("/batches", json={"items": [{"upload_id": good}] * 5000})
+    assert_error(huge, 422, "validation_error")
+    assert len(huge.content) < 4096
+    rows = [{"upload_id": good, "method": "poisson"}, {"upload_id": good, "method": "no-such-method"}]
+    assert (await client.post("/batches", json={"items": rows})).status_code == 422
+    missing = [{"upload_id": good}, {"upload_id": "0" * 32}]
+    assert_error(await client.post("/batches", json={"items": missing}), 404, "upload_not_found")
+    bad_option = [{"upload_id": good}, {"upload_id": good, "resolution": 10**6}]
+    err = assert_error(await client.post("/batches", json={"items": bad_option}), 422, "validation_error")
+    assert err["details"]["errors"][0]["loc"][:2] == ["items", "1"]  # names the bad row
+    with session_scope(settings.resolved_database_url) as session:  # refused whole: no job from any row
+        assert session.scalars(select(jobs.Job)).all() == [] and sender.sent == []
+    # the same upload twice (two methods on one scan) is two jobs
+    twice = [{"upload_id": good, "method": "poisson"}, {"upload_id": good, "method": "poisson"}]
+    r = await client.post("/batches", json={"items": twice})
+    assert r.status_code == 202 and r.json()["total"] == 2 and len(set(sender.sent)) == 2
+
+
+async def test_a_json_body_past_its_limit_is_413_before_it_is_read_whole(client, sender):
+    from service.uploads import MAX_JSON_BODY_BYTES
+
+    padding = "x" * (MAX_JSON_BODY_BYTES + 1)
+    r = await client.post(
+        "/batches",
+        content=f'{{"items": [], "metadata": {{"a": "{padding}"}}}}',
+        headers={"Content-Type": "application/json"},
+    )
+    assert_error(r, 413, "upload_too_large")
+    assert sender.sent == []
