@@ -480,6 +480,38 @@ def record_checkpoints(session: Session, job_id: str, owner: str, checkpoints: d
         raise LeaseLost(f"job {job_id} is no longer leased by {owner}")
 
 
+def release_for_retry(
+    session: Session, job_id: str, owner: str, *, reason: str, error_code: str
+) -> str | None:
+    """End this attempt without ending the job: RUNNING -> QUEUED under ``owner``'s lease (its
+    checkpoints kept), for a cause that time may cure (a full disk). The reaper re-sends it after
+    its back-off. A job already at ``max_attempts`` fails instead with ``error_code`` and
+    ``reason``. Returns the status written, None when the lease was lost.
+    """
+    now = time.time()
+    guard = (Job.id == job_id, Job.status == RUNNING, Job.lease_owner == owner)
+    retry = dict(status=QUEUED, stage="queued", enqueued_at=now, resends=0)
+    give_up = dict(
+        status=FAILED,
+        stage="failed",
+        error_code=error_code,
+        error_message=f"{reason}; the job's {{n}} attempts are used up",
+        finished_at=now,
+        checkpoints={},
+    )
+    job = find_job(session, job_id)
+    if job is None:
+        return None
+    session.refresh(job)
+    values = retry if job.attempts < job.max_attempts else give_up
+    if "error_message" in values:
+        values["error_message"] = str(values["error_message"]).format(n=job.attempts)
+    values.update(lease_owner=None, lease_expires_at=None, updated_at=now)
+    written = guarded_write(session, update(Job).where(*guard).values(**values)).rowcount == 1
+    session.commit()
+    return str(values["status"]) if written else None
+
+
 def finish_job(session: Session, job_id: str, owner: str, status: str, **values) -> None:
     """Move RUNNING -> ``status`` if ``owner`` still holds the lease: the one atomic publish step."""
     if status not in TRANSITIONS[RUNNING] or status == QUEUED:

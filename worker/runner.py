@@ -11,6 +11,7 @@ when the job was cancelled or the lease lost. Failures are recorded on the row a
 from __future__ import annotations
 
 import dataclasses
+import errno
 import logging
 import shutil
 import tempfile
@@ -39,6 +40,10 @@ log = logging.getLogger(__name__)
 
 ReconstructFn = Callable[..., ReconstructionResult]
 """``models.reconstruct.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
+
+#: errnos of a full disk, an exhausted quota or a read-only file system: the attempt is handed
+#: back for a retry instead of failing the job
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
 #: exception type name -> error code for failures that are not C2R3DErrors
 CODE_BY_EXCEPTION = {
@@ -278,19 +283,32 @@ def run_job(
             error_details=jsonable(exc.details),
         )
     except Exception as exc:  # every failure ends on the row, typed; the traceback goes to the log
-        log.exception("job %s failed in stage %s", job_id, lease.stage)
         status = jobs.FAILED
-        code = CODE_BY_EXCEPTION.get(type(exc).__name__, "internal_error")
-        ok = _finish(
-            url,
-            job_id,
-            owner,
-            status,
-            stage="failed",
-            error_code=code,
-            error_message=f"{type(exc).__name__}: {exc}"[:2000],
-            error_details={"stage": lease.stage},
-        )
+        if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
+            # a full or read-only disk is the deployment's, not the job's: the job waits for space
+            log.error("job %s: storage refused a write in stage %s: %s", job_id, lease.stage, exc)
+            with session_scope(url) as session:
+                released = jobs.release_for_retry(
+                    session,
+                    job_id,
+                    owner,
+                    reason=f"the worker's storage refused a write in stage {lease.stage!r} ({exc.strerror})",
+                    error_code="insufficient_storage",
+                )
+            ok = released == jobs.FAILED  # queued again (or the lease lost): this attempt has no result
+        else:
+            log.exception("job %s failed in stage %s", job_id, lease.stage)
+            code = CODE_BY_EXCEPTION.get(type(exc).__name__, "internal_error")
+            ok = _finish(
+                url,
+                job_id,
+                owner,
+                status,
+                stage="failed",
+                error_code=code,
+                error_message=f"{type(exc).__name__}: {exc}"[:2000],
+                error_details={"stage": lease.stage},
+            )
     finally:
         lease.stop()
         shutil.rmtree(scratch, ignore_errors=True)

@@ -161,3 +161,44 @@ def test_run_job_heartbeat_keeps_the_lease_through_a_long_gil_holding_stage(sett
 
     assert run_job(job_id, settings=short, store=store, reconstruct=reconstruct) == jobs.SUCCEEDED
     assert row(settings, job_id).attempts == 1
+
+
+def full_disk_for(store, monkeypatch, writes: int) -> None:
+    """The store's next ``writes`` artifact writes fail as on a full disk; later ones succeed."""
+    import errno
+
+    real_put = store.put_file
+    left = {"n": writes}
+
+    def put_file(key, source, *, move=False):
+        if left["n"] > 0:
+            left["n"] -= 1
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_put(key, source, move=move)
+
+    monkeypatch.setattr(store, "put_file", put_file)
+
+
+def test_a_full_disk_hands_the_job_back_and_it_succeeds_once_space_returns(
+    settings, store, job_id, monkeypatch
+):
+    full_disk_for(store, monkeypatch, writes=1)
+    assert run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct) is None
+    job = row(settings, job_id)
+    # queued again for the reaper to re-send, nothing of the attempt published or half-written
+    assert job.status == jobs.QUEUED and job.attempts == 1 and job.lease_owner is None
+    assert job.artifacts in (None, {}) and store.list(f"jobs/{job_id}/published") == []
+    status = run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct)
+    job = row(settings, job_id)
+    assert status == jobs.SUCCEEDED and job.attempts == 2 and "mesh.glb" in job.artifacts
+
+
+def test_a_disk_that_stays_full_fails_the_job_typed_once_its_attempts_are_used(
+    settings, store, job_id, monkeypatch
+):
+    full_disk_for(store, monkeypatch, writes=10)
+    for _ in range(2):  # the fixture's job has max_attempts=2
+        run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct)
+    job = row(settings, job_id)
+    assert job.status == jobs.FAILED and job.error_code == "insufficient_storage"
+    assert "storage refused a write" in job.error_message and "2 attempts" in job.error_message
