@@ -334,7 +334,8 @@ def run_job(
 def remove_abandoned_attempts(job_id: str, store: ArtifactStore, settings: Settings) -> list[str]:
     """Delete the attempt directories of ``job_id`` that no attempt can use any more
     (``stages.attempts_in_use``: neither the live lease holder's nor named by the row's
-    checkpoints; all of them once the job has ended or is gone); returns the deleted prefixes.
+    checkpoints; all of them once the job has ended; everything under the job's prefix, published
+    sets included, once its row is gone); returns the deleted attempt prefixes.
 
     The store is listed before the row is read: a directory in the listing belongs to an attempt
     that claimed the job before the read, so the read names it if it still holds the lease (an
@@ -343,11 +344,16 @@ def remove_abandoned_attempts(job_id: str, store: ArtifactStore, settings: Setti
     """
     try:
         present = {stages.attempt_of(key) for key in store.list(f"{job_prefix(job_id)}/attempts")}
-        if not present:
-            return []
         with session_scope(settings.resolved_database_url) as session:
             job = jobs.find_job(session, job_id)
             in_use = set() if job is None else stages.attempts_in_use(job)
+        if job is None:
+            # deleted while this attempt ran: what it wrote after the DELETE removed the job's
+            # files (a published set, attempt folders) belongs to nothing
+            store.delete_prefix(job_prefix(job_id))
+            return sorted(present)
+        if not present:
+            return []
         abandoned = sorted(present - in_use)
         for prefix in abandoned:
             store.delete_prefix(prefix)

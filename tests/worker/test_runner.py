@@ -202,3 +202,19 @@ def test_a_disk_that_stays_full_fails_the_job_typed_once_its_attempts_are_used(
     job = row(settings, job_id)
     assert job.status == jobs.FAILED and job.error_code == "insufficient_storage"
     assert "storage refused a write" in job.error_message and "2 attempts" in job.error_message
+
+
+def test_a_job_deleted_while_its_artifacts_are_written_leaves_no_file(settings, store, job_id, monkeypatch):
+    from worker.artifacts import job_prefix
+
+    real_publish = store.publish
+
+    def publish_after_a_delete(source, dest):
+        with session_scope(settings.resolved_database_url) as s:  # what DELETE /jobs/{id} does
+            jobs.delete_job(s, "acme", job_id)
+        store.delete_prefix(job_prefix(job_id))
+        return real_publish(source, dest)
+
+    monkeypatch.setattr(store, "publish", publish_after_a_delete)
+    assert run_job(job_id, settings=settings, store=store, reconstruct=standin_reconstruct) is None
+    assert store.list(job_prefix(job_id)) == []
