@@ -9,7 +9,6 @@ contain no status codes except the 202 on submit.
 
 from __future__ import annotations
 
-import errno
 import logging
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Any, TypeVar, cast
@@ -31,6 +30,7 @@ from models.errors import (
     WeightsUnavailable,
 )
 from worker.errors import (
+    STORAGE_ERRNOS,
     ArtifactNotFound,
     BatchNotFound,
     ExceedsCapacity,
@@ -64,9 +64,6 @@ class InsufficientStorage(C2R3DError):
 
     code = "insufficient_storage"
 
-
-#: errnos of a full disk or an exhausted quota: the request is refused 507, not failed 500
-DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 
 STATUS_BY_ERROR: dict[type[C2R3DError], int] = {
     C2R3DError: 400,
@@ -247,9 +244,11 @@ DATABASE_RETRY_AFTER_S = 5
 
 
 async def _os_error(request: Request, exc: OSError) -> JSONResponse:
-    if exc.errno in DISK_FULL_ERRNOS:
+    if exc.errno in STORAGE_ERRNOS:
         log.warning("disk full on %s %s: %s", request.method, request.url.path, exc)
-        return await _domain(request, InsufficientStorage("the server's storage is full; retry later"))
+        return await _domain(
+            request, InsufficientStorage("the server's storage is full or read-only; retry later")
+        )
     return await _unexpected(request, exc)
 
 

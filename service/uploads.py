@@ -32,9 +32,9 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
 from models.errors import InvalidInput
-from service.errors import DISK_FULL_ERRNOS, InsufficientStorage, RequestBodyTimeout, error_response
+from service.errors import InsufficientStorage, RequestBodyTimeout, error_response
 from service.schemas import printable_name
-from worker.errors import UploadTooLarge
+from worker.errors import STORAGE_ERRNOS, UploadTooLarge
 from worker.submit import StagedFile
 
 if TYPE_CHECKING:
@@ -71,7 +71,7 @@ class FreeSpaceGuard:
         free = self.free_bytes(path)
         if free - incoming_bytes < self.floor_bytes:
             raise InsufficientStorage(
-                "the server's storage is full; retry later",
+                "the server's storage is full or read-only; retry later",
                 details={"free_bytes": max(0, free), "needed_bytes": incoming_bytes},
             )
 
@@ -91,8 +91,8 @@ class _GuardedWriter:
         try:
             self.handle.write(chunk)
         except OSError as exc:
-            if exc.errno in DISK_FULL_ERRNOS:
-                raise InsufficientStorage("the server's storage is full; retry later") from exc
+            if exc.errno in STORAGE_ERRNOS:
+                raise InsufficientStorage("the server's storage is full or read-only; retry later") from exc
             raise
 
 
@@ -349,10 +349,8 @@ async def parse_multipart(request: Request, incoming: Path, *, max_files: int = 
                 part.handle.close()
             assert part.path is not None  # a part is opened only once its file has a path
             part.path.unlink(missing_ok=True)
-        if (
-            isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
-        ):  # e.g. closing flushed into a full disk
-            raise InsufficientStorage("the server's storage is full; retry later") from exc
+        if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:  # e.g. closing flushed into a full disk
+            raise InsufficientStorage("the server's storage is full or read-only; retry later") from exc
         typed = (InvalidInput, UploadTooLarge, RequestBodyTimeout, InsufficientStorage)
         if isinstance(exc, typed) or not isinstance(exc, Exception):
             raise
@@ -378,7 +376,7 @@ async def receive_raw(request: Request, target: Path) -> tuple[int, str]:
         os.replace(tmp, target)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
-            raise InsufficientStorage("the server's storage is full; retry later") from exc
+        if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
+            raise InsufficientStorage("the server's storage is full or read-only; retry later") from exc
         raise
     return size, digest.hexdigest()

@@ -6,7 +6,13 @@ All derive from ``models.errors.C2R3DError`` (stable ``code``, ``message``, ``de
 
 from __future__ import annotations
 
+import errno
+
 from models.errors import C2R3DError
+
+#: errnos of a full disk, an exhausted quota or a read-only file system: the deployment's storage
+#: refused a write (the API answers 507, a worker hands its job back for a retry)
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
 
 class JobNotFound(C2R3DError):

@@ -11,7 +11,6 @@ when the job was cancelled or the lease lost. Failures are recorded on the row a
 from __future__ import annotations
 
 import dataclasses
-import errno
 import logging
 import shutil
 import tempfile
@@ -31,7 +30,7 @@ from models.scene.region import apply_region
 from worker import jobs, stages
 from worker.artifacts import ArtifactStore, attempt_prefix, job_prefix
 from worker.db import session_scope
-from worker.errors import JobCancelled, LeaseLost
+from worker.errors import STORAGE_ERRNOS, JobCancelled, LeaseLost
 from worker.lease import Lease
 from worker.outputs import jsonable, publish, published_prefix, write_outputs
 from worker.settings import Settings
@@ -40,10 +39,6 @@ log = logging.getLogger(__name__)
 
 ReconstructFn = Callable[..., ReconstructionResult]
 """``models.reconstruct.reconstruct(cloud, options, progress) -> ReconstructionResult``"""
-
-#: errnos of a full disk, an exhausted quota or a read-only file system: the attempt is handed
-#: back for a retry instead of failing the job
-STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
 #: exception type name -> error code for failures that are not C2R3DErrors
 CODE_BY_EXCEPTION = {

@@ -134,3 +134,21 @@ async def test_enospc_from_the_file_system_is_507_and_leaves_no_file(client, set
     assert r.json()["error"]["code"] == "insufficient_storage"
     assert (await client.get("/jobs")).json()["count"] == 0
     assert staging_files(settings.data_dir) == []
+
+
+@pytest.mark.anyio
+async def test_a_read_only_staging_folder_is_507_not_500(client, settings, monkeypatch):  # noqa: F811
+    real_open = open
+
+    def read_only_open(path, mode="r", *args, **kwargs):
+        if "w" in mode:
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(service.uploads, "open", read_only_open, raising=False)
+    r = await client.post(
+        "/reconstruct", files={"file": ("s.ply", scan_bytes(2_000))}, data={"method": "poisson"}
+    )
+    assert r.status_code == 507, r.text
+    assert r.json()["error"]["code"] == "insufficient_storage" and "read-only" in r.json()["error"]["message"]
+    assert (await client.get("/jobs")).json()["count"] == 0
