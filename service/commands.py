@@ -40,12 +40,39 @@ def serve(
     ] = None,
 ) -> None:
     """Run the REST API and a worker on this machine (embedded broker + SQLite unless told otherwise)."""
-    import logging
-
     from service.embedded import serve as run
+    from worker.logs import configure_logging
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    run(_settings(data_dir, broker, db), host=host, port=port, embedded_broker=broker is None)
+    settings = _settings(data_dir, broker, db)
+    configure_logging(settings)
+    run(settings, host=host, port=port, embedded_broker=broker is None)
+
+
+def api(
+    host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="TCP port")] = 8000,
+    proxy_headers: Annotated[
+        bool, typer.Option(help="trust X-Forwarded-For/-Proto from the proxy in front (uvicorn's)")
+    ] = False,
+) -> None:
+    """Run the REST API alone for scale-out (workers, broker and job store from the settings), with
+    the settings' log level and format for the API's and uvicorn's own lines.
+    """
+    import uvicorn
+
+    from service.app import create_app
+    from worker.logs import configure_logging
+
+    settings = _settings()
+    configure_logging(settings)
+    uvicorn.run(
+        create_app(settings),
+        host=host,
+        port=port,
+        proxy_headers=proxy_headers,
+        log_config=None,  # uvicorn's loggers reach the root handler configure_logging installed
+        log_level=settings.log_level,
+    )
 
 
 def worker(
@@ -62,15 +89,15 @@ def worker(
     db: Annotated[str | None, typer.Option(help="default: C2R3D_DATABASE_URL")] = None,
 ) -> None:
     """Run a worker for scale-out (Redis/RabbitMQ broker and PostgreSQL from settings or flags)."""
-    import logging
-
+    from worker.logs import configure_logging
     from worker.main import ROLES, run_worker
 
     if role not in ROLES:
         raise typer.BadParameter(f"{role!r} is not one of {', '.join(ROLES)}", param_hint="--role")
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    settings = _settings(data_dir, broker, db)
+    configure_logging(settings)
     run_worker(
-        _settings(data_dir, broker, db),
+        settings,
         role=role,
         queues=queues.split(",") if queues else None,
         concurrency=concurrency,
@@ -416,6 +443,7 @@ def submit_batch(
 def register(app: typer.Typer) -> None:
     """Add the service commands to the ``c2r3d`` Typer app."""
     app.command()(serve)
+    app.command()(api)
     app.command()(worker)
     app.command()(submit)
     app.command("submit-batch")(submit_batch)

@@ -104,7 +104,6 @@ def serve(
     host: str = "127.0.0.1",
     port: int = 8000,
     embedded_broker: bool = True,
-    log_level: str = "info",
 ) -> None:
     """Run API + worker (+ embedded broker) until interrupted."""
     import uvicorn
@@ -132,7 +131,9 @@ def serve(
             settings.broker_url,
         )
         server = uvicorn.Server(
-            uvicorn.Config(create_app(settings), host=host, port=port, log_level=log_level)
+            uvicorn.Config(
+                create_app(settings), host=host, port=port, log_config=None, log_level=settings.log_level
+            )
         )
         # uvicorn re-raises the SIGTERM it caught once it has shut down; with the default handler that
         # would kill this process before the worker and broker are stopped below

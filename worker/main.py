@@ -201,5 +201,8 @@ def main(argv: list[str] | None = None) -> None:
     role = args[0] if args else "all"
     if role not in ROLES:
         sys.exit(f"usage: python -m worker [{'|'.join(ROLES)}]")
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    run_worker(get_settings(), role=role)
+    from worker.logs import configure_logging
+
+    settings = get_settings()
+    configure_logging(settings)
+    run_worker(settings, role=role)

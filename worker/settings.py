@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -27,6 +28,11 @@ class Settings(BaseSettings):
     database_auto_migrate: bool = True
     """at start-up the API and workers upgrade the job store's schema to the newest migration;
     false: they refuse to start on an older schema (run ``c2r3d db upgrade`` first)"""
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    """the API's, the workers' and ``c2r3d serve``'s log level"""
+    log_format: Literal["text", "json"] = "text"
+    """``text`` lines, or one JSON object per line (time, level, logger, message, exception) for a
+    log collector"""
     broker_url: str = "redis://127.0.0.1:6379/0"
     """Celery broker (Redis or RabbitMQ); ``c2r3d serve`` replaces it with its embedded broker"""
     artifact_root: Path | None = None
