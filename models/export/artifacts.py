@@ -2,7 +2,8 @@
 
 Artifact names: ``mesh.<ext>`` is LOD 0 (the face budget, or full resolution); with
 ``lod=True`` each coarser level is also written as ``mesh_lod<k>.<ext>`` in every requested
-format, and ``mesh.glb`` additionally embeds the coarser levels as ``MSFT_lod`` nodes.
+format, and ``mesh.glb`` additionally embeds the coarser levels as ``MSFT_lod`` nodes, ``mesh.usd`` and
+``mesh.usdz`` as the variants of a ``lod`` variant set.
 
 Units: GLB and USD/USDZ in metres (scaled exactly from the scan's unit, recorded as
 ``original_units``); PLY, OBJ and STL in the scan's own units. Frame: the scan's, unless
@@ -53,6 +54,8 @@ class Exporter:
     oriented: bool = False
     """the format has a scene graph that takes the up rotation (``write(..., frame=UpFrame)``);
     the others keep the scan's frame as it is"""
+    embeds_lods: bool = False
+    """the main file also carries the coarser levels (GLB ``MSFT_lod`` nodes, a USD variant set)"""
 
 
 #: most Taubin iterations an export takes (each costs about one pass over the vertices)
@@ -60,12 +63,18 @@ MAX_SMOOTH = 100
 
 #: output format name -> exporter
 EXPORTERS: dict[str, Exporter] = {
-    "glb": Exporter(write_glb, "glb", metres=True, media_type="model/gltf-binary", oriented=True),
+    "glb": Exporter(
+        write_glb, "glb", metres=True, media_type="model/gltf-binary", oriented=True, embeds_lods=True
+    ),
     "ply": Exporter(write_ply, "ply", metres=False, media_type="application/x-ply"),
     "obj": Exporter(write_obj, "obj", metres=False, media_type="model/obj"),
     "stl": Exporter(write_stl, "stl", metres=False, media_type="model/stl"),
-    "usdz": Exporter(write_usdz, "usdz", metres=True, media_type="model/vnd.usdz+zip", oriented=True),
-    "usd": Exporter(write_usd, "usd", metres=True, media_type="model/vnd.usd", oriented=True),
+    "usdz": Exporter(
+        write_usdz, "usdz", metres=True, media_type="model/vnd.usdz+zip", oriented=True, embeds_lods=True
+    ),
+    "usd": Exporter(
+        write_usd, "usd", metres=True, media_type="model/vnd.usd", oriented=True, embeds_lods=True
+    ),
 }
 
 
@@ -88,7 +97,7 @@ class ExportOptions:
     """face budget of the main mesh (quadric decimation, watertightness kept); unset: full resolution"""
     lod: bool = False
     """also write levels of detail (25 % and 5 % of the main mesh's faces) in every mesh format;
-    a GLB also carries them as MSFT_lod nodes"""
+    a GLB also carries them as MSFT_lod nodes, a USD as a variant set"""
     smooth: Annotated[int, Bounds(ge=0, le=MAX_SMOOTH)] = 0
     """Taubin smoothing iterations before decimation (volume kept); 0: off"""
     center: bool = False
@@ -224,7 +233,7 @@ def export(
                 },
                 "postprocess": post_summary,
             }
-            lower = chosen[1:] if (k == 0 and fmt == "glb") else ()
+            lower = chosen[1:] if (k == 0 and exporter.embeds_lods) else ()
             path = out_dir / name
             t = time.perf_counter()
             _atomic_write(exporter, level, path, file_meta, lower, options.up)

@@ -330,3 +330,23 @@ def test_glb_names_its_node_after_the_asset_and_carries_a_material_and_the_versi
     assert gltf["materials"][0]["pbrMetallicRoughness"]["metallicFactor"] == 0.0
     assert all(p["material"] == 0 for m in gltf["meshes"] for p in m["primitives"])
     assert_conforming([paths["mesh.glb"]])
+
+
+def test_export_usd_is_a_component_with_a_bound_material_and_its_lods_as_variants(scan_mesh, tmp_path):
+    from pxr import Usd, UsdGeom, UsdShade
+
+    result = export(scan_mesh, tmp_path, ExportOptions(formats=("usd", "usdz"), lod=True), META)
+    assert_conforming([result.artifacts["mesh.usd"], result.artifacts["mesh.usdz"]])
+    stage = Usd.Stage.Open(str(result.artifacts["mesh.usd"]))
+    root = stage.GetDefaultPrim()
+    assert Usd.ModelAPI(root).GetKind() == "component"
+    lod = root.GetVariantSets().GetVariantSet("lod")
+    assert lod.GetVariantNames() == ["lod0", "lod1", "lod2"] and lod.GetVariantSelection() == "lod0"
+    faces = {}
+    for name in lod.GetVariantNames():
+        lod.SetVariantSelection(name)
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/mesh"))
+        faces[name] = len(mesh.GetFaceVertexCountsAttr().Get())
+        bound, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+        assert bound.GetPath() == "/Root/Looks/surface"
+    assert faces["lod0"] == len(scan_mesh.faces) and faces["lod0"] > faces["lod1"] > faces["lod2"]
