@@ -58,14 +58,17 @@ def candidate_folder(run: Path, step: int, cache: Path = CACHE) -> Path:
     return folder
 
 
-def carton_row(label: str, bias: float) -> dict:
-    """Volume and genus of the quickstart carton's mesh (one Kinect view; no reference)."""
+def carton_row(label: str, bias: float | None, method: str = METHOD, **options) -> dict:
+    """Volume and genus of the quickstart carton's mesh (one Kinect view; no reference) by
+    ``method`` with ``unseen_bias`` ``bias`` and ``options``.
+    """
     from models.io import read_cloud
     from models.pipeline import ReconstructOptions
     from models.reconstruct import reconstruct
     from models.structures import METRES_PER_UNIT
 
-    result = reconstruct(read_cloud(CARTON), ReconstructOptions(method=METHOD, unseen_bias=bias))
+    chosen = ReconstructOptions(method=method, unseen_bias=bias, **options)
+    result = reconstruct(read_cloud(CARTON), chosen)
     summary = result.metrics["summary"]
     return {
         "candidate": label,
