@@ -26,6 +26,7 @@ from models.export.frame import DEFAULT_FRAME, UpFrame
 from models.export.gltf import DEFAULT_MATERIAL, _Builder, _primitive, generator, root_node, write_document
 from models.export.metadata import GENERATOR
 from models.export.units import float32_origin, scale_to_metres
+from models.postprocess.lod import with_normals
 from models.structures import Mesh
 
 #: the per-object metrics a scene node's ``extras`` carry (the full set is in metrics.json)
@@ -49,7 +50,8 @@ def write_scene_glb(
     if not objects:
         raise InvalidInput("a scene needs at least one object", code="empty_mesh")
     named = list(objects) + ([("floor", floor)] if floor is not None else [])
-    metres = [(name, scale_to_metres(mesh)[0]) for name, mesh in named]
+    # every object carries NORMAL, as every single-object GLB does: viewers shade by it
+    metres = [(name, with_normals(scale_to_metres(mesh)[0])) for name, mesh in named]
     origin = float32_origin(np.concatenate([np.asarray(m.vertices, dtype=np.float64) for _, m in metres]))
     builder = _Builder()
     meshes, nodes = [], [root_node(frame, list(range(1, len(metres) + 1)))]

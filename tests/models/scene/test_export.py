@@ -93,3 +93,16 @@ def test_scene_floor_node_lies_on_the_removed_plane_under_the_objects(tmp_path):
     gltf = read_glb_json(result.artifacts["scene.glb"])
     assert [n["name"] for n in gltf["nodes"]] == ["scan_frame", "object_00", "object_01", "floor"]
     assert floor_mesh({"scene": {"clean": {"planes": []}}}, objects) is None
+
+
+def test_every_object_of_a_scene_glb_carries_normals_and_the_file_validates(tmp_path):
+    from dataclasses import replace
+
+    from tests.conformance import assert_conforming
+
+    bare = [replace(_box((0, 0, 0), (100, 50, 20)), vertex_normals=None), _box((500, 0, 0), (10, 10, 10))]
+    path = tmp_path / "scene.glb"
+    write_scene_glb([(f"object_{i:02d}", m) for i, m in enumerate(bare)], path, {"source": "t"})
+    gltf = read_glb_json(path)
+    assert all("NORMAL" in p["attributes"] for mesh in gltf["meshes"] for p in mesh["primitives"])
+    assert_conforming([path])
