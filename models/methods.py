@@ -77,6 +77,10 @@ class GridPriorOptions(GridOptions):
     three grid cells and more from every point (ramped in from one cell); above 0 it closes less
     (open containers, thin sheets), below 0 more; unset: the release's value, chosen on the
     validation split (``bench.unseen_bias``)"""
+    close_gaps: Annotated[int, Bounds(ge=0, le=9)] = 5
+    """close gaps and tunnels up to this many meshing-grid cells wide before the surface is
+    extracted (a grey-scale closing of the occupancy field; the default chosen on the validation
+    split, ``bench.close_gaps``, ADR 0039); 0: the field as the network gives it"""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -164,6 +164,7 @@ class ReconstructOptions:
     views: int | None = method_option("views")
     anchor: AnchorMode = method_option("anchor")
     unseen_bias: float | None = method_option("unseen_bias")
+    close_gaps: int = method_option("close_gaps")
     max_points: Annotated[int, Bounds(ge=16)] | None = 200_000
     """use at most this many points of the scan (a seeded uniform subsample); unset: all"""
     clean: CleanConfig = field(default_factory=CleanConfig)

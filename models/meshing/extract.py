@@ -56,6 +56,9 @@ class MeshingConfig:
     base_resolution times a power of two"""
     chunk_size: int = 65536
     """points per occupancy call (bounds the network's memory)"""
+    closing_cells: int = 0
+    """close gaps and tunnels up to about this many cells wide before marching cubes (a grey-scale
+    closing of the field with a cube of this side); 0 or 1: the field as evaluated"""
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,8 @@ def marching_cubes(values: np.ndarray, config: MeshingConfig) -> Mesh:
     """(r+1,)*3 grid values -> watertight mesh in the normalised frame (see module doc)."""
     r = values.shape[0] - 1
     step = 2.0 * config.half_extent / r
+    if config.closing_cells > 1:
+        values = ndimage.grey_closing(values, size=(config.closing_cells,) * 3)
     outside = np.float32(config.level - 1.0)
     padded = np.pad(values.astype(np.float32), 1, mode="constant", constant_values=outside)
     if not (padded > config.level).any():

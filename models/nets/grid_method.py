@@ -160,9 +160,8 @@ def reconstruct_grid_prior(
         from models.preprocess.sight import CarvedOccupancy
 
         carved = occupancy = CarvedOccupancy(field, params.sight)
-    result = extract_coarse_to_fine(
-        occupancy, grid_meshing_config(params.resolution), lambda s, f: progress("decode", f)
-    )
+    config = replace(grid_meshing_config(params.resolution), closing_cells=params.close_gaps)
+    result = extract_coarse_to_fine(occupancy, config, lambda s, f: progress("decode", f))
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the grid prior's field has no surface")
     mesh = clean_mesh(result.mesh)
@@ -175,5 +174,6 @@ def reconstruct_grid_prior(
         "release": release if checkpoint_dir is None else str(checkpoint_dir),
         "queries": field.queries,
         "unseen_bias": bias,
+        "close_gaps": params.close_gaps,
     }
     return MethodResult(mesh=mesh, report={"inference": info})

@@ -60,7 +60,7 @@ def test_an_option_without_a_docstring_is_a_declaration_error():
 
 def test_every_method_option_has_one_declaration_and_reconstruct_options_carries_its_default():
     names = [o.name for o in METHOD_OPTION_FIELDS]
-    assert names == ["resolution", "views", "anchor", "unseen_bias", "completion"]
+    assert names == ["resolution", "views", "anchor", "unseen_bias", "close_gaps", "completion"]
     defaults = ReconstructOptions()
     for option in METHOD_OPTION_FIELDS:
         assert getattr(defaults, option.name) == option.default

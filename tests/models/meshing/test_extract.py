@@ -85,3 +85,31 @@ def test_extract_rejects_bad_resolution_and_bad_occupancies():
         extract_coarse_to_fine(lambda p: np.zeros(len(p) - 1, np.float32), small)
     with pytest.raises(ReconstructionFailed):
         extract_dense(lambda p: np.full(len(p), np.nan, np.float32), small)
+
+
+def block_with_a_slot(width: float):
+    """Occupancy of a 1.2-wide block pierced along z by a square slot ``width`` wide (genus 1)."""
+
+    def occupancy(points: np.ndarray) -> np.ndarray:
+        inside_block = (np.abs(points) <= 0.6).all(axis=1)
+        in_slot = (np.abs(points[:, 0]) < width / 2) & (np.abs(points[:, 1]) < width / 2)
+        return (inside_block & ~in_slot).astype(np.float32)
+
+    return occupancy
+
+
+def genus_of(mesh) -> int:
+    import trimesh
+
+    return int(round(1 - trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).euler_number / 2))
+
+
+def test_closing_fills_a_tunnel_narrower_than_its_cells_and_keeps_a_wide_one():
+    config = MeshingConfig(resolution=64, base_resolution=16)
+    cell = 2 * config.half_extent / config.resolution
+    narrow, wide = block_with_a_slot(1.5 * cell), block_with_a_slot(12 * cell)
+    assert genus_of(extract_dense(narrow, config).mesh) == 1
+    closed = MeshingConfig(resolution=64, base_resolution=16, closing_cells=3)
+    assert genus_of(extract_dense(narrow, closed).mesh) == 0
+    kept = extract_dense(wide, closed).mesh
+    assert genus_of(kept) == 1 and is_watertight(kept)
