@@ -28,8 +28,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from bench.env import RESULTS, ROOT, stamp, write_json
-from bench.prior_checkpoints import carton_row
-from bench.quality import FULL, group_table, parse_shard, run_case, summarise
+from bench.prior_checkpoints import carton_row, summary_with_carton
+from bench.quality import FULL, group_table, parse_shard, run_case
 from bench.unseen_bias import cases as val_cases
 
 OUT = RESULTS / "close_gaps.json"
@@ -121,17 +121,12 @@ def markdown(result: dict) -> str:
 
 
 def publish(rows: list[dict], out: Path, doc: Path, real: bool = False) -> dict:
-    measured = [r for r in rows if r["group"] != "carton"]
     result = {
         "bench": "close_gaps",
         "real": real,
         **stamp(),
         "sizes": sorted({r["close_gaps"] for r in rows}),
-        "convention": "unit cube of the reference mesh (Occupancy Networks)",
-        "rows": measured,
-        "overall": summarise([{**r, "all": "all"} for r in measured], "all")["all"],
-        "by_group": summarise(measured, "group"),
-        "carton": [r for r in rows if r["group"] == "carton"],
+        **summary_with_carton(rows),
     }
     write_json(out, result)
     title = "the real-mesh set" if real else "validation split"

@@ -142,19 +142,28 @@ def markdown(result: dict) -> str:
     return "\n\n".join(parts)
 
 
-def publish(rows: list[dict], run: Path, bias: float, out: Path, doc: Path) -> dict:
+def summary_with_carton(rows: list[dict]) -> dict:
+    """The result fields of a bench over val inputs and the carton: the measured rows, their
+    means overall and per group, and the carton's rows apart (it has no reference).
+    """
     measured = [r for r in rows if r["group"] != "carton"]
+    return {
+        "convention": "unit cube of the reference mesh (Occupancy Networks)",
+        "rows": measured,
+        "overall": summarise([{**r, "all": "all"} for r in measured], "all")["all"],
+        "by_group": summarise(measured, "group"),
+        "carton": [r for r in rows if r["group"] == "carton"],
+    }
+
+
+def publish(rows: list[dict], run: Path, bias: float, out: Path, doc: Path) -> dict:
     result = {
         "bench": "prior_checkpoints",
         **stamp(),
         "run": str(run),
         "method": METHOD,
         "unseen_bias": bias,
-        "convention": "unit cube of the reference mesh (Occupancy Networks)",
-        "rows": measured,
-        "overall": summarise([{**r, "all": "all"} for r in measured], "all")["all"],
-        "by_group": summarise(measured, "group"),
-        "carton": [r for r in rows if r["group"] == "carton"],
+        **summary_with_carton(rows),
     }
     write_json(out, result)
     doc.write_text("# Grid-prior checkpoints on meshes (validation split)\n\n" + markdown(result) + "\n")

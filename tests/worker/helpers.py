@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import socket
 import subprocess
 import threading
@@ -77,16 +76,9 @@ def wait_for_port(port: int, timeout: float, proc: subprocess.Popen | None = Non
 
 def stop_process(proc: subprocess.Popen, timeout: float = 15) -> None:
     """SIGTERM the process group, then SIGKILL it if it does not exit."""
-    if proc.poll() is not None:
-        return
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
+    from worker.supervise import stop_process_group
+
+    stop_process_group(proc, timeout)
 
 
 @contextlib.contextmanager
