@@ -53,17 +53,14 @@ def validate_geometry(
             code="too_few_points",
             details={"points": n_finite, "min_points": min_points},
         )
-    p = pts[finite].astype(np.float64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
+    lo, hi, magnitude, cov = _moments(pts, finite)
     extent = float(np.linalg.norm(hi - lo))
     # float32 resolution at the coordinates' magnitude: anything below it is one point
-    resolution = float(np.finfo(np.float32).eps) * max(float(np.abs(p).max()), 1e-30)
+    resolution = float(np.finfo(np.float32).eps) * max(magnitude, 1e-30)
     if extent <= resolution:
         raise InvalidInput(
             f"all {n_finite} points are identical", code="degenerate_points", details={"points": n_finite}
         )
-    centred = p - p.mean(axis=0)
-    cov = centred.T @ centred / len(p)
     sigma = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))  # descending
     ratios = sigma / extent
     details = {"points": n_finite, "extent": extent, "pca_std_over_extent": ratios.tolist()}
@@ -71,3 +68,34 @@ def validate_geometry(
         raise InvalidInput("all points lie on one line", code="collinear_points", details=details)
     if ratios[2] < flatness_tolerance:
         raise InvalidInput("all points lie in one plane", code="coplanar_points", details=details)
+
+
+#: rows per pass of ``_moments``: float64 copies of this many rows at a time, not of the whole scan
+MOMENT_CHUNK = 1 << 20
+
+
+def _moments(points: np.ndarray, finite: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """Bounding box, largest absolute coordinate and covariance (3, 3) of the finite
+    rows of ``points`` (N, 3), in float64, a chunk at a time (a scan of millions of points is
+    checked without a float64 copy of it). The sums are taken about the first finite point, so
+    they do not cancel for a scan far from the origin.
+    """
+    origin = points[int(np.argmax(finite))].astype(np.float64)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    magnitude, count = 0.0, 0
+    total = np.zeros(3)
+    outer = np.zeros((3, 3))
+    for start in range(0, len(points), MOMENT_CHUNK):
+        chunk = points[start : start + MOMENT_CHUNK][finite[start : start + MOMENT_CHUNK]].astype(np.float64)
+        if not len(chunk):
+            continue
+        lo, hi = np.minimum(lo, chunk.min(axis=0)), np.maximum(hi, chunk.max(axis=0))
+        magnitude = max(magnitude, float(np.abs(chunk).max()))
+        chunk -= origin
+        total += chunk.sum(axis=0)
+        outer += chunk.T @ chunk
+        count += len(chunk)
+    shifted_mean = total / count
+    cov = outer / count - np.outer(shifted_mean, shifted_mean)
+    return lo, hi, magnitude, cov
