@@ -411,8 +411,8 @@ def evaluate(
         predicted = read_mesh(pred, units=units)
         ref = read_mesh(reference, units=reference_units)
         data = {
-            "prediction": str(pred),
-            "reference": str(reference),
+            "prediction": pred.name,
+            "reference": reference.name,
             **evaluate_meshes(
                 predicted,
                 ref,

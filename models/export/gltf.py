@@ -10,9 +10,10 @@ no LOD structure and no custom vertex attributes. The layout:
 - with LODs, the coarser meshes are nodes listed only in node 1's ``MSFT_lod`` extension
   (``extensionsUsed``, not ``Required``): viewers that know it (Babylon.js, Unity/Unreal
   importers) switch levels by ``MSFT_screencoverage``; the others ignore them;
-- the top-level ``extras`` (what ``models.io.read_glb_metadata`` and ``read_mesh`` read, units
-  included), ``asset.extras`` and ``scenes[0].extras`` (what trimesh reads into
-  ``Scene.metadata``) carry the metadata; each mesh's ``extras`` says its level and face count;
+- the metadata is stored once, in ``scenes[0].extras``: what trimesh reads into
+  ``Scene.metadata``, three.js into the scene's ``userData`` and Blender into the scene's custom
+  properties (``models.io.read_glb_metadata`` reads it, units included); each mesh's ``extras``
+  says its level and face count;
 - vertex attributes become application-specific attributes ``_NAME`` (float32 SCALAR, as the
   spec asks for 4-byte aligned elements), e.g. ``_DISTANCE_TO_SCAN``.
 
@@ -167,8 +168,7 @@ def write_glb(
             node["translation"] = [float(x) for x in origin]
         nodes.append(node)
     gltf: dict = {
-        "asset": {"version": "2.0", "generator": generator(), "extras": metadata},
-        "extras": metadata,
+        "asset": {"version": "2.0", "generator": generator()},
         "scene": 0,
         "scenes": [{"name": "c2r3d", "nodes": [0], "extras": metadata}],
         "nodes": nodes,

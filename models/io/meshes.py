@@ -6,10 +6,10 @@ is loaded with ``process=True`` (vertices merged); other formats keep the file's
 (``process=False``). Every trimesh/parser error becomes ``corrupt_file``.
 
 Units: OBJ/STL/OFF carry none (metres unless ``units=``); GLB is metres by the glTF spec unless
-the file's top-level ``extras.units`` (which ``write_mesh_glb`` writes) says otherwise.
+the file's metadata ``units`` (which ``write_mesh_glb`` writes) says otherwise.
 
-GLB writing: ``metadata`` goes into the glTF top-level ``extras`` (and ``asset.extras``), with
-``units`` added; ``read_glb_metadata`` reads it back from the JSON chunk.
+GLB writing: ``metadata`` goes into the default scene's ``extras`` (stored once), with ``units``
+added; ``read_glb_metadata`` reads it back from the JSON chunk.
 """
 
 from __future__ import annotations
@@ -68,9 +68,17 @@ def _glb_json(buffer) -> dict:
 
 
 def read_glb_metadata(buffer) -> dict:
-    """The top-level ``extras`` of a GLB (empty when absent); ``corrupt_file`` if not a GLB."""
-    extras = _glb_json(buffer).get("extras")
-    return extras if isinstance(extras, dict) else {}
+    """The default scene's ``extras`` of a GLB, or its top-level ``extras`` where files written
+    before the metadata moved keep it (empty when absent); ``corrupt_file`` if not a GLB.
+    """
+    tree = _glb_json(buffer)
+    scenes = tree.get("scenes") or []
+    index = tree.get("scene", 0)
+    scene = scenes[index] if isinstance(index, int) and 0 <= index < len(scenes) else {}
+    for extras in (scene.get("extras") if isinstance(scene, dict) else None, tree.get("extras")):
+        if isinstance(extras, dict) and extras:
+            return extras
+    return {}
 
 
 #: glTF accessor component type -> bytes, and element type -> components
@@ -205,8 +213,7 @@ def write_mesh_glb(mesh: Mesh, stream, metadata: dict | None = None) -> None:
             tm.vertex_attributes[name] = values.astype(np.float32)
 
     def add_extras(tree: dict) -> None:
-        tree["extras"] = extras
-        tree.setdefault("asset", {})["extras"] = extras
+        tree["scenes"][tree.get("scene", 0)]["extras"] = extras
 
     data = trimesh.exchange.gltf.export_glb(
         trimesh.Scene(tm), include_normals=mesh.vertex_normals is not None, tree_postprocessor=add_extras

@@ -74,8 +74,7 @@ def write_scene_glb(
         {"generator": GENERATOR, **metadata, "units": "m", "frame": "scan", "up": frame.to_dict()}
     )
     gltf = {
-        "asset": {"version": "2.0", "generator": generator(), "extras": meta},
-        "extras": meta,
+        "asset": {"version": "2.0", "generator": generator()},
         "scene": 0,
         "scenes": [{"name": "scene", "nodes": [0], "extras": meta}],
         "nodes": nodes,

@@ -197,6 +197,8 @@ def test_evaluate_a_mesh_against_itself_scores_perfectly(samples_dir, tmp_path):
     data = json.loads((tmp_path / "e.json").read_text())
     assert data["compare"]["chamfer_l1"] == 0.0 and data["compare"]["fscore@0.01"] == 1.0
     assert data["quality"]["watertight"] and data["reference_quality"] == data["quality"]
+    # file names only: no absolute machine paths in what a user shares
+    assert data["prediction"] == data["reference"] == "obj_06.stl"
 
 
 def test_evaluate_a_point_cloud_as_prediction_exits_2(samples_dir):

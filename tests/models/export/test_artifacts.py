@@ -93,6 +93,13 @@ def test_export_glb_is_in_metres_scaled_exactly_with_extras(exported, scan_mesh)
     assert mesh.is_watertight
 
 
+def test_export_glb_stores_the_metrics_once(exported):
+    document = read_glb_json(exported.artifacts["mesh.glb"])
+    assert document["scenes"][0]["extras"]["metrics"] == META["metrics"]
+    assert json.dumps(document).count('"model_version"') == 1
+    assert "extras" not in document and "extras" not in document["asset"]
+
+
 def test_export_glb_reads_back_through_models_io_in_metres(exported, scan_mesh):
     from models.io import read_glb_metadata, read_mesh
 

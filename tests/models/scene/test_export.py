@@ -4,6 +4,7 @@ import trimesh
 from models.export import ExportOptions
 from models.export.frame import UpFrame
 from models.export.gltf import read_glb_json
+from models.io import read_glb_metadata
 from models.scene.cluster import SceneObject
 from models.scene.export import export_scene, floor_mesh, write_scene_glb
 from models.scene.run import ObjectResult
@@ -62,7 +63,7 @@ def test_export_scene_writes_objects_folders_and_scene(tmp_path):
     }  # fmt: skip
     ply = trimesh.load(result.artifacts["objects/01/mesh.ply"])
     assert np.allclose(ply.bounds.mean(axis=0), [300, 0, 0])  # PLY keeps the scan's units (mm)
-    extras = read_glb_json(result.artifacts["objects/00/mesh.glb"])["extras"]
+    extras = read_glb_metadata(result.artifacts["objects/00/mesh.glb"])
     assert extras["object"]["name"] == "object_00" and extras["source"] == "scan.ply"
 
 
