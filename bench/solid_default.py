@@ -4,6 +4,11 @@
     python -m bench.solid_default --shard 0/2 & python -m bench.solid_default --shard 1/2 & wait
     python -m bench.solid_default                       # then: publishes from the row cache
     python -m bench.solid_default --quick               # 4 real meshes, tripod-2 and single-view
+    python -m bench.solid_default --candidate-weights DIR --cache ... --out ...   # other weights
+
+With ``--candidate-weights`` the grid-prior weights in ``DIR`` (an exported run step) are the
+candidate, registered for the run as the method ``grid-prior-candidate`` (the solid release's
+spec), and the solid release joins the baselines (ADR 0040).
 
 Candidates, in one run on the same inputs: ``grid-prior-solid`` (the solid release), ``grid-prior``
 (the default's weights, the first release, trained on thin-walled parts) and ``implicit-hoppe`` (the
@@ -102,12 +107,38 @@ def solid_synthetic_cases(
     return cases
 
 
-def verdict(by_group: dict) -> dict:
+CANDIDATE_METHOD = "grid-prior-candidate"
+
+
+def register_candidate(folder: Path) -> str:
+    """Registers the grid-prior weights in ``folder`` as the method ``CANDIDATE_METHOD`` (the solid
+    release's spec with those weights) in this process; returns its name.
+    """
+    from dataclasses import replace
+
+    from models.methods import LazyCallable
+    from models.registry import METHODS
+
+    folder = Path(folder).resolve()
+    METHODS[CANDIDATE_METHOD] = replace(
+        METHODS[CANDIDATE],
+        name=CANDIDATE_METHOD,
+        run=LazyCallable(
+            "models.nets.grid_method:reconstruct_grid_prior", release="solid", checkpoint_dir=folder
+        ),
+        ready=LazyCallable("models.nets.weights:grid_prior_record", checkpoint_dir=folder),
+        description=f"grid-prior weights in {folder.name} (a bench candidate)",
+    )
+    return CANDIDATE_METHOD
+
+
+def verdict(by_group: dict, candidate_method: str = CANDIDATE) -> dict:
     """ADR 0037's rule per rule group: the candidate's mean IoU above both baselines', its hollow
     share no higher than theirs, every mesh watertight, CD-L1 and F@1 % within
     ``SURFACE_TOLERANCE`` of the default's (``BASELINES[0]``). ``passed``: every group passes.
     """
-    candidate, baselines = row_label(CANDIDATE, "auto"), [row_label(b, "auto") for b in BASELINES]
+    candidate = row_label(candidate_method, "auto")
+    baselines = [row_label(b, "auto") for b in BASELINES]
     groups: dict = {}
     for group, entries in by_group.items():
         if group.startswith("solid synthetic") or candidate not in entries:
@@ -159,9 +190,20 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"comma-separated real-mesh presets, real meshes only (default: {','.join(RULE_PRESETS)})",
     )
     parser.add_argument("--with-poses-only", action="store_true", help="real meshes with scanner poses only")
+    parser.add_argument(
+        "--candidate-weights",
+        type=Path,
+        help="a grid-prior weights folder to judge instead of the solid release",
+    )
     args = parser.parse_args(argv)
     shard = parse_shard(parser, args.shard)
-    methods = _csv(args.methods) or (CANDIDATE, *BASELINES)
+    candidate = CANDIDATE
+    if args.candidate_weights is not None:
+        candidate = register_candidate(args.candidate_weights)
+    default_methods = (
+        (candidate, *BASELINES) if candidate == CANDIDATE else (candidate, CANDIDATE, *BASELINES)
+    )
+    methods = _csv(args.methods) or default_methods
     presets = ("tripod-2", "single-view") if args.quick else (_csv(args.presets) or RULE_PRESETS)
     config = QualityConfig(
         parts=FULL.parts,
@@ -196,7 +238,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"shard {args.shard}: {len(result['rows'])} rows in {args.cache} (run without --shard to publish)"
         )
         return result
-    result["verdict"] = verdict(result["by_group"])
+    result["verdict"] = verdict(result["by_group"], candidate)
     result["by_family"] = summarise(result["rows"], "family")
     published = publish(result, args, plots, markdown)
     if not args.quick:

@@ -26,7 +26,15 @@ Input channels per cell (``GRID_CHANNELS``), all dimensionless:
   depth bin's band; ``posed``: 1 everywhere when lines of sight were given (0: unknown, not free);
   ``behind``: the centre lies behind a return along some scanner's line of sight (occluded by the
   seen surface, not seen empty by any scanner). With poses, ``posed - free - near - behind`` is the
-  space no scanner looked towards; without poses all four are 0.
+  space no scanner looked towards; without poses all four are 0;
+- ``mirrored``: 1 where the cell holds a point of the scan mirrored about its symmetry planes
+  (``models.preprocess.symmetry``: planes the seen surface supports and the seen-empty space does
+  not contradict; mirrored points a scanner saw empty dropped), 0 everywhere without a plane;
+- ``mirror_hoppe``: the Hoppe signed distance of the scan and its mirror image together, in
+  cells, clipped (equal to ``hoppe`` without a plane): what the symmetry says is inside.
+
+The symmetry channels are computed only for networks that read them (``input_channels`` above
+``SOLID_CHANNELS``); older releases read a prefix of the channels and get zeros there.
 
 The U-Net's coarsest level is also pooled over the whole grid into one global code, broadcast back
 into the decoder level: closing a part needs to know its whole seen extent, which a few 3x3x3
@@ -60,9 +68,13 @@ GRID_CHANNELS = (
     "near",
     "posed",
     "behind",
+    "mirrored",
+    "mirror_hoppe",
 )
 #: the channels of the first release of the prior (weights with ``input_channels`` of 11)
 LEGACY_CHANNELS = 11
+#: the channels of the solid release (no symmetry cue)
+SOLID_CHANNELS = 12
 #: per-query local terms fed to the decoder beside the sampled features
 QUERY_TERMS = ("hoppe", "distance", "box")
 
@@ -143,6 +155,7 @@ class LocalTerms:
         self.k = min(k, len(self.points))
         sample = self.points[:: max(1, len(self.points) // 20_000)]
         spacing = max(float(np.median(self.index.query(sample, min(2, len(self.points))).dists[:, -1])), 1e-6)
+        self.spacing = spacing
         self.h2 = (bandwidth * spacing) ** 2
         lo, hi = self.points.min(axis=0), self.points.max(axis=0)
         self.box_centre, self.box_half = (lo + hi) / 2, (hi - lo) / 2 + spacing
@@ -206,7 +219,42 @@ def grid_inputs(
         out[GRID_CHANNELS.index("near")] = label == NEAR
         out[GRID_CHANNELS.index("posed")] = 1.0
         out[GRID_CHANNELS.index("behind")] = label == BEHIND
+    if config.input_channels > SOLID_CHANNELS:
+        out[SOLID_CHANNELS:] = symmetry_channels(p, n, sight, config, terms, centres)
     return out.reshape(len(GRID_CHANNELS), r, r, r)
+
+
+def symmetry_channels(
+    points: np.ndarray,
+    normals: np.ndarray,
+    sight,
+    config: GridPriorConfig,
+    terms: LocalTerms,
+    centres: np.ndarray,
+) -> np.ndarray:
+    """(2, R^3) float32: the ``mirrored`` and ``mirror_hoppe`` channels of one scan (module docstring)."""
+    from models.preprocess.symmetry import find_mirror_planes, mirrored_points
+
+    r, c, clip = config.resolution, config.cell, config.clip
+    free_test = sight.free if sight is not None else None
+    tolerance = max(0.5 * c, 2.0 * terms.spacing)
+    planes = find_mirror_planes(points, normals, tolerance, free_test)
+    out = np.zeros((2, r**3), dtype=np.float32)
+    out[1] = np.clip(terms(centres)[0] / c, -clip, clip)
+    if not planes:
+        return out
+    mp, mn = mirrored_points(points, normals, planes, free_test)
+    inside = (np.abs(mp) < config.half_extent).all(axis=1)
+    mp, mn = mp[inside], mn[inside]
+    if len(mp) == 0:
+        return out
+    ijk = np.clip(((mp + config.half_extent) / c).astype(np.int64), 0, r - 1)
+    out[0, (ijk[:, 0] * r + ijk[:, 1]) * r + ijk[:, 2]] = 1.0
+    both = LocalTerms(
+        np.concatenate([points, mp]), np.concatenate([normals, mn]), config.hoppe_k, config.hoppe_bandwidth
+    )
+    out[1] = np.clip(both(centres)[0] / c, -clip, clip)
+    return out
 
 
 def _conv(c_in: int, c_out: int) -> nn.Sequential:

@@ -8,12 +8,13 @@ sphere, oriented normals, lines of sight), so the network trains on exactly what
 service. Stored per example (``.npz``, float16 where lossless enough):
 
 - ``grid``: (C, R, R, R) the rasterised input (``grid_inputs``);
-- ``queries``: (Q, 3) unit sphere (``QUERY_MIX``): near the true surface, uniform in the meshing
-  box, in the space the scan cannot see (behind the first return along a line of sight, or far
-  from every point without poses) and uniform in the part's own box, so that the prior is taught
-  what lies on the unseen side and not only next to the seen surface. Every kind is drawn without
-  looking at the labels: a kind kept only where the part is would teach the prior that ambiguous
-  space is inside more often than it is;
+- ``queries``: (Q, 3) unit sphere (``QUERY_MIXES``): near the true surface, uniform in the
+  meshing box, in the space the scan cannot see (behind the first return along a line of sight,
+  or far from every point without poses), and either deep inside the part (``interior``: the
+  shipped releases' mix) or uniform in the part's own box, inside or not (``label_blind``), so
+  that the prior is taught what lies on the unseen side and not only next to the seen surface.
+  Interior queries lean the prior towards filling ambiguous space; the label-blind mix does not,
+  and was measured to bring hollow meshes back (docs/solid_parts.md);
 - ``terms``: (Q, T) the decoder's local terms at the queries (``QUERY_TERMS``);
 - ``inside``: (Q,) bool labels by winding number on the part's mesh in the unit frame.
 
@@ -62,8 +63,12 @@ from models.train.data import inside_mesh
 #: point budgets are drawn log-uniformly from this range
 POINT_BUDGET = (3_000, 120_000)
 #: share of an example's queries per kind: near the true surface, uniform in the meshing box,
-#: in the space the scan cannot see, uniform in the part's box (a tenth wider on each side)
-QUERY_MIX = {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "part_box": 0.2}
+#: in the space the scan cannot see, inside the part, uniform in the part's box (a tenth wider
+#: on each side)
+QUERY_MIXES = {
+    "interior": {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "interior": 0.2},
+    "label_blind": {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "part_box": 0.2},
+}
 
 
 def prior_part_of(split: str, index: int) -> tuple[str, int]:
@@ -138,7 +143,11 @@ def _rotate_z(mesh, degrees: float):
 
 
 def make_example(
-    split: str, index: int, config: GridPriorConfig | None = None, queries: int = 6000
+    split: str,
+    index: int,
+    config: GridPriorConfig | None = None,
+    queries: int = 6000,
+    query_mix: str = "interior",
 ) -> tuple[dict, ExampleSpec]:
     """Part ``index`` of ``split`` scanned once -> the arrays of one example (module docstring)."""
     from models.pipeline import ReconstructOptions, get_method, prepare_input
@@ -167,7 +176,9 @@ def make_example(
     t = prepared.transform
     vertices = (np.asarray(mesh.vertices) - t.center) * t.scale
     faces = np.asarray(mesh.faces)
-    q = _draw_queries(vertices, faces, terms, prepared.params.sight, config, queries, rng)
+    q = _draw_queries(
+        vertices, faces, terms, prepared.params.sight, config, queries, rng, QUERY_MIXES[query_mix]
+    )
     inside = inside_mesh(vertices, faces, q)
     arrays = {
         "grid": grid.astype(np.float16),
@@ -188,16 +199,19 @@ def _draw_queries(
     config: GridPriorConfig,
     queries: int,
     rng: np.random.Generator,
+    mix: dict[str, float],
 ) -> np.ndarray:
-    """(queries, 3) float32 unit-sphere queries in the proportions of ``QUERY_MIX``.
+    """(queries, 3) float32 unit-sphere queries in the proportions of ``mix`` (a ``QUERY_MIXES`` value).
 
     Unseen: uniform draws kept where the lines of sight say behind the surface or never looked at
-    (without poses: farther than two cells from every point). Part box: uniform in the part's box
-    widened by a tenth of its size on each side, inside or not. A kind whose draws come up short
-    is topped up uniformly.
+    (without poses: farther than two cells from every point). Interior: uniform draws in the
+    part's box kept where they are inside it. Part box: uniform in the part's box widened by a
+    tenth of its size on each side, inside or not. A kind whose draws come up short is topped up
+    uniformly.
     """
     h = config.half_extent
-    counts = {k: int(round(v * queries)) for k, v in QUERY_MIX.items()}
+    counts = {k: 0 for k in ("near", "uniform", "unseen", "interior", "part_box")}
+    counts.update({k: int(round(v * queries)) for k, v in mix.items()})
     counts["uniform"] += queries - sum(counts.values())
     surface, _ = _surface_samples(vertices, faces, counts["near"], rng)
     sigma = np.where(rng.random(counts["near"]) < 0.5, 0.01, 0.04)[:, None]
@@ -214,6 +228,9 @@ def _draw_queries(
     parts.append(pool[keep][: counts["unseen"]])
 
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    if counts["interior"]:
+        box_pool = rng.uniform(lo, hi, (4 * counts["interior"], 3))
+        parts.append(box_pool[inside_mesh(vertices, faces, box_pool)][: counts["interior"]])
     margin = 0.1 * (hi - lo)
     parts.append(rng.uniform(lo - margin, hi + margin, (counts["part_box"], 3)))
 
@@ -239,7 +256,15 @@ def example_path(folder: Path, split: str, index: int) -> Path:
     return Path(folder) / split / f"{split}_{index:06d}.npz"
 
 
-def generate(folder: Path, split: str, start: int, count: int, preset: str = "small", step: int = 1) -> None:
+def generate(
+    folder: Path,
+    split: str,
+    start: int,
+    count: int,
+    preset: str = "small",
+    step: int = 1,
+    query_mix: str = "interior",
+) -> None:
     """Write examples ``start, start + step, ...`` (``count`` of them), skipping existing files."""
     config = get_grid_config(preset)
     done = 0
@@ -250,7 +275,7 @@ def generate(folder: Path, split: str, start: int, count: int, preset: str = "sm
         path.parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         try:
-            arrays, spec = make_example(split, index, config)
+            arrays, spec = make_example(split, index, config, query_mix=query_mix)
         except Exception as exc:  # a part or scan the pipeline rejects is skipped, not fatal
             print(json.dumps({"index": index, "skipped": f"{type(exc).__name__}: {exc}"}), flush=True)
             continue
@@ -510,10 +535,13 @@ def main(argv: list[str] | None = None) -> None:
         count: int = typer.Option(1000, help="examples to write"),
         step: int = typer.Option(1, help="part index stride"),
         preset: str = typer.Option("small", help="network preset the examples are rasterised for"),
+        query_mix: str = typer.Option("interior", help=f"query mix: {', '.join(QUERY_MIXES)}"),
     ) -> None:
         """Write examples (one part index each; existing files are kept, so a stopped run resumes)."""
+        if query_mix not in QUERY_MIXES:
+            raise typer.BadParameter(f"unknown query mix {query_mix!r}; known: {', '.join(QUERY_MIXES)}")
         torch.set_num_threads(1)
-        generate(folder, split, start, count, preset, step)
+        generate(folder, split, start, count, preset, step, query_mix)
 
     def train_command(
         folder: Path = typer.Option(Path("data/grid_prior"), help="the examples (generate's folder)"),

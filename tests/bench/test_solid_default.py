@@ -80,3 +80,25 @@ def test_a_run_row_carries_volume_ratio_hollow_and_the_seen_unseen_split():
     assert row["hollow"] == float(row["volume_ratio"] < 0.8)
     assert 0.0 <= row["seen_r@1%"] <= 1.0 and 0.0 <= row["unseen_r@1%"] <= 1.0
     assert row["genus_ok"] in (0.0, 1.0) and np.isfinite(row["shell_rel"])
+
+
+def test_candidate_weights_run_as_their_own_method_and_are_judged(tmp_path):
+    import shutil
+
+    from bench.solid_default import CANDIDATE_METHOD, register_candidate
+    from models.nets.weights import GRID_RELEASES, grid_prior_record
+    from models.registry import get_method
+
+    folder = tmp_path / "candidate"
+    shutil.copytree(GRID_RELEASES["solid"], folder)
+    assert register_candidate(folder) == CANDIDATE_METHOD
+    spec = get_method(CANDIDATE_METHOD)
+    assert spec.ready() == grid_prior_record(folder) and spec.run.bound["checkpoint_dir"] == folder.resolve()
+    groups = {
+        "tripod-2": {
+            row_label(CANDIDATE_METHOD, "auto"): _entry(0.7, 0.0, 0.0155, 0.66),
+            **_groups(None)["tripod-2"],
+        }
+    }
+    del groups["tripod-2"][CAND]
+    assert verdict(groups, CANDIDATE_METHOD)["passed"] is True

@@ -67,8 +67,8 @@ def test_grid_sight_channels_are_zero_without_poses_and_mark_free_space_with_the
     assert sight is not None
     with_sight = grid_inputs(unit.points, unit.normals, sight, SMALL)
     without = grid_inputs(unit.points, unit.normals, None, SMALL)
-    free = GRID_CHANNELS.index("free")
-    assert without[free:].sum() == 0
+    free, behind = GRID_CHANNELS.index("free"), GRID_CHANNELS.index("behind")
+    assert without[free : behind + 1].sum() == 0
     assert with_sight[GRID_CHANNELS.index("posed")].min() == 1.0
     # cells a little in front of the seen surface, towards its scanner, are free
     own = unit.points[unit.scan_index == 0]
@@ -97,6 +97,37 @@ def test_grid_behind_channel_marks_the_occluded_inside_of_a_scanned_box():
     )
     assert inside.sum() > 10 and behind[inside].mean() > 0.8
     assert (behind * grid[GRID_CHANNELS.index("free")]).sum() == 0  # never both
+
+
+def test_symmetry_channels_close_a_box_seen_from_one_side():
+    import trimesh
+
+    from models.data.scanner import scan_mesh_detailed
+    from models.pipeline import ReconstructOptions, get_method, prepare_input
+
+    box = trimesh.creation.box((200.0, 120.0, 80.0))
+    box.apply_translation([0, 0, 40.0])
+    cloud = scan_mesh_detailed(box, "single-view", 0, units="mm").cloud
+    prepared = prepare_input(cloud, ReconstructOptions(method="grid-prior"), get_method("grid-prior"))
+    unit = prepared.unit
+    grid = grid_inputs(unit.points, unit.normals, prepared.params.sight, SMALL)
+    centres = prepared.transform.inverse_points(cell_centres(SMALL)).reshape(16, 16, 16, 3)
+    assert grid[GRID_CHANNELS.index("mirrored")].sum() > 50
+    # well outside the box: the scan's own Hoppe distance extends the seen faces' planes and
+    # calls part of it inside; with the mirror image the far faces bound it
+    near_box = (
+        (np.abs(centres[..., :2]) < [120.0, 80.0]).all(-1) & (centres[..., 2] > -20) & (centres[..., 2] < 100)
+    )
+    hoppe, mirror = grid[GRID_CHANNELS.index("hoppe")], grid[GRID_CHANNELS.index("mirror_hoppe")]
+    assert (mirror[~near_box] > 0).mean() > (hoppe[~near_box] > 0).mean() + 0.1
+
+
+def test_networks_that_do_not_read_the_symmetry_channels_get_zeros_there():
+    points, normals = _sphere()
+    solid = GridPriorConfig.from_dict({**SMALL.to_dict(), "input_channels": 12})
+    grid = grid_inputs(points, normals, None, solid)
+    assert grid.shape[0] == len(GRID_CHANNELS) and grid[12:].sum() == 0
+    assert grid_inputs(points, normals, None, SMALL)[GRID_CHANNELS.index("mirror_hoppe")].any()
 
 
 def test_a_widened_network_starts_out_computing_what_the_narrow_one_did():

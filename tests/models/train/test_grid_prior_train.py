@@ -12,7 +12,7 @@ from models.nets.grid_method import GRID_RECORD, load_grid_prior, reconstruct_gr
 from models.nets.grid_prior import GRID_CHANNELS, QUERY_TERMS, GridPriorNet, get_grid_config
 from models.structures import PointCloud
 from models.train.grid_prior import (
-    QUERY_MIX,
+    QUERY_MIXES,
     TrainConfig,
     draw_spec,
     example_path,
@@ -49,11 +49,17 @@ def test_example_holds_the_prepared_scan_and_labelled_queries(examples):
     assert e["grid"].shape == (len(GRID_CHANNELS), 16, 16, 16)
     assert e["queries"].shape == (6000, 3) and e["terms"].shape == (6000, len(QUERY_TERMS))
     assert np.abs(e["queries"].astype(np.float32)).max() <= TINY.half_extent + 1e-3
-    # the mix of QUERY_MIX in its order: near, uniform, unseen, part box
-    n = {k: int(round(v * 6000)) for k, v in QUERY_MIX.items()}
+    assert 0.05 < e["inside"].mean() < 0.8
+    # the interior mix in its order: near, uniform, unseen, interior (inside the part only)
+    n = {k: int(round(v * 6000)) for k, v in QUERY_MIXES["interior"].items()}
+    assert e["inside"][6000 - n["interior"] :].all()
+
+
+def test_label_blind_mix_draws_the_part_box_inside_and_out():
+    e, _ = make_example("train", 0, TINY, queries=6000, query_mix="label_blind")
+    n = {k: int(round(v * 6000)) for k, v in QUERY_MIXES["label_blind"].items()}
     uniform = e["inside"][n["near"] : n["near"] + n["uniform"]]
     part_box = e["inside"][6000 - n["part_box"] :]
-    assert 0.05 < e["inside"].mean() < 0.8
     # drawn without looking at the labels: both kinds in the part's box, denser inside than the meshing box
     assert 0.0 < part_box.mean() < 1.0 and part_box.mean() > uniform.mean()
 
