@@ -125,6 +125,38 @@ def one_run(scan: Path, clients: int, concurrency: int, tmp: Path) -> dict:
     }
 
 
+PARSE_PEAK_SCRIPT = """
+import resource, sys
+from pathlib import Path
+import psutil
+from worker.settings import Settings
+from worker.submit import inspect_input, parse_slot
+import models.io, models.preprocess
+settings = Settings(data_dir=Path(sys.argv[2]))
+path = Path(sys.argv[1])
+before = psutil.Process().memory_info().rss
+with parse_slot(settings):
+    inspect_input(path, path.name, path.stat().st_size, settings)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(max(0, peak - before))
+"""
+
+
+def parse_peak_mib(scan: Path, tmp: Path) -> int:
+    """Peak memory one pre-202 parse of ``scan`` adds to a process (a fresh one, imports done)."""
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-c", PARSE_PEAK_SCRIPT, str(scan), str(tmp)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    )
+    return round(int(run.stdout.strip()) / MIB)
+
+
 def table(result: dict) -> str:
     lines = [
         f"{result['clients']} simultaneous `POST /reconstruct` uploads of one {result['file_mb']:.0f} MB binary "
@@ -147,6 +179,17 @@ def table(result: dict) -> str:
             f"| {label} | {answers} | {run['rss_before_mib']} MiB | {run['rss_peak_mib']} MiB | "
             f"{run['rss_after_5s_mib']} MiB | {run['wall_seconds']} s | {run['slowest_answer_seconds']} s |"
         )
+    if result.get("per_parse"):
+        lines += [
+            "",
+            "What one parse adds to a process's peak, by upload size (the API's peak is about its resting "
+            "size plus `parse_check_concurrency` times this):",
+            "",
+            "| upload | points | one parse adds |",
+            "|---|---|---|",
+        ]
+        for row in result["per_parse"]:
+            lines.append(f"| {row['file_mb']:.0f} MB | {row['points']:,} | {row['peak_mib']} MiB |")
     return "\n".join(lines)
 
 
@@ -163,6 +206,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--megabytes", type=float, default=50.0)
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--no-docs", action="store_true", help="write the JSON only")
+    parser.add_argument(
+        "--per-parse-mb", default="10,50,200", help="upload sizes (MB) whose single-parse peak is measured"
+    )
     args = parser.parse_args(argv)
     default = Settings.model_fields["parse_check_concurrency"].default
     with tempfile.TemporaryDirectory() as tmp:
@@ -171,8 +217,20 @@ def main(argv: list[str] | None = None) -> dict:
             one_run(scan, args.clients, concurrency, Path(tmp) / f"run{concurrency}")
             for concurrency in (default, args.clients)
         ]
+        per_parse = []
+        for size in (float(x) for x in args.per_parse_mb.split(",") if x.strip()):
+            sized = write_ply(Path(tmp) / f"parse-{size:g}.ply", size)
+            per_parse.append(
+                {
+                    "file_mb": sized.stat().st_size / 1e6,
+                    "points": int(size * 1e6 / 12),
+                    "peak_mib": parse_peak_mib(sized, Path(tmp)),
+                }
+            )
+            sized.unlink()
         result = {
             "bench": "api_memory",
+            "per_parse": per_parse,
             **stamp(),
             "file_mb": scan.stat().st_size / 1e6,
             "points": int(args.megabytes * 1e6 / 12),

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.env import RESULTS, stamp, write_json
+from bench.quality import _csv
 
 
 def tile_cloud(n: int = 20_000):
@@ -45,11 +46,11 @@ def _rss() -> int:
 
 
 def measure(name: str, queries: int, repeats: int) -> dict:
-    from models.methods import NetworkOptions
+    from models.registry import get_method
     from models.scene.providers import get_provider
 
     cloud = tile_cloud()
-    factory = get_provider(name, NetworkOptions(resolution=64))
+    factory = get_provider(name, get_method(name).options(resolution=64))
     factory(cloud)(np.zeros((8, 3), dtype=np.float32))  # first-use imports and weights, not counted
     builds, kept = [], []
     rss = _rss()
@@ -80,10 +81,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--queries", type=int, default=100_000)
     parser.add_argument("--repeats", type=int, default=4)
+    parser.add_argument("--methods", help="comma-separated (default: every method with a field)")
     parser.add_argument("--out", type=Path, default=RESULTS / "scene_provider_rate.json")
     args = parser.parse_args(argv)
     started = stamp()
-    rows = [measure(name, args.queries, args.repeats) for name in OCCUPANCY_PROVIDERS]
+    rows = [measure(name, args.queries, args.repeats) for name in _csv(args.methods) or OCCUPANCY_PROVIDERS]
     result = {"started": started, "finished": stamp(), "rows": rows}
     write_json(args.out, result)
     print(json.dumps(rows, indent=1))

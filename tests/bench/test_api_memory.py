@@ -10,7 +10,10 @@ from bench.api_memory import MARK_END, MARK_START, main, publish
 @pytest.mark.slow
 @pytest.mark.integration
 def test_a_small_run_measures_both_budgets_and_writes_the_table_between_the_markers(tmp_path):
-    result = main(["--clients", "3", "--megabytes", "2", "--out", str(tmp_path / "out.json"), "--no-docs"])
+    out = str(tmp_path / "out.json")
+    result = main(["--clients", "3", "--megabytes", "2", "--per-parse-mb", "1,4", "--out", out, "--no-docs"])
+    small, large = result["per_parse"]
+    assert small["points"] < large["points"] and 0 <= small["peak_mib"] <= large["peak_mib"]
     assert [run["parse_check_concurrency"] for run in result["runs"]] == [2, 3]
     for run in result["runs"]:
         assert run["statuses"] == {"202": 3}
@@ -21,3 +24,4 @@ def test_a_small_run_measures_both_budgets_and_writes_the_table_between_the_mark
     text = doc.read_text()
     assert text.startswith("before\n") and text.endswith("after\n") and "old" not in text
     assert "| 2 (default) | 3 x 202 |" in text and "| 3 (every parse at once: the baseline) |" in text
+    assert "| 4 MB | 333,333 |" in text
