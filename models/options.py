@@ -20,7 +20,6 @@ import ast
 import dataclasses
 import inspect
 import itertools
-import sys
 import textwrap
 import types
 import typing
@@ -192,7 +191,8 @@ def _evaluated(annotation: Any, owner: type) -> Any:
     """
     if not isinstance(annotation, str):
         return annotation
-    return eval(annotation, dict(vars(sys.modules[owner.__module__])))
+    holder = type("_OneField", (), {"__annotations__": {"field": annotation}, "__module__": owner.__module__})
+    return typing.get_type_hints(holder, include_extras=True)["field"]
 
 
 _OPTION_FIELDS: dict[type, tuple[OptionField, ...]] = {}
