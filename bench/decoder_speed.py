@@ -4,7 +4,7 @@
     python -m bench.decoder_speed --parts 0,9 --resolution 64
 
 Each test part's scan is cleaned and normalised as the pipeline does, then meshed by
-``c2r3d-nocomplete`` (``models.nets.methods.reconstruct_network``) once per setting of
+``c2r3d-nocomplete`` (``models.nets.occupancy_method.reconstruct_network``) once per setting of
 ``InferenceConfig``: the old single pass of 65 536 queries, cache-sized decoder passes, the
 same with bfloat16 autocast (all with one view), and 2 and 4 test-time views (the queries
 counted are those of every view). Every setting sees the same input, weights and grid, so the mesh
@@ -42,7 +42,7 @@ def run(parts: tuple[int, ...], preset: str, resolution: int, metric_points: int
     from bench.quality import QualityConfig, synthetic_cases
     from models.methods import NetworkOptions
     from models.metrics import compare_meshes
-    from models.nets.methods import InferenceConfig, reconstruct_network
+    from models.nets.occupancy_method import InferenceConfig, reconstruct_network
     from models.preprocess import clean, normalize_unit_sphere
 
     cases = synthetic_cases(QualityConfig(parts=parts, presets=(preset,), samples=False))

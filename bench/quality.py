@@ -458,7 +458,7 @@ class RowCache:
 def _default_views() -> int | None:
     """The learned methods' own view count (what ``views: None`` rows ran with)."""
     try:
-        from models.nets.methods import InferenceConfig
+        from models.nets.occupancy_method import InferenceConfig
     except ImportError:  # no torch: no learned method ran
         return None
     return InferenceConfig().views

@@ -33,7 +33,7 @@ import torch
 from models.data.dataset import load_part
 from models.methods import TwoStageOptions, no_progress
 from models.metrics import compare_meshes, mesh_quality
-from models.nets.methods import clear_network_cache, get_networks, reconstruct_network
+from models.nets.occupancy_method import clear_network_cache, get_networks, reconstruct_network
 from models.preprocess import estimate_normals, normalize_unit_sphere
 from models.registry import METHODS as REGISTRY
 from models.structures import Mesh, PointCloud

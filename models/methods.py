@@ -89,7 +89,7 @@ class NetworkOptions(GridOptions):
 
     views: Annotated[int, Bounds(ge=1, le=MAX_VIEWS)] | None = None
     """test-time views averaged, each one decoding every query again; unset: the method's own
-    default (``models.nets.methods.InferenceConfig.views``)"""
+    default (``models.nets.occupancy_method.InferenceConfig.views``)"""
     anchor: AnchorMode = AnchorMode.AUTO
     """the scan's own field where the scan saw the surface, the network's elsewhere
     (``models.nets.anchor``; auto: unless the scan's noise estimate says it is noisy), and, with auto

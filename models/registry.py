@@ -72,7 +72,7 @@ _SPECS = (
     ),
     MethodSpec(
         name="c2r3d-nocomplete",
-        run=LazyCallable("models.nets.methods:reconstruct_network"),
+        run=LazyCallable("models.nets.occupancy_method:reconstruct_network"),
         description="C2R3D occupancy network (FKAConv-LSA-DC encoder, boundary-aware decoder) without "
         "the completion stage; coarse-to-fine marching cubes",
         needs_normals=True,  # the scan's field anchors the network's (models.nets.anchor)
@@ -83,7 +83,7 @@ _SPECS = (
     *(
         MethodSpec(
             name=f"ablation-{flag}",
-            run=LazyCallable("models.nets.methods:reconstruct_ablation", flag=flag),
+            run=LazyCallable("models.nets.occupancy_method:reconstruct_ablation", flag=flag),
             description=f"ablation (paper Table 6): c2r3d-nocomplete {text}; for benchmarks",
             needs_normals=True,
             learned=True,

@@ -64,7 +64,7 @@ def prepare_partial(points_mm: np.ndarray, n: int, seed: int) -> tuple[np.ndarra
     """points_mm: (N, 3) a scan without floor returns -> ((n, 3) float32 unit frame, centre (3,), scale).
 
     Mirrors the pipeline: ``prepare_observed`` (clean, normalise), then FPS to ``n`` points
-    (repeats when the scan has fewer, as ``models.nets.methods.resample`` does).
+    (repeats when the scan has fewer, as ``models.nets.occupancy_method.resample`` does).
     """
     p, center, scale = prepare_observed(points_mm)
     rng = np.random.default_rng(seed)

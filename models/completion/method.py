@@ -9,7 +9,7 @@
    misses a real part of the surface, and the noise estimate is below ``auto_noise``;
 2. feeds the completed cloud (observed points after the outlier filter + inferred points, <= 3000
    for ``c2r3d``, an adaptive count for ``c2r3d-adaptive``) or the scan itself to the occupancy
-   method ``c2r3d-nocomplete`` of ``models.nets.methods``;
+   method ``c2r3d-nocomplete`` of ``models.nets.occupancy_method``;
 3. annotates every mesh vertex with ``distance_to_scan`` (scan units) and ``observed``
    (``models.completion.provenance``), measured against the full observed scan.
 
@@ -77,7 +77,7 @@ def reconstruct_two_stage(
     """
     import time
 
-    from models.nets.methods import reconstruct_network
+    from models.nets.occupancy_method import reconstruct_network
 
     info: dict = {
         "mode": params.completion,

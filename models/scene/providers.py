@@ -4,7 +4,7 @@ A method can be tiled when it exposes its occupancy field: ``OCCUPANCY_PROVIDERS
 returns ``provider(tile_cloud_in_unit_sphere) -> occupancy`` (see ``models.scene.tiling``).
 Poisson, ball pivoting and alpha shapes build meshes directly and have no field, so they are
 never tiled (``tiling=on`` with them is ``InvalidInput``). The network's field comes from
-``models.nets.methods.network_field`` (imported on first use, so torch is only paid for
+``models.nets.occupancy_method.network_field`` (imported on first use, so torch is only paid for
 when a learned method is tiled).
 """
 
@@ -26,7 +26,7 @@ def _hoppe(params: GridOptions) -> OccupancyProvider:
 
 
 def _network(params: NetworkOptions) -> OccupancyProvider:
-    from models.nets.methods import InferenceConfig, get_networks, network_field, with_views
+    from models.nets.occupancy_method import InferenceConfig, get_networks, network_field, with_views
 
     loaded = get_networks(params.device)
     inference = with_views(InferenceConfig(), params)
@@ -39,7 +39,7 @@ def _network(params: NetworkOptions) -> OccupancyProvider:
 
 
 def _network_level(params: NetworkOptions) -> float:
-    from models.nets.methods import get_networks, iso_level
+    from models.nets.occupancy_method import get_networks, iso_level
 
     return iso_level(get_networks(params.device))
 

@@ -39,7 +39,7 @@ def calibrate_level(
     for the field inference builds with ``views`` test-time views (1: the network's own forward
     on the validation batch).
     """
-    from models.nets.methods import InferenceConfig, network_field
+    from models.nets.occupancy_method import InferenceConfig, network_field
     from models.train.data import SampleConfig
     from models.train.occupancy import TrainConfig, build_val_batches
 

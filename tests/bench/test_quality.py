@@ -232,7 +232,7 @@ def test_refine_auto_rows_are_labelled_by_the_mode_that_ran(tmp_path, monkeypatc
     )  # fmt: skip
     assert [r["method"] for r in result["rows"]] == ["alpha", "c2r3d+refine"]
     assert seen == [("alpha", "auto"), ("c2r3d", "auto")]
-    from models.nets.methods import InferenceConfig
+    from models.nets.occupancy_method import InferenceConfig
 
     assert result["config"]["default_views"] == InferenceConfig().views
 

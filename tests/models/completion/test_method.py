@@ -71,7 +71,7 @@ def test_completion_outputs_of_a_bare_mesh_result_is_empty():
 def _weights_ready() -> bool:
     from models.checkpoints import DEFAULT_CHECKPOINT_DIR
     from models.nets.completion import COMPLETION_RECORD
-    from models.nets.methods import weights_ready
+    from models.nets.occupancy_method import weights_ready
 
     return weights_ready() and (DEFAULT_CHECKPOINT_DIR / COMPLETION_RECORD).is_file()
 

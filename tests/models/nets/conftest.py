@@ -44,8 +44,8 @@ def tiny_weights(tmp_path):
     cleared before and after).
     """
     from models.checkpoints import save_weights
-    from models.nets.methods import clear_network_cache
     from models.nets.occupancy import OccupancyNetwork
+    from models.nets.occupancy_method import clear_network_cache
 
     torch.manual_seed(0)
     cfg = get_net_config("tiny")

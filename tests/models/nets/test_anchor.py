@@ -11,7 +11,7 @@ from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, extract_coarse_to_fine
 from models.methods import MethodResult, NetworkOptions, check_anchor
 from models.nets.anchor import AnchorConfig, AnchoredOccupancy, anchored_field, should_anchor
-from models.nets.methods import reconstruct_network
+from models.nets.occupancy_method import reconstruct_network
 from models.structures import PointCloud
 
 

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from models.checkpoints import DEFAULT_CHECKPOINT_DIR, load_networks
-from models.nets.methods import NetworkOccupancy, iso_level, resample
 from models.nets.occupancy import OccupancyNetwork
+from models.nets.occupancy_method import NetworkOccupancy, iso_level, resample
 from models.train.data import inside_mesh
 
 #: IoU on uniform queries of the part's padded box that the shipped weights must exceed.
@@ -67,7 +67,7 @@ def test_untrained_network_fails_the_same_bar(part):
 
 @pytest.mark.parametrize("flag", ["no_dc", "no_lsa", "no_ba"])
 def test_shipped_ablation_weights_load_with_exactly_their_flag_and_are_trained(part, flag):
-    from models.nets.methods import ABLATION_DIR
+    from models.nets.occupancy_method import ABLATION_DIR
 
     loaded = load_networks(ABLATION_DIR / flag)
     flags = {f for f in ("no_dc", "no_lsa", "no_ba") if getattr(loaded.config, f)}

@@ -102,7 +102,7 @@ def test_supported_field_is_cut_at_the_plane_and_keeps_the_surface_above_it():
 
 def test_reconstruct_network_stops_at_the_base_of_a_standing_scan_and_reports_it(tiny_weights):
     from models.methods import NetworkOptions
-    from models.nets.methods import reconstruct_network
+    from models.nets.occupancy_method import reconstruct_network
     from models.structures import PointCloud
 
     points, normals = _box_walls(6000)

@@ -11,7 +11,7 @@ import trimesh
 
 from models.data.sampling import surface_samples
 from models.metrics import compare_meshes
-from models.nets.methods import get_networks, iso_level, weights_ready
+from models.nets.occupancy_method import get_networks, iso_level, weights_ready
 from models.pipeline import ReconstructOptions
 from models.reconstruct import reconstruct
 from models.scene import tiling as tiling_module

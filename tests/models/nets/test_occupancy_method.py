@@ -5,7 +5,7 @@ import pytest
 
 from models.errors import WeightsUnavailable
 from models.methods import NetworkOptions
-from models.nets.methods import (
+from models.nets.occupancy_method import (
     NetworkOccupancy,
     clear_network_cache,
     get_networks,
@@ -62,7 +62,7 @@ def test_network_occupancy_is_frame_consistent(tiny_weights):
 
 
 def test_decoder_pass_size_does_not_change_the_field(tiny_weights):
-    from models.nets.methods import InferenceConfig
+    from models.nets.occupancy_method import InferenceConfig
 
     net = get_networks("cpu", tiny_weights).occupancy
     p = sphere_points(256, 2)
@@ -88,7 +88,7 @@ def test_reconstruct_network_runs_end_to_end(tiny_weights):
 
 
 def test_ablation_methods_are_registered_with_their_own_weights():
-    from models.nets.methods import ABLATION_DIR
+    from models.nets.occupancy_method import ABLATION_DIR
     from models.registry import METHODS
 
     for flag in ("no_dc", "no_lsa", "no_ba"):
@@ -98,7 +98,7 @@ def test_ablation_methods_are_registered_with_their_own_weights():
 
 
 def test_view_transforms_start_with_identity_and_are_orthogonal_with_mirrors():
-    from models.nets.methods import view_transforms
+    from models.nets.occupancy_method import view_transforms
 
     views = view_transforms(4, seed=3)
     assert len(views) == 4
@@ -112,7 +112,7 @@ def test_view_transforms_start_with_identity_and_are_orthogonal_with_mirrors():
 
 
 def test_a_view_transform_is_the_same_field_as_rotating_the_input(tiny_weights):
-    from models.nets.methods import view_transforms
+    from models.nets.occupancy_method import view_transforms
 
     net = get_networks("cpu", tiny_weights).occupancy
     p = sphere_points(256, 3) * np.array([1.0, 0.6, 0.4], np.float32)
@@ -126,7 +126,7 @@ def test_a_view_transform_is_the_same_field_as_rotating_the_input(tiny_weights):
 
 
 def test_network_field_averages_its_views(tiny_weights):
-    from models.nets.methods import (
+    from models.nets.occupancy_method import (
         AveragedOccupancy,
         InferenceConfig,
         network_field,
@@ -152,15 +152,15 @@ def test_network_field_averages_its_views(tiny_weights):
 @pytest.mark.parametrize("views", [0, 17])
 def test_views_out_of_range_are_invalid_input(views):
     from models.errors import InvalidInput
-    from models.nets.methods import InferenceConfig
+    from models.nets.occupancy_method import InferenceConfig
 
     with pytest.raises(InvalidInput):
         InferenceConfig(views=views)
 
 
 def test_reconstruct_network_takes_the_callers_views(tiny_weights, monkeypatch):
-    import models.nets.methods as methods
-    from models.nets.methods import InferenceConfig
+    import models.nets.occupancy_method as methods
+    from models.nets.occupancy_method import InferenceConfig
 
     seen = []
     original = methods.network_field

@@ -1,4 +1,4 @@
-"""The learned reconstruction methods (registered in ``models.registry``).
+"""The paper's occupancy network as registered methods (`c2r3d-nocomplete`, the ablations) and its field.
 
 ``c2r3d-nocomplete``: stage 2 of the paper alone. The cloud (already in the unit sphere) is
 resampled to the network's trained input size by farthest-point sampling, encoded once, and its
