@@ -7,12 +7,13 @@ from __future__ import annotations
 import functools
 import time
 
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, SummaryMetricFamily
+from prometheus_client.core import GaugeMetricFamily, HistogramMetricFamily
 from sqlalchemy import select, text
 
 from worker import jobs
 from worker.artifacts import ArtifactStore
 from worker.db import MIGRATIONS, SchemaOutdated, current_revision, session_scope
+from worker.latency import duration_histograms
 from worker.settings import Settings
 
 RECENT_JOBS = 1000
@@ -137,6 +138,7 @@ class JobStoreCollector:
                 .order_by(jobs.Job.seq.desc())
                 .limit(RECENT_JOBS)
             ).all()
+            durations = duration_histograms(session)
         by_state = GaugeMetricFamily("c2r3d_jobs", "jobs in the store by state", labels=["state"])
         for state, n in counts.items():
             by_state.add_metric([state], n)
@@ -157,12 +159,30 @@ class JobStoreCollector:
                 webhooks[webhook] = webhooks.get(webhook, 0) + 1
             if error_code:
                 errors[error_code] = errors.get(error_code, 0) + 1
-        summary = SummaryMetricFamily(
-            "c2r3d_stage_seconds", f"seconds per pipeline stage, latest {RECENT_JOBS} jobs", labels=["stage"]
+        # a window over recent jobs goes down as well as up: gauges, not a summary that rate() would misread
+        stage_mean = GaugeMetricFamily(
+            "c2r3d_recent_stage_seconds",
+            f"mean seconds per pipeline stage over the latest {RECENT_JOBS} finished jobs",
+            labels=["stage"],
+        )
+        stage_jobs = GaugeMetricFamily(
+            "c2r3d_recent_stage_jobs",
+            f"of the latest {RECENT_JOBS} finished jobs, those that timed the stage",
+            labels=["stage"],
         )
         for stage in sorted(stage_sum):
-            summary.add_metric([stage], count_value=stage_count[stage], sum_value=stage_sum[stage])
-        yield summary
+            stage_mean.add_metric([stage], stage_sum[stage] / stage_count[stage])
+            stage_jobs.add_metric([stage], stage_count[stage])
+        yield stage_mean
+        yield stage_jobs
+        duration = HistogramMetricFamily(
+            "c2r3d_job_duration_seconds",
+            "seconds from submission to the end of a job, by how it ended (cumulative, kept in the job store)",
+            labels=["status"],
+        )
+        for status, entry in sorted(durations.items()):
+            duration.add_metric([status], entry["buckets"], sum_value=entry["sum"])
+        yield duration
         yield GaugeMetricFamily(
             "c2r3d_jobs_retried",
             f"of the latest {RECENT_JOBS} finished jobs, those that needed more than one attempt",
@@ -180,8 +200,8 @@ class JobStoreCollector:
         for status, n in sorted(webhooks.items()):
             hooks.add_metric([status], n)
         yield hooks
-        scrape = CounterMetricFamily(
-            "c2r3d_metrics_scrape_seconds", "time spent reading the job store for /metrics"
+        scrape = GaugeMetricFamily(
+            "c2r3d_metrics_scrape_duration_seconds", "time this scrape spent reading the job store"
         )
         scrape.add_metric([], time.perf_counter() - started)
         yield scrape

@@ -49,6 +49,7 @@ from worker.errors import (
     LeaseLost,
     UploadNotFound,
 )
+from worker.latency import record_duration
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
 TERMINAL = frozenset({SUCCEEDED, FAILED, CANCELLED})
@@ -72,6 +73,11 @@ def sources_of(target: str) -> frozenset[str]:
 def new_id() -> str:
     """A fresh random id for a job, batch or upload (32 hex digits)."""
     return uuid.uuid4().hex
+
+
+def _age(job_id: str, now: float):
+    """SQL: seconds from the job's submission to ``now`` (for its duration, in the same statement)."""
+    return now - select(Job.created_at).where(Job.id == job_id).scalar_subquery()
 
 
 def guarded_write(session: Session, statement: Executable) -> CursorResult[Any]:
@@ -313,6 +319,8 @@ def _transition(session: Session, job: Job, target: str, action: str, **values) 
     if result.rowcount != 1:  # somebody moved it first; report the state they left
         session.refresh(job)
         raise JobStateConflict(job.id, job.status, action)
+    if target in TERMINAL:
+        record_duration(session, target, _age(job.id, time.time()))
     session.commit()
     session.refresh(job)
     return job
@@ -508,6 +516,8 @@ def release_for_retry(
         values["error_message"] = str(values["error_message"]).format(n=job.attempts)
     values.update(lease_owner=None, lease_expires_at=None, updated_at=now)
     written = guarded_write(session, update(Job).where(*guard).values(**values)).rowcount == 1
+    if written and values["status"] in TERMINAL:
+        record_duration(session, str(values["status"]), _age(job_id, now))
     session.commit()
     return str(values["status"]) if written else None
 
@@ -531,6 +541,8 @@ def finish_job(session: Session, job_id: str, owner: str, status: str, **values)
             **values,
         ),
     )
+    if result.rowcount == 1:
+        record_duration(session, status, _age(job_id, now))
     session.commit()
     if result.rowcount != 1:
         raise LeaseLost(f"job {job_id} is no longer leased by {owner}")
@@ -622,6 +634,8 @@ def reap(session: Session, *, requeue_queued_after: float, max_resends: int | No
             target = requeued
         if guarded_write(session, update(Job).where(*guard).values(**values)).rowcount == 1:
             target.append(job.id)
+            if values["status"] in TERMINAL:
+                record_duration(session, str(values["status"]), _age(job.id, now))
     never_sent = Job.enqueued_at.is_(None) & (Job.created_at < now - requeue_queued_after)
     due = (Job.enqueued_at + resend_window(requeue_queued_after) < now) | never_sent
     stale = (

@@ -64,7 +64,11 @@ async def test_metrics_exposes_jobs_by_state_and_stage_seconds(client, sender, t
     text = (await client.get("/metrics")).text
     assert 'c2r3d_jobs{state="succeeded"} 1.0' in text and 'c2r3d_jobs{state="queued"} 1.0' in text
     assert "c2r3d_queue_depth 1.0" in text
-    assert 'c2r3d_stage_seconds_count{stage="reconstruct"} 1.0' in text
+    assert 'c2r3d_recent_stage_jobs{stage="reconstruct"} 1.0' in text
+    assert 'c2r3d_recent_stage_seconds{stage="reconstruct"}' in text
+    # the job's whole duration, cumulative: one succeeded job in the +Inf bucket
+    assert 'c2r3d_job_duration_seconds_bucket{le="+Inf",status="succeeded"} 1.0' in text
+    assert 'c2r3d_job_duration_seconds_count{status="succeeded"} 1.0' in text
     assert 'c2r3d_http_requests_total{method="POST",route="/reconstruct",status="202"} 2.0' in text
 
 
