@@ -54,7 +54,7 @@ class MethodOptions:
     sight: SightLines | None = field(default=None, metadata=INTERNAL)
     """the scanners' lines of sight in the unit sphere (``models.preprocess.sight``), built by the
     pipeline where the scan has usable poses: occupancy methods force its free space outside and
-    ``poisson-hull`` clips by it; methods record what it removed in ``sight.usage``"""
+    ``poisson-hull`` clips by it; methods say what it removed in ``MethodResult.report["sight"]``"""
 
     def __post_init__(self) -> None:
         check_options(self)
@@ -165,8 +165,11 @@ class MethodResult:
 
     mesh: the watertight mesh; ``vertex_attributes`` it owns (e.g. ``distance_to_scan``)
     completed: stage 1's completed cloud (normals set, ``meta["observed"]`` (N,) bool), or None
-    report: metrics entries, each a JSON-able dict: ``inference`` (a learned field: views,
-        queries, anchor, support), ``completion`` (stage 1: mode, ran, used, coverage, ...)
+    report: metrics entries, each a JSON-able dict, copied whole into the job's metrics:
+        ``inference`` (a learned field: views, queries, anchor, support), ``completion`` (stage 1:
+        mode, ran, used, coverage, ...), ``sight`` (what the lines of sight removed: queries,
+        free_queries, removed_volume (unit sphere) or removed_face_share; the pipeline reports it
+        under ``sight_lines`` in the scan's units)
     """
 
     mesh: Mesh

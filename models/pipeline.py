@@ -527,7 +527,7 @@ def lines_of_sight(
 
 
 def _sight_usage(usage: dict, scale: float, units: str) -> dict:
-    """What the method recorded in ``SightLines.usage``, volumes in the scan's units cubed."""
+    """What the method's ``report["sight"]`` says the lines of sight did, volumes in the scan's units cubed."""
     out = {"applied": bool(usage), **usage}
     if "removed_volume" in out:
         out["removed_volume"] = float(out["removed_volume"]) / scale**3
@@ -689,12 +689,14 @@ def reconstruct_object(
     tiled_mesh, tiling = run_maybe_tiled(
         method, unit, params, options.tiling, transform.scale, method_progress
     )
-    result = (
-        MethodResult(mesh=tiled_mesh) if tiled_mesh is not None else method.run(unit, params, method_progress)
-    )
+    if tiled_mesh is None:
+        result = method.run(unit, params, method_progress)
+    else:
+        carved = {"queries": tiling["queries"], "free_queries": tiling["free_queries"]} if sight else {}
+        result = MethodResult(mesh=tiled_mesh, report={"sight": carved} if carved else {})
     unit_mesh = result.mesh
     if sight is not None:
-        sight_lines.update(_sight_usage(sight.usage, transform.scale, cloud.units))
+        sight_lines.update(_sight_usage(result.report.get("sight", {}), transform.scale, cloud.units))
     end("reconstruct")
 
     begin("refine")
@@ -759,9 +761,11 @@ def reconstruct_object(
 
     completed, extra = completion_outputs(result, local, transform, cloud)
     result_metrics.update(extra)
-    inference = result.report.get("inference")  # learned methods: views, queries, anchor
-    if inference:
-        result_metrics["inference"] = dict(inference)
+    # the method's own report, whole (learned methods: ``inference``); what the pipeline already
+    # turned into its own entries (lines of sight, stage 1's completion) is not repeated
+    for key, value in result.report.items():
+        if key != "sight" and key not in result_metrics:
+            result_metrics[key] = value
     result_metrics["run"] = run_record(method)
     result_metrics = {"summary": metrics_summary(result_metrics), **result_metrics}
     return ReconstructionResult(

@@ -42,7 +42,7 @@ _SPECS = (
     ),
     MethodSpec(
         name="poisson-hull",
-        run=LazyMesh("models.baselines.poisson:reconstruct_poisson_hull"),
+        run=LazyCallable("models.baselines.poisson:reconstruct_poisson_hull"),
         description="screened Poisson clipped by the scanners' depth hull: faces in space a scanner "
         "saw empty are removed (needs scanner poses; plain poisson without them)",
         needs_normals=True,
@@ -63,7 +63,7 @@ _SPECS = (
     ),
     MethodSpec(
         name="implicit-hoppe",
-        run=LazyMesh("models.baselines.implicit:reconstruct_hoppe"),
+        run=LazyCallable("models.baselines.implicit:run_hoppe"),
         description="smoothed Hoppe signed distance from oriented points, coarse-to-fine marching cubes "
         "(the classical occupancy field behind tiled reconstruction)",
         needs_normals=True,

@@ -25,7 +25,7 @@ from jaxtyping import Float
 
 from models.errors import InvalidInput, ReconstructionFailed
 from models.meshing import MeshingConfig, Occupancy, clean_mesh, extract_coarse_to_fine
-from models.methods import GridOptions, ProgressFn, no_progress
+from models.methods import GridOptions, MethodResult, ProgressFn, no_progress
 from models.ops.hoppe import hoppe_distance
 from models.ops.knn import KnnIndex
 from models.structures import Mesh, PointCloud
@@ -115,18 +115,26 @@ def reconstruct_hoppe(cloud: PointCloud, params: GridOptions, progress: Progress
     """``implicit-hoppe``: cloud in the unit sphere with outward normals -> watertight mesh; with
     ``params.sight`` the scanners' free space is outside (``models.preprocess.sight``).
     """
+    return run_hoppe(cloud, params, progress).mesh
+
+
+def run_hoppe(cloud: PointCloud, params: GridOptions, progress: ProgressFn = no_progress) -> MethodResult:
+    """``implicit-hoppe`` as a registered method: the mesh of ``reconstruct_hoppe`` and, with
+    lines of sight, ``report["sight"]``: the volume they carved out of the field.
+    """
     field: Occupancy = hoppe_provider(cloud)
+    report: dict = {}
     if params.sight is not None:
         from models.preprocess.sight import CarvedOccupancy, removed_volume
 
-        params.sight.usage.update(removed_volume(field, params.sight))
+        report["sight"] = removed_volume(field, params.sight)
         field = CarvedOccupancy(field, params.sight)
     result = extract_coarse_to_fine(
         field, meshing_config(params.resolution), lambda s, f: progress("implicit", f)
     )
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the implicit field has no surface")
-    return clean_mesh(result.mesh)
+    return MethodResult(mesh=clean_mesh(result.mesh), report=report)
 
 
 #: classical occupancy methods, registered beside the baselines

@@ -26,7 +26,7 @@ from models.baselines._open3d import (
     with_normals,
 )
 from models.errors import ReconstructionFailed
-from models.methods import GridOptions, ProgressFn
+from models.methods import GridOptions, MethodResult, ProgressFn
 from models.structures import Mesh, PointCloud
 
 log = logging.getLogger(__name__)
@@ -110,18 +110,17 @@ def reconstruct_poisson(
 
 def reconstruct_poisson_hull(
     cloud: PointCloud, params: GridOptions, progress: ProgressFn, config: PoissonConfig = PoissonConfig()
-) -> Mesh:
+) -> MethodResult:
     """``poisson-hull``: the trimmed screened Poisson mesh clipped by the scanners' depth hull:
     faces whose centroid a scanner looked through (``params.sight``, ``models.preprocess.sight``)
-    are removed, so Poisson's bubbles into observed empty space go. Without lines of sight it is
-    ``poisson``. Records ``removed_face_share`` in ``params.sight.usage``.
+    are removed, so Poisson's bubbles into observed empty space go; ``report["sight"]`` says
+    which share. Without lines of sight it is ``poisson``.
     """
     mesh = reconstruct_poisson(cloud, params, progress, config)
     if params.sight is None:
-        return mesh
+        return MethodResult(mesh=mesh)
     centroids = mesh.vertices[mesh.faces].mean(axis=1)
     keep = ~params.sight.free(centroids)
-    params.sight.usage["removed_face_share"] = float(1.0 - keep.mean())
     if not keep.any():
         raise ReconstructionFailed(
             "every face of the Poisson mesh lies in space the scanners saw empty",
@@ -132,6 +131,7 @@ def reconstruct_poisson_hull(
     remap = np.full(len(mesh.vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     attributes = {k: v[used] for k, v in mesh.vertex_attributes.items() if len(v) == len(mesh.vertices)}
-    return Mesh(
+    clipped = Mesh(
         vertices=mesh.vertices[used], faces=remap[faces], vertex_attributes=attributes, units=mesh.units
     )
+    return MethodResult(mesh=clipped, report={"sight": {"removed_face_share": float(1.0 - keep.mean())}})

@@ -167,8 +167,6 @@ def reconstruct_grid_prior(
     mesh = clean_mesh(result.mesh)
     if release == "solid":  # a solid prior's enclosed voids are guesses; the default stays as it shipped
         mesh = drop_enclosed_cavities(mesh)
-    if carved is not None and params.sight is not None:
-        params.sight.usage.update(carved.report())
     info = {
         "network": "grid-prior",
         "release": release if checkpoint_dir is None else str(checkpoint_dir),
@@ -176,4 +174,7 @@ def reconstruct_grid_prior(
         "unseen_bias": bias,
         "close_gaps": params.close_gaps,
     }
-    return MethodResult(mesh=mesh, report={"inference": info})
+    report: dict = {"inference": info}
+    if carved is not None:
+        report["sight"] = carved.report()
+    return MethodResult(mesh=mesh, report=report)

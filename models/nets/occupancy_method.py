@@ -300,8 +300,6 @@ def reconstruct_network(
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
     mesh = clean_mesh(result.mesh)
-    if carved is not None and params.sight is not None:
-        params.sight.usage.update(carved.report())
     info = {
         "views": inference.views,
         "iso_level": level,
@@ -309,7 +307,10 @@ def reconstruct_network(
         "anchor": anchor_report,
         "support": support_report,
     }
-    return MethodResult(mesh=mesh, report={"inference": info})
+    report: dict = {"inference": info}
+    if carved is not None:
+        report["sight"] = carved.report()
+    return MethodResult(mesh=mesh, report=report)
 
 
 #: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)

@@ -37,7 +37,7 @@ what a learned prior takes as input.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from jaxtyping import Float
@@ -127,8 +127,6 @@ class SightLines:
 
     views: list[_View]
     config: SightConfig
-    usage: dict = field(default_factory=dict)
-    """filled by the fields and meshes that applied the constraint (what the report says)"""
 
     def transformed(self, center: np.ndarray, scale: float) -> SightLines:
         """The same lines of sight in the frame ``(x - center) * scale`` (a uniform scale and a

@@ -112,8 +112,6 @@ def run_maybe_tiled(
     if method.name in OCCUPANCY_LEVELS:
         tiling = replace(tiling, level=OCCUPANCY_LEVELS[method.name](params))
     mesh, report = tiled_mesh(unit, get_provider(method.name, params), plan, tiling, progress, params.sight)
-    if params.sight is not None:
-        params.sight.usage.update({"queries": report["queries"], "free_queries": report["free_queries"]})
     report["tiled"] = True
     report["level"] = tiling.level
     report["reason"] = plan.reason
