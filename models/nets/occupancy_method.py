@@ -292,10 +292,10 @@ def reconstruct_network(
         carved = occupancy = CarvedOccupancy(occupancy, params.sight, level)
     progress("occupancy", 0.2)
 
-    def report(stage: str, fraction: float) -> None:
+    def extraction_progress(stage: str, fraction: float) -> None:
         progress("occupancy", 0.2 + 0.8 * fraction)
 
-    result = extract_coarse_to_fine(occupancy, config, report)
+    result = extract_coarse_to_fine(occupancy, config, extraction_progress)
     if len(result.mesh.faces) == 0:
         raise ReconstructionFailed("the occupancy network predicted no surface (empty mesh)")
     progress("occupancy", 1.0)
@@ -307,10 +307,10 @@ def reconstruct_network(
         "anchor": anchor_report,
         "support": support_report,
     }
-    report: dict = {"inference": info}
+    method_report: dict = {"inference": info}
     if carved is not None:
-        report["sight"] = carved.report()
-    return MethodResult(mesh=mesh, report=report)
+        method_report["sight"] = carved.report()
+    return MethodResult(mesh=mesh, report=method_report)
 
 
 #: weights of the ablated networks, one directory per flag (``ablation-<flag>`` methods)
