@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.env import FIGURES, RESULTS, ROOT, pyplot
+from bench.registry import BENCHES
 
 DOC = ROOT / "docs" / "benchmarks.md"
 #: bench name -> the order of sections in the document (unknown names follow, sorted)
@@ -793,8 +794,6 @@ def service_section(doc: Path = SERVICE_DOC) -> Section | None:
 
 def build(results: Path = RESULTS, doc: Path = DOC, figures: Path = FIGURES) -> str:
     """Render every result into ``doc`` (plots into ``figures``); returns the Markdown."""
-    from bench.__main__ import BENCHES
-
     found = collect(results)
     rel = Path("figures") if figures.parent == doc.parent else figures
     out = [

@@ -25,9 +25,9 @@ from service.routes import artifacts, batches, health, jobs, reconstruct, ui
 from service.submission import incoming_dir
 from service.uploads import MAX_JSON_BODY_BYTES, BodyLimitMiddleware, FreeSpaceGuard
 from worker import uploads
-from worker.artifacts import get_store
 from worker.db import init_db, session_scope
 from worker.settings import Settings, get_settings
+from worker.stores import get_store
 from worker.submit import TaskSender
 from worker.tenants import ReadLimiter
 

@@ -300,23 +300,3 @@ def safe_name(filename: str | None, default: str) -> str:
     name = PurePosixPath((filename or "").replace("\\", "/")).name
     name = "".join(c if c.isalnum() or c in "._-" else "_" for c in name).lstrip(".")
     return name[:128] or default
-
-
-def get_store(root: Path, settings=None) -> ArtifactStore:
-    """The store in use: ``LocalArtifactStore(root)`` unless the settings (``settings`` or, when
-    None, the process's ``get_settings()``) name ``artifact_url=s3://bucket/prefix``; then an
-    ``S3ArtifactStore`` that keeps its download cache and upload staging under ``root``.
-    (Callers pass ``settings.resolved_artifact_root``; the settings fallback keeps that call.)
-    """
-    from worker.settings import get_settings
-
-    settings = settings if settings is not None else get_settings()
-    url = settings.artifact_url
-    if not url or not url.startswith("s3://"):
-        return LocalArtifactStore(root)
-    from worker.artifacts_s3 import S3ArtifactStore, parse_s3_url
-
-    bucket, prefix = parse_s3_url(url)
-    return S3ArtifactStore(
-        bucket, prefix, cache_dir=Path(root), endpoint_url=settings.s3_endpoint_url, region=settings.s3_region
-    )

@@ -18,12 +18,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from sqlalchemy import Connection, Engine, create_engine, event, inspect, make_url, text
-from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
-
-
-class Base(DeclarativeBase):
-    """Declarative base of every table of the job store."""
-
+from sqlalchemy.orm import Session, sessionmaker
 
 _ENGINES: dict[str, Engine] = {}
 """per-process engine cache (one pool per URL); emptied in forked children by ``reset_after_fork``"""
@@ -135,7 +130,7 @@ def upgrade(url: str, revision: str = "head") -> str | None:
     from alembic import command
     from alembic.runtime.migration import MigrationContext
 
-    from worker import jobs, tenants  # noqa: F401  (registers the tables on Base.metadata)
+    from worker import jobs, latency, tenants  # noqa: F401  (registers the tables on Base.metadata)
 
     engine = get_engine(url)
     with _file_lock(url), engine.begin() as connection:

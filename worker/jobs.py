@@ -40,7 +40,6 @@ from sqlalchemy.engine import CursorResult
 from sqlalchemy.orm import Mapped, Session, mapped_column
 from sqlalchemy.sql.expression import Executable
 
-from worker.db import Base
 from worker.errors import (
     BatchNotFound,
     IdempotencyConflict,
@@ -50,6 +49,7 @@ from worker.errors import (
     UploadNotFound,
 )
 from worker.latency import record_duration
+from worker.tables import Base
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
 TERMINAL = frozenset({SUCCEEDED, FAILED, CANCELLED})

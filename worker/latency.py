@@ -17,7 +17,7 @@ from sqlalchemy import BigInteger, Float, Integer, String, case, or_, select, up
 from sqlalchemy.orm import Mapped, Session, mapped_column
 from sqlalchemy.sql.elements import ColumnElement
 
-from worker.db import Base
+from worker.tables import Base
 
 #: upper bounds (seconds) of the job duration histogram; a last bucket (+Inf) follows
 JOB_DURATION_BUCKETS = (1.0, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0, 3600.0, 7200.0, 21600.0)

@@ -19,10 +19,11 @@ from celery import Celery
 from celery.signals import worker_process_init
 
 from worker import db, jobs
-from worker.artifacts import ArtifactStore, get_store
+from worker.artifacts import ArtifactStore
 from worker.celery_app import create_celery_app, task_sender
 from worker.runner import ReconstructFn, remove_abandoned_attempts
 from worker.settings import Settings, settings_env
+from worker.stores import get_store
 from worker.submit import TaskSender
 from worker.supervise import ChildSupervisor
 from worker.tasks import register_tasks

@@ -6,10 +6,10 @@ import logging
 
 from celery import Celery
 
-from worker.artifacts import get_store
 from worker.celery_app import RECONSTRUCT_TASK, WEBHOOK_TASK, webhook_sender
 from worker.runner import ReconstructFn, run_job
 from worker.settings import Settings
+from worker.stores import get_store
 from worker.webhooks import WebhookFailed, deliver_job_webhook, mark_webhook_failed
 
 log = logging.getLogger(__name__)

@@ -13,8 +13,8 @@ import time
 from sqlalchemy import Float, Integer, String, func, select
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
-from worker.db import Base
 from worker.errors import RateLimited
+from worker.tables import Base
 
 KEY_PREFIX = "c2r3d_"
 

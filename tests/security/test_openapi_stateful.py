@@ -33,8 +33,9 @@ from schemathesis.generation.stateful.state_machine import APIStateMachine, Step
 
 from service.app import OPENAPI_LINKS, create_app  # noqa: E402
 from tests.reliability.harness import scan_bytes  # noqa: E402
-from worker.db import Base, init_db, session_scope  # noqa: E402
+from worker.db import init_db, session_scope  # noqa: E402
 from worker.settings import Settings  # noqa: E402
+from worker.tables import Base  # noqa: E402
 
 SCENARIOS = int(os.environ.get("C2R3D_FUZZ_SCENARIOS", "80"))
 STEPS = 8

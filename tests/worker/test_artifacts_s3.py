@@ -13,9 +13,10 @@ import trimesh
 
 from models.errors import InvalidInput
 from tests.worker.helpers import free_port, standin_reconstruct, write_scan
-from worker.artifacts import LocalArtifactStore, attempt_prefix, get_store, job_prefix
+from worker.artifacts import LocalArtifactStore, attempt_prefix, job_prefix
 from worker.artifacts_s3 import S3ArtifactStore, parse_s3_url
 from worker.settings import Settings
+from worker.stores import get_store
 
 moto_server = pytest.importorskip("moto.server")
 

@@ -14,7 +14,8 @@ from alembic.runtime.migration import MigrationContext
 from sqlalchemy import inspect, text
 
 from tests.worker.helpers import postgres_database
-from worker import db, jobs, tenants  # noqa: F401  (tables registered on Base.metadata)
+from worker import db, jobs, latency, tenants  # noqa: F401  (tables registered on Base.metadata)
+from worker.tables import Base
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.integration)])
@@ -31,7 +32,7 @@ def empty_url(request, tmp_path):
 def schema_differences(url: str) -> list:
     with db.get_engine(url).connect() as connection:
         context = MigrationContext.configure(connection, opts={"compare_type": True})
-        return compare_metadata(context, db.Base.metadata)
+        return compare_metadata(context, Base.metadata)
 
 
 def test_migrations_build_exactly_the_models_schema(empty_url):

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import pytest
 
-from worker.db import Base, dispose_all
+from worker.db import dispose_all
 from worker.settings import Settings
+from worker.tables import Base
 
 
 def test_run_worker_configures_the_orm_before_the_reaper_thread_starts(monkeypatch, tmp_path):

@@ -1,4 +1,4 @@
-"""Alembic environment of the job store: the target is ``worker.db.Base.metadata``.
+"""Alembic environment of the job store: the target is ``worker.tables.Base.metadata``.
 
 ``worker.db.upgrade`` passes an open connection in ``config.attributes["connection"]`` (so the
 caller's lock and engine are used); the ``alembic`` command line gets the URL from the settings.
@@ -9,13 +9,14 @@ from __future__ import annotations
 from alembic import context
 from sqlalchemy import create_engine
 
-from worker import db, jobs, tenants  # noqa: F401  (registers the tables on Base.metadata)
+from worker import jobs, latency, tenants  # noqa: F401  (registers the tables on Base.metadata)
+from worker.tables import Base
 
 
 def _configure_and_run(connection) -> None:
     context.configure(
         connection=connection,
-        target_metadata=db.Base.metadata,
+        target_metadata=Base.metadata,
         compare_type=True,
         # SQLite cannot ALTER most things in place: batch mode copies the table
         render_as_batch=connection.dialect.name == "sqlite",
