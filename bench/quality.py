@@ -157,7 +157,17 @@ class QualityConfig:
 
 #: quick: two families of different character (plate, gear), every preset, at most 8000 points
 #: per scan, coarser grid and metric sampling; sized for a few minutes on 2 shared cores
-QUICK = QualityConfig(parts=(0, 9), resolution=64, metric_points=10_000, max_points=8_000)
+#: quick: the default, the solid release and the classical baselines on two parts and two presets;
+#: the paper's networks (about a minute a row on a CPU) are ``bench.quality_network``'s
+QUICK_METHODS = ("grid-prior", "grid-prior-solid", "implicit-hoppe", "poisson", "ball-pivoting")
+QUICK = QualityConfig(
+    parts=(0, 9),
+    presets=("tripod-2-views", "single-view"),
+    methods=QUICK_METHODS,
+    resolution=64,
+    metric_points=10_000,
+    max_points=8_000,
+)
 #: full: the manifest's first 16 parts, one of each family (the whole split doubles the hours
 #: and adds no family; ``--parts all`` runs it)
 FULL = QualityConfig(parts=tuple(range(16)))

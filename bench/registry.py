@@ -64,9 +64,10 @@ BENCHES: dict[str, Bench] = {
     ),
     "quality": Bench(
         "quality",
-        "every registered method on the test split x scanner presets and the real samples",
+        "every registered method on the test split x scanner presets and the real samples "
+        "(quick: the default, the solid release and the classical baselines)",
         "quality.json",
-        quick_args=("--quick",),
+        quick_args=("--quick", "--figures", "bench/results/quick"),  # figures beside the quick JSON
     ),
     "robustness": Bench(
         "robustness",
