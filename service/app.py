@@ -22,6 +22,7 @@ from service.deps import RateLimiter, TenantDep
 from service.errors import install_error_handlers
 from service.health import JobStoreCollector
 from service.routes import artifacts, batches, health, jobs, reconstruct, ui
+from service.routes import uploads as upload_routes
 from service.submission import incoming_dir
 from service.uploads import MAX_JSON_BODY_BYTES, BodyLimitMiddleware, FreeSpaceGuard
 from worker import uploads
@@ -252,7 +253,7 @@ def create_app(settings: Settings | None = None, *, sender: TaskSender | None = 
     )
     app.state.registry = registry
     install_error_handlers(app)
-    for module in (reconstruct, jobs, batches, artifacts, health, ui):
+    for module in (reconstruct, upload_routes, jobs, batches, artifacts, health, ui):
         polled = module.router in POLLED_ROUTERS
         app.include_router(module.router, dependencies=[Depends(read_limited)] if polled else [])
 
