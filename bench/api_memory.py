@@ -133,8 +133,11 @@ from worker.settings import Settings
 from worker.submit import inspect_input, parse_slot
 import models.io, models.preprocess
 settings = Settings(data_dir=Path(sys.argv[2]))
-path = Path(sys.argv[1])
-before = psutil.Process().memory_info().rss
+path, warm = Path(sys.argv[1]), Path(sys.argv[3])
+# a small parse first: the modules a parse imports on first use are not the upload's cost
+with parse_slot(settings):
+    inspect_input(warm, warm.name, warm.stat().st_size, settings)
+before = max(psutil.Process().memory_info().rss, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 with parse_slot(settings):
     inspect_input(path, path.name, path.stat().st_size, settings)
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -147,8 +150,9 @@ def parse_peak_mib(scan: Path, tmp: Path) -> int:
     import subprocess
     import sys
 
+    warm = write_ply(tmp / "warm-up.ply", 0.1)
     run = subprocess.run(
-        [sys.executable, "-c", PARSE_PEAK_SCRIPT, str(scan), str(tmp)],
+        [sys.executable, "-c", PARSE_PEAK_SCRIPT, str(scan), str(tmp), str(warm)],
         capture_output=True,
         text=True,
         check=True,

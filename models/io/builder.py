@@ -198,7 +198,10 @@ class CloudBuilder:
             # copy so that no view into a memory map outlives the read
             self._chunks.setdefault(name, []).append(np.array(value, copy=True) if _is_view(value) else value)
         self._buffered += kept
-        if self.max_points is not None and self._buffered > 4 * self.max_points + 1_000_000:
+        # the kept set does not depend on when pruning happens (a row among the smallest keys of
+        # the file is among the smallest of any part of it), so prune often: the buffer stays
+        # within about twice the cap whatever the file's size
+        if self.max_points is not None and self._buffered > self.max_points + max(self.max_points, PRUNE_SLACK_ROWS):
             self._prune()
 
     def _prune(self) -> None:
@@ -287,6 +290,8 @@ def _is_view(a: np.ndarray) -> bool:
 
 #: rows per chunk when reading structured binary records
 CHUNK_ROWS = 2_000_000
+#: rows a subsampling builder buffers beyond its cap (at least) before it prunes back to the cap
+PRUNE_SLACK_ROWS = 1_000_000
 
 
 @overload

@@ -52,8 +52,25 @@ def test_builder_subsample_bounds_memory_across_many_chunks():
     b = CloudBuilder(max_points=10, seed=0)
     for k in range(50):
         b.add(np.full((100_000, 3), float(k)))
-    assert b._buffered <= 4 * 10 + 1_000_000 + 100_000
+    assert b._buffered <= 10 + 1_000_000 + 100_000
     assert len(_build(b)) == 10
+
+
+def test_builder_buffers_about_twice_its_cap_and_keeps_what_one_pass_would(monkeypatch):
+    import models.io.builder as builder
+
+    monkeypatch.setattr(builder, "PRUNE_SLACK_ROWS", 100)
+    rows = np.arange(30_000, dtype=float)[:, None].repeat(3, axis=1)
+    chunked = CloudBuilder(max_points=1_000, seed=3)
+    most = 0
+    for start in range(0, len(rows), 500):
+        chunked.add(rows[start : start + 500])
+        most = max(most, chunked._buffered)
+    assert most <= 2 * 1_000 + 500
+    whole = CloudBuilder(max_points=1_000, seed=3)
+    whole.add(rows)
+    a, b = _build(chunked), _build(whole)
+    np.testing.assert_array_equal(a.points + a.offset, b.points + b.offset)
 
 
 def test_builder_recentres_large_coordinates():
