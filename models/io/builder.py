@@ -201,7 +201,9 @@ class CloudBuilder:
         # the kept set does not depend on when pruning happens (a row among the smallest keys of
         # the file is among the smallest of any part of it), so prune often: the buffer stays
         # within about twice the cap whatever the file's size
-        if self.max_points is not None and self._buffered > self.max_points + max(self.max_points, PRUNE_SLACK_ROWS):
+        if self.max_points is not None and self._buffered > self.max_points + max(
+            self.max_points, PRUNE_SLACK_ROWS
+        ):
             self._prune()
 
     def _prune(self) -> None:
