@@ -126,7 +126,7 @@ def one_run(scan: Path, clients: int, concurrency: int, tmp: Path) -> dict:
 
 
 PARSE_PEAK_SCRIPT = """
-import resource, sys
+import sys, threading, time
 from pathlib import Path
 import psutil
 from worker.settings import Settings
@@ -137,11 +137,29 @@ path, warm = Path(sys.argv[1]), Path(sys.argv[3])
 # a small parse first: the modules a parse imports on first use are not the upload's cost
 with parse_slot(settings):
     inspect_input(warm, warm.name, warm.stat().st_size, settings)
-before = max(psutil.Process().memory_info().rss, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+me = psutil.Process()
+
+def private():
+    # resident memory not backed by a file: the scan's memory map is page cache, not the parse's
+    info = me.memory_info()
+    return info.rss - info.shared
+
+before = private()
+peak = [before]
+done = threading.Event()
+
+def sample():
+    while not done.is_set():
+        peak[0] = max(peak[0], private())
+        time.sleep(0.005)
+
+sampler = threading.Thread(target=sample)
+sampler.start()
 with parse_slot(settings):
     inspect_input(path, path.name, path.stat().st_size, settings)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(max(0, peak - before))
+done.set()
+sampler.join()
+print(max(0, peak[0] - before))
 """
 
 
@@ -186,8 +204,9 @@ def table(result: dict) -> str:
     if result.get("per_parse"):
         lines += [
             "",
-            "What one parse adds to a process's peak, by upload size (the API's peak is about its resting "
-            "size plus `parse_check_concurrency` times this):",
+            "What one parse adds to a process's peak private memory (resident, not file-backed: the scan's "
+            "memory map is page cache), by upload size, in a warmed-up process; the API's peak is about its "
+            "resting size plus `parse_check_concurrency` times this:",
             "",
             "| upload | points | one parse adds |",
             "|---|---|---|",
