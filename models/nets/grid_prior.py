@@ -128,6 +128,8 @@ GRID_PRESETS: dict[str, GridPriorConfig] = {
     "tiny": GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16),
     "fine": GridPriorConfig(resolution=48),
     "wide": GridPriorConfig(widths=(32, 64, 128), hidden=96),
+    # the solid release's network (no symmetry channels): controls of runs that add them
+    "small-solid": GridPriorConfig(input_channels=SOLID_CHANNELS),
 }
 
 
