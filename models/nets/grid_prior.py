@@ -97,8 +97,9 @@ class GridPriorConfig:
     """nearest points of the Hoppe distance"""
     hoppe_bandwidth: float = 2.0
     """Gaussian weight radius of the Hoppe distance, in point spacings"""
-    input_channels: int = len(GRID_CHANNELS)
-    """the first this many of ``GRID_CHANNELS`` are the network's input"""
+    input_channels: int = SOLID_CHANNELS
+    """the first this many of ``GRID_CHANNELS`` are the network's input (``len(GRID_CHANNELS)``:
+    the symmetry channels too, ADR 0040)"""
     global_context: bool = True
     """pool the coarsest level into a global code fed back into the decoder level"""
 
@@ -128,8 +129,8 @@ GRID_PRESETS: dict[str, GridPriorConfig] = {
     "tiny": GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16),
     "fine": GridPriorConfig(resolution=48),
     "wide": GridPriorConfig(widths=(32, 64, 128), hidden=96),
-    # the solid release's network (no symmetry channels): controls of runs that add them
-    "small-solid": GridPriorConfig(input_channels=SOLID_CHANNELS),
+    # with the mirror-symmetry channels (ADR 0040: measured, not shipped)
+    "small-symmetry": GridPriorConfig(input_channels=len(GRID_CHANNELS)),
 }
 
 

@@ -18,6 +18,7 @@ from models.nets.grid_prior import (
 from .conftest import sphere_points
 
 SMALL = GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16)
+SYMMETRY = GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16, input_channels=len(GRID_CHANNELS))
 
 
 def _sphere(n=4000, radius=0.6, seed=0):
@@ -110,7 +111,7 @@ def test_symmetry_channels_close_a_box_seen_from_one_side():
     cloud = scan_mesh_detailed(box, "single-view", 0, units="mm").cloud
     prepared = prepare_input(cloud, ReconstructOptions(method="grid-prior"), get_method("grid-prior"))
     unit = prepared.unit
-    grid = grid_inputs(unit.points, unit.normals, prepared.params.sight, SMALL)
+    grid = grid_inputs(unit.points, unit.normals, prepared.params.sight, SYMMETRY)
     centres = prepared.transform.inverse_points(cell_centres(SMALL)).reshape(16, 16, 16, 3)
     assert grid[GRID_CHANNELS.index("mirrored")].sum() > 50
     # well outside the box: the scan's own Hoppe distance extends the seen faces' planes and
@@ -124,10 +125,9 @@ def test_symmetry_channels_close_a_box_seen_from_one_side():
 
 def test_networks_that_do_not_read_the_symmetry_channels_get_zeros_there():
     points, normals = _sphere()
-    solid = GridPriorConfig.from_dict({**SMALL.to_dict(), "input_channels": 12})
-    grid = grid_inputs(points, normals, None, solid)
+    grid = grid_inputs(points, normals, None, SMALL)
     assert grid.shape[0] == len(GRID_CHANNELS) and grid[12:].sum() == 0
-    assert grid_inputs(points, normals, None, SMALL)[GRID_CHANNELS.index("mirror_hoppe")].any()
+    assert grid_inputs(points, normals, None, SYMMETRY)[GRID_CHANNELS.index("mirror_hoppe")].any()
 
 
 def test_a_widened_network_starts_out_computing_what_the_narrow_one_did():
