@@ -82,12 +82,16 @@ def test_a_run_row_carries_volume_ratio_hollow_and_the_seen_unseen_split():
     assert row["genus_ok"] in (0.0, 1.0) and np.isfinite(row["shell_rel"])
 
 
-def test_candidate_weights_run_as_their_own_method_and_are_judged(tmp_path):
+def test_candidate_weights_run_as_their_own_method_and_are_judged(tmp_path, monkeypatch):
     import shutil
 
     from bench.solid_default import CANDIDATE_METHOD, register_candidate
+    from models import registry
     from models.nets.weights import GRID_RELEASES, grid_prior_record
     from models.registry import get_method
+
+    # the registry is the process's: the candidate must not outlive this test
+    monkeypatch.setattr(registry, "METHODS", dict(registry.METHODS))
 
     folder = tmp_path / "candidate"
     shutil.copytree(GRID_RELEASES["solid"], folder)
