@@ -57,11 +57,14 @@ def record_duration(session: Session, status: str, seconds: float | ColumnElemen
     if status not in DURATION_STATUSES:
         return
     row = JobDurationBucket
+    statement = update(row).where(row.status == status, or_(row.le.is_(None), row.le >= seconds))
+    if isinstance(seconds, ColumnElement):
+        # a job row gone from under the expression counts nothing rather than a NULL sum
+        statement = statement.where(seconds.is_not(None))
     session.execute(
-        update(row)
-        .where(row.status == status, or_(row.le.is_(None), row.le >= seconds))
-        .values(count=row.count + 1, total=case((row.le.is_(None), row.total + seconds), else_=row.total))
-        .execution_options(synchronize_session=False)
+        statement.values(
+            count=row.count + 1, total=case((row.le.is_(None), row.total + seconds), else_=row.total)
+        ).execution_options(synchronize_session=False)
     )
 
 

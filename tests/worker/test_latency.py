@@ -11,7 +11,7 @@ from tests.worker.test_jobs import expire_lease, make_job
 from worker import jobs
 from worker.db import session_scope
 from worker.errors import LeaseLost
-from worker.latency import JOB_DURATION_BUCKETS, duration_histograms
+from worker.latency import JOB_DURATION_BUCKETS, duration_histograms, record_duration
 
 
 def histograms(settings):
@@ -72,3 +72,10 @@ def test_cancelled_and_reaped_jobs_count_and_deleting_a_job_keeps_its_count(sett
     with session_scope(settings.resolved_database_url) as s:
         s.execute(jobs.delete(jobs.Job).where(jobs.Job.id == cancelled))
     assert dict(histograms(settings)[jobs.CANCELLED]["buckets"])["+Inf"] == 1
+
+
+def test_a_duration_of_a_missing_row_counts_nothing(settings):
+    with session_scope(settings.resolved_database_url) as s:
+        record_duration(s, jobs.SUCCEEDED, jobs._age("no-such-job", time.time()))
+    entry = histograms(settings)[jobs.SUCCEEDED]
+    assert dict(entry["buckets"])["+Inf"] == 0 and entry["sum"] == 0.0
