@@ -28,10 +28,9 @@ from bench.env import RESULTS, stamp, write_json
 def measure(case) -> dict:
     """Planes, precision and unseen coverage of one real-mesh case."""
     from models.data.sampling import surface_samples
-    from models.nets.grid_prior import GridPriorConfig, LocalTerms
+    from models.nets.grid_prior import GridPriorConfig, LocalTerms, scan_mirror_image
     from models.ops.knn import KnnIndex
     from models.pipeline import ReconstructOptions, get_method, prepare_input
-    from models.preprocess.symmetry import find_mirror_planes, mirrored_points
 
     config = GridPriorConfig()
     prepared = prepare_input(
@@ -40,9 +39,7 @@ def measure(case) -> dict:
     unit, sight, transform = prepared.unit, prepared.params.sight, prepared.transform
     normals = unit.require_normals()
     terms = LocalTerms(unit.points, normals, config.hoppe_k, config.hoppe_bandwidth)
-    free = sight.free if sight is not None else None
-    planes = find_mirror_planes(unit.points, normals, max(0.5 * config.cell, 2.0 * terms.spacing), free)
-    mirrored, _ = mirrored_points(unit.points, normals, planes, free)
+    planes, mirrored, _ = scan_mirror_image(unit.points, normals, sight, config, terms)
     reference = case.reference.to_trimesh()
     reference.vertices = (np.asarray(reference.vertices) - transform.center) * transform.scale
     surface = surface_samples(reference, 30_000, 0)[0].astype(np.float32)

@@ -99,7 +99,7 @@ class GridPriorConfig:
     """Gaussian weight radius of the Hoppe distance, in point spacings"""
     input_channels: int = SOLID_CHANNELS
     """the first this many of ``GRID_CHANNELS`` are the network's input (``len(GRID_CHANNELS)``:
-    the symmetry channels too, ADR 0040)"""
+    the symmetry channels too)"""
     global_context: bool = True
     """pool the coarsest level into a global code fed back into the decoder level"""
 
@@ -129,7 +129,7 @@ GRID_PRESETS: dict[str, GridPriorConfig] = {
     "tiny": GridPriorConfig(resolution=16, widths=(4, 8, 8), hidden=16),
     "fine": GridPriorConfig(resolution=48),
     "wide": GridPriorConfig(widths=(32, 64, 128), hidden=96),
-    # with the mirror-symmetry channels (ADR 0040: measured, not shipped)
+    # with the mirror-symmetry channels (no shipped release reads them)
     "small-symmetry": GridPriorConfig(input_channels=len(GRID_CHANNELS)),
 }
 
@@ -223,8 +223,23 @@ def grid_inputs(
         out[GRID_CHANNELS.index("posed")] = 1.0
         out[GRID_CHANNELS.index("behind")] = label == BEHIND
     if config.input_channels > SOLID_CHANNELS:
-        out[SOLID_CHANNELS:] = symmetry_channels(p, n, sight, config, terms, centres)
+        out[SOLID_CHANNELS:] = symmetry_channels(p, n, sight, config, terms, centres, out[first])
     return out.reshape(len(GRID_CHANNELS), r, r, r)
+
+
+def scan_mirror_image(
+    points: np.ndarray, normals: np.ndarray, sight, config: GridPriorConfig, terms: LocalTerms
+):
+    """The scan's mirror planes and its mirror image as the symmetry channels see them: planes found
+    with a tolerance of half a cell (at least two point spacings) and checked against ``sight``'s
+    free space -> (planes, (M, 3) points, (M, 3) normals), mirrored points a scanner saw empty dropped.
+    """
+    from models.preprocess.symmetry import find_mirror_planes, mirrored_points
+
+    free_test = sight.free if sight is not None else None
+    tolerance = max(0.5 * config.cell, 2.0 * terms.spacing)
+    planes = find_mirror_planes(points, normals, tolerance, free_test)
+    return (planes, *mirrored_points(points, normals, planes, free_test))
 
 
 def symmetry_channels(
@@ -234,19 +249,16 @@ def symmetry_channels(
     config: GridPriorConfig,
     terms: LocalTerms,
     centres: np.ndarray,
+    hoppe: np.ndarray,
 ) -> np.ndarray:
-    """(2, R^3) float32: the ``mirrored`` and ``mirror_hoppe`` channels of one scan (module docstring)."""
-    from models.preprocess.symmetry import find_mirror_planes, mirrored_points
-
+    """(2, R^3) float32: the ``mirrored`` and ``mirror_hoppe`` channels of one scan (module
+    docstring); ``hoppe``: (R^3,) the scan's own ``hoppe`` channel, what ``mirror_hoppe`` is without
+    a mirror image.
+    """
     r, c, clip = config.resolution, config.cell, config.clip
-    free_test = sight.free if sight is not None else None
-    tolerance = max(0.5 * c, 2.0 * terms.spacing)
-    planes = find_mirror_planes(points, normals, tolerance, free_test)
     out = np.zeros((2, r**3), dtype=np.float32)
-    out[1] = np.clip(terms(centres)[0] / c, -clip, clip)
-    if not planes:
-        return out
-    mp, mn = mirrored_points(points, normals, planes, free_test)
+    out[1] = hoppe
+    _, mp, mn = scan_mirror_image(points, normals, sight, config, terms)
     inside = (np.abs(mp) < config.half_extent).all(axis=1)
     mp, mn = mp[inside], mn[inside]
     if len(mp) == 0:
