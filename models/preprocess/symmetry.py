@@ -27,7 +27,7 @@ from models.ops.knn import KnnIndex
 
 @dataclass(frozen=True)
 class SymmetryConfig:
-    """Search and acceptance settings; distances in units of ``tolerance`` (a caller's cell)."""
+    """Search and acceptance settings (the distance tolerance is the caller's)."""
 
     sample: int = 600
     """points reflected per candidate plane"""
@@ -66,6 +66,11 @@ class MirrorPlane:
         """(N, 3) direction vectors (normals) mirrored about the plane."""
         v = np.asarray(vectors, dtype=np.float32)
         return (v - 2.0 * (v @ self.normal)[:, None] * self.normal[None]).astype(np.float32)
+
+
+def _merit(support: float, violation: float) -> float:
+    """How candidate planes are ranked: a contradiction by seen-empty space outweighs support."""
+    return support - 3.0 * violation
 
 
 def _half_sphere(n: int) -> np.ndarray:
@@ -151,8 +156,7 @@ def find_mirror_planes(
         lo, hi = float(s.min()), float(s.max())
         step = (hi - lo) / config.offsets
         for offset in lo + step * (np.arange(config.offsets) + 0.5):
-            support, violation = score(m, float(offset))
-            candidates.append((support - 3.0 * violation, m, float(offset), step))
+            candidates.append((_merit(*score(m, float(offset))), m, float(offset), step))
     candidates.sort(key=lambda c: -c[0])
 
     planes: list[MirrorPlane] = []
@@ -161,7 +165,7 @@ def find_mirror_planes(
             continue
         best = max(
             (score(m, float(o)) + (float(o),) for o in offset + step * np.linspace(-0.5, 0.5, 9)),
-            key=lambda r: r[0] - 3.0 * r[1],
+            key=lambda r: _merit(r[0], r[1]),
         )
         support, violation, offset = best
         if support < config.min_support or violation > config.max_violation:
