@@ -53,7 +53,7 @@ import numpy as np
 from models.errors import InvalidInput
 from models.export.artifacts import ExportOptions
 from models.export.frame import DEFAULT_FRAME, UpFrame
-from models.methods import MethodOptions, MethodResult, MethodSpec, ProgressFn, no_progress
+from models.methods import MethodOptions, MethodSpec, ProgressFn, no_progress
 from models.metrics import compare_meshes, input_fidelity, mesh_quality
 from models.metrics.compare import tau_key
 from models.metrics.solidity import reference_solidity, solidity
@@ -686,14 +686,8 @@ def reconstruct_object(
 
     from models.scene.providers import run_maybe_tiled
 
-    tiled_mesh, tiling = run_maybe_tiled(
-        method, unit, params, options.tiling, transform.scale, method_progress
-    )
-    if tiled_mesh is None:
-        result = method.run(unit, params, method_progress)
-    else:
-        carved = {"queries": tiling["queries"], "free_queries": tiling["free_queries"]} if sight else {}
-        result = MethodResult(mesh=tiled_mesh, report={"sight": carved} if carved else {})
+    tiled, tiling = run_maybe_tiled(method, unit, params, options.tiling, transform.scale, method_progress)
+    result = tiled if tiled is not None else method.run(unit, params, method_progress)
     unit_mesh = result.mesh
     if sight is not None:
         sight_lines.update(_sight_usage(result.report.get("sight", {}), transform.scale, cloud.units))

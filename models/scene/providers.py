@@ -16,9 +16,9 @@ from typing import Any
 
 from models.baselines.implicit import hoppe_provider
 from models.errors import InvalidInput, UnknownComponent
-from models.methods import GridOptions, MethodOptions, MethodSpec, NetworkOptions, ProgressFn
+from models.methods import GridOptions, MethodOptions, MethodResult, MethodSpec, NetworkOptions, ProgressFn
 from models.scene.tiling import OccupancyProvider, TilingConfig, plan_tiles, tiled_mesh
-from models.structures import Mesh, PointCloud
+from models.structures import PointCloud
 
 
 def _hoppe(params: GridOptions) -> OccupancyProvider:
@@ -78,10 +78,11 @@ def run_maybe_tiled(
     tiling: TilingConfig,
     scale: float,
     progress: ProgressFn,
-) -> tuple[Mesh | None, dict]:
-    """The tiled mesh of ``unit`` (points in the pipeline's unit sphere; ``scale`` = unit-sphere
-    units per scan unit) when ``tiling`` asks for it, else (None, report): the caller runs the
-    method whole. The report always says what was decided and why.
+) -> tuple[MethodResult | None, dict]:
+    """The tiled result of ``unit`` (points in the pipeline's unit sphere; ``scale`` = unit-sphere
+    units per scan unit) when ``tiling`` asks for it, with ``report["sight"]`` as a method's when
+    lines of sight were applied, else (None, report): the caller runs the method whole. The tiling
+    report always says what was decided and why.
     """
     if tiling.mode == "off":
         return None, {"tiled": False, "reason": "tiling off"}
@@ -116,4 +117,5 @@ def run_maybe_tiled(
     report["level"] = tiling.level
     report["reason"] = plan.reason
     report["cell_scan_units"] = plan.cell / scale
-    return mesh, report
+    carved = {"queries": report["queries"], "free_queries": report["free_queries"]}
+    return MethodResult(mesh=mesh, report={"sight": carved} if params.sight is not None else {}), report
