@@ -34,9 +34,14 @@ MARK_START, MARK_END = "<!-- bench:api-memory -->", "<!-- /bench:api-memory -->"
 MIB = 1024**2
 
 
+def ply_points(megabytes: float) -> int:
+    """Points in ``write_ply``'s file of about ``megabytes`` MB (12 bytes each)."""
+    return int(megabytes * 1e6 / 12)
+
+
 def write_ply(path: Path, megabytes: float, seed: int = 0) -> Path:
     """A binary little-endian PLY of float32 xyz points on a noisy 0.3 m box, about ``megabytes`` MB."""
-    count = int(megabytes * 1e6 / 12)
+    count = ply_points(megabytes)
     rng = np.random.default_rng(seed)
     points = rng.uniform(-0.15, 0.15, size=(count, 3)).astype(np.float32)
     face = rng.integers(0, 3, count)
@@ -246,7 +251,7 @@ def main(argv: list[str] | None = None) -> dict:
             per_parse.append(
                 {
                     "file_mb": sized.stat().st_size / 1e6,
-                    "points": int(size * 1e6 / 12),
+                    "points": ply_points(size),
                     "peak_mib": parse_peak_mib(sized, Path(tmp)),
                 }
             )
@@ -256,7 +261,7 @@ def main(argv: list[str] | None = None) -> dict:
             "per_parse": per_parse,
             **stamp(),
             "file_mb": scan.stat().st_size / 1e6,
-            "points": int(args.megabytes * 1e6 / 12),
+            "points": ply_points(args.megabytes),
             "clients": args.clients,
             "default_concurrency": default,
             "runs": runs,

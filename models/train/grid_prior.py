@@ -69,6 +69,8 @@ QUERY_MIXES = {
     "interior": {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "interior": 0.2},
     "label_blind": {"near": 0.4, "uniform": 0.2, "unseen": 0.2, "part_box": 0.2},
 }
+#: the mix of the shipped releases' examples
+DEFAULT_QUERY_MIX = "interior"
 
 
 def prior_part_of(split: str, index: int) -> tuple[str, int]:
@@ -147,7 +149,7 @@ def make_example(
     index: int,
     config: GridPriorConfig | None = None,
     queries: int = 6000,
-    query_mix: str = "interior",
+    query_mix: str = DEFAULT_QUERY_MIX,
 ) -> tuple[dict, ExampleSpec]:
     """Part ``index`` of ``split`` scanned once -> the arrays of one example (module docstring)."""
     from models.pipeline import ReconstructOptions, get_method, prepare_input
@@ -210,7 +212,7 @@ def _draw_queries(
     uniformly.
     """
     h = config.half_extent
-    counts = {k: 0 for k in ("near", "uniform", "unseen", "interior", "part_box")}
+    counts = {k: 0 for every in QUERY_MIXES.values() for k in every}
     counts.update({k: int(round(v * queries)) for k, v in mix.items()})
     counts["uniform"] += queries - sum(counts.values())
     surface, _ = _surface_samples(vertices, faces, counts["near"], rng)
@@ -263,7 +265,7 @@ def generate(
     count: int,
     preset: str = "small",
     step: int = 1,
-    query_mix: str = "interior",
+    query_mix: str = DEFAULT_QUERY_MIX,
 ) -> None:
     """Write examples ``start, start + step, ...`` (``count`` of them), skipping existing files."""
     config = get_grid_config(preset)
@@ -535,7 +537,7 @@ def main(argv: list[str] | None = None) -> None:
         count: int = typer.Option(1000, help="examples to write"),
         step: int = typer.Option(1, help="part index stride"),
         preset: str = typer.Option("small", help="network preset the examples are rasterised for"),
-        query_mix: str = typer.Option("interior", help=f"query mix: {', '.join(QUERY_MIXES)}"),
+        query_mix: str = typer.Option(DEFAULT_QUERY_MIX, help=f"query mix: {', '.join(QUERY_MIXES)}"),
     ) -> None:
         """Write examples (one part index each; existing files are kept, so a stopped run resumes)."""
         if query_mix not in QUERY_MIXES:
